@@ -1,0 +1,106 @@
+//! File formats, read and written, all in the grid convention of [`crate::grid`]:
+//! map_server YAML + PGM/PNG, Moving AI `.map`, the observations CSV, and float layers as
+//! `.npy` beside a YAML that names their grid.
+
+pub mod layer;
+pub mod map_server;
+pub mod movingai;
+pub mod npy;
+pub mod observations;
+
+use crate::{Error, GridSpec, Result};
+use std::path::Path;
+
+/// An occupancy grid with nav2's values: −1 unknown, 0 free … 100 occupied; row 0 at the top.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OccupancyGrid {
+    spec: GridSpec,
+    data: Vec<i8>,
+}
+
+/// The value of an unknown cell.
+pub const UNKNOWN: i8 = -1;
+/// The value of a free cell.
+pub const FREE: i8 = 0;
+/// The value of an occupied cell.
+pub const OCCUPIED: i8 = 100;
+
+impl OccupancyGrid {
+    /// A grid from its spec and row-major values (−1 or 0..=100).
+    pub fn new(spec: GridSpec, data: Vec<i8>) -> Result<Self> {
+        if data.len() != spec.cells() {
+            return Err(Error::InvalidArgument(format!(
+                "{} values for a {}×{} grid",
+                data.len(),
+                spec.width(),
+                spec.height()
+            )));
+        }
+        if let Some(i) = data.iter().position(|v| *v < -1 || *v > 100) {
+            return Err(Error::InvalidArgument(format!(
+                "cell (row {}, col {}) has value {}; occupancy is -1 or 0..=100",
+                i / spec.width(),
+                i % spec.width(),
+                data[i]
+            )));
+        }
+        Ok(OccupancyGrid { spec, data })
+    }
+
+    /// The grid.
+    pub fn spec(&self) -> &GridSpec {
+        &self.spec
+    }
+
+    /// Row-major values.
+    pub fn data(&self) -> &[i8] {
+        &self.data
+    }
+
+    /// The value at (row, col).
+    pub fn get(&self, row: usize, col: usize) -> i8 {
+        self.data[self.spec.index(row, col)]
+    }
+
+    /// Number of free cells (value 0).
+    pub fn free_cells(&self) -> usize {
+        self.data.iter().filter(|v| **v == FREE).count()
+    }
+}
+
+/// Reads a geometric map: map_server YAML (`.yaml`/`.yml`) or Moving AI (`.map`, 1 m cells).
+pub fn read_geometric_map(path: &Path) -> Result<OccupancyGrid> {
+    match path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase)
+        .as_deref()
+    {
+        Some("map") => movingai::read(path, 1.0),
+        Some("yaml") | Some("yml") => map_server::read(path),
+        _ => Err(Error::format(
+            path,
+            None,
+            "unknown map format: expected a map_server .yaml or a Moving AI .map",
+        )),
+    }
+}
+
+/// Reads a whole file into a string, naming the file on failure.
+pub(crate) fn read_text(path: &Path) -> Result<String> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    String::from_utf8(bytes).map_err(|e| {
+        Error::format(
+            path,
+            None,
+            format!("not UTF-8 text (byte {})", e.utf8_error().valid_up_to()),
+        )
+    })
+}
+
+/// Creates a file for writing, naming it on failure.
+pub(crate) fn create(path: &Path) -> Result<std::io::BufWriter<std::fs::File>> {
+    std::fs::File::create(path)
+        .map(std::io::BufWriter::new)
+        .map_err(|e| Error::io(path, e))
+}

@@ -1,0 +1,591 @@
+//! The Gaussian-process crowd layer: fit by Cholesky (faer), predict mean and variance at
+//! every cell centre, parallel over bands of rows (rayon).
+//!
+//! `k(a,b) = σf²·exp(−|a−b|²/(2ℓ²))`, noise σn²/wᵢ for an observation of weight wᵢ, prior
+//! mean m. Fit `K + diag(σn²/wᵢ) = LLᵀ`, `α = (K + diag)⁻¹(y − m)`; predict
+//! `μ = m + k*ᵀα`, `σ² = σf² − k*ᵀ(K + diag)⁻¹k*`, clamped at 0.
+//!
+//! # Jitter policy
+//!
+//! Each diagonal noise term is at least [`MIN_RELATIVE_NOISE`]`·σf²` (duplicate points
+//! with zero noise make `K` singular otherwise). If the Cholesky factorisation still
+//! fails, a jitter of `1e-6·σf²` is added to the diagonal and multiplied by 100 at each
+//! retry, up to `1e-2·σf²`; after that the fit fails with [`Error::Numerical`]. The jitter
+//! used is reported by [`GpModel::jitter`].
+//!
+//! # The compact fast path and its error bound
+//!
+//! [`PredictMode::Compact`] skips, for each tile of cells, the observations farther than a
+//! radius `r = ℓ·√(2 ln(1/ε))` from the tile, whose kernel values are below `ε·σf²`. With
+//! `n` observations, `σn,min²` the smallest diagonal noise term and `τ` the requested
+//! tolerance, ε is the largest value for which both
+//!
+//! * `|Δμ| ≤ ε·σf²·‖α‖₁ ≤ τ`, and
+//! * `|Δσ| ≤ √(e·(2σf + e)) ≤ τ`, with `e = √n·ε·σf²/σn,min` (a bound on the
+//!   `(K+diag)⁻¹`-norm of the dropped part of `k*`, since `‖(K+diag)⁻¹‖ ≤ 1/σn,min²`),
+//!
+//! hold. So the mean and the standard deviation of the fast path are within τ of the
+//! exact posterior at every cell, whatever the data (rounding aside); in practice the
+//! difference is many orders of magnitude below τ.
+
+mod hyperfit;
+
+pub use hyperfit::{FitReport, HyperBounds, fit_hyper, lml_and_gradient};
+
+use crate::formats::observations::Observation;
+use crate::kernel::Rbf;
+use crate::{Error, GridSpec, Result, memory};
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::linalg::cholesky::llt::factor as llt_factor;
+use faer::linalg::matmul::triangular::{self, BlockStructure};
+use faer::linalg::solvers::{DenseSolveCore, Llt, Solve};
+use faer::{Accum, Mat, Par, Side};
+use rayon::prelude::*;
+
+/// The smallest diagonal noise term, relative to σf² (see the jitter policy above).
+pub const MIN_RELATIVE_NOISE: f64 = 1e-8;
+
+/// The first jitter tried, relative to σf², when the factorisation fails.
+const FIRST_JITTER: f64 = 1e-6;
+/// The largest jitter tried, relative to σf²: beyond it the model no longer fits the data.
+const MAX_JITTER: f64 = 1e-2;
+
+/// Side of the square tiles, in cells, that the grid prediction works on: large enough
+/// that the per-tile matrix products run near full speed, small enough that the tile adds
+/// little to the neighbourhood radius at typical resolutions (3.2 m at 0.1 m cells).
+pub const TILE: usize = 32;
+
+/// Hyperparameters of the crowd layer.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct GpHyper {
+    /// σf², the prior variance of the latent crowd field.
+    pub signal_var: f64,
+    /// ℓ, metres.
+    pub length_scale: f64,
+    /// σn², the noise variance of one answer of weight 1.
+    pub noise_var: f64,
+    /// m, the crowd value assumed where nothing was seen.
+    pub prior_mean: f64,
+}
+
+impl Default for GpHyper {
+    /// The defaults of `amg map`; the CLI's `--help` says why each is what it is.
+    fn default() -> Self {
+        GpHyper {
+            signal_var: 0.25,
+            length_scale: 3.0,
+            noise_var: 0.05,
+            prior_mean: 0.0,
+        }
+    }
+}
+
+impl GpHyper {
+    /// Checks that every value is finite and in range.
+    pub fn validate(&self) -> Result<()> {
+        let pos = |name: &str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(Error::InvalidArgument(format!(
+                    "{name} must be a positive number, got {v}"
+                )))
+            }
+        };
+        pos("signal variance", self.signal_var)?;
+        pos("length scale", self.length_scale)?;
+        if !(self.noise_var.is_finite() && self.noise_var >= 0.0) {
+            return Err(Error::InvalidArgument(format!(
+                "noise variance must be zero or positive, got {}",
+                self.noise_var
+            )));
+        }
+        if !self.prior_mean.is_finite() {
+            return Err(Error::InvalidArgument(format!(
+                "prior mean must be finite, got {}",
+                self.prior_mean
+            )));
+        }
+        Ok(())
+    }
+
+    /// The kernel these hyperparameters define.
+    pub fn kernel(&self) -> Rbf {
+        Rbf::new(self.signal_var, self.length_scale)
+    }
+}
+
+/// Points, targets and weights to fit.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct TrainingSet {
+    points: Vec<[f64; 2]>,
+    targets: Vec<f64>,
+    weights: Vec<f64>,
+}
+
+impl TrainingSet {
+    /// Points with targets, every weight 1.
+    pub fn new(points: Vec<[f64; 2]>, targets: Vec<f64>) -> Result<Self> {
+        let weights = vec![1.0; points.len()];
+        Self::with_weights(points, targets, weights)
+    }
+
+    /// Points with targets and weights (the noise of point i is σn²/wᵢ).
+    pub fn with_weights(
+        points: Vec<[f64; 2]>,
+        targets: Vec<f64>,
+        weights: Vec<f64>,
+    ) -> Result<Self> {
+        if points.len() != targets.len() || points.len() != weights.len() {
+            return Err(Error::InvalidArgument(format!(
+                "{} points, {} targets and {} weights: they must be as many",
+                points.len(),
+                targets.len(),
+                weights.len()
+            )));
+        }
+        for (i, ((p, t), w)) in points.iter().zip(&targets).zip(&weights).enumerate() {
+            if !(p[0].is_finite() && p[1].is_finite() && t.is_finite()) {
+                return Err(Error::InvalidArgument(format!(
+                    "training point {i} is not finite: ({}, {}) -> {t}",
+                    p[0], p[1]
+                )));
+            }
+            if !(w.is_finite() && *w > 0.0) {
+                return Err(Error::InvalidArgument(format!(
+                    "training point {i} has weight {w}; weights must be positive"
+                )));
+            }
+        }
+        Ok(TrainingSet {
+            points,
+            targets,
+            weights,
+        })
+    }
+
+    /// The observations that carry a label (crowd = 1, free = 0); `unknown` ones are left out.
+    pub fn from_observations(obs: &[Observation]) -> Result<Self> {
+        let known: Vec<&Observation> = obs.iter().filter(|o| o.label.value().is_some()).collect();
+        Self::with_weights(
+            known.iter().map(|o| [o.x, o.y]).collect(),
+            known.iter().filter_map(|o| o.label.value()).collect(),
+            known.iter().map(|o| o.weight).collect(),
+        )
+    }
+
+    /// Number of points.
+    pub fn len(&self) -> usize {
+        self.points.len()
+    }
+
+    /// Whether there are no points.
+    pub fn is_empty(&self) -> bool {
+        self.points.is_empty()
+    }
+
+    /// The points, metres.
+    pub fn points(&self) -> &[[f64; 2]] {
+        &self.points
+    }
+
+    /// The targets.
+    pub fn targets(&self) -> &[f64] {
+        &self.targets
+    }
+
+    /// The weights.
+    pub fn weights(&self) -> &[f64] {
+        &self.weights
+    }
+
+    /// The diagonal noise terms for `hyper`, floored by the jitter policy.
+    fn noise_terms(&self, hyper: &GpHyper) -> Vec<f64> {
+        let floor = MIN_RELATIVE_NOISE * hyper.signal_var;
+        self.weights
+            .iter()
+            .map(|w| (hyper.noise_var / w).max(floor))
+            .collect()
+    }
+
+    /// `K + diag(noise) + jitter·I`.
+    fn covariance(&self, hyper: &GpHyper, jitter: f64) -> Mat<f64> {
+        let k = hyper.kernel();
+        let noise = self.noise_terms(hyper);
+        let p = &self.points;
+        Mat::from_fn(self.len(), self.len(), |i, j| {
+            k.eval(p[i], p[j]) + if i == j { noise[i] + jitter } else { 0.0 }
+        })
+    }
+
+    fn check_memory(&self) -> Result<()> {
+        let n = self.len() as u128;
+        // The covariance, its factor and its inverse.
+        memory::check(
+            format!("a fit of {} observations", self.len()),
+            3 * n * n * 8,
+        )
+    }
+}
+
+/// Factors `K + diag + jitter` by the jitter policy; returns the factorisation and the jitter.
+fn factor(data: &TrainingSet, hyper: &GpHyper) -> Result<(Llt<f64>, f64)> {
+    let mut jitter = 0.0;
+    loop {
+        let a = data.covariance(hyper, jitter);
+        match Llt::new(a.as_ref(), Side::Lower) {
+            Ok(llt) => return Ok((llt, jitter)),
+            Err(_) if jitter < MAX_JITTER * hyper.signal_var => {
+                jitter = if jitter == 0.0 {
+                    FIRST_JITTER * hyper.signal_var
+                } else {
+                    jitter * 100.0
+                };
+            }
+            Err(e) => {
+                return Err(Error::Numerical(format!(
+                    "the covariance of {} observations does not factor even with a jitter of {jitter:e} ({e:?}); \
+                     raise the noise variance or drop duplicate observations",
+                    data.len()
+                )));
+            }
+        }
+    }
+}
+
+/// A fitted crowd layer.
+#[derive(Debug, Clone)]
+pub struct GpModel {
+    hyper: GpHyper,
+    data: TrainingSet,
+    alpha: Vec<f64>,
+    /// `(K + diag)⁻¹`, symmetric; the variance needs its blocks.
+    inverse: Mat<f64>,
+    log_det_half: f64,
+    jitter: f64,
+    min_noise: f64,
+}
+
+/// How to predict on a grid.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum PredictMode {
+    /// Every observation enters every cell.
+    Exact,
+    /// Observations whose effect on a tile is provably below `tolerance` (see the module
+    /// documentation) are skipped.
+    Compact {
+        /// τ: the largest difference from [`PredictMode::Exact`] allowed in μ and in σ.
+        tolerance: f64,
+    },
+}
+
+impl Default for PredictMode {
+    fn default() -> Self {
+        PredictMode::Compact {
+            tolerance: DEFAULT_TOLERANCE,
+        }
+    }
+}
+
+/// The default τ of the compact path: the agreement the project promises with an exact
+/// GP (1e-6) is then guaranteed, not merely observed.
+pub const DEFAULT_TOLERANCE: f64 = 1e-6;
+
+/// A predicted layer: mean and variance, row-major, row 0 at the top.
+#[derive(Debug, Clone)]
+pub struct GpLayer {
+    /// μ at every cell centre.
+    pub mean: Vec<f64>,
+    /// σ² at every cell centre.
+    pub variance: Vec<f64>,
+    /// The neighbourhood radius used, metres (`None` for the exact mode).
+    pub radius: Option<f64>,
+    /// The mean number of observations that entered a tile.
+    pub mean_neighbours: f64,
+}
+
+impl GpModel {
+    /// Fits the model.
+    pub fn fit(data: &TrainingSet, hyper: GpHyper) -> Result<Self> {
+        hyper.validate()?;
+        if data.is_empty() {
+            return Err(Error::NoObservations(
+                "the training set is empty".to_string(),
+            ));
+        }
+        data.check_memory()?;
+        let (llt, jitter) = factor(data, &hyper)?;
+        let n = data.len();
+        let mut rhs = Mat::from_fn(n, 1, |i, _| data.targets[i] - hyper.prior_mean);
+        llt.solve_in_place(rhs.as_mut());
+        let alpha: Vec<f64> = (0..n).map(|i| rhs[(i, 0)]).collect();
+        let mut inverse = llt.inverse();
+        // Symmetrise: the blocks taken from it must be exactly symmetric to factor.
+        for j in 0..n {
+            for i in j + 1..n {
+                let v = 0.5 * (inverse[(i, j)] + inverse[(j, i)]);
+                inverse[(i, j)] = v;
+                inverse[(j, i)] = v;
+            }
+        }
+        let l = llt.L();
+        let log_det_half = (0..n).map(|i| l[(i, i)].ln()).sum();
+        let min_noise = data
+            .noise_terms(&hyper)
+            .into_iter()
+            .fold(f64::INFINITY, f64::min)
+            + jitter;
+        Ok(GpModel {
+            hyper,
+            data: data.clone(),
+            alpha,
+            inverse,
+            log_det_half,
+            jitter,
+            min_noise,
+        })
+    }
+
+    /// The hyperparameters.
+    pub fn hyper(&self) -> GpHyper {
+        self.hyper
+    }
+
+    /// α = (K + diag)⁻¹(y − m).
+    pub fn alpha(&self) -> &[f64] {
+        &self.alpha
+    }
+
+    /// The jitter added to the diagonal by the jitter policy (0 when none was needed).
+    pub fn jitter(&self) -> f64 {
+        self.jitter
+    }
+
+    /// The training set.
+    pub fn data(&self) -> &TrainingSet {
+        &self.data
+    }
+
+    /// The log marginal likelihood of the data under the hyperparameters.
+    pub fn log_marginal_likelihood(&self) -> f64 {
+        let n = self.data.len() as f64;
+        let fit: f64 = self
+            .data
+            .targets
+            .iter()
+            .zip(&self.alpha)
+            .map(|(y, a)| (y - self.hyper.prior_mean) * a)
+            .sum();
+        -0.5 * fit - self.log_det_half - 0.5 * n * (2.0 * std::f64::consts::PI).ln()
+    }
+
+    /// Exact posterior mean and variance at one point.
+    pub fn predict_point(&self, q: [f64; 2]) -> (f64, f64) {
+        let k = self.hyper.kernel();
+        let ks: Vec<f64> = self.data.points.iter().map(|p| k.eval(q, *p)).collect();
+        let mean =
+            self.hyper.prior_mean + ks.iter().zip(&self.alpha).map(|(a, b)| a * b).sum::<f64>();
+        let n = ks.len();
+        let mut quad = 0.0;
+        for j in 0..n {
+            let col = self.inverse.col(j);
+            let mut s = 0.0;
+            for i in 0..n {
+                s += col[i] * ks[i];
+            }
+            quad += s * ks[j];
+        }
+        (mean, (self.hyper.signal_var - quad).max(0.0))
+    }
+
+    /// The neighbourhood radius, metres, that guarantees `tolerance` (see the module docs).
+    pub fn compact_radius(&self, tolerance: f64) -> f64 {
+        let sf2 = self.hyper.signal_var;
+        let sf = sf2.sqrt();
+        let n = self.data.len() as f64;
+        let alpha_l1: f64 = self.alpha.iter().map(|a| a.abs()).sum();
+        // Mean: ε·σf²·‖α‖₁ ≤ τ.
+        let eps_mean = if alpha_l1 > 0.0 {
+            tolerance / (sf2 * alpha_l1)
+        } else {
+            1.0
+        };
+        // Deviation: e(2σf + e) ≤ τ², e = √n·ε·σf²/σn,min.
+        let e_max = -sf + (sf2 + tolerance * tolerance).sqrt();
+        let eps_sd = e_max * self.min_noise.sqrt() / (n.sqrt() * sf2);
+        let eps = eps_mean.min(eps_sd);
+        self.hyper.kernel().radius_for(eps)
+    }
+
+    /// Mean and variance at every cell centre of `grid`. `progress`, when given, is called
+    /// with the number of cells finished as each tile completes.
+    pub fn predict_grid(
+        &self,
+        grid: &GridSpec,
+        mode: PredictMode,
+        progress: Option<&(dyn Fn(u64) + Sync)>,
+    ) -> Result<GpLayer> {
+        memory::check(
+            format!(
+                "a {}×{} layer (mean and variance, f64)",
+                grid.width(),
+                grid.height()
+            ),
+            grid.cells() as u128 * 16,
+        )?;
+        let radius = match mode {
+            PredictMode::Exact => f64::INFINITY,
+            PredictMode::Compact { tolerance } => {
+                if !(tolerance.is_finite() && tolerance > 0.0) {
+                    return Err(Error::InvalidArgument(format!(
+                        "tolerance must be a positive number, got {tolerance}"
+                    )));
+                }
+                self.compact_radius(tolerance)
+            }
+        };
+        let (w, h) = (grid.width(), grid.height());
+        let mut mean = vec![0.0; grid.cells()];
+        let mut variance = vec![0.0; grid.cells()];
+        let neighbours: usize = mean
+            .par_chunks_mut(TILE * w)
+            .zip(variance.par_chunks_mut(TILE * w))
+            .enumerate()
+            .map(|(ty, (mband, vband))| {
+                let r0 = ty * TILE;
+                let r1 = (r0 + TILE).min(h);
+                let mut used = 0;
+                let mut scratch = TileScratch::default();
+                for c0 in (0..w).step_by(TILE) {
+                    let c1 = (c0 + TILE).min(w);
+                    used +=
+                        self.predict_tile(grid, r0..r1, c0..c1, radius, mband, vband, &mut scratch);
+                    if let Some(p) = progress {
+                        p(((r1 - r0) * (c1 - c0)) as u64);
+                    }
+                }
+                used
+            })
+            .sum();
+        let tiles = h.div_ceil(TILE) * w.div_ceil(TILE);
+        Ok(GpLayer {
+            mean,
+            variance,
+            radius: radius.is_finite().then_some(radius),
+            mean_neighbours: neighbours as f64 / tiles as f64,
+        })
+    }
+
+    /// Predicts one tile into the band buffers (whose row 0 is grid row `rows.start`);
+    /// returns the number of observations used.
+    #[allow(clippy::too_many_arguments)]
+    fn predict_tile(
+        &self,
+        grid: &GridSpec,
+        rows: std::ops::Range<usize>,
+        cols: std::ops::Range<usize>,
+        radius: f64,
+        mband: &mut [f64],
+        vband: &mut [f64],
+        s: &mut TileScratch,
+    ) -> usize {
+        let w = grid.width();
+        let hyper = &self.hyper;
+        let k = hyper.kernel();
+        // The tile's bounding box of cell centres.
+        let (x0, x1) = (grid.col_x(cols.start), grid.col_x(cols.end - 1));
+        let (y0, y1) = (grid.row_y(rows.end - 1), grid.row_y(rows.start));
+        let r2 = radius * radius;
+        s.near.clear();
+        s.near
+            .extend(self.data.points.iter().enumerate().filter_map(|(i, p)| {
+                let dx = (x0 - p[0]).max(p[0] - x1).max(0.0);
+                let dy = (y0 - p[1]).max(p[1] - y1).max(0.0);
+                (dx * dx + dy * dy <= r2).then_some(i)
+            }));
+        let ns = s.near.len();
+        let (nr, nc) = (rows.len(), cols.len());
+        let band_cell = |rr: usize, cc: usize| rr * w + cols.start + cc;
+        if ns == 0 {
+            for rr in 0..nr {
+                for cc in 0..nc {
+                    mband[band_cell(rr, cc)] = hyper.prior_mean;
+                    vband[band_cell(rr, cc)] = hyper.signal_var;
+                }
+            }
+            return 0;
+        }
+        let pts = &self.data.points;
+        // Separable kernel: one exponential per column and per row of the tile.
+        let gx = Mat::from_fn(nc, ns, |cc, j| {
+            k.axis_factor(grid.col_x(cols.start + cc) - pts[s.near[j]][0])
+        });
+        let gy = Mat::from_fn(nr, ns, |rr, j| {
+            k.axis_factor(grid.row_y(rows.start + rr) - pts[s.near[j]][1])
+        });
+        let nt = nr * nc;
+        let kt = Mat::from_fn(nt, ns, |t, j| {
+            hyper.signal_var * gy[(t / nc, j)] * gx[(t % nc, j)]
+        });
+        // B_SS, the block of (K + diag)⁻¹ over the tile's observations, and its Cholesky factor.
+        let mut b = Mat::from_fn(ns, ns, |i, j| self.inverse[(s.near[i], s.near[j])]);
+        let req = llt_factor::cholesky_in_place_scratch::<f64>(ns, Par::Seq, Default::default());
+        let mut mem = MemBuffer::new(req);
+        let factored = llt_factor::cholesky_in_place(
+            b.as_mut(),
+            Default::default(),
+            Par::Seq,
+            MemStack::new(&mut mem),
+            Default::default(),
+        )
+        .is_ok();
+        let mut v = Mat::<f64>::zeros(nt, ns);
+        if factored {
+            // kᵀBk = |Rᵀk|² with B = RRᵀ: one triangular product.
+            triangular::matmul(
+                v.as_mut(),
+                BlockStructure::Rectangular,
+                Accum::Replace,
+                kt.as_ref(),
+                BlockStructure::Rectangular,
+                b.as_ref(),
+                BlockStructure::TriangularLower,
+                1.0,
+                Par::Seq,
+            );
+        } else {
+            // Rounding made the block indefinite: fall back to the full product kᵀ(Bk).
+            let bfull = Mat::from_fn(ns, ns, |i, j| self.inverse[(s.near[i], s.near[j])]);
+            faer::linalg::matmul::matmul(
+                v.as_mut(),
+                Accum::Replace,
+                kt.as_ref(),
+                bfull.as_ref(),
+                1.0,
+                Par::Seq,
+            );
+        }
+        for rr in 0..nr {
+            for cc in 0..nc {
+                let t = rr * nc + cc;
+                let mut mu = 0.0;
+                let mut quad = 0.0;
+                for j in 0..ns {
+                    let kv = kt[(t, j)];
+                    mu += kv * self.alpha[s.near[j]];
+                    let vv = v[(t, j)];
+                    quad += if factored { vv * vv } else { vv * kv };
+                }
+                mband[band_cell(rr, cc)] = hyper.prior_mean + mu;
+                vband[band_cell(rr, cc)] = (hyper.signal_var - quad).max(0.0);
+            }
+        }
+        ns
+    }
+}
+
+/// Buffers reused from tile to tile within one band.
+#[derive(Default)]
+struct TileScratch {
+    near: Vec<usize>,
+}

@@ -1,0 +1,33 @@
+//! amg's engine: the grid and its file formats, the Gaussian-process crowd layer and
+//! (in later stages) fusion, planning and the GPU backends.
+//!
+//! The data model follows the project's design notes: a [`GridSpec`] with row 0 at the
+//! *top* of the image, observations in metres, float layers as `.npy` beside a
+//! map_server YAML that names their grid.
+//!
+//! # Example
+//!
+//! ```
+//! use amg_engine::{GridSpec, gp::{GpHyper, GpModel, PredictMode}, formats::observations::Observation};
+//!
+//! let grid = GridSpec::new(20, 10, 0.5, [0.0, 0.0]).unwrap();
+//! let obs = vec![
+//!     Observation::new(2.0, 2.0, 1.0),
+//!     Observation::new(8.0, 3.0, 0.0),
+//! ];
+//! let model = GpModel::fit(&obs, GpHyper::default()).unwrap();
+//! let layer = model.predict_grid(&grid, PredictMode::default(), None).unwrap();
+//! assert_eq!(layer.mean.len(), 200);
+//! assert!(layer.variance.iter().all(|v| *v >= 0.0));
+//! ```
+
+pub mod error;
+pub mod formats;
+pub mod gp;
+pub mod grid;
+pub mod kernel;
+pub mod memory;
+pub mod render;
+
+pub use error::{Error, Result};
+pub use grid::GridSpec;

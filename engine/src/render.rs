@@ -1,0 +1,190 @@
+//! PNG pictures of what was computed: a crowd layer as two panels side by side, the mean
+//! (inferno, 0 → 1) and the standard deviation (viridis, 0 → σf), each with the
+//! geometric map's occupied cells in grey, the observations marked (crowd: white disc
+//! with a black ring; free: black disc with a white ring; unknown: grey) and a colour bar
+//! underneath. Maps wider than [`MAX_PANEL`] cells are shown downsampled, maps narrower than
+//! [`MIN_PANEL`] magnified.
+
+use crate::formats::OccupancyGrid;
+use crate::formats::observations::{Label, Observation};
+use crate::{Error, GridSpec, Result};
+use image::{Rgb, RgbImage};
+use std::path::Path;
+
+/// The largest panel side, pixels: bigger maps are averaged down by an integer factor.
+pub const MAX_PANEL: usize = 1600;
+/// The smallest panel side, pixels: smaller maps are magnified by an integer factor.
+pub const MIN_PANEL: usize = 480;
+
+/// Cells per pixel as a fraction `down / up`, and the panel size.
+#[derive(Clone, Copy)]
+struct Scale {
+    down: usize,
+    up: usize,
+}
+
+impl Scale {
+    fn for_grid(grid: &GridSpec) -> Self {
+        let side = grid.width().max(grid.height());
+        if side > MAX_PANEL {
+            Scale {
+                down: side.div_ceil(MAX_PANEL),
+                up: 1,
+            }
+        } else {
+            Scale {
+                down: 1,
+                up: (MIN_PANEL / side).max(1),
+            }
+        }
+    }
+
+    fn pixels(&self, cells: usize) -> usize {
+        (cells * self.up).div_ceil(self.down)
+    }
+
+    /// The cells a pixel covers along one axis.
+    fn cells(&self, px: usize, cells: usize) -> std::ops::Range<usize> {
+        let a = px * self.down / self.up;
+        let b = ((px + 1) * self.down / self.up).max(a + 1).min(cells);
+        a..b
+    }
+}
+const GAP: u32 = 8;
+const BAR: u32 = 14;
+
+fn colour(map: colorous::Gradient, t: f64) -> Rgb<u8> {
+    let c = map.eval_continuous(if t.is_finite() {
+        t.clamp(0.0, 1.0)
+    } else {
+        0.0
+    });
+    Rgb([c.r, c.g, c.b])
+}
+
+/// Draws one panel of `values` scaled to `[lo, hi]` with `map` into `img` at x offset `x0`.
+#[allow(clippy::too_many_arguments)]
+fn panel(
+    img: &mut RgbImage,
+    x0: u32,
+    grid: &GridSpec,
+    values: &[f64],
+    lo: f64,
+    hi: f64,
+    map: colorous::Gradient,
+    occ: Option<&OccupancyGrid>,
+    scale: Scale,
+) {
+    let (w, h) = (grid.width(), grid.height());
+    let (pw, ph) = (scale.pixels(w), scale.pixels(h));
+    let span = if hi > lo { hi - lo } else { 1.0 };
+    for py in 0..ph {
+        for px in 0..pw {
+            let (mut sum, mut n, mut blocked) = (0.0, 0usize, 0usize);
+            for r in scale.cells(py, h) {
+                for c in scale.cells(px, w) {
+                    sum += values[r * w + c];
+                    n += 1;
+                    if occ.is_some_and(|o| o.get(r, c) == crate::formats::OCCUPIED) {
+                        blocked += 1;
+                    }
+                }
+            }
+            let mut p = colour(map, (sum / n as f64 - lo) / span);
+            if blocked * 2 > n {
+                p = Rgb([p.0[0] / 4 + 70, p.0[1] / 4 + 70, p.0[2] / 4 + 70]);
+            }
+            img.put_pixel(x0 + px as u32, py as u32, p);
+        }
+    }
+    for px in 0..pw {
+        let p = colour(map, px as f64 / (pw.max(2) - 1) as f64);
+        for y in 0..BAR {
+            img.put_pixel(x0 + px as u32, ph as u32 + 2 + y, p);
+        }
+    }
+}
+
+fn disc(img: &mut RgbImage, cx: f64, cy: f64, r: f64, fill: Rgb<u8>, ring: Rgb<u8>) {
+    let (x0, x1) = ((cx - r - 1.0).floor() as i64, (cx + r + 1.0).ceil() as i64);
+    let (y0, y1) = ((cy - r - 1.0).floor() as i64, (cy + r + 1.0).ceil() as i64);
+    for y in y0..=y1 {
+        for x in x0..=x1 {
+            if x < 0 || y < 0 || x >= img.width() as i64 || y >= img.height() as i64 {
+                continue;
+            }
+            let d = ((x as f64 + 0.5 - cx).powi(2) + (y as f64 + 0.5 - cy).powi(2)).sqrt();
+            if d <= r - 1.0 {
+                img.put_pixel(x as u32, y as u32, fill);
+            } else if d <= r + 0.5 {
+                img.put_pixel(x as u32, y as u32, ring);
+            }
+        }
+    }
+}
+
+/// Renders a crowd layer (mean and variance) as a two-panel image.
+pub fn gp_layer_image(
+    grid: &GridSpec,
+    mean: &[f64],
+    variance: &[f64],
+    signal_var: f64,
+    occ: Option<&OccupancyGrid>,
+    obs: &[Observation],
+) -> RgbImage {
+    let scale = Scale::for_grid(grid);
+    let (pw, ph) = (
+        scale.pixels(grid.width()) as u32,
+        scale.pixels(grid.height()) as u32,
+    );
+    let px_per_m = scale.up as f64 / scale.down as f64 / grid.resolution();
+    let mut img = RgbImage::from_pixel(2 * pw + GAP, ph + BAR + 2, Rgb([255, 255, 255]));
+    let sd: Vec<f64> = variance.iter().map(|v| v.max(0.0).sqrt()).collect();
+    panel(
+        &mut img,
+        0,
+        grid,
+        mean,
+        0.0,
+        1.0,
+        colorous::INFERNO,
+        occ,
+        scale,
+    );
+    panel(
+        &mut img,
+        pw + GAP,
+        grid,
+        &sd,
+        0.0,
+        signal_var.sqrt(),
+        colorous::VIRIDIS,
+        occ,
+        scale,
+    );
+    let r = (pw.max(ph) as f64 / 160.0).clamp(2.5, 6.0);
+    for o in obs {
+        let fx = (o.x - grid.origin()[0]) * px_per_m;
+        let fy = ph as f64 - (o.y - grid.origin()[1]) * px_per_m;
+        let (fill, ring) = match o.label {
+            Label::Crowd => (Rgb([255, 255, 255]), Rgb([0, 0, 0])),
+            Label::Free => (Rgb([0, 0, 0]), Rgb([255, 255, 255])),
+            Label::Unknown => (Rgb([128, 128, 128]), Rgb([255, 255, 255])),
+        };
+        for x0 in [0.0, (pw + GAP) as f64] {
+            if fx >= 0.0 && fx <= pw as f64 && fy >= 0.0 && fy <= ph as f64 {
+                disc(&mut img, x0 + fx, fy, r, fill, ring);
+            }
+        }
+    }
+    img
+}
+
+/// Saves an image as PNG, naming the file on failure.
+pub fn save_png(img: &RgbImage, path: &Path) -> Result<()> {
+    img.save_with_format(path, image::ImageFormat::Png)
+        .map_err(|e| match e {
+            image::ImageError::IoError(io) => Error::io(path, io),
+            other => Error::format(path, None, format!("cannot write PNG: {other}")),
+        })
+}

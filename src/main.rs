@@ -1,0 +1,38 @@
+//! `amg`, the Abstraction Map Generator's command line: crowd maps from a robot's
+//! pose-stamped crowd/free answers, in the files nav2, NumPy and image viewers open.
+
+mod map_cmd;
+
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+/// amg turns what a robot's camera sees into crowd-avoiding routes: a vision-language
+/// model answers `crowd` or `free` every few metres, and amg makes those pose-stamped
+/// answers a continuous crowd map by Gaussian-process regression (mean, and variance as
+/// the map's confidence).
+#[derive(Parser, Debug)]
+#[command(name = "amg", version, about, long_about = None, propagate_version = true)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Build a crowd layer (GP mean and variance at every cell) from crowd/free answers.
+    Map(Box<map_cmd::MapArgs>),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Map(args) => map_cmd::run(&args),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
