@@ -47,23 +47,23 @@ pub(crate) struct MapArgs {
     /// ℓ, the RBF length scale in metres. 3 m because answers come every 3 m: neighbouring
     /// answers then reinforce each other (kernel 0.61 at 3 m) while one 10 m away carries
     /// almost nothing (0.004).
-    #[arg(long, value_name = "L", default_value_t = GpHyper::default().length_scale)]
+    #[arg(long, value_name = "L", allow_negative_numbers = true, default_value_t = GpHyper::default().length_scale)]
     length_scale: f64,
 
     /// σf², the prior variance of the crowd field. 0.25 is the largest variance a 0/1
     /// label can have (p = ½), so σ tops out at 0.5 far from every answer.
-    #[arg(long, value_name = "S", default_value_t = GpHyper::default().signal_var)]
+    #[arg(long, value_name = "S", allow_negative_numbers = true, default_value_t = GpHyper::default().signal_var)]
     signal_var: f64,
 
     /// σn², the noise variance of one answer. The VLM's answer flips near a crowd's edge
     /// (the paper's Discussion); 0.05 lets one lone crowd answer lift the mean to 0.83,
     /// not 1, and one contrary neighbour pull it down rather than flip it.
-    #[arg(long, value_name = "N", default_value_t = GpHyper::default().noise_var)]
+    #[arg(long, value_name = "N", allow_negative_numbers = true, default_value_t = GpHyper::default().noise_var)]
     noise_var: f64,
 
     /// m, the crowd value assumed where nothing was seen. 0, as in the paper: unexplored
     /// ground is free and cost appears only where a crowd was seen; 0.5 makes it uncertain.
-    #[arg(long, value_name = "M", default_value_t = GpHyper::default().prior_mean)]
+    #[arg(long, value_name = "M", allow_negative_numbers = true, default_value_t = GpHyper::default().prior_mean)]
     prior_mean: f64,
 
     /// Fit S, L and N by maximising the log marginal likelihood, starting from the values
@@ -89,7 +89,7 @@ pub(crate) struct MapArgs {
     exact: bool,
 
     /// τ, the largest difference from the exact posterior allowed in μ and σ at any cell.
-    #[arg(long, value_name = "TAU", default_value_t = gp::DEFAULT_TOLERANCE)]
+    #[arg(long, value_name = "TAU", allow_negative_numbers = true, default_value_t = gp::DEFAULT_TOLERANCE)]
     tolerance: f64,
 
     /// Print a JSON summary on stdout: cells, observations used, hyperparameters, fit and

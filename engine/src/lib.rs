@@ -28,6 +28,7 @@ pub mod grid;
 pub mod kernel;
 pub mod memory;
 pub mod render;
+mod simd;
 
 pub use error::{Error, Result};
 pub use grid::GridSpec;

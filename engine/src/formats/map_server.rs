@@ -221,7 +221,16 @@ fn read_image(meta: &MapYaml) -> Result<(usize, usize, Vec<i8>)> {
     )?;
     let mut r = reader()?;
     r.no_limits();
-    let img = r.decode().map_err(|e| image_error(path, e))?;
+    let img = r.decode().map_err(|e| match e {
+        image::ImageError::IoError(io) if io.kind() == std::io::ErrorKind::UnexpectedEof => {
+            Error::format(
+                path,
+                None,
+                format!("the image data is truncated: the header says {w}×{h} pixels"),
+            )
+        }
+        other => image_error(path, other),
+    })?;
     let has_alpha = img.color().has_alpha();
     let rgba = img.into_rgba16();
     let classify = |p: &image::Rgba<u16>| -> i8 {

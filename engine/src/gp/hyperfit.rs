@@ -70,6 +70,7 @@ pub fn lml_and_gradient(data: &TrainingSet, hyper: GpHyper) -> Result<(f64, [f64
     llt.solve_in_place(rhs.as_mut());
     let alpha: Vec<f64> = (0..n).map(|i| rhs[(i, 0)]).collect();
     let inv = llt.inverse();
+    crate::simd::clear_upper_vector_state();
     let l = llt.L();
     let fit: f64 = data
         .targets
@@ -343,7 +344,12 @@ mod tests {
         for i in 0..3 {
             let at_lo = (t[i] - lo[i]).abs() < 1e-9 && g[i] < 0.0;
             let at_hi = (t[i] - hi[i]).abs() < 1e-9 && g[i] > 0.0;
-            assert!(at_lo || at_hi || g[i].abs() < 1e-5, "coordinate {i}: θ {}, gradient {}", t[i], g[i]);
+            assert!(
+                at_lo || at_hi || g[i].abs() < 1e-5,
+                "coordinate {i}: θ {}, gradient {}",
+                t[i],
+                g[i]
+            );
         }
     }
 }

@@ -232,6 +232,7 @@ impl TrainingSet {
 fn factor(data: &TrainingSet, hyper: &GpHyper) -> Result<(Llt<f64>, f64)> {
     let mut jitter = 0.0;
     loop {
+        crate::simd::clear_upper_vector_state();
         let a = data.covariance(hyper, jitter);
         match Llt::new(a.as_ref(), Side::Lower) {
             Ok(llt) => return Ok((llt, jitter)),
@@ -320,6 +321,7 @@ impl GpModel {
         llt.solve_in_place(rhs.as_mut());
         let alpha: Vec<f64> = (0..n).map(|i| rhs[(i, 0)]).collect();
         let mut inverse = llt.inverse();
+        crate::simd::clear_upper_vector_state();
         // Symmetrise: the blocks taken from it must be exactly symmetric to factor.
         for j in 0..n {
             for i in j + 1..n {
@@ -516,19 +518,25 @@ impl GpModel {
             return 0;
         }
         let pts = &self.data.points;
-        // Separable kernel: one exponential per column and per row of the tile.
-        let gx = Mat::from_fn(nc, ns, |cc, j| {
-            k.axis_factor(grid.col_x(cols.start + cc) - pts[s.near[j]][0])
-        });
-        let gy = Mat::from_fn(nr, ns, |rr, j| {
-            k.axis_factor(grid.row_y(rows.start + rr) - pts[s.near[j]][1])
-        });
         let nt = nr * nc;
-        let kt = Mat::from_fn(nt, ns, |t, j| {
-            hyper.signal_var * gy[(t / nc, j)] * gx[(t % nc, j)]
-        });
+        // k* for every cell of the tile, one column per observation. The kernel is
+        // separable, so a column costs one exponential per tile row and per tile column.
+        let mut kt = Mat::<f64>::zeros(nt, ns);
+        for (j, &i) in s.near.iter().enumerate() {
+            let p = pts[i];
+            s.gx.clear();
+            s.gx.extend((0..nc).map(|cc| k.axis_factor(grid.col_x(cols.start + cc) - p[0])));
+            let col = kt.col_as_slice_mut(j);
+            for rr in 0..nr {
+                let gy = hyper.signal_var * k.axis_factor(grid.row_y(rows.start + rr) - p[1]);
+                for (d, gx) in col[rr * nc..(rr + 1) * nc].iter_mut().zip(&s.gx) {
+                    *d = gy * gx;
+                }
+            }
+        }
         // B_SS, the block of (K + diag)⁻¹ over the tile's observations, and its Cholesky factor.
-        let mut b = Mat::from_fn(ns, ns, |i, j| self.inverse[(s.near[i], s.near[j])]);
+        let gather = || Mat::from_fn(ns, ns, |a, b| self.inverse[(s.near[a], s.near[b])]);
+        let mut b = gather();
         let req = llt_factor::cholesky_in_place_scratch::<f64>(ns, Par::Seq, Default::default());
         let mut mem = MemBuffer::new(req);
         let factored = llt_factor::cholesky_in_place(
@@ -555,29 +563,46 @@ impl GpModel {
             );
         } else {
             // Rounding made the block indefinite: fall back to the full product kᵀ(Bk).
-            let bfull = Mat::from_fn(ns, ns, |i, j| self.inverse[(s.near[i], s.near[j])]);
             faer::linalg::matmul::matmul(
                 v.as_mut(),
                 Accum::Replace,
                 kt.as_ref(),
-                bfull.as_ref(),
+                gather().as_ref(),
                 1.0,
                 Par::Seq,
             );
         }
-        for rr in 0..nr {
-            for cc in 0..nc {
-                let t = rr * nc + cc;
-                let mut mu = 0.0;
-                let mut quad = 0.0;
-                for j in 0..ns {
-                    let kv = kt[(t, j)];
-                    mu += kv * self.alpha[s.near[j]];
-                    let vv = v[(t, j)];
-                    quad += if factored { vv * vv } else { vv * kv };
+        // The product above may leave the vector unit in a state that slows the plain
+        // loops below and the next tile's exponentials fourfold (see `simd`).
+        crate::simd::clear_upper_vector_state();
+        s.mu.clear();
+        s.mu.resize(nt, hyper.prior_mean);
+        s.quad.clear();
+        s.quad.resize(nt, 0.0);
+        for (j, &i) in s.near.iter().enumerate() {
+            let a = self.alpha[i];
+            let (kc, vc) = (kt.col_as_slice(j), v.col_as_slice(j));
+            for (m, kv) in s.mu.iter_mut().zip(kc) {
+                *m += a * kv;
+            }
+            if factored {
+                for (q, vv) in s.quad.iter_mut().zip(vc) {
+                    *q += vv * vv;
                 }
-                mband[band_cell(rr, cc)] = hyper.prior_mean + mu;
-                vband[band_cell(rr, cc)] = (hyper.signal_var - quad).max(0.0);
+            } else {
+                for ((q, vv), kv) in s.quad.iter_mut().zip(vc).zip(kc) {
+                    *q += vv * kv;
+                }
+            }
+        }
+        for rr in 0..nr {
+            let t = rr * nc;
+            mband[band_cell(rr, 0)..band_cell(rr, 0) + nc].copy_from_slice(&s.mu[t..t + nc]);
+            for (d, q) in vband[band_cell(rr, 0)..band_cell(rr, 0) + nc]
+                .iter_mut()
+                .zip(&s.quad[t..t + nc])
+            {
+                *d = (hyper.signal_var - q).max(0.0);
             }
         }
         ns
@@ -588,4 +613,7 @@ impl GpModel {
 #[derive(Default)]
 struct TileScratch {
     near: Vec<usize>,
+    gx: Vec<f64>,
+    mu: Vec<f64>,
+    quad: Vec<f64>,
 }

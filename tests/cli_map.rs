@@ -1,0 +1,389 @@
+//! `amg map` end to end: the files it writes, and every bad input it must refuse with a
+//! clear message and a non-zero exit (never a panic).
+
+mod common;
+
+use amg_engine::GridSpec;
+use amg_engine::formats::npy;
+use amg_engine::gp::{GpHyper, GpModel, PredictMode, TrainingSet};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn amg(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_amg"))
+        .args(args)
+        .output()
+        .expect("amg runs")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// A 40×30 map of 0.5 m cells with a wall, as map_server YAML + PGM, in `dir`.
+fn write_map(dir: &Path) -> PathBuf {
+    let (w, h) = (40u32, 30u32);
+    let img = image::GrayImage::from_fn(w, h, |x, y| {
+        image::Luma([if x == 20 && y < 20 { 0 } else { 254 }])
+    });
+    img.save(dir.join("map.pgm")).unwrap();
+    let yaml = dir.join("map.yaml");
+    std::fs::write(&yaml, "image: map.pgm\nresolution: 0.5\norigin: [-5.0, 2.0, 0.0]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.25\n").unwrap();
+    yaml
+}
+
+fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+const OBS: &str = "x,y,label\n0,5,crowd\n1.5,6,crowd\n3,8,free\n8,12,free\n10,15,0\n-2,14,1\n";
+
+/// Runs `amg map` and expects failure with every fragment in the message.
+fn fails_with(args: &[&str], fragments: &[&str]) {
+    let o = amg(args);
+    let err = stderr(&o);
+    assert_eq!(
+        o.status.code(),
+        Some(1),
+        "exit code for {args:?}; stderr: {err}"
+    );
+    assert!(!err.contains("panicked"), "panic for {args:?}: {err}");
+    for f in fragments {
+        assert!(err.contains(f), "stderr for {args:?} lacks {f:?}: {err}");
+    }
+}
+
+#[test]
+fn map_writes_every_file_and_matches_the_engine() {
+    let dir = tempfile::tempdir().unwrap();
+    let map = write_map(dir.path());
+    let obs = write(dir.path(), "obs.csv", OBS);
+    let out = dir.path().join("out/crowd");
+    let o = amg(&[
+        "map",
+        "--map",
+        map.to_str().unwrap(),
+        "--observations",
+        obs.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+        "-q",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let summary: serde_json::Value = serde_json::from_slice(&o.stdout).expect("--json prints JSON");
+    assert_eq!(summary["cells"], 1200);
+    assert_eq!(summary["observations_used"], 6);
+    assert_eq!(summary["hyper"]["length_scale"], 3.0);
+    for key in ["fit_ms", "predict_ms", "log_marginal_likelihood"] {
+        assert!(summary[key].is_f64(), "{key} in {summary}");
+    }
+    for suffix in ["_mean.npy", "_var.npy", ".yaml", ".pgm", ".png"] {
+        let mut p = out.clone().into_os_string();
+        p.push(suffix);
+        assert!(Path::new(&p).is_file(), "{p:?} written");
+    }
+    let (h, w, mean) = npy::read(&dir.path().join("out/crowd_mean.npy")).unwrap();
+    let (_, _, var) = npy::read(&dir.path().join("out/crowd_var.npy")).unwrap();
+    assert_eq!((h, w), (30, 40));
+    // The same layer computed in-process, exactly.
+    let pts = vec![
+        [0.0, 5.0],
+        [1.5, 6.0],
+        [3.0, 8.0],
+        [8.0, 12.0],
+        [10.0, 15.0],
+        [-2.0, 14.0],
+    ];
+    let y = vec![1.0, 1.0, 0.0, 0.0, 0.0, 1.0];
+    let model = GpModel::fit(&TrainingSet::new(pts, y).unwrap(), GpHyper::default()).unwrap();
+    let grid = GridSpec::new(40, 30, 0.5, [-5.0, 2.0]).unwrap();
+    let layer = model
+        .predict_grid(&grid, PredictMode::default(), None)
+        .unwrap();
+    assert_eq!(mean, layer.mean);
+    assert_eq!(var, layer.variance);
+    // Row 0 is the top: the crowd at (0, 5) is near the bottom rows, column 10.
+    let (r, c) = grid.world_to_cell(0.0, 5.0).unwrap();
+    assert_eq!((r, c), (23, 10));
+    assert!(mean[r * w + c] > 0.5);
+    let img = image::open(dir.path().join("out/crowd.png")).unwrap();
+    assert!(img.width() > 2 * 40 && img.height() > 30);
+}
+
+#[test]
+fn fit_hyper_flag_reports_the_fitted_values() {
+    let dir = tempfile::tempdir().unwrap();
+    let map = write_map(dir.path());
+    let obs = write(dir.path(), "obs.csv", OBS);
+    let out = dir.path().join("f");
+    let o = amg(&[
+        "map",
+        "--map",
+        map.to_str().unwrap(),
+        "--observations",
+        obs.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--fit-hyper",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let s: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(s["fitted"], true);
+    assert_ne!(s["hyper"]["length_scale"], 3.0);
+    assert!(s["lml_evaluations"].as_u64().unwrap() > 5);
+}
+
+#[test]
+fn bad_inputs_fail_clearly() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let map = write_map(d);
+    let obs = write(d, "obs.csv", OBS);
+    let out = d.join("o").to_str().unwrap().to_string();
+    let m = map.to_str().unwrap();
+    let ob = obs.to_str().unwrap();
+    let run = |map: &str, obs: &str, extra: &[&str], fragments: &[&str]| {
+        let mut args = vec!["map", "--map", map, "--observations", obs, "--out", &out];
+        args.extend_from_slice(extra);
+        fails_with(&args, fragments);
+    };
+
+    // A missing file, and one that cannot be read (a folder).
+    run("nope.yaml", ob, &[], &["nope.yaml", "No such file"]);
+    run(m, "missing.csv", &[], &["missing.csv", "No such file"]);
+    run(
+        m,
+        d.to_str().unwrap(),
+        &[],
+        &[&format!("{}: Is a directory", d.display())],
+    );
+
+    // YAML: a missing field, a bad value, a non-zero yaw, an unknown format.
+    let y = write(
+        d,
+        "nores.yaml",
+        "image: map.pgm\norigin: [0, 0, 0]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.25\n",
+    );
+    run(
+        y.to_str().unwrap(),
+        ob,
+        &[],
+        &["nores.yaml", "missing field `resolution`"],
+    );
+    let y = write(
+        d,
+        "badres.yaml",
+        "image: map.pgm\nresolution: fine\norigin: [0, 0, 0]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.25\n",
+    );
+    run(
+        y.to_str().unwrap(),
+        ob,
+        &[],
+        &["badres.yaml:2", "`resolution`"],
+    );
+    let y = write(
+        d,
+        "yaw.yaml",
+        "image: map.pgm\nresolution: 0.5\norigin: [0, 0, 0.3]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.25\n",
+    );
+    run(y.to_str().unwrap(), ob, &[], &["yaw.yaml:3", "yaw"]);
+    let y = write(d, "broken.yaml", "image: [unclosed\n");
+    run(
+        y.to_str().unwrap(),
+        ob,
+        &[],
+        &["broken.yaml", "not valid YAML"],
+    );
+    let y = write(
+        d,
+        "noimg.yaml",
+        "image: gone.pgm\nresolution: 0.5\norigin: [0, 0, 0]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.25\n",
+    );
+    run(y.to_str().unwrap(), ob, &[], &["gone.pgm", "No such file"]);
+    run(ob, ob, &[], &["unknown map format"]);
+
+    // PGM: a bad header, truncated data, and a header larger than memory allows.
+    let pgm_yaml = |name: &str, bytes: &[u8]| {
+        std::fs::write(d.join(format!("{name}.pgm")), bytes).unwrap();
+        write(
+            d,
+            &format!("{name}.yaml"),
+            &format!(
+                "image: {name}.pgm\nresolution: 0.5\norigin: [0, 0, 0]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.25\n"
+            ),
+        )
+    };
+    let y = pgm_yaml("badhdr", b"P5\n40 abc\n255\n");
+    run(
+        y.to_str().unwrap(),
+        ob,
+        &[],
+        &["badhdr.pgm", "cannot decode"],
+    );
+    let mut trunc = b"P5\n40 30\n255\n".to_vec();
+    trunc.extend(std::iter::repeat_n(200u8, 500));
+    let y = pgm_yaml("trunc", &trunc);
+    run(
+        y.to_str().unwrap(),
+        ob,
+        &[],
+        &["trunc.pgm", "truncated", "40×30"],
+    );
+    let y = pgm_yaml("huge", b"P5\n300000 300000\n255\n");
+    run(
+        y.to_str().unwrap(),
+        ob,
+        &[],
+        &["huge.pgm", "MiB", "more than"],
+    );
+
+    // Observations: a non-number, NaN, a bad label, a missing column, too few fields.
+    let o = write(d, "nan.csv", "x,y,label\n1,5,crowd\n2,NaN,free\n");
+    run(
+        m,
+        o.to_str().unwrap(),
+        &[],
+        &["nan.csv:3", "y is `NaN`, not a finite number"],
+    );
+    let o = write(
+        d,
+        "word.csv",
+        "x,y,label\n1,5,crowd\n1,6,free\nabc,5,free\n",
+    );
+    run(
+        m,
+        o.to_str().unwrap(),
+        &[],
+        &["word.csv:4", "x is `abc`, not a number"],
+    );
+    let o = write(d, "label.csv", "x,y,label\n1,5,maybe\n");
+    run(
+        m,
+        o.to_str().unwrap(),
+        &[],
+        &["label.csv:2", "label is `maybe`"],
+    );
+    let o = write(d, "cols.csv", "x,label\n1,crowd\n");
+    run(
+        m,
+        o.to_str().unwrap(),
+        &[],
+        &["cols.csv:1", "no `y` column"],
+    );
+    let o = write(d, "short.csv", "x,y,label\n1,5,crowd\n1,5\n");
+    run(
+        m,
+        o.to_str().unwrap(),
+        &[],
+        &["short.csv:3", "2 fields, the header has 3"],
+    );
+
+    // An empty observation set: no rows, only unknown rows, or every row outside.
+    let o = write(d, "empty.csv", "x,y,label\n");
+    run(
+        m,
+        o.to_str().unwrap(),
+        &[],
+        &["empty.csv", "no crowd/free observation"],
+    );
+    let o = write(d, "unk.csv", "x,y,label\n1,5,unknown\n");
+    run(m, o.to_str().unwrap(), &[], &["1 unknown"]);
+    let o = write(d, "far.csv", "x,y,label\n100,5,crowd\n");
+    run(m, o.to_str().unwrap(), &[], &["1 outside the map"]);
+    // Several layers without --layer; a layer that matches nothing.
+    let o = write(
+        d,
+        "layers.csv",
+        "x,y,label,layer\n1,5,crowd,a\n2,6,free,b\n",
+    );
+    run(
+        m,
+        o.to_str().unwrap(),
+        &[],
+        &["several layers (a, b)", "--layer"],
+    );
+    run(m, o.to_str().unwrap(), &["--layer", "c"], &["layer c"]);
+
+    // Hyperparameters out of range, and an unusable tolerance.
+    run(
+        m,
+        ob,
+        &["--length-scale", "-1"],
+        &["length scale must be a positive number"],
+    );
+    run(m, ob, &["--noise-var", "nan"], &["noise variance"]);
+    run(
+        m,
+        ob,
+        &["--tolerance", "0"],
+        &["tolerance must be a positive number"],
+    );
+}
+
+#[test]
+fn outside_observations_warn_or_fail_as_asked() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let map = write_map(d);
+    let obs = write(d, "obs.csv", &format!("{OBS}100,5,crowd\n"));
+    let out = d.join("o");
+    let args = [
+        "map",
+        "--map",
+        map.to_str().unwrap(),
+        "--observations",
+        obs.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+    ];
+    let o = amg(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("obs.csv:8: observation (100, 5) lies outside the map"),
+        "{}",
+        stderr(&o)
+    );
+    let s: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(
+        (
+            s["observations_used"].as_u64(),
+            s["observations_outside"].as_u64()
+        ),
+        (Some(6), Some(1))
+    );
+    let mut strict = args.to_vec();
+    strict.extend(["--outside", "error"]);
+    fails_with(&strict, &["obs.csv:8", "outside the map"]);
+}
+
+#[test]
+fn memory_limit_is_checked_before_allocating() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let map = write_map(d);
+    let obs = write(d, "obs.csv", OBS);
+    let o = Command::new(env!("CARGO_BIN_EXE_amg"))
+        .env("AMG_MEMORY_LIMIT_MIB", "0")
+        .args([
+            "map",
+            "--map",
+            map.to_str().unwrap(),
+            "--observations",
+            obs.to_str().unwrap(),
+            "--out",
+            d.join("o").to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        stderr(&o).contains("more than the 0 MiB available"),
+        "{}",
+        stderr(&o)
+    );
+}

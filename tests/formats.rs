@@ -1,0 +1,335 @@
+//! Format round trips and nav2's reading rules: map_server (every mode, with and without
+//! `negate`), Moving AI (free-cell counts of the shared benchmark maps), observations CSV,
+//! `.npy` (f32/f64, C/Fortran order) and GP layer files.
+
+mod common;
+
+use amg_engine::GridSpec;
+use amg_engine::formats::layer::{self, LayerInfo, LayerPaths};
+use amg_engine::formats::map_server::{self, MapMode, MapYaml};
+use amg_engine::formats::observations::{self, Label, Observation};
+use amg_engine::formats::{OccupancyGrid, UNKNOWN, movingai, npy, read_geometric_map};
+use amg_engine::gp::GpHyper;
+
+fn lcg(seed: u64) -> impl FnMut() -> u64 {
+    let mut s = seed;
+    move || {
+        s = s
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        s >> 33
+    }
+}
+
+fn random_grid(seed: u64, values: &[i8]) -> OccupancyGrid {
+    let mut r = lcg(seed);
+    let (w, h) = (17 + (r() % 9) as usize, 11 + (r() % 7) as usize);
+    let data = (0..w * h)
+        .map(|_| values[(r() as usize) % values.len()])
+        .collect();
+    OccupancyGrid::new(GridSpec::new(w, h, 0.05, [-3.5, 12.25]).unwrap(), data).unwrap()
+}
+
+#[test]
+fn map_server_round_trips_every_mode_and_negate() {
+    let dir = tempfile::tempdir().unwrap();
+    let all: Vec<i8> = (-1..=100).collect();
+    let trinary = [UNKNOWN, 0, 100];
+    let cases: Vec<(MapMode, f64, f64, &[i8], &str)> = vec![
+        (MapMode::Trinary, 0.25, 0.65, &trinary, "pgm"),
+        (MapMode::Trinary, 0.196, 0.65, &trinary, "png"),
+        (MapMode::Scale, 0.25, 0.65, &all, "png"),
+        (MapMode::Scale, 0.0, 1.0, &all, "png"),
+        (MapMode::Raw, 0.25, 0.65, &all, "pgm"),
+        (MapMode::Raw, 0.25, 0.65, &all, "png"),
+    ];
+    for (k, (mode, free, occ, values, ext)) in cases.into_iter().enumerate() {
+        for negate in [false, true] {
+            let grid = random_grid(k as u64 * 2 + negate as u64, values);
+            let yaml = dir.path().join(format!("m{k}{negate}.yaml"));
+            let mut meta = MapYaml::new(
+                dir.path().join(format!("m{k}{negate}.{ext}")),
+                0.05,
+                [-3.5, 12.25],
+            );
+            meta.mode = mode;
+            meta.negate = negate;
+            meta.free_thresh = free;
+            meta.occupied_thresh = occ;
+            map_server::write(&yaml, &meta, &grid, "").unwrap();
+            let back = map_server::read(&yaml).unwrap();
+            assert_eq!(back.spec(), grid.spec(), "{mode:?} negate {negate}: grid");
+            let diff = back
+                .data()
+                .iter()
+                .zip(grid.data())
+                .position(|(a, b)| a != b);
+            assert!(
+                diff.is_none(),
+                "{mode:?} negate {negate} {ext}: cell {diff:?} differs"
+            );
+            let read_meta = map_server::read_yaml(&yaml).unwrap();
+            assert_eq!((read_meta.mode, read_meta.negate), (mode, negate));
+        }
+    }
+}
+
+/// nav2's rules applied by hand to known grey values.
+#[test]
+fn map_server_reads_with_nav2_semantics() {
+    let dir = tempfile::tempdir().unwrap();
+    let greys: [u8; 6] = [0, 50, 100, 205, 254, 255];
+    let img = image::GrayImage::from_raw(6, 1, greys.to_vec()).unwrap();
+    img.save(dir.path().join("g.pgm")).unwrap();
+    let write_yaml = |mode: &str, negate: u8| {
+        let p = dir.path().join(format!("{mode}{negate}.yaml"));
+        std::fs::write(
+            &p,
+            format!("image: g.pgm\nresolution: 0.5\norigin: [1.0, 2.0, 0.0]\nnegate: {negate}\noccupied_thresh: 0.65\nfree_thresh: 0.196\nmode: {mode}\n"),
+        )
+        .unwrap();
+        p
+    };
+    let read = |mode: &str, negate: u8| {
+        map_server::read(&write_yaml(mode, negate))
+            .unwrap()
+            .data()
+            .to_vec()
+    };
+    // occ = 1 − g/255: 1, .804, .608, .196, .0039, 0
+    assert_eq!(read("trinary", 0), vec![100, 100, UNKNOWN, UNKNOWN, 0, 0]);
+    // occ = g/255: 0, .196, .392, .804, .996, 1
+    assert_eq!(read("trinary", 1), vec![0, UNKNOWN, UNKNOWN, 100, 100, 100]);
+    // scale: rint((occ − .196)/(.65 − .196)·100) between the thresholds
+    let mid = |occ: f64| ((occ - 0.196) / (0.65 - 0.196) * 100.0).round() as i8;
+    assert_eq!(
+        read("scale", 0),
+        vec![
+            100,
+            100,
+            mid(1.0 - 100.0 / 255.0),
+            mid(1.0 - 205.0 / 255.0),
+            0,
+            0
+        ]
+    );
+    // raw: the grey itself when 0..=100
+    assert_eq!(read("raw", 0), vec![0, 50, 100, UNKNOWN, UNKNOWN, UNKNOWN]);
+    let g = map_server::read(&write_yaml("raw", 1)).unwrap();
+    assert_eq!(
+        g.data(),
+        &[0, 50, 100, UNKNOWN, UNKNOWN, UNKNOWN],
+        "raw ignores negate, as nav2"
+    );
+    assert_eq!(g.spec().origin(), [1.0, 2.0]);
+    assert_eq!(g.spec().resolution(), 0.5);
+    // negate: true/false is accepted as well as 0/1.
+    let p = dir.path().join("b.yaml");
+    std::fs::write(&p, "image: g.pgm\nresolution: 0.5\norigin: [0, 0, 0]\nnegate: false\noccupied_thresh: 0.65\nfree_thresh: 0.196\n").unwrap();
+    assert_eq!(
+        map_server::read(&p).unwrap().data(),
+        read("trinary", 0).as_slice()
+    );
+}
+
+/// Colour and alpha: the shade is the mean of R, G, B; in trinary mode alpha is a fourth channel.
+#[test]
+fn map_server_colour_and_alpha() {
+    let dir = tempfile::tempdir().unwrap();
+    let px = [
+        [255u8, 255, 255, 255],
+        [255, 0, 0, 255],
+        [0, 0, 0, 0],
+        [255, 255, 255, 0],
+    ];
+    let img = image::RgbaImage::from_raw(4, 1, px.concat()).unwrap();
+    img.save(dir.path().join("c.png")).unwrap();
+    // trinary: shades 1, (1+0+0+1)/4 = .5, 0, (3+0)/4 = .75 -> occ 0, .5, 1, .25
+    // scale: shades 1, 1/3, -, - -> occ 0, 2/3 (> .65: occupied); not opaque -> unknown
+    for (mode, expected) in [
+        ("trinary", [0, UNKNOWN, 100, UNKNOWN]),
+        ("scale", [0, 100, UNKNOWN, UNKNOWN]),
+    ] {
+        let p = dir.path().join(format!("{mode}.yaml"));
+        std::fs::write(&p, format!("image: c.png\nresolution: 1\norigin: [0, 0, 0]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\nmode: {mode}\n")).unwrap();
+        assert_eq!(map_server::read(&p).unwrap().data(), &expected, "{mode}");
+    }
+}
+
+const MOVINGAI_FREE: [(&str, usize, usize, usize); 10] = [
+    ("den312d", 65, 81, 2_445),
+    ("Paris_1_256", 256, 256, 47_240),
+    ("Boston_0_512", 512, 512, 196_725),
+    ("Boston_0_1024", 1024, 1024, 796_896),
+    ("brc202d", 530, 481, 43_151),
+    ("orz900d", 1491, 656, 96_603),
+    ("64room_005", 512, 512, 250_148),
+    ("maze512-1-9", 512, 512, 131_071),
+    ("maze512-32-9", 512, 512, 253_792),
+    ("random512-40-5", 512, 512, 104_350),
+];
+
+#[test]
+fn movingai_free_cell_counts() {
+    let Some(dir) = common::shared_data("movingai") else {
+        return;
+    };
+    for (name, w, h, free) in MOVINGAI_FREE {
+        let g = read_geometric_map(&dir.join(format!("{name}.map"))).unwrap();
+        assert_eq!(
+            (g.spec().width(), g.spec().height()),
+            (w, h),
+            "{name}: size"
+        );
+        assert_eq!(g.free_cells(), free, "{name}: free cells");
+    }
+}
+
+#[test]
+fn movingai_symbols_line_endings_and_round_trip() {
+    let dir = tempfile::tempdir().unwrap();
+    let body = [
+        "type octile",
+        "height 3",
+        "width 4",
+        "map",
+        ".GS@",
+        "OTW.",
+        "....",
+    ];
+    for (i, eol) in ["\n", "\r\n"].iter().enumerate() {
+        let p = dir.path().join(format!("t{i}.map"));
+        std::fs::write(&p, body.join(eol) + eol).unwrap();
+        let g = movingai::read(&p, 1.0).unwrap();
+        assert_eq!(g.data(), &[0, 0, 0, 100, 100, 100, 100, 0, 0, 0, 0, 0]);
+        assert_eq!(
+            g.spec().cell_center(0, 0),
+            [0.5, 2.5],
+            "row 0 is the top row"
+        );
+        let q = dir.path().join(format!("u{i}.map"));
+        movingai::write(&q, &g).unwrap();
+        assert_eq!(movingai::read(&q, 1.0).unwrap(), g);
+    }
+}
+
+#[test]
+fn observations_round_trip() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("o.csv");
+    std::fs::write(
+        &p,
+        "label,y,x,t,yaw,layer,weight,image,raw,extra\nCrowd,2.5,1,0.5,0.1,trial1,2,f1.jpg,\"Crowd.\",z\nfree,-1,3e0,,,trial1,,,,\n0,0,0,,,,,,,\nUNKNOWN,1,1,,,,,,\"I cannot tell, sorry\",\n",
+    )
+    .unwrap();
+    let obs = observations::read(&p).unwrap();
+    assert_eq!(obs.len(), 4);
+    assert_eq!(
+        (obs[0].x, obs[0].y, obs[0].label, obs[0].weight),
+        (1.0, 2.5, Label::Crowd, 2.0)
+    );
+    assert_eq!((obs[0].t, obs[0].yaw), (Some(0.5), Some(0.1)));
+    assert_eq!(obs[0].layer.as_deref(), Some("trial1"));
+    assert_eq!(obs[0].raw.as_deref(), Some("Crowd."));
+    assert_eq!(
+        (obs[1].label, obs[1].weight, obs[1].t),
+        (Label::Free, 1.0, None)
+    );
+    assert_eq!(obs[2].label, Label::Free);
+    assert_eq!(obs[3].label, Label::Unknown);
+    assert_eq!(obs[3].raw.as_deref(), Some("I cannot tell, sorry"));
+    assert_eq!(
+        obs.iter().map(|o| o.line).collect::<Vec<_>>(),
+        vec![2, 3, 4, 5]
+    );
+    let q = dir.path().join("q.csv");
+    observations::write(&q, &obs).unwrap();
+    let back = observations::read(&q).unwrap();
+    let strip = |v: &[Observation]| {
+        v.iter()
+            .map(|o| Observation {
+                line: 0,
+                ..o.clone()
+            })
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(strip(&back), strip(&obs));
+}
+
+#[test]
+fn npy_reads_f32_f64_and_fortran_order() {
+    use npyz::WriterBuilder;
+    let dir = tempfile::tempdir().unwrap();
+    let (h, w) = (3usize, 5usize);
+    let vals: Vec<f64> = (0..h * w).map(|i| i as f64 * 0.25 - 1.0).collect();
+    let p64 = dir.path().join("a.npy");
+    npy::write(&p64, h, w, &vals).unwrap();
+    assert_eq!(npy::read(&p64).unwrap(), (h, w, vals.clone()));
+    let bytes = std::fs::read(&p64).unwrap();
+    assert_eq!(&bytes[..6], b"\x93NUMPY");
+    let header = String::from_utf8_lossy(&bytes[10..80]);
+    assert!(
+        header.contains("'descr': '<f8'")
+            && header.contains("'fortran_order': False")
+            && header.contains("(3, 5"),
+        "{header}"
+    );
+
+    let p32 = dir.path().join("b.npy");
+    let mut wr = npyz::WriteOptions::new()
+        .default_dtype()
+        .shape(&[h as u64, w as u64])
+        .writer(std::fs::File::create(&p32).unwrap())
+        .begin_nd()
+        .unwrap();
+    wr.extend(vals.iter().map(|v| *v as f32)).unwrap();
+    wr.finish().unwrap();
+    assert_eq!(npy::read(&p32).unwrap(), (h, w, vals.clone()));
+
+    let pf = dir.path().join("f.npy");
+    let mut wr = npyz::WriteOptions::new()
+        .default_dtype()
+        .order(npyz::Order::Fortran)
+        .shape(&[h as u64, w as u64])
+        .writer(std::fs::File::create(&pf).unwrap())
+        .begin_nd()
+        .unwrap();
+    // Fortran order: column by column.
+    wr.extend((0..w).flat_map(|c| (0..h).map(move |r| (r * w + c) as f64 * 0.25 - 1.0)))
+        .unwrap();
+    wr.finish().unwrap();
+    assert_eq!(npy::read(&pf).unwrap(), (h, w, vals));
+}
+
+#[test]
+fn gp_layer_round_trip() {
+    let dir = tempfile::tempdir().unwrap();
+    let grid = GridSpec::new(7, 4, 0.1, [2.0, -1.0]).unwrap();
+    let mean: Vec<f64> = (0..28).map(|i| i as f64 / 27.0 * 1.2 - 0.1).collect();
+    let var: Vec<f64> = (0..28).map(|i| 0.25 - i as f64 * 0.001).collect();
+    let paths = LayerPaths::new(&dir.path().join("crowd"));
+    let info = LayerInfo {
+        name: "trial1".into(),
+        width: 0,
+        height: 0,
+        mean: String::new(),
+        variance: None,
+        hyper: Some(GpHyper::default()),
+        observations: 9,
+    };
+    layer::write_gp_layer(&paths, &grid, &mean, &var, info).unwrap();
+    let back = layer::read(&paths.yaml).unwrap();
+    assert_eq!(back.grid, grid);
+    assert_eq!(back.mean, mean);
+    assert_eq!(back.variance.as_deref(), Some(var.as_slice()));
+    assert_eq!(back.info.name, "trial1");
+    assert_eq!(back.info.hyper, Some(GpHyper::default()));
+    // map_server sees the mean, clamped to [0, 1], as occupancy 0..100.
+    let occ = map_server::read(&paths.yaml).unwrap();
+    let expected: Vec<i8> = mean
+        .iter()
+        .map(|m| (m.clamp(0.0, 1.0) * 100.0).round() as i8)
+        .collect();
+    assert_eq!(occ.data(), expected.as_slice());
+    assert_eq!(occ.spec(), &grid);
+}
