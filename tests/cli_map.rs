@@ -1,6 +1,8 @@
 //! `amg map` end to end: the files it writes, and every bad input it must refuse with a
 //! clear message and a non-zero exit (never a panic).
 
+#![allow(clippy::unwrap_used)] // a test that cannot unwrap has failed
+
 mod common;
 
 use amg_engine::GridSpec;

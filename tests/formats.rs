@@ -2,6 +2,8 @@
 //! `negate`), Moving AI (free-cell counts of the shared benchmark maps), observations CSV,
 //! `.npy` (f32/f64, C/Fortran order) and GP layer files.
 
+#![allow(clippy::unwrap_used)] // a test that cannot unwrap has failed
+
 mod common;
 
 use amg_engine::GridSpec;

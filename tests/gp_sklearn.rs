@@ -3,6 +3,8 @@
 //! 1e-6 on mean and standard deviation; fitted hyperparameters reach an LML no worse than
 //! scikit-learn's optimiser from the same start.
 
+#![allow(clippy::unwrap_used)] // a test that cannot unwrap has failed
+
 mod common;
 
 use amg_cpu_ref::rbf_predict as reference;
