@@ -243,72 +243,76 @@ fn bad_inputs_fail_clearly() {
         &["huge.pgm", "MiB", "more than"],
     );
 
-    // Observations: a non-number, NaN, a bad label, a missing column, too few fields.
-    let o = write(d, "nan.csv", "x,y,label\n1,5,crowd\n2,NaN,free\n");
-    run(
-        m,
-        o.to_str().unwrap(),
-        &[],
-        &["nan.csv:3", "y is `NaN`, not a finite number"],
-    );
-    let o = write(
-        d,
-        "word.csv",
-        "x,y,label\n1,5,crowd\n1,6,free\nabc,5,free\n",
-    );
-    run(
-        m,
-        o.to_str().unwrap(),
-        &[],
-        &["word.csv:4", "x is `abc`, not a number"],
-    );
-    let o = write(d, "label.csv", "x,y,label\n1,5,maybe\n");
-    run(
-        m,
-        o.to_str().unwrap(),
-        &[],
-        &["label.csv:2", "label is `maybe`"],
-    );
-    let o = write(d, "cols.csv", "x,label\n1,crowd\n");
-    run(
-        m,
-        o.to_str().unwrap(),
-        &[],
-        &["cols.csv:1", "no `y` column"],
-    );
-    let o = write(d, "short.csv", "x,y,label\n1,5,crowd\n1,5\n");
-    run(
-        m,
-        o.to_str().unwrap(),
-        &[],
-        &["short.csv:3", "2 fields, the header has 3"],
-    );
-
-    // An empty observation set: no rows, only unknown rows, or every row outside.
-    let o = write(d, "empty.csv", "x,y,label\n");
-    run(
-        m,
-        o.to_str().unwrap(),
-        &[],
-        &["empty.csv", "no crowd/free observation"],
-    );
-    let o = write(d, "unk.csv", "x,y,label\n1,5,unknown\n");
-    run(m, o.to_str().unwrap(), &[], &["1 unknown"]);
-    let o = write(d, "far.csv", "x,y,label\n100,5,crowd\n");
-    run(m, o.to_str().unwrap(), &[], &["1 outside the map"]);
-    // Several layers without --layer; a layer that matches nothing.
-    let o = write(
-        d,
-        "layers.csv",
-        "x,y,label,layer\n1,5,crowd,a\n2,6,free,b\n",
-    );
-    run(
-        m,
-        o.to_str().unwrap(),
-        &[],
-        &["several layers (a, b)", "--layer"],
-    );
-    run(m, o.to_str().unwrap(), &["--layer", "c"], &["layer c"]);
+    // Observations: a non-number, NaN, a bad label, a missing column, too few fields; an
+    // empty set (no rows, only unknown rows, every row outside); several layers without
+    // --layer. Each: (file, content, extra flags, what the message must say).
+    let csv_cases: [(&str, &str, &[&str], &[&str]); 11] = [
+        (
+            "nan.csv",
+            "x,y,label\n1,5,crowd\n2,NaN,free\n",
+            &[],
+            &["nan.csv:3", "y is `NaN`, not a finite number"],
+        ),
+        (
+            "word.csv",
+            "x,y,label\n1,5,crowd\n1,6,free\nabc,5,free\n",
+            &[],
+            &["word.csv:4", "x is `abc`, not a number"],
+        ),
+        (
+            "label.csv",
+            "x,y,label\n1,5,maybe\n",
+            &[],
+            &["label.csv:2", "label is `maybe`"],
+        ),
+        (
+            "cols.csv",
+            "x,label\n1,crowd\n",
+            &[],
+            &["cols.csv:1", "no `y` column"],
+        ),
+        (
+            "short.csv",
+            "x,y,label\n1,5,crowd\n1,5\n",
+            &[],
+            &["short.csv:3", "2 fields, the header has 3"],
+        ),
+        (
+            "weight.csv",
+            "x,y,label,weight\n1,5,crowd,-2\n",
+            &[],
+            &["weight.csv:2", "weight is -2"],
+        ),
+        (
+            "empty.csv",
+            "x,y,label\n",
+            &[],
+            &["empty.csv", "no crowd/free observation"],
+        ),
+        ("unk.csv", "x,y,label\n1,5,unknown\n", &[], &["1 unknown"]),
+        (
+            "far.csv",
+            "x,y,label\n100,5,crowd\n",
+            &[],
+            &["1 outside the map"],
+        ),
+        (
+            "layers.csv",
+            "x,y,label,layer\n1,5,crowd,a\n2,6,free,b\n",
+            &[],
+            &["several layers (a, b)", "--layer"],
+        ),
+        (
+            "layers2.csv",
+            "x,y,label,layer\n1,5,crowd,a\n2,6,free,b\n",
+            &["--layer", "c"],
+            &["layer c"],
+        ),
+    ];
+    for (name, text, extra, fragments) in csv_cases {
+        let o = write(d, name, text);
+        run(m, o.to_str().unwrap(), extra, fragments);
+    }
 
     // Hyperparameters out of range, and an unusable tolerance.
     run(

@@ -8,17 +8,20 @@
 //! # Example
 //!
 //! ```
-//! use amg_engine::{GridSpec, gp::{GpHyper, GpModel, PredictMode}, formats::observations::Observation};
+//! use amg_engine::{GridSpec, gp::{GpHyper, GpModel, PredictMode, TrainingSet}};
+//! use amg_engine::formats::observations::Observation;
 //!
+//! // A 10 m × 5 m map of 0.5 m cells; one crowd answer and one free answer.
 //! let grid = GridSpec::new(20, 10, 0.5, [0.0, 0.0]).unwrap();
-//! let obs = vec![
-//!     Observation::new(2.0, 2.0, 1.0),
-//!     Observation::new(8.0, 3.0, 0.0),
-//! ];
-//! let model = GpModel::fit(&obs, GpHyper::default()).unwrap();
+//! let obs = vec![Observation::new(2.0, 2.0, 1.0), Observation::new(8.0, 3.0, 0.0)];
+//! let data = TrainingSet::from_observations(&obs).unwrap();
+//! let model = GpModel::fit(&data, GpHyper::default()).unwrap();
 //! let layer = model.predict_grid(&grid, PredictMode::default(), None).unwrap();
 //! assert_eq!(layer.mean.len(), 200);
 //! assert!(layer.variance.iter().all(|v| *v >= 0.0));
+//! // Near the crowd answer the mean is high; far from both, it is the prior mean 0.
+//! let (r, c) = grid.world_to_cell(2.0, 2.0).unwrap();
+//! assert!(layer.mean[grid.index(r, c)] > 0.7);
 //! ```
 
 pub mod error;

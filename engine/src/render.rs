@@ -1,6 +1,6 @@
 //! PNG pictures of what was computed: a crowd layer as two panels side by side, the mean
 //! (inferno, 0 → 1) and the standard deviation (viridis, 0 → σf), each with the
-//! geometric map's occupied cells in grey, the observations marked (crowd: white disc
+//! geometric map's occupied cells in grey, the observations marked (crowd: cyan disc
 //! with a black ring; free: black disc with a white ring; unknown: grey) and a colour bar
 //! underneath. Maps wider than [`MAX_PANEL`] cells are shown downsampled, maps narrower than
 //! [`MIN_PANEL`] magnified.
@@ -167,7 +167,7 @@ pub fn gp_layer_image(
         let fx = (o.x - grid.origin()[0]) * px_per_m;
         let fy = ph as f64 - (o.y - grid.origin()[1]) * px_per_m;
         let (fill, ring) = match o.label {
-            Label::Crowd => (Rgb([255, 255, 255]), Rgb([0, 0, 0])),
+            Label::Crowd => (Rgb([0, 230, 255]), Rgb([0, 0, 0])),
             Label::Free => (Rgb([0, 0, 0]), Rgb([255, 255, 255])),
             Label::Unknown => (Rgb([128, 128, 128]), Rgb([255, 255, 255])),
         };

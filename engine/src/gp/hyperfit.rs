@@ -245,25 +245,13 @@ pub fn fit_hyper(data: &TrainingSet, start: GpHyper, bounds: HyperBounds) -> Res
         noise_var: noise0,
         ..start
     };
-    let starts = [
-        s0,
-        GpHyper {
-            length_scale: s0.length_scale / 4.0,
+    // (length-scale factor, noise factor) of each start.
+    let starts =
+        [(1.0, 1.0), (0.25, 1.0), (4.0, 1.0), (1.0, 0.1), (1.0, 10.0)].map(|(l, n)| GpHyper {
+            length_scale: s0.length_scale * l,
+            noise_var: s0.noise_var * n,
             ..s0
-        },
-        GpHyper {
-            length_scale: s0.length_scale * 4.0,
-            ..s0
-        },
-        GpHyper {
-            noise_var: s0.noise_var / 10.0,
-            ..s0
-        },
-        GpHyper {
-            noise_var: s0.noise_var * 10.0,
-            ..s0
-        },
-    ];
+        });
     let mut best: Option<([f64; 3], f64)> = None;
     for s in starts {
         let (x, v) = maximise(&mut f, to_theta(&s), lo, hi)?;

@@ -457,7 +457,7 @@ impl GpModel {
                 let r0 = ty * TILE;
                 let r1 = (r0 + TILE).min(h);
                 let mut used = 0;
-                let mut scratch = TileScratch::default();
+                let mut scratch = TileScratch::new();
                 for c0 in (0..w).step_by(TILE) {
                     let c1 = (c0 + TILE).min(w);
                     used +=
@@ -534,44 +534,46 @@ impl GpModel {
                 }
             }
         }
-        // B_SS, the block of (K + diag)⁻¹ over the tile's observations, and its Cholesky factor.
-        let gather = || Mat::from_fn(ns, ns, |a, b| self.inverse[(s.near[a], s.near[b])]);
-        let mut b = gather();
-        let req = llt_factor::cholesky_in_place_scratch::<f64>(ns, Par::Seq, Default::default());
-        let mut mem = MemBuffer::new(req);
-        let factored = llt_factor::cholesky_in_place(
-            b.as_mut(),
-            Default::default(),
-            Par::Seq,
-            MemStack::new(&mut mem),
-            Default::default(),
-        )
-        .is_ok();
-        let mut v = Mat::<f64>::zeros(nt, ns);
-        if factored {
-            // kᵀBk = |Rᵀk|² with B = RRᵀ: one triangular product.
-            triangular::matmul(
-                v.as_mut(),
-                BlockStructure::Rectangular,
-                Accum::Replace,
-                kt.as_ref(),
-                BlockStructure::Rectangular,
-                b.as_ref(),
-                BlockStructure::TriangularLower,
-                1.0,
+        // B_SS, the block of (K + diag)⁻¹ over the tile's observations, and its Cholesky
+        // factor; neighbouring tiles often see the same observations, so it is kept.
+        if s.block_for != s.near {
+            let gather = || Mat::from_fn(ns, ns, |a, b| self.inverse[(s.near[a], s.near[b])]);
+            s.block = gather();
+            let req =
+                llt_factor::cholesky_in_place_scratch::<f64>(ns, Par::Seq, Default::default());
+            let mut mem = MemBuffer::new(req);
+            s.factored = llt_factor::cholesky_in_place(
+                s.block.as_mut(),
+                Default::default(),
                 Par::Seq,
-            );
-        } else {
-            // Rounding made the block indefinite: fall back to the full product kᵀ(Bk).
-            faer::linalg::matmul::matmul(
-                v.as_mut(),
-                Accum::Replace,
-                kt.as_ref(),
-                gather().as_ref(),
-                1.0,
-                Par::Seq,
-            );
+                MemStack::new(&mut mem),
+                Default::default(),
+            )
+            .is_ok();
+            if !s.factored {
+                // Rounding made the block indefinite: keep it whole for the product kᵀ(Bk).
+                s.block = gather();
+            }
+            s.block_for.clone_from(&s.near);
         }
+        let factored = s.factored;
+        let mut v = Mat::<f64>::zeros(nt, ns);
+        // kᵀBk = |Rᵀk|² with B = RRᵀ: one triangular product (or kᵀ(Bk) unfactored).
+        triangular::matmul(
+            v.as_mut(),
+            BlockStructure::Rectangular,
+            Accum::Replace,
+            kt.as_ref(),
+            BlockStructure::Rectangular,
+            s.block.as_ref(),
+            if factored {
+                BlockStructure::TriangularLower
+            } else {
+                BlockStructure::Rectangular
+            },
+            1.0,
+            Par::Seq,
+        );
         // The product above may leave the vector unit in a state that slows the plain
         // loops below and the next tile's exponentials fourfold (see `simd`).
         crate::simd::clear_upper_vector_state();
@@ -610,10 +612,28 @@ impl GpModel {
 }
 
 /// Buffers reused from tile to tile within one band.
-#[derive(Default)]
 struct TileScratch {
     near: Vec<usize>,
+    /// The observations `block` was made for.
+    block_for: Vec<usize>,
+    /// B_SS's Cholesky factor (lower), or B_SS itself when it did not factor.
+    block: Mat<f64>,
+    factored: bool,
     gx: Vec<f64>,
     mu: Vec<f64>,
     quad: Vec<f64>,
+}
+
+impl TileScratch {
+    fn new() -> Self {
+        TileScratch {
+            near: Vec::new(),
+            block_for: Vec::new(),
+            block: Mat::new(),
+            factored: false,
+            gx: Vec::new(),
+            mu: Vec::new(),
+            quad: Vec::new(),
+        }
+    }
 }
