@@ -114,9 +114,9 @@ fn disc(img: &mut RgbImage, cx: f64, cy: f64, r: f64, fill: Rgb<u8>, ring: Rgb<u
                 continue;
             }
             let d = ((x as f64 + 0.5 - cx).powi(2) + (y as f64 + 0.5 - cy).powi(2)).sqrt();
-            if d <= r - 1.0 {
+            if d <= r - 1.3 {
                 img.put_pixel(x as u32, y as u32, fill);
-            } else if d <= r + 0.5 {
+            } else if d <= r {
                 img.put_pixel(x as u32, y as u32, ring);
             }
         }
@@ -162,7 +162,7 @@ pub fn gp_layer_image(
         occ,
         scale,
     );
-    let r = (pw.max(ph) as f64 / 160.0).clamp(2.5, 6.0);
+    let r = (pw.max(ph) as f64 / 110.0).clamp(4.0, 8.0);
     for o in obs {
         let fx = (o.x - grid.origin()[0]) * px_per_m;
         let fy = ph as f64 - (o.y - grid.origin()[1]) * px_per_m;
