@@ -3,4 +3,5 @@
 //! crate of the workspace (and uses nalgebra where the engine uses faer), so it stays an
 //! independent oracle for the engine and for the GPU backend.
 
+pub mod path_field;
 pub mod rbf_predict;

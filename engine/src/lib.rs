@@ -24,12 +24,14 @@
 //! assert!(layer.mean[grid.index(r, c)] > 0.7);
 //! ```
 
+pub mod costmap;
 pub mod error;
 pub mod formats;
 pub mod gp;
 pub mod grid;
 pub mod kernel;
 pub mod memory;
+pub mod plan;
 pub mod render;
 mod simd;
 

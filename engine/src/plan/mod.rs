@@ -1,0 +1,349 @@
+//! Planning on the cost map: an 8-connected grid where a cell of cost `c ≤ 252` has
+//! traversal weight `κ(c) = neutral + factor·c` (NavFn's 50 and 0.8 by default), 253 and
+//! 254 are blocked, and 255 is blocked unless unknown space is allowed (then it weighs as
+//! 252). A step from a to b costs `d(a,b)·(κ(a) + κ(b))/2`, `d = res` or `√2·res`; without
+//! corner cutting (the default) a diagonal step needs both orthogonal neighbours passable.
+//!
+//! [`Planner::field`] is Dijkstra from one start to every cell; [`Planner::route`] is A*
+//! from a start to a goal with the octile distance times the least traversal weight as its
+//! heuristic, which never overestimates, so the route is optimal.
+
+use crate::costmap::{CostMap, INSCRIBED, LETHAL, MAX_NON_OBSTACLE, NO_INFORMATION};
+use crate::{Error, GridSpec, Result};
+use std::cmp::Reverse;
+use std::collections::BinaryHeap;
+
+/// NavFn's `COST_NEUTRAL`: the weight of a free cell, so that cost adds to distance rather
+/// than replacing it.
+pub const NAVFN_NEUTRAL: f64 = 50.0;
+/// NavFn's `COST_FACTOR`: how much one unit of cost adds to a cell's weight.
+pub const NAVFN_FACTOR: f64 = 0.8;
+
+/// How costs become traversal weights, and which moves are allowed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlanParams {
+    /// The weight of a free cell.
+    pub neutral: f64,
+    /// The weight added per unit of cost.
+    pub factor: f64,
+    /// Whether a diagonal step may pass a blocked orthogonal neighbour.
+    pub corner_cutting: bool,
+    /// Whether unknown cells (255) may be crossed (at the weight of cost 252).
+    pub allow_unknown: bool,
+}
+
+impl Default for PlanParams {
+    fn default() -> Self {
+        PlanParams {
+            neutral: NAVFN_NEUTRAL,
+            factor: NAVFN_FACTOR,
+            corner_cutting: false,
+            allow_unknown: false,
+        }
+    }
+}
+
+impl PlanParams {
+    /// The traversal weight of a cost, `None` where the cell is blocked.
+    pub fn weight(&self, cost: u8) -> Option<f64> {
+        match cost {
+            c if c <= MAX_NON_OBSTACLE => Some(self.neutral + self.factor * c as f64),
+            INSCRIBED | LETHAL => None,
+            NO_INFORMATION if self.allow_unknown => {
+                Some(self.neutral + self.factor * MAX_NON_OBSTACLE as f64)
+            }
+            _ => None,
+        }
+    }
+}
+
+/// A cell, (row, col), row 0 at the top.
+pub type Cell = (usize, usize);
+
+/// A route from start to goal.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Route {
+    /// The cells, start first.
+    pub cells: Vec<Cell>,
+    /// The sum of the step costs.
+    pub cost: f64,
+    /// The length, metres.
+    pub length: f64,
+    /// Cells taken off the queue.
+    pub expanded: usize,
+}
+
+/// A cost-to-go field from one start.
+#[derive(Debug, Clone)]
+pub struct Field {
+    /// The cost from the start to every cell, row-major; infinite where unreachable.
+    pub cost: Vec<f64>,
+    /// Cells taken off the queue.
+    pub expanded: usize,
+    start: Cell,
+    parent: Vec<u32>,
+}
+
+/// The 8 moves: (drow, dcol, diagonal).
+const MOVES: [(isize, isize, bool); 8] = [
+    (-1, 0, false),
+    (1, 0, false),
+    (0, -1, false),
+    (0, 1, false),
+    (-1, -1, true),
+    (-1, 1, true),
+    (1, -1, true),
+    (1, 1, true),
+];
+
+const NONE: u32 = u32::MAX;
+
+/// A planner over one cost map: the weights of a padded grid (a blocked border spares the
+/// bounds checks), made once and reused for every query.
+#[derive(Debug, Clone)]
+pub struct Planner {
+    spec: GridSpec,
+    /// Padded width.
+    pw: usize,
+    /// Traversal weights of the padded grid; infinite where blocked.
+    weights: Vec<f64>,
+    min_weight: f64,
+    corner_cutting: bool,
+}
+
+impl Planner {
+    /// A planner for `costs` under `params`.
+    pub fn new(costs: &CostMap, params: PlanParams) -> Result<Self> {
+        if !(params.neutral.is_finite()
+            && params.factor.is_finite()
+            && params.neutral > 0.0
+            && params.factor >= 0.0)
+        {
+            return Err(Error::InvalidArgument(format!(
+                "neutral must be positive and factor zero or positive, got {} and {}",
+                params.neutral, params.factor
+            )));
+        }
+        let spec = *costs.spec();
+        let (w, h) = (spec.width(), spec.height());
+        if (w + 2) * (h + 2) >= NONE as usize {
+            return Err(Error::InvalidArgument(format!(
+                "a {w}×{h} grid is too large to plan on"
+            )));
+        }
+        crate::memory::check(
+            format!("planning on a {w}×{h} grid"),
+            ((w + 2) * (h + 2)) as u128 * 24,
+        )?;
+        let pw = w + 2;
+        let mut weights = vec![f64::INFINITY; pw * (h + 2)];
+        let mut min_weight = f64::INFINITY;
+        for r in 0..h {
+            for c in 0..w {
+                if let Some(k) = params.weight(costs.get(r, c)) {
+                    weights[(r + 1) * pw + c + 1] = k;
+                    min_weight = min_weight.min(k);
+                }
+            }
+        }
+        Ok(Planner {
+            spec,
+            pw,
+            weights,
+            min_weight,
+            corner_cutting: params.corner_cutting,
+        })
+    }
+
+    /// The grid.
+    pub fn spec(&self) -> &GridSpec {
+        &self.spec
+    }
+
+    fn pad(&self, (r, c): Cell) -> usize {
+        (r + 1) * self.pw + c + 1
+    }
+
+    fn unpad(&self, i: usize) -> Cell {
+        (i / self.pw - 1, i % self.pw - 1)
+    }
+
+    /// Checks that `cell` is on the grid and passable; `what` names it in the error.
+    pub fn check_cell(&self, cell: Cell, what: &str) -> Result<()> {
+        let (r, c) = cell;
+        if r >= self.spec.height() || c >= self.spec.width() {
+            return Err(Error::InvalidArgument(format!(
+                "{what} cell (row {r}, col {c}) is outside the {}×{} map",
+                self.spec.width(),
+                self.spec.height()
+            )));
+        }
+        if !self.weights[self.pad(cell)].is_finite() {
+            return Err(Error::InvalidArgument(format!(
+                "{what} cell (row {r}, col {c}) is blocked"
+            )));
+        }
+        Ok(())
+    }
+
+    /// The step costs out of padded cell `i`, calling `visit(j, step_cost, step_length_cells)`.
+    #[inline]
+    fn for_each_step(&self, i: usize, mut visit: impl FnMut(usize, f64, f64)) {
+        let pw = self.pw as isize;
+        let wi = self.weights[i];
+        let res = self.spec.resolution();
+        for (dr, dc, diagonal) in MOVES {
+            let j = (i as isize + dr * pw + dc) as usize;
+            let wj = self.weights[j];
+            if !wj.is_finite() {
+                continue;
+            }
+            let d = if diagonal {
+                if !self.corner_cutting {
+                    let a = (i as isize + dr * pw) as usize;
+                    let b = (i as isize + dc) as usize;
+                    if !(self.weights[a].is_finite() && self.weights[b].is_finite()) {
+                        continue;
+                    }
+                }
+                std::f64::consts::SQRT_2
+            } else {
+                1.0
+            };
+            visit(j, d * res * 0.5 * (wi + wj), d);
+        }
+    }
+
+    /// Dijkstra from `start` to every cell.
+    pub fn field(&self, start: Cell) -> Result<Field> {
+        self.check_cell(start, "start")?;
+        let n = self.weights.len();
+        let mut dist = vec![f64::INFINITY; n];
+        let mut parent = vec![NONE; n];
+        let s = self.pad(start);
+        dist[s] = 0.0;
+        // Non-negative f64s order as their bit patterns do.
+        let mut heap = BinaryHeap::new();
+        heap.push(Reverse((0u64, s as u32)));
+        let mut expanded = 0;
+        while let Some(Reverse((bits, i))) = heap.pop() {
+            let (d, i) = (f64::from_bits(bits), i as usize);
+            if d > dist[i] {
+                continue;
+            }
+            expanded += 1;
+            self.for_each_step(i, |j, step, _| {
+                let nd = d + step;
+                if nd < dist[j] {
+                    dist[j] = nd;
+                    parent[j] = i as u32;
+                    heap.push(Reverse((nd.to_bits(), j as u32)));
+                }
+            });
+        }
+        let (w, h) = (self.spec.width(), self.spec.height());
+        let mut cost = Vec::with_capacity(w * h);
+        for r in 0..h {
+            let row = (r + 1) * self.pw + 1;
+            cost.extend_from_slice(&dist[row..row + w]);
+        }
+        Ok(Field {
+            cost,
+            expanded,
+            start,
+            parent,
+        })
+    }
+
+    /// The route to `goal` along a field's predecessors.
+    pub fn route_from_field(&self, field: &Field, goal: Cell) -> Result<Route> {
+        self.check_cell(goal, "goal")?;
+        let g = self.pad(goal);
+        let cost = field.cost[self.spec.index(goal.0, goal.1)];
+        if !cost.is_finite() {
+            return Err(unreachable(field.start, goal));
+        }
+        Ok(self.trace(
+            &field.parent,
+            self.pad(field.start),
+            g,
+            cost,
+            field.expanded,
+        ))
+    }
+
+    fn trace(&self, parent: &[u32], s: usize, g: usize, cost: f64, expanded: usize) -> Route {
+        let mut cells = vec![self.unpad(g)];
+        let mut length = 0.0;
+        let mut i = g;
+        while i != s {
+            let p = parent[i] as usize;
+            let diagonal = (i / self.pw != p / self.pw) && (i % self.pw != p % self.pw);
+            length += if diagonal {
+                std::f64::consts::SQRT_2
+            } else {
+                1.0
+            };
+            cells.push(self.unpad(p));
+            i = p;
+        }
+        cells.reverse();
+        Route {
+            cells,
+            cost,
+            length: length * self.spec.resolution(),
+            expanded,
+        }
+    }
+
+    /// A* from `start` to `goal`.
+    pub fn route(&self, start: Cell, goal: Cell) -> Result<Route> {
+        self.check_cell(start, "start")?;
+        self.check_cell(goal, "goal")?;
+        let n = self.weights.len();
+        let (s, g) = (self.pad(start), self.pad(goal));
+        let mut dist = vec![f64::INFINITY; n];
+        let mut parent = vec![NONE; n];
+        let mut closed = vec![false; n];
+        let scale = self.min_weight * self.spec.resolution();
+        let (gr, gc) = ((g / self.pw) as isize, (g % self.pw) as isize);
+        let pw = self.pw;
+        let h = |i: usize| {
+            let dr = ((i / pw) as isize - gr).unsigned_abs() as f64;
+            let dc = ((i % pw) as isize - gc).unsigned_abs() as f64;
+            scale * (dr.max(dc) + (std::f64::consts::SQRT_2 - 1.0) * dr.min(dc))
+        };
+        dist[s] = 0.0;
+        let mut heap = BinaryHeap::new();
+        heap.push(Reverse((h(s).to_bits(), s as u32)));
+        let mut expanded = 0;
+        while let Some(Reverse((_, i))) = heap.pop() {
+            let i = i as usize;
+            if closed[i] {
+                continue;
+            }
+            closed[i] = true;
+            expanded += 1;
+            if i == g {
+                return Ok(self.trace(&parent, s, g, dist[g], expanded));
+            }
+            let d = dist[i];
+            self.for_each_step(i, |j, step, _| {
+                let nd = d + step;
+                if nd < dist[j] && !closed[j] {
+                    dist[j] = nd;
+                    parent[j] = i as u32;
+                    heap.push(Reverse(((nd + h(j)).to_bits(), j as u32)));
+                }
+            });
+        }
+        Err(unreachable(start, goal))
+    }
+}
+
+fn unreachable(start: Cell, goal: Cell) -> Error {
+    Error::InvalidArgument(format!(
+        "goal cell (row {}, col {}) cannot be reached from start cell (row {}, col {})",
+        goal.0, goal.1, start.0, start.1
+    ))
+}

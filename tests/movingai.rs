@@ -1,0 +1,123 @@
+//! The Moving AI benchmark (`../shared/data/movingai/`) as an external oracle: with
+//! neutral 1, factor 0, no corner cutting and 1 m cells, the cost of a route is its length,
+//! and both the engine's A* and the reference Dijkstra must return every scenario's
+//! optimal length within [`LENGTH_TOL`].
+//!
+//! CI runs the full scenario files of the smaller maps; `AMG_MOVINGAI_ALL=1` runs every
+//! scenario of every map (about 50,000).
+
+#![allow(clippy::unwrap_used)] // a test that cannot unwrap has failed
+
+mod common;
+
+use amg_cpu_ref::path_field::Grid;
+use amg_engine::costmap::CostMap;
+use amg_engine::formats::movingai;
+use amg_engine::plan::{PlanParams, Planner};
+use rayon::prelude::*;
+use std::path::Path;
+
+/// The scenario files print 8 decimals; float sums over thousands of steps add ~1e-9.
+const LENGTH_TOL: f64 = 1e-4;
+
+/// Maps whose full scenario files CI runs.
+const SMALL: [&str; 3] = ["den312d", "Paris_1_256", "brc202d"];
+const ALL: [&str; 10] = [
+    "den312d",
+    "Paris_1_256",
+    "Boston_0_512",
+    "Boston_0_1024",
+    "brc202d",
+    "orz900d",
+    "64room_005",
+    "maze512-1-9",
+    "maze512-32-9",
+    "random512-40-5",
+];
+
+struct Scenario {
+    line: usize,
+    start: (usize, usize),
+    goal: (usize, usize),
+    optimal: f64,
+}
+
+fn scenarios(path: &Path) -> Vec<Scenario> {
+    let text = std::fs::read_to_string(path).unwrap();
+    text.lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty() && !l.starts_with("version"))
+        .map(|(i, l)| {
+            let f: Vec<&str> = l.split('\t').collect();
+            let n = |k: usize| f[k].trim().parse::<usize>().unwrap();
+            Scenario {
+                line: i + 1,
+                start: (n(5), n(4)),
+                goal: (n(7), n(6)),
+                optimal: f[8].trim().parse().unwrap(),
+            }
+        })
+        .collect()
+}
+
+fn check_map(dir: &Path, name: &str) {
+    let occ = movingai::read(&dir.join(format!("{name}.map")), 1.0).unwrap();
+    let costs = CostMap::from_occupancy(&occ);
+    let params = PlanParams {
+        neutral: 1.0,
+        factor: 0.0,
+        ..PlanParams::default()
+    };
+    let planner = Planner::new(&costs, params).unwrap();
+    let weights: Vec<f64> = costs
+        .data()
+        .iter()
+        .map(|c| params.weight(*c).unwrap_or(f64::INFINITY))
+        .collect();
+    let w = occ.spec().width();
+    let reference = Grid {
+        width: w,
+        height: occ.spec().height(),
+        resolution: 1.0,
+        weights: &weights,
+        corner_cutting: false,
+    };
+    let scen = scenarios(&dir.join(format!("{name}.map.scen")));
+    let worst = scen
+        .par_iter()
+        .map(|s| {
+            let route = planner.route(s.start, s.goal).unwrap();
+            let refc = reference.cost_to(s.start.0 * w + s.start.1, s.goal.0 * w + s.goal.1);
+            for (who, got) in [
+                ("engine A* cost", route.cost),
+                ("engine A* length", route.length),
+                ("reference", refc),
+            ] {
+                assert!(
+                    (got - s.optimal).abs() <= LENGTH_TOL,
+                    "{name}.map.scen line {}: {who} {got}, optimal {} (start {:?}, goal {:?})",
+                    s.line,
+                    s.optimal,
+                    s.start,
+                    s.goal
+                );
+            }
+            (route.cost - s.optimal).abs().max((refc - s.optimal).abs())
+        })
+        .reduce(|| 0.0, f64::max);
+    println!(
+        "{name}: {} scenarios, max |length − optimal| {worst:.2e}",
+        scen.len()
+    );
+}
+
+#[test]
+fn engine_and_reference_match_every_scenario() {
+    let Some(dir) = common::shared_data("movingai") else {
+        return;
+    };
+    let all = std::env::var("AMG_MOVINGAI_ALL").is_ok_and(|v| v == "1");
+    for name in if all { &ALL[..] } else { &SMALL[..] } {
+        check_map(&dir, name);
+    }
+}
