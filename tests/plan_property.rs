@@ -1,0 +1,173 @@
+//! On random small grids of random costs (some blocked), the engine's A* to every cell,
+//! the engine's Dijkstra field, the reference Dijkstra and a brute-force Bellman–Ford agree
+//! on every cell, with and without corner cutting; and every route is valid.
+
+#![allow(clippy::unwrap_used)] // a test that cannot unwrap has failed
+
+use amg_cpu_ref::path_field::Grid;
+use amg_engine::GridSpec;
+use amg_engine::costmap::{CostMap, LETHAL};
+use amg_engine::plan::{PlanParams, Planner};
+
+/// Different summation orders of the same path costs differ by rounding only.
+const REL_TOL: f64 = 1e-12;
+
+fn rng(seed: u64) -> impl FnMut() -> u64 {
+    let mut s = seed.wrapping_mul(0x2545_F491_4F6C_DD1D) | 1;
+    move || {
+        s ^= s << 13;
+        s ^= s >> 7;
+        s ^= s << 17;
+        s
+    }
+}
+
+/// Bellman–Ford by brute force: relax every step of every cell until nothing changes.
+fn bellman_ford(g: &Grid, start: usize) -> Vec<f64> {
+    let n = g.width * g.height;
+    let mut d = vec![f64::INFINITY; n];
+    d[start] = 0.0;
+    loop {
+        let mut changed = false;
+        for i in 0..n {
+            if !d[i].is_finite() {
+                continue;
+            }
+            for (j, step) in g.steps(i) {
+                if d[i] + step < d[j] {
+                    d[j] = d[i] + step;
+                    changed = true;
+                }
+            }
+        }
+        if !changed {
+            return d;
+        }
+    }
+}
+
+fn close(a: f64, b: f64) -> bool {
+    (a.is_infinite() && b.is_infinite()) || (a - b).abs() <= REL_TOL * a.abs().max(b.abs()).max(1.0)
+}
+
+#[test]
+fn astar_dijkstra_and_bellman_ford_agree_on_every_cell() {
+    for seed in 0..40u64 {
+        let mut r = rng(seed + 1);
+        let (w, h) = (2 + (r() % 13) as usize, 2 + (r() % 11) as usize);
+        let blocked_pct = r() % 35;
+        let costs: Vec<u8> = (0..w * h)
+            .map(|_| {
+                if r() % 100 < blocked_pct {
+                    LETHAL
+                } else {
+                    (r() % 253) as u8
+                }
+            })
+            .collect();
+        let res = 0.05 + (r() % 100) as f64 / 100.0;
+        let spec = GridSpec::new(w, h, res, [0.0, 0.0]).unwrap();
+        let map = CostMap::new(spec, costs.clone()).unwrap();
+        let Some(start) = (0..w * h).find(|i| costs[*i] != LETHAL) else {
+            continue;
+        };
+        for corner_cutting in [false, true] {
+            let params = PlanParams {
+                corner_cutting,
+                ..PlanParams::default()
+            };
+            let planner = Planner::new(&map, params).unwrap();
+            let weights: Vec<f64> = costs
+                .iter()
+                .map(|c| params.weight(*c).unwrap_or(f64::INFINITY))
+                .collect();
+            let g = Grid {
+                width: w,
+                height: h,
+                resolution: res,
+                weights: &weights,
+                corner_cutting,
+            };
+            let bf = bellman_ford(&g, start);
+            let (dj, _) = g.dijkstra(start);
+            let field = planner.field((start / w, start % w)).unwrap();
+            for i in 0..w * h {
+                let what = format!("seed {seed} ({w}×{h}, cutting {corner_cutting}) cell {i}");
+                assert!(
+                    close(dj[i], bf[i]),
+                    "{what}: reference {} vs Bellman–Ford {}",
+                    dj[i],
+                    bf[i]
+                );
+                assert!(
+                    close(field.cost[i], bf[i]),
+                    "{what}: field {} vs Bellman–Ford {}",
+                    field.cost[i],
+                    bf[i]
+                );
+                if costs[i] == LETHAL {
+                    assert!(
+                        planner
+                            .route((start / w, start % w), (i / w, i % w))
+                            .is_err()
+                    );
+                    continue;
+                }
+                match planner.route((start / w, start % w), (i / w, i % w)) {
+                    Ok(route) => {
+                        assert!(
+                            close(route.cost, bf[i]),
+                            "{what}: A* {} vs Bellman–Ford {}",
+                            route.cost,
+                            bf[i]
+                        );
+                        check_route(&route.cells, &costs, w, corner_cutting, &what);
+                        let via_field = planner.route_from_field(&field, (i / w, i % w)).unwrap();
+                        assert!(close(via_field.cost, bf[i]));
+                        check_route(&via_field.cells, &costs, w, corner_cutting, &what);
+                    }
+                    Err(e) => {
+                        assert!(
+                            bf[i].is_infinite(),
+                            "{what}: A* failed ({e}) but Bellman–Ford reaches it at {}",
+                            bf[i]
+                        );
+                        assert!(e.to_string().contains("cannot be reached"), "{e}");
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// 8-connected, no blocked cell, no cut corner unless allowed.
+fn check_route(cells: &[(usize, usize)], costs: &[u8], w: usize, cutting: bool, what: &str) {
+    for pair in cells.windows(2) {
+        let ((r0, c0), (r1, c1)) = (pair[0], pair[1]);
+        let (dr, dc) = (r1 as i64 - r0 as i64, c1 as i64 - c0 as i64);
+        assert!(
+            dr.abs() <= 1 && dc.abs() <= 1 && (dr, dc) != (0, 0),
+            "{what}: step {:?}",
+            pair
+        );
+        assert_ne!(
+            costs[r1 * w + c1],
+            LETHAL,
+            "{what}: route enters a blocked cell"
+        );
+        if dr != 0 && dc != 0 && !cutting {
+            assert_ne!(
+                costs[r0 * w + c1],
+                LETHAL,
+                "{what}: corner cut at {:?}",
+                pair
+            );
+            assert_ne!(
+                costs[r1 * w + c0],
+                LETHAL,
+                "{what}: corner cut at {:?}",
+                pair
+            );
+        }
+    }
+}
