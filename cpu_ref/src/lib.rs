@@ -3,5 +3,6 @@
 //! crate of the workspace (and uses nalgebra where the engine uses faer), so it stays an
 //! independent oracle for the engine and for the GPU backend.
 
+pub mod fuse;
 pub mod path_field;
 pub mod rbf_predict;

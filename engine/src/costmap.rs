@@ -69,3 +69,216 @@ impl CostMap {
         self.data[self.spec.index(row, col)]
     }
 }
+
+/// Exact Euclidean distance, in cells, from every cell centre to the nearest cell where
+/// `site` is true (infinite when there is none): Felzenszwalb and Huttenlocher's
+/// separable lower-envelope transform, linear in the number of cells. Squared distances
+/// are integers and are computed exactly.
+pub fn distance_transform(site: &[bool], width: usize, height: usize) -> Vec<f64> {
+    assert_eq!(site.len(), width * height, "one flag per cell");
+    let mut sq: Vec<f64> = site
+        .iter()
+        .map(|s| if *s { 0.0 } else { f64::INFINITY })
+        .collect();
+    let n = width.max(height);
+    let (mut f, mut d) = (vec![0.0; n], vec![0.0; n]);
+    let (mut v, mut z) = (vec![0usize; n], vec![0.0; n + 1]);
+    // Columns, then rows.
+    for c in 0..width {
+        for r in 0..height {
+            f[r] = sq[r * width + c];
+        }
+        squared_dt_1d(&f[..height], &mut d[..height], &mut v, &mut z);
+        for r in 0..height {
+            sq[r * width + c] = d[r];
+        }
+    }
+    for r in 0..height {
+        let row = &mut sq[r * width..(r + 1) * width];
+        f[..width].copy_from_slice(row);
+        squared_dt_1d(&f[..width], row, &mut v, &mut z);
+    }
+    sq.into_iter().map(f64::sqrt).collect()
+}
+
+/// `d[q] = min_p ((q − p)² + f[p])` over the finite `f[p]`: the lower envelope of parabolas.
+fn squared_dt_1d(f: &[f64], d: &mut [f64], v: &mut [usize], z: &mut [f64]) {
+    // k: the index of the rightmost parabola in the envelope, None before the first site.
+    let mut k: Option<usize> = None;
+    for (q, &fq) in f.iter().enumerate() {
+        if !fq.is_finite() {
+            continue;
+        }
+        let qf = q as f64;
+        let Some(mut kk) = k else {
+            (v[0], z[0], z[1], k) = (q, f64::NEG_INFINITY, f64::INFINITY, Some(0));
+            continue;
+        };
+        // z[0] = −∞ stops the loop at the first parabola.
+        let s = loop {
+            let p = v[kk] as f64;
+            let s = ((fq + qf * qf) - (f[v[kk]] + p * p)) / (2.0 * (qf - p));
+            if s > z[kk] {
+                break s;
+            }
+            kk -= 1;
+        };
+        (v[kk + 1], z[kk + 1], z[kk + 2], k) = (q, s, f64::INFINITY, Some(kk + 1));
+    }
+    if k.is_none() {
+        d.iter_mut().for_each(|x| *x = f64::INFINITY);
+        return;
+    }
+    let mut k = 0;
+    for (q, out) in d.iter_mut().enumerate() {
+        let qf = q as f64;
+        while z[k + 1] < qf {
+            k += 1;
+        }
+        let p = v[k] as f64;
+        *out = (qf - p) * (qf - p) + f[v[k]];
+    }
+}
+
+/// nav2's inflation parameters, named as nav2 names them.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Inflation {
+    /// Beyond this distance from an obstacle (metres) a cell is free.
+    pub inflation_radius: f64,
+    /// The robot's inscribed radius (metres): closer than this to an obstacle is 253.
+    pub inscribed_radius: f64,
+    /// `a` in `252·exp(−a·(d − r_inscribed))`, 1/metres.
+    pub cost_scaling: f64,
+}
+
+impl Default for Inflation {
+    /// nav2's `inflation_radius` (0.55 m) and `cost_scaling_factor` (10); the inscribed
+    /// radius of the paper's robot (0.58 m wide: 0.29 m).
+    fn default() -> Self {
+        Inflation {
+            inflation_radius: 0.55,
+            inscribed_radius: 0.29,
+            cost_scaling: 10.0,
+        }
+    }
+}
+
+impl Inflation {
+    /// Checks the values.
+    pub fn validate(&self) -> Result<()> {
+        let ok = |v: f64| v.is_finite() && v >= 0.0;
+        if !(ok(self.inflation_radius) && ok(self.inscribed_radius) && ok(self.cost_scaling)) {
+            return Err(Error::InvalidArgument(format!(
+                "inflation radius, inscribed radius and cost scaling must be zero or positive, got {}, {}, {}",
+                self.inflation_radius, self.inscribed_radius, self.cost_scaling
+            )));
+        }
+        Ok(())
+    }
+
+    /// nav2's `computeCost` for a cell `distance` metres from the nearest obstacle:
+    /// 254 on it, 253 within the inscribed radius, `⌊252·exp(−a·(d − r))⌋` out to the
+    /// inflation radius, 0 beyond.
+    pub fn cost(&self, distance: f64) -> u8 {
+        if distance == 0.0 {
+            LETHAL
+        } else if distance <= self.inscribed_radius {
+            INSCRIBED
+        } else if distance > self.inflation_radius {
+            FREE_SPACE
+        } else {
+            let factor = (-self.cost_scaling * (distance - self.inscribed_radius)).exp();
+            ((INSCRIBED - 1) as f64 * factor) as u8
+        }
+    }
+}
+
+impl CostMap {
+    /// The geometric layer: lethal cells from the occupancy map, inflated with nav2's decay
+    /// over an exact Euclidean distance transform. Unknown cells stay 255 unless they fall
+    /// within the inscribed radius (nav2's `inflate_unknown: false`).
+    pub fn geometric(occ: &OccupancyGrid, inflation: &Inflation) -> Result<Self> {
+        inflation.validate()?;
+        let spec = *occ.spec();
+        let lethal: Vec<bool> = occ.data().iter().map(|v| *v == OCCUPIED).collect();
+        let dist = distance_transform(&lethal, spec.width(), spec.height());
+        let res = spec.resolution();
+        let data = occ
+            .data()
+            .iter()
+            .zip(&dist)
+            .map(|(v, d)| {
+                let c = inflation.cost(d * res);
+                if *v == UNKNOWN && c < INSCRIBED {
+                    NO_INFORMATION
+                } else {
+                    c
+                }
+            })
+            .collect();
+        Ok(CostMap { spec, data })
+    }
+}
+
+/// One abstraction layer entering the fusion: its value in [0, 1] at every cell, and its weight.
+#[derive(Debug, Clone)]
+pub struct FusionLayer<'a> {
+    /// `Lₖ` at every cell, row-major (clamped to [0, 1] by the fusion).
+    pub values: &'a [f64],
+    /// `wₖ`.
+    pub weight: f64,
+}
+
+/// A GP layer's fusion value `clamp(μ + κ·σ, 0, 1)`.
+pub fn gp_value(mean: f64, variance: f64, risk: f64) -> f64 {
+    (mean + risk * variance.max(0.0).sqrt()).clamp(0.0, 1.0)
+}
+
+/// `C = round(252·(w_g·G + Σ wₖ·Lₖ)/(w_g + Σ wₖ))` with `G = cost/252` of the geometric
+/// layer; cells that are inscribed, lethal or unknown keep 253/254/255.
+pub fn fuse(
+    geometric: &CostMap,
+    geometric_weight: f64,
+    layers: &[FusionLayer<'_>],
+) -> Result<CostMap> {
+    let total: f64 = geometric_weight + layers.iter().map(|l| l.weight).sum::<f64>();
+    if !(geometric_weight >= 0.0
+        && layers.iter().all(|l| l.weight >= 0.0)
+        && total > 0.0
+        && total.is_finite())
+    {
+        return Err(Error::InvalidArgument(format!(
+            "weights must be zero or positive and not all zero, got geometric {geometric_weight} and layers {:?}",
+            layers.iter().map(|l| l.weight).collect::<Vec<_>>()
+        )));
+    }
+    if let Some(l) = layers
+        .iter()
+        .find(|l| l.values.len() != geometric.data.len())
+    {
+        return Err(Error::InvalidArgument(format!(
+            "a layer has {} cells, the map {}",
+            l.values.len(),
+            geometric.data.len()
+        )));
+    }
+    let data = geometric
+        .data
+        .iter()
+        .enumerate()
+        .map(|(i, &g)| {
+            if g > MAX_NON_OBSTACLE {
+                return g;
+            }
+            let mut s = geometric_weight * (g as f64 / MAX_NON_OBSTACLE as f64);
+            for l in layers {
+                s += l.weight * l.values[i].clamp(0.0, 1.0);
+            }
+            (MAX_NON_OBSTACLE as f64 * s / total).round() as u8
+        })
+        .collect();
+    Ok(CostMap {
+        spec: geometric.spec,
+        data,
+    })
+}
