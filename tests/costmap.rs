@@ -3,6 +3,7 @@
 //! fused u8 map equals the fusion formula exactly.
 
 #![allow(clippy::unwrap_used)] // a test that cannot unwrap has failed
+#![allow(clippy::needless_range_loop)] // cell indices name the cell in failure messages
 
 use amg_cpu_ref::fuse as reference;
 use amg_engine::GridSpec;
