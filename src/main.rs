@@ -1,7 +1,9 @@
 //! `amg`, the Abstraction Map Generator's command line: crowd maps from a robot's
 //! pose-stamped crowd/free answers, in the files nav2, NumPy and image viewers open.
 
+mod cost_cmd;
 mod map_cmd;
+mod plan_cmd;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -21,12 +23,18 @@ struct Cli {
 enum Command {
     /// Build a crowd layer (GP mean and variance at every cell) from crowd/free answers.
     Map(Box<map_cmd::MapArgs>),
+    /// Fuse the geometric map and crowd layers, by weights, into a 0–255 cost map.
+    Cost(Box<cost_cmd::CostArgs>),
+    /// Plan least-cost routes on a cost map (A* point to point, Dijkstra fields, batches).
+    Plan(Box<plan_cmd::PlanArgs>),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Map(args) => map_cmd::run(&args),
+        Command::Cost(args) => cost_cmd::run(&args),
+        Command::Plan(args) => plan_cmd::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -282,3 +282,83 @@ pub fn fuse(
         data,
     })
 }
+
+/// `occupied_thresh` of a cost map's YAML: map_server reads 253, 254 and 255 as occupied
+/// and 0..252 as occupancy ≈ cost·100/252.
+const COSTMAP_OCCUPIED_THRESH: f64 = 252.5 / 255.0;
+
+/// amg's part of a cost map YAML.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+struct CostMapInfo {
+    /// How a grey value encodes a cost: always `255 - cost`.
+    encoding: String,
+    width: usize,
+    height: usize,
+}
+
+#[derive(serde::Deserialize)]
+struct CostMapDoc {
+    amg_costmap: CostMapInfo,
+}
+
+const ENCODING: &str = "255 - cost";
+
+impl CostMap {
+    /// Writes `yaml` and its PGM `image`: grey = 255 − cost (free is white, costly dark),
+    /// a map_server YAML in scale mode (so nav2 and RViz load it as an occupancy map) that
+    /// also says, under `amg_costmap`, how amg reads the exact costs back.
+    pub fn write(&self, yaml: &std::path::Path, image: &std::path::Path) -> Result<()> {
+        let (w, h) = (self.spec.width() as u32, self.spec.height() as u32);
+        let grey: Vec<u8> = self.data.iter().map(|c| 255 - c).collect();
+        image::GrayImage::from_raw(w, h, grey)
+            .ok_or_else(|| Error::InvalidArgument("cost buffer does not match the grid".into()))?
+            .save(image)
+            .map_err(|e| Error::format(image, None, format!("cannot write: {e}")))?;
+        let mut meta = crate::formats::map_server::MapYaml::new(
+            image.to_path_buf(),
+            self.spec.resolution(),
+            self.spec.origin(),
+        );
+        meta.mode = crate::formats::map_server::MapMode::Scale;
+        meta.free_thresh = 0.0;
+        meta.occupied_thresh = COSTMAP_OCCUPIED_THRESH;
+        let info = CostMapInfo {
+            encoding: ENCODING.into(),
+            width: self.spec.width(),
+            height: self.spec.height(),
+        };
+        let doc = serde_yaml_ng::to_string(&serde_json::json!({ "amg_costmap": info }))
+            .map_err(|e| Error::InvalidArgument(format!("cannot describe the cost map: {e}")))?;
+        crate::formats::map_server::write_yaml(yaml, &meta, &doc)
+    }
+
+    /// Reads a cost map written by [`CostMap::write`] (exact costs).
+    pub fn read(yaml: &std::path::Path) -> Result<Self> {
+        let meta = crate::formats::map_server::read_yaml(yaml)?;
+        let text = crate::formats::read_text(yaml)?;
+        let doc: CostMapDoc = serde_yaml_ng::from_str(&text).map_err(|_| {
+            Error::format(yaml, None, "not an amg cost map (no `amg_costmap` key): make one with `amg cost`, or pass an occupancy map with --map")
+        })?;
+        if doc.amg_costmap.encoding != ENCODING {
+            return Err(Error::format(
+                yaml,
+                None,
+                format!("unknown cost encoding `{}`", doc.amg_costmap.encoding),
+            ));
+        }
+        let grey = crate::formats::map_server::read_grey(&meta.image)?;
+        let (w, h) = (grey.width() as usize, grey.height() as usize);
+        if (w, h) != (doc.amg_costmap.width, doc.amg_costmap.height) {
+            return Err(Error::format(
+                &meta.image,
+                None,
+                format!(
+                    "image is {w}×{h}, the YAML says {}×{}",
+                    doc.amg_costmap.width, doc.amg_costmap.height
+                ),
+            ));
+        }
+        let spec = GridSpec::new(w, h, meta.resolution, [meta.origin[0], meta.origin[1]])?;
+        CostMap::new(spec, grey.into_raw().into_iter().map(|g| 255 - g).collect())
+    }
+}

@@ -188,3 +188,87 @@ pub fn save_png(img: &RgbImage, path: &Path) -> Result<()> {
             other => Error::format(path, None, format!("cannot write PNG: {other}")),
         })
 }
+
+/// The colour of a cost: white (free) through yellow and orange to dark red (252), dark
+/// grey for inscribed, black for lethal, pale blue for unknown.
+pub fn cost_colour(c: u8) -> Rgb<u8> {
+    use crate::costmap::{INSCRIBED, LETHAL, MAX_NON_OBSTACLE, NO_INFORMATION};
+    match c {
+        0 => Rgb([255, 255, 255]),
+        LETHAL => Rgb([0, 0, 0]),
+        INSCRIBED => Rgb([90, 90, 90]),
+        NO_INFORMATION => Rgb([170, 190, 215]),
+        c => colour(
+            colorous::YELLOW_ORANGE_RED,
+            0.1 + 0.9 * c as f64 / MAX_NON_OBSTACLE as f64,
+        ),
+    }
+}
+
+/// A route to draw: its cells and its colour.
+pub type RouteStyle<'a> = (&'a [(usize, usize)], Rgb<u8>);
+
+/// Renders a cost map with routes drawn over it (start: green disc, goal: red disc) and a
+/// colour bar of the costs 0 → 252 underneath.
+pub fn costmap_image(costs: &crate::costmap::CostMap, routes: &[RouteStyle<'_>]) -> RgbImage {
+    let grid = costs.spec();
+    let scale = Scale::for_grid(grid);
+    let (w, h) = (grid.width(), grid.height());
+    let (pw, ph) = (scale.pixels(w) as u32, scale.pixels(h) as u32);
+    let mut img = RgbImage::from_pixel(pw, ph + BAR + 2, Rgb([255, 255, 255]));
+    for py in 0..ph as usize {
+        for px in 0..pw as usize {
+            // The highest cost under the pixel, so thin walls survive downsampling.
+            let c = scale
+                .cells(py, h)
+                .flat_map(|r| scale.cells(px, w).map(move |c| (r, c)))
+                .map(|(r, c)| costs.get(r, c))
+                .max()
+                .unwrap_or(0);
+            img.put_pixel(px as u32, py as u32, cost_colour(c));
+        }
+    }
+    for px in 0..pw {
+        let c = (px as f64 / (pw.max(2) - 1) as f64 * 252.0).round() as u8;
+        for y in 0..BAR {
+            img.put_pixel(px, ph + 2 + y, cost_colour(c));
+        }
+    }
+    let px_per_cell = scale.up as f64 / scale.down as f64;
+    let centre = |(r, c): (usize, usize)| {
+        (
+            (c as f64 + 0.5) * px_per_cell,
+            (r as f64 + 0.5) * px_per_cell,
+        )
+    };
+    let thick = (pw.max(ph) as f64 / 400.0).clamp(1.0, 4.0);
+    for (cells, colour) in routes {
+        for pair in cells.windows(2) {
+            let (a, b) = (centre(pair[0]), centre(pair[1]));
+            let steps = ((b.0 - a.0).abs().max((b.1 - a.1).abs()) * 2.0)
+                .ceil()
+                .max(1.0) as usize;
+            for k in 0..=steps {
+                let t = k as f64 / steps as f64;
+                disc(
+                    &mut img,
+                    a.0 + t * (b.0 - a.0),
+                    a.1 + t * (b.1 - a.1),
+                    thick,
+                    *colour,
+                    *colour,
+                );
+            }
+        }
+    }
+    let r = (pw.max(ph) as f64 / 90.0).clamp(4.0, 10.0);
+    for (cells, _) in routes {
+        if let (Some(s), Some(g)) = (cells.first(), cells.last()) {
+            let (sx, sy) = centre(*s);
+            let (gx, gy) = centre(*g);
+            disc(&mut img, sx, sy, r, Rgb([0, 170, 60]), Rgb([0, 0, 0]));
+            disc(&mut img, gx, gy, r, Rgb([220, 30, 30]), Rgb([0, 0, 0]));
+        }
+    }
+    img
+}

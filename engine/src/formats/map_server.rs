@@ -201,9 +201,8 @@ fn image_error(path: &Path, e: image::ImageError) -> Error {
     }
 }
 
-/// Decodes the image of `meta` into occupancy values with nav2's rules.
-fn read_image(meta: &MapYaml) -> Result<(usize, usize, Vec<i8>)> {
-    let path = &meta.image;
+/// Decodes an image, checking its size against the memory first.
+fn decode(path: &Path) -> Result<image::DynamicImage> {
     let reader = || -> Result<image::ImageReader<std::io::BufReader<std::fs::File>>> {
         image::ImageReader::open(path)
             .map_err(|e| Error::io(path, e))?
@@ -221,7 +220,7 @@ fn read_image(meta: &MapYaml) -> Result<(usize, usize, Vec<i8>)> {
     )?;
     let mut r = reader()?;
     r.no_limits();
-    let img = r.decode().map_err(|e| match e {
+    r.decode().map_err(|e| match e {
         image::ImageError::IoError(io) if io.kind() == std::io::ErrorKind::UnexpectedEof => {
             Error::format(
                 path,
@@ -230,7 +229,25 @@ fn read_image(meta: &MapYaml) -> Result<(usize, usize, Vec<i8>)> {
             )
         }
         other => image_error(path, other),
-    })?;
+    })
+}
+
+/// An 8-bit grey image, exactly as stored (for files amg wrote itself).
+pub(crate) fn read_grey(path: &Path) -> Result<image::GrayImage> {
+    match decode(path)? {
+        image::DynamicImage::ImageLuma8(g) => Ok(g),
+        other => Err(Error::format(
+            path,
+            None,
+            format!("expected an 8-bit grey image, found {:?}", other.color()),
+        )),
+    }
+}
+
+/// Decodes the image of `meta` into occupancy values with nav2's rules.
+fn read_image(meta: &MapYaml) -> Result<(usize, usize, Vec<i8>)> {
+    let img = decode(&meta.image)?;
+    let (w, h) = (img.width() as usize, img.height() as usize);
     let has_alpha = img.color().has_alpha();
     let rgba = img.into_rgba16();
     let classify = |p: &image::Rgba<u16>| -> i8 {

@@ -1,0 +1,203 @@
+//! `amg cost`: geometric map (inflated) + abstraction layers, fused by weights, → cost map.
+
+use amg_engine::costmap::{self, CostMap, FusionLayer, Inflation};
+use amg_engine::formats::{self as fmt, layer};
+use amg_engine::render;
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use std::path::PathBuf;
+
+/// Fuse the geometric map and abstraction layers into a cost map.
+///
+/// The geometric layer is the map's lethal cells inflated with nav2's decay
+/// 252·exp(−a·(d − r_inscribed)) over an exact Euclidean distance transform. Each cell that
+/// is not inscribed, lethal or unknown becomes round(252·(w_g·G + Σ wₖ·Lₖ)/(w_g + Σ wₖ)), G
+/// the geometric cost / 252 and Lₖ a layer's value in [0, 1] (a crowd layer gives
+/// clamp(μ + κ·σ, 0, 1)). Writes PREFIX.yaml + PREFIX.pgm (nav2's values, grey = 255 − cost)
+/// and PREFIX.png.
+#[derive(Args, Debug)]
+#[command(
+    after_help = "The paper's weightings: --weights 1:1 and --weights 9:1 (geometric:crowd); \
+--weights 1:1:1, 2:2:1 and 4:4:1 (geometric:trial1:trial2, with two --layer flags in that order)."
+)]
+pub(crate) struct CostArgs {
+    /// Geometric map: a map_server YAML (+ PGM/PNG) or a Moving AI .map (1 m cells).
+    #[arg(long, value_name = "MAP.yaml")]
+    map: PathBuf,
+
+    /// An abstraction layer written by `amg map`, with its weight (1 unless given); repeat
+    /// for several layers. The layer must be on the map's grid.
+    #[arg(long = "layer", value_name = "PREFIX.yaml[=WEIGHT]")]
+    layers: Vec<String>,
+
+    /// w_g, the geometric layer's weight.
+    #[arg(
+        long,
+        value_name = "W",
+        allow_negative_numbers = true,
+        default_value_t = 1.0
+    )]
+    geometric_weight: f64,
+
+    /// All weights at once, geometric first then the layers in order, as a ratio
+    /// (e.g. 4:4:1); overrides --geometric-weight and the layers' own weights.
+    #[arg(long, value_name = "G:W1:...")]
+    weights: Option<String>,
+
+    /// κ, the risk: a crowd layer enters as clamp(μ + κ·σ, 0, 1). 0 is the paper's
+    /// setting (the mean alone). A positive κ makes uncertain ground costly: far from every
+    /// answer σ is largest, so unexplored ground costs up to κ·σf and the planner prefers
+    /// routes it has seen to be free.
+    #[arg(
+        long,
+        value_name = "K",
+        default_value_t = 0.0,
+        allow_negative_numbers = true
+    )]
+    risk: f64,
+
+    /// nav2's inflation_radius, metres: beyond it from an obstacle a cell is free.
+    #[arg(long, value_name = "M", allow_negative_numbers = true, default_value_t = Inflation::default().inflation_radius)]
+    inflation_radius: f64,
+
+    /// The robot's inscribed radius, metres (nav2 derives it from the footprint): closer to
+    /// an obstacle is 253. Default: half the paper's robot's 0.58 m width.
+    #[arg(long, value_name = "M", allow_negative_numbers = true, default_value_t = Inflation::default().inscribed_radius)]
+    inscribed_radius: f64,
+
+    /// nav2's cost_scaling_factor a, 1/metres, in 252·exp(−a·(d − r_inscribed)).
+    #[arg(long, value_name = "A", allow_negative_numbers = true, default_value_t = Inflation::default().cost_scaling)]
+    cost_scaling: f64,
+
+    /// Output prefix: PREFIX.yaml, PREFIX.pgm, PREFIX.png.
+    #[arg(long, value_name = "PREFIX")]
+    out: PathBuf,
+
+    /// Print a JSON summary on stdout.
+    #[arg(long)]
+    json: bool,
+}
+
+fn parse_layer(arg: &str) -> Result<(PathBuf, f64)> {
+    match arg.rsplit_once('=') {
+        Some((path, w)) => {
+            let w: f64 = w
+                .parse()
+                .ok()
+                .filter(|w: &f64| w.is_finite() && *w >= 0.0)
+                .with_context(|| format!("--layer {arg}: the weight `{w}` is not a number ≥ 0"))?;
+            Ok((PathBuf::from(path), w))
+        }
+        None => Ok((PathBuf::from(arg), 1.0)),
+    }
+}
+
+/// Reads `--weights G:W1:...` for `n` layers.
+pub(crate) fn parse_ratio(text: &str, n: usize) -> Result<Vec<f64>> {
+    let w: Vec<f64> = text
+        .split(':')
+        .map(|s| {
+            s.trim()
+                .parse::<f64>()
+                .ok()
+                .filter(|v| v.is_finite() && *v >= 0.0)
+        })
+        .collect::<Option<_>>()
+        .with_context(|| format!("--weights {text}: expected numbers ≥ 0 separated by `:`"))?;
+    if w.len() != n + 1 {
+        bail!(
+            "--weights {text} gives {} weights; with {n} --layer flags it needs {} (geometric first)",
+            w.len(),
+            n + 1
+        );
+    }
+    Ok(w)
+}
+
+pub(crate) fn run(args: &CostArgs) -> Result<()> {
+    let occ = fmt::read_geometric_map(&args.map)?;
+    let inflation = Inflation {
+        inflation_radius: args.inflation_radius,
+        inscribed_radius: args.inscribed_radius,
+        cost_scaling: args.cost_scaling,
+    };
+    let geo = CostMap::geometric(&occ, &inflation)?;
+    let mut paths = Vec::new();
+    let mut weights = Vec::new();
+    for l in &args.layers {
+        let (p, w) = parse_layer(l)?;
+        paths.push(p);
+        weights.push(w);
+    }
+    let mut geometric_weight = args.geometric_weight;
+    if let Some(ratio) = &args.weights {
+        let r = parse_ratio(ratio, paths.len())?;
+        geometric_weight = r[0];
+        weights = r[1..].to_vec();
+    }
+    let mut values = Vec::new();
+    for p in &paths {
+        let l = layer::read(p)?;
+        if l.grid != *occ.spec() {
+            bail!(
+                "{}: the layer's grid ({}×{} cells of {} m at {:?}) is not the map's ({}×{} of {} m at {:?}); make it with `amg map` on the same map",
+                p.display(),
+                l.grid.width(),
+                l.grid.height(),
+                l.grid.resolution(),
+                l.grid.origin(),
+                occ.spec().width(),
+                occ.spec().height(),
+                occ.spec().resolution(),
+                occ.spec().origin()
+            );
+        }
+        let v: Vec<f64> = match &l.variance {
+            Some(var) => l
+                .mean
+                .iter()
+                .zip(var)
+                .map(|(m, v)| costmap::gp_value(*m, *v, args.risk))
+                .collect(),
+            None => l.mean.iter().map(|m| m.clamp(0.0, 1.0)).collect(),
+        };
+        values.push(v);
+    }
+    let fl: Vec<FusionLayer> = values
+        .iter()
+        .zip(&weights)
+        .map(|(v, w)| FusionLayer {
+            values: v,
+            weight: *w,
+        })
+        .collect();
+    let fused = costmap::fuse(&geo, geometric_weight, &fl)?;
+    if let Some(dir) = args.out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    let with = |suffix: &str| {
+        let mut s = args.out.as_os_str().to_owned();
+        s.push(suffix);
+        PathBuf::from(s)
+    };
+    let (yaml, pgm, png) = (with(".yaml"), with(".pgm"), with(".png"));
+    fused.write(&yaml, &pgm)?;
+    render::save_png(&render::costmap_image(&fused, &[]), &png)?;
+    if args.json {
+        let count = |f: &dyn Fn(u8) -> bool| fused.data().iter().filter(|c| f(**c)).count();
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&serde_json::json!({
+                "cells": fused.data().len(),
+                "lethal": count(&|c| c == costmap::LETHAL),
+                "inscribed": count(&|c| c == costmap::INSCRIBED),
+                "unknown": count(&|c| c == costmap::NO_INFORMATION),
+                "geometric_weight": geometric_weight,
+                "layers": paths.iter().zip(&weights).map(|(p, w)| serde_json::json!({"layer": p, "weight": w})).collect::<Vec<_>>(),
+                "risk": args.risk,
+                "outputs": { "yaml": yaml, "pgm": pgm, "png": png },
+            }))?
+        );
+    }
+    Ok(())
+}
