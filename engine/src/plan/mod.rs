@@ -124,8 +124,31 @@ impl Planner {
                 params.neutral, params.factor
             )));
         }
-        let spec = *costs.spec();
+        let weights: Vec<f64> = costs
+            .data()
+            .iter()
+            .map(|c| params.weight(*c).unwrap_or(f64::INFINITY))
+            .collect();
+        Self::from_weights(*costs.spec(), &weights, params.corner_cutting)
+    }
+
+    /// A planner over traversal weights given directly (row-major; infinite = blocked).
+    pub fn from_weights(spec: GridSpec, weights: &[f64], corner_cutting: bool) -> Result<Self> {
         let (w, h) = (spec.width(), spec.height());
+        if weights.len() != w * h {
+            return Err(Error::InvalidArgument(format!(
+                "{} weights for a {w}×{h} grid",
+                weights.len()
+            )));
+        }
+        if let Some(i) = weights.iter().position(|k| !(*k > 0.0)) {
+            return Err(Error::InvalidArgument(format!(
+                "cell (row {}, col {}) has weight {}; weights must be positive (infinite = blocked)",
+                i / w,
+                i % w,
+                weights[i]
+            )));
+        }
         if (w + 2) * (h + 2) >= NONE as usize {
             return Err(Error::InvalidArgument(format!(
                 "a {w}×{h} grid is too large to plan on"
@@ -136,22 +159,21 @@ impl Planner {
             ((w + 2) * (h + 2)) as u128 * 24,
         )?;
         let pw = w + 2;
-        let mut weights = vec![f64::INFINITY; pw * (h + 2)];
+        let mut padded = vec![f64::INFINITY; pw * (h + 2)];
         let mut min_weight = f64::INFINITY;
         for r in 0..h {
             for c in 0..w {
-                if let Some(k) = params.weight(costs.get(r, c)) {
-                    weights[(r + 1) * pw + c + 1] = k;
-                    min_weight = min_weight.min(k);
-                }
+                let k = weights[r * w + c];
+                padded[(r + 1) * pw + c + 1] = k;
+                min_weight = min_weight.min(k);
             }
         }
         Ok(Planner {
             spec,
             pw,
-            weights,
+            weights: padded,
             min_weight,
-            corner_cutting: params.corner_cutting,
+            corner_cutting,
         })
     }
 
