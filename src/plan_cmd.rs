@@ -246,14 +246,16 @@ pub(crate) fn run(args: &PlanArgs) -> Result<()> {
     let s = to_cell(&spec, pair(start, "--start")?, args.cells, "start")?;
     let g = to_cell(&spec, pair(goal, "--goal")?, args.cells, "goal")?;
     let t = Instant::now();
-    let route = if let Some(path) = &args.field_out {
+    let (route, field) = if args.field_out.is_some() {
         let field = planner.field(s)?;
-        npy::write(path, spec.height(), spec.width(), &field.cost)?;
-        planner.route_from_field(&field, g)?
+        (planner.route_from_field(&field, g)?, Some(field))
     } else {
-        planner.route(s, g)?
+        (planner.route(s, g)?, None)
     };
     let ms = t.elapsed().as_secs_f64() * 1e3;
+    if let (Some(path), Some(field)) = (&args.field_out, &field) {
+        npy::write(path, spec.height(), spec.width(), &field.cost)?;
+    }
     if let Some(out) = &args.out {
         write_route(out, &spec, &route)?;
     }

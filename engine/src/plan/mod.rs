@@ -13,6 +13,9 @@ use crate::{Error, GridSpec, Result};
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 
+mod radix;
+use radix::RadixHeap;
+
 /// NavFn's `COST_NEUTRAL`: the weight of a free cell, so that cost adds to distance rather
 /// than replacing it.
 pub const NAVFN_NEUTRAL: f64 = 50.0;
@@ -244,11 +247,11 @@ impl Planner {
         let mut parent = vec![NONE; n];
         let s = self.pad(start);
         dist[s] = 0.0;
-        // Non-negative f64s order as their bit patterns do.
-        let mut heap = BinaryHeap::new();
-        heap.push(Reverse((0u64, s as u32)));
+        // Non-negative f64s order as their bit patterns do; Dijkstra's pops are monotone.
+        let mut heap = RadixHeap::new();
+        heap.push(0, s as u32);
         let mut expanded = 0;
-        while let Some(Reverse((bits, i))) = heap.pop() {
+        while let Some((bits, i)) = heap.pop() {
             let (d, i) = (f64::from_bits(bits), i as usize);
             if d > dist[i] {
                 continue;
@@ -259,7 +262,7 @@ impl Planner {
                 if nd < dist[j] {
                     dist[j] = nd;
                     parent[j] = i as u32;
-                    heap.push(Reverse((nd.to_bits(), j as u32)));
+                    heap.push(nd.to_bits(), j as u32);
                 }
             });
         }

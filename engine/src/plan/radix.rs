@@ -1,0 +1,93 @@
+//! A radix heap: a monotone priority queue for Dijkstra, whose popped keys never decrease.
+//! Keys are non-negative f64 costs as their bit patterns (which order as the values do).
+//! Each item lives in the bucket of the highest bit in which its key differs from the last
+//! key popped; popping from bucket 0 is free, and refilling it redistributes one bucket, so
+//! each item moves at most 64 times and in practice once or twice.
+
+/// A min-queue of `(key, value)` with monotone pops.
+#[derive(Debug)]
+pub(crate) struct RadixHeap {
+    buckets: Vec<Vec<(u64, u32)>>,
+    last: u64,
+    len: usize,
+}
+
+impl RadixHeap {
+    pub(crate) fn new() -> Self {
+        RadixHeap {
+            buckets: (0..65).map(|_| Vec::new()).collect(),
+            last: 0,
+            len: 0,
+        }
+    }
+
+    #[inline]
+    fn bucket(&self, key: u64) -> usize {
+        (64 - (key ^ self.last).leading_zeros()) as usize
+    }
+
+    /// Adds an item; `key` must not be below the last key popped.
+    #[inline]
+    pub(crate) fn push(&mut self, key: u64, value: u32) {
+        debug_assert!(key >= self.last, "radix heap keys must not decrease");
+        let b = self.bucket(key);
+        self.buckets[b].push((key, value));
+        self.len += 1;
+    }
+
+    /// Removes an item with the least key.
+    #[inline]
+    pub(crate) fn pop(&mut self) -> Option<(u64, u32)> {
+        if self.len == 0 {
+            return None;
+        }
+        if self.buckets[0].is_empty() {
+            let b = (1..65).find(|b| !self.buckets[*b].is_empty())?;
+            let items = std::mem::take(&mut self.buckets[b]);
+            self.last = items.iter().map(|(k, _)| *k).min()?;
+            for (k, v) in &items {
+                let nb = self.bucket(*k);
+                self.buckets[nb].push((*k, *v));
+            }
+            // Keep the emptied bucket's allocation for later.
+            let mut items = items;
+            items.clear();
+            if self.buckets[b].is_empty() {
+                self.buckets[b] = items;
+            }
+        }
+        self.len -= 1;
+        self.buckets[0].pop()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pops_in_order_under_monotone_pushes() {
+        let mut h = RadixHeap::new();
+        let mut s: u64 = 7;
+        let mut popped = Vec::new();
+        h.push(0f64.to_bits(), 0);
+        let mut last = 0.0f64;
+        let mut n = 1;
+        while let Some((k, _)) = h.pop() {
+            let v = f64::from_bits(k);
+            assert!(v >= last, "{v} after {last}");
+            last = v;
+            popped.push(v);
+            for _ in 0..2 {
+                if n < 5000 {
+                    s ^= s << 13;
+                    s ^= s >> 7;
+                    s ^= s << 17;
+                    h.push((v + (s % 1000) as f64 * 0.37).to_bits(), n);
+                    n += 1;
+                }
+            }
+        }
+        assert_eq!(popped.len(), 5000);
+    }
+}
