@@ -144,7 +144,7 @@ impl Planner {
                 weights.len()
             )));
         }
-        if let Some(i) = weights.iter().position(|k| !(*k > 0.0)) {
+        if let Some(i) = weights.iter().position(|k| k.is_nan() || *k <= 0.0) {
             return Err(Error::InvalidArgument(format!(
                 "cell (row {}, col {}) has weight {}; weights must be positive (infinite = blocked)",
                 i / w,
