@@ -10,9 +10,6 @@
 
 use crate::costmap::{CostMap, INSCRIBED, LETHAL, MAX_NON_OBSTACLE, NO_INFORMATION};
 use crate::{Error, GridSpec, Result};
-use std::cmp::Reverse;
-use std::collections::BinaryHeap;
-
 mod radix;
 use radix::RadixHeap;
 
@@ -102,8 +99,8 @@ const MOVES: [(isize, isize, bool); 8] = [
 const NONE: u32 = u32::MAX;
 
 /// A planner over one cost map: the weights of a padded grid (a blocked border spares the
-/// bounds checks), made once and reused for every query.
-#[derive(Debug, Clone)]
+/// bounds checks), made once and reused for every query, with a pool of search buffers.
+#[derive(Debug)]
 pub struct Planner {
     spec: GridSpec,
     /// Padded width.
@@ -112,6 +109,7 @@ pub struct Planner {
     weights: Vec<f64>,
     min_weight: f64,
     corner_cutting: bool,
+    scratch: std::sync::Mutex<Vec<Search>>,
 }
 
 impl Planner {
@@ -177,6 +175,7 @@ impl Planner {
             weights: padded,
             min_weight,
             corner_cutting,
+            scratch: Default::default(),
         })
     }
 
@@ -325,11 +324,22 @@ impl Planner {
     pub fn route(&self, start: Cell, goal: Cell) -> Result<Route> {
         self.check_cell(start, "start")?;
         self.check_cell(goal, "goal")?;
-        let n = self.weights.len();
         let (s, g) = (self.pad(start), self.pad(goal));
-        let mut dist = vec![f64::INFINITY; n];
-        let mut parent = vec![NONE; n];
-        let mut closed = vec![false; n];
+        let mut sc = self
+            .scratch
+            .lock()
+            .ok()
+            .and_then(|mut pool| pool.pop())
+            .unwrap_or_else(|| Search::new(self.weights.len()));
+        let result = self.astar(&mut sc, s, g);
+        if let Ok(mut pool) = self.scratch.lock() {
+            pool.push(sc);
+        }
+        result.ok_or_else(|| unreachable(start, goal))
+    }
+
+    fn astar(&self, sc: &mut Search, s: usize, g: usize) -> Option<Route> {
+        sc.begin();
         let scale = self.min_weight * self.spec.resolution();
         let (gr, gc) = ((g / self.pw) as isize, (g % self.pw) as isize);
         let pw = self.pw;
@@ -338,31 +348,90 @@ impl Planner {
             let dc = ((i % pw) as isize - gc).unsigned_abs() as f64;
             scale * (dr.max(dc) + (std::f64::consts::SQRT_2 - 1.0) * dr.min(dc))
         };
-        dist[s] = 0.0;
-        let mut heap = BinaryHeap::new();
-        heap.push(Reverse((h(s).to_bits(), s as u32)));
+        sc.set(s, 0.0, NONE);
+        // The heuristic is consistent, so the popped f = g + h never decreases.
+        let mut heap = RadixHeap::new();
+        heap.push(h(s).to_bits(), s as u32);
         let mut expanded = 0;
-        while let Some(Reverse((_, i))) = heap.pop() {
+        while let Some((_, i)) = heap.pop() {
             let i = i as usize;
-            if closed[i] {
+            if sc.is_closed(i) {
                 continue;
             }
-            closed[i] = true;
+            sc.close(i);
             expanded += 1;
             if i == g {
-                return Ok(self.trace(&parent, s, g, dist[g], expanded));
+                let cost = sc.dist(g);
+                return Some(self.trace(&sc.parent, s, g, cost, expanded));
             }
-            let d = dist[i];
+            let d = sc.dist(i);
             self.for_each_step(i, |j, step, _| {
                 let nd = d + step;
-                if nd < dist[j] && !closed[j] {
-                    dist[j] = nd;
-                    parent[j] = i as u32;
-                    heap.push(Reverse(((nd + h(j)).to_bits(), j as u32)));
+                if nd < sc.dist(j) && !sc.is_closed(j) {
+                    sc.set(j, nd, i as u32);
+                    heap.push_clamped((nd + h(j)).to_bits(), j as u32);
                 }
             });
         }
-        Err(unreachable(start, goal))
+        None
+    }
+}
+
+/// Per-query A* state, reused between queries: a cell's entries are valid only where its
+/// stamp is the current query's, so nothing is cleared between queries.
+#[derive(Debug)]
+struct Search {
+    epoch: u32,
+    stamp: Vec<u32>,
+    closed: Vec<u32>,
+    dist: Vec<f64>,
+    parent: Vec<u32>,
+}
+
+impl Search {
+    fn new(n: usize) -> Self {
+        Search {
+            epoch: 0,
+            stamp: vec![0; n],
+            closed: vec![0; n],
+            dist: vec![f64::INFINITY; n],
+            parent: vec![NONE; n],
+        }
+    }
+
+    fn begin(&mut self) {
+        self.epoch = self.epoch.wrapping_add(1);
+        if self.epoch == 0 {
+            self.stamp.iter_mut().for_each(|s| *s = 0);
+            self.closed.iter_mut().for_each(|s| *s = 0);
+            self.epoch = 1;
+        }
+    }
+
+    #[inline]
+    fn dist(&self, i: usize) -> f64 {
+        if self.stamp[i] == self.epoch {
+            self.dist[i]
+        } else {
+            f64::INFINITY
+        }
+    }
+
+    #[inline]
+    fn set(&mut self, i: usize, d: f64, parent: u32) {
+        self.stamp[i] = self.epoch;
+        self.dist[i] = d;
+        self.parent[i] = parent;
+    }
+
+    #[inline]
+    fn is_closed(&self, i: usize) -> bool {
+        self.closed[i] == self.epoch
+    }
+
+    #[inline]
+    fn close(&mut self, i: usize) {
+        self.closed[i] = self.epoch;
     }
 }
 

@@ -35,6 +35,13 @@ impl RadixHeap {
         self.len += 1;
     }
 
+    /// Adds an item, raising a key below the last one popped to it (for keys that are
+    /// monotone up to rounding, as A*'s f = g + h with a consistent heuristic).
+    #[inline]
+    pub(crate) fn push_clamped(&mut self, key: u64, value: u32) {
+        self.push(key.max(self.last), value);
+    }
+
     /// Removes an item with the least key.
     #[inline]
     pub(crate) fn pop(&mut self) -> Option<(u64, u32)> {
