@@ -81,7 +81,8 @@ pub struct Field {
     /// Cells taken off the queue.
     pub expanded: usize,
     start: Cell,
-    parent: Vec<u32>,
+    /// The padded costs, for reading routes back.
+    padded: Vec<f64>,
 }
 
 /// The 8 moves: (drow, dcol, diagonal).
@@ -243,7 +244,6 @@ impl Planner {
         self.check_cell(start, "start")?;
         let n = self.weights.len();
         let mut dist = vec![f64::INFINITY; n];
-        let mut parent = vec![NONE; n];
         let s = self.pad(start);
         dist[s] = 0.0;
         // Non-negative f64s order as their bit patterns do; Dijkstra's pops are monotone.
@@ -260,7 +260,6 @@ impl Planner {
                 let nd = d + step;
                 if nd < dist[j] {
                     dist[j] = nd;
-                    parent[j] = i as u32;
                     heap.push(nd.to_bits(), j as u32);
                 }
             });
@@ -275,25 +274,39 @@ impl Planner {
             cost,
             expanded,
             start,
-            parent,
+            padded: dist,
         })
     }
 
     /// The route to `goal` along a field's predecessors.
     pub fn route_from_field(&self, field: &Field, goal: Cell) -> Result<Route> {
         self.check_cell(goal, "goal")?;
-        let g = self.pad(goal);
         let cost = field.cost[self.spec.index(goal.0, goal.1)];
         if !cost.is_finite() {
             return Err(unreachable(field.start, goal));
         }
-        Ok(self.trace(
-            &field.parent,
-            self.pad(field.start),
-            g,
-            cost,
-            field.expanded,
-        ))
+        // Walk back from the goal: a predecessor is a neighbour whose cost plus the step
+        // equals this cell's cost, bit for bit (the step is computed the same way both ways).
+        let (s, d) = (self.pad(field.start), &field.padded);
+        let mut parent = vec![NONE; d.len()];
+        let mut i = self.pad(goal);
+        while i != s {
+            let mut pred = None;
+            self.for_each_step(i, |j, step, _| {
+                if pred.is_none() && d[j] + step == d[i] {
+                    pred = Some(j);
+                }
+            });
+            let p = pred.ok_or_else(|| {
+                Error::Numerical(format!(
+                    "no predecessor of cell {:?} in the field",
+                    self.unpad(i)
+                ))
+            })?;
+            parent[i] = p as u32;
+            i = p;
+        }
+        Ok(self.trace(&parent, s, self.pad(goal), cost, field.expanded))
     }
 
     fn trace(&self, parent: &[u32], s: usize, g: usize, cost: f64, expanded: usize) -> Route {
