@@ -8,19 +8,9 @@ mod common;
 use amg_engine::GridSpec;
 use amg_engine::formats::npy;
 use amg_engine::gp::{GpHyper, GpModel, PredictMode, TrainingSet};
+use common::{amg, fails_with, stderr};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-
-fn amg(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_amg"))
-        .args(args)
-        .output()
-        .expect("amg runs")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
+use std::process::Command;
 
 /// A 40×30 map of 0.5 m cells with a wall, as map_server YAML + PGM, in `dir`.
 fn write_map(dir: &Path) -> PathBuf {
@@ -41,21 +31,6 @@ fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
 }
 
 const OBS: &str = "x,y,label\n0,5,crowd\n1.5,6,crowd\n3,8,free\n8,12,free\n10,15,0\n-2,14,1\n";
-
-/// Runs `amg map` and expects failure with every fragment in the message.
-fn fails_with(args: &[&str], fragments: &[&str]) {
-    let o = amg(args);
-    let err = stderr(&o);
-    assert_eq!(
-        o.status.code(),
-        Some(1),
-        "exit code for {args:?}; stderr: {err}"
-    );
-    assert!(!err.contains("panicked"), "panic for {args:?}: {err}");
-    for f in fragments {
-        assert!(err.contains(f), "stderr for {args:?} lacks {f:?}: {err}");
-    }
-}
 
 #[test]
 fn map_writes_every_file_and_matches_the_engine() {

@@ -11,35 +11,8 @@ use amg_engine::GridSpec;
 use amg_engine::costmap::CostMap;
 use amg_engine::formats::npy;
 use amg_engine::plan::PlanParams;
+use common::{fails_with, ok};
 use std::path::Path;
-use std::process::{Command, Output};
-
-fn amg(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_amg"))
-        .args(args)
-        .output()
-        .expect("amg runs")
-}
-
-fn ok(args: &[&str]) -> Output {
-    let o = amg(args);
-    assert!(
-        o.status.success(),
-        "{args:?}: {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
-    o
-}
-
-fn fails_with(args: &[&str], fragments: &[&str]) {
-    let o = amg(args);
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(1), "{args:?}: {err}");
-    assert!(!err.contains("panicked"), "{args:?}: {err}");
-    for f in fragments {
-        assert!(err.contains(f), "{args:?}: stderr lacks {f:?}: {err}");
-    }
-}
 
 /// A 30×20 map of 0.5 m cells: a wall at column 12 from row 0 to row 14, a closed box at
 /// rows 2..5, cols 20..25 with a free cell inside it (row 3, col 22).

@@ -5,20 +5,14 @@
 #![allow(clippy::unwrap_used)] // a test that cannot unwrap has failed
 #![allow(clippy::needless_range_loop)] // cell indices name the cell in failure messages
 
+mod common;
+
 use amg_cpu_ref::fuse as reference;
 use amg_engine::GridSpec;
 use amg_engine::costmap::{self, CostMap, FusionLayer, Inflation};
 use amg_engine::formats::OccupancyGrid;
 
-fn rng(seed: u64) -> impl FnMut() -> u64 {
-    let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
-    move || {
-        s ^= s << 13;
-        s ^= s >> 7;
-        s ^= s << 17;
-        s
-    }
-}
+use common::xorshift as rng;
 
 #[test]
 fn distance_transform_equals_brute_force_exactly() {

@@ -15,13 +15,8 @@ use common::{ENGINE_TOL, assert_all_close, max_abs_diff};
 const EXACT_TOL: f64 = 1e-9;
 
 fn rng(seed: u64) -> impl FnMut() -> f64 {
-    let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
-    move || {
-        s ^= s << 13;
-        s ^= s >> 7;
-        s ^= s << 17;
-        (s >> 11) as f64 / (1u64 << 53) as f64
-    }
+    let mut next = common::xorshift(seed);
+    move || (next() >> 11) as f64 / (1u64 << 53) as f64
 }
 
 struct Case {

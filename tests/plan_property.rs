@@ -4,6 +4,8 @@
 
 #![allow(clippy::unwrap_used)] // a test that cannot unwrap has failed
 
+mod common;
+
 use amg_cpu_ref::path_field::Grid;
 use amg_engine::GridSpec;
 use amg_engine::costmap::{CostMap, LETHAL};
@@ -12,15 +14,7 @@ use amg_engine::plan::{PlanParams, Planner};
 /// Different summation orders of the same path costs differ by rounding only.
 const REL_TOL: f64 = 1e-12;
 
-fn rng(seed: u64) -> impl FnMut() -> u64 {
-    let mut s = seed.wrapping_mul(0x2545_F491_4F6C_DD1D) | 1;
-    move || {
-        s ^= s << 13;
-        s ^= s >> 7;
-        s ^= s << 17;
-        s
-    }
-}
+use common::xorshift as rng;
 
 /// Bellman–Ford by brute force: relax every step of every cell until nothing changes.
 fn bellman_ford(g: &Grid, start: usize) -> Vec<f64> {

@@ -63,3 +63,49 @@ pub fn fixture(name: &str) -> PathBuf {
         .join("tests/fixtures")
         .join(name)
 }
+
+/// A seeded xorshift generator of u64s (no crate needed, the same on every machine).
+pub fn xorshift(seed: u64) -> impl FnMut() -> u64 {
+    let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+    move || {
+        s ^= s << 13;
+        s ^= s >> 7;
+        s ^= s << 17;
+        s
+    }
+}
+
+/// Runs the `amg` binary.
+pub fn amg(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_amg"))
+        .args(args)
+        .output()
+        .expect("amg runs")
+}
+
+/// The standard error of a run, as text.
+pub fn stderr(o: &std::process::Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// Runs `amg` and expects success.
+pub fn ok(args: &[&str]) -> std::process::Output {
+    let o = amg(args);
+    assert!(o.status.success(), "{args:?}: {}", stderr(&o));
+    o
+}
+
+/// Runs `amg` and expects exit code 1 (not a panic) with every fragment in the message.
+pub fn fails_with(args: &[&str], fragments: &[&str]) {
+    let o = amg(args);
+    let err = stderr(&o);
+    assert_eq!(
+        o.status.code(),
+        Some(1),
+        "exit code for {args:?}; stderr: {err}"
+    );
+    assert!(!err.contains("panicked"), "panic for {args:?}: {err}");
+    for f in fragments {
+        assert!(err.contains(f), "stderr for {args:?} lacks {f:?}: {err}");
+    }
+}
