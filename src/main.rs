@@ -2,6 +2,7 @@
 //! pose-stamped crowd/free answers, in the files nav2, NumPy and image viewers open.
 
 mod cost_cmd;
+mod demo_cmd;
 mod map_cmd;
 mod plan_cmd;
 
@@ -27,6 +28,8 @@ enum Command {
     Cost(Box<cost_cmd::CostArgs>),
     /// Plan least-cost routes on a cost map (A* point to point, Dijkstra fields, batches).
     Plan(Box<plan_cmd::PlanArgs>),
+    /// The paper's experiment end to end on a built-in campus: crowd layers, fusion, routes.
+    Demo(Box<demo_cmd::DemoArgs>),
 }
 
 fn main() -> ExitCode {
@@ -35,6 +38,7 @@ fn main() -> ExitCode {
         Command::Map(args) => map_cmd::run(&args),
         Command::Cost(args) => cost_cmd::run(&args),
         Command::Plan(args) => plan_cmd::run(&args),
+        Command::Demo(args) => demo_cmd::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
