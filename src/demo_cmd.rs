@@ -235,13 +235,19 @@ pub(crate) fn run(args: &DemoArgs) -> Result<()> {
     let blue = image::Rgb([30, 90, 255]);
     let magenta = image::Rgb([230, 0, 200]);
     render::save_png(
-        &render::costmap_image(&geo, &[(&shortest.cells, blue)]),
+        &render::costmap_image(&geo, &[(&shortest.cells, blue, "SHORTEST")]),
         &args.out.join("route_shortest.png"),
     )?;
     for ((name, cm), (_, route)) in fused.iter().zip(rows.iter().skip(1)) {
         let file = format!("route_{}.png", name.replace([' ', ':'], "_"));
         render::save_png(
-            &render::costmap_image(cm, &[(&shortest.cells, blue), (&route.cells, magenta)]),
+            &render::costmap_image(
+                cm,
+                &[
+                    (&shortest.cells, blue, "SHORTEST"),
+                    (&route.cells, magenta, &format!("CROWD-AWARE ({name})")),
+                ],
+            ),
             &args.out.join(file),
         )?;
     }

@@ -261,7 +261,10 @@ pub(crate) fn run(args: &PlanArgs) -> Result<()> {
     }
     if let Some(png) = &args.png {
         render::save_png(
-            &render::costmap_image(&costs, &[(&route.cells, image::Rgb([20, 90, 255]))]),
+            &render::costmap_image(
+                &costs,
+                &[(&route.cells, image::Rgb([20, 90, 255]), "ROUTE")],
+            ),
             png,
         )?;
     }

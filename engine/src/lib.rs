@@ -26,6 +26,7 @@
 
 pub mod costmap;
 pub mod error;
+mod font;
 pub mod formats;
 pub mod gp;
 pub mod grid;

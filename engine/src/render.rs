@@ -62,6 +62,74 @@ fn colour(map: colorous::Gradient, t: f64) -> Rgb<u8> {
     Rgb([c.r, c.g, c.b])
 }
 
+/// Width in pixels of `text` at `scale` (5×7 glyphs, one pixel apart).
+fn text_width(text: &str, scale: u32) -> u32 {
+    text.chars().count() as u32 * 6 * scale
+}
+
+/// Draws `text` with its top-left corner at (x, y); characters the font lacks are skipped.
+fn draw_text(img: &mut RgbImage, x: u32, y: u32, text: &str, scale: u32, colour: Rgb<u8>) {
+    for (k, ch) in text.chars().enumerate() {
+        let Some(g) = crate::font::glyph(ch) else {
+            continue;
+        };
+        for (r, bits) in g.iter().enumerate() {
+            for c in 0..5u32 {
+                if bits & (0x10 >> c) == 0 {
+                    continue;
+                }
+                for dy in 0..scale {
+                    for dx in 0..scale {
+                        let (px, py) = (
+                            x + (k as u32 * 6 + c) * scale + dx,
+                            y + r as u32 * scale + dy,
+                        );
+                        if px < img.width() && py < img.height() {
+                            img.put_pixel(px, py, colour);
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// The text scale for a picture `width` pixels wide.
+fn text_scale(width: u32) -> u32 {
+    (width / 500).clamp(1, 3)
+}
+
+/// A scale bar: the roundest length (1, 2 or 5 × 10ⁿ m) no longer than a fifth of the
+/// picture, drawn with its label at (x, y); returns the width used.
+fn scale_bar(img: &mut RgbImage, x: u32, y: u32, px_per_m: f64, scale: u32) -> u32 {
+    let max_m = img.width() as f64 / 5.0 / px_per_m;
+    let mut len = 1.0;
+    for exp in -2..6 {
+        for m in [1.0, 2.0, 5.0] {
+            let l = m * 10f64.powi(exp);
+            if l <= max_m {
+                len = l;
+            }
+        }
+    }
+    let w = (len * px_per_m).round().max(1.0) as u32;
+    let black = Rgb([0, 0, 0]);
+    for dx in 0..w {
+        for dy in 0..(2 * scale) {
+            if x + dx < img.width() && y + 3 * scale + dy < img.height() {
+                img.put_pixel(x + dx, y + 3 * scale + dy, black);
+            }
+        }
+    }
+    let label = if len >= 1.0 {
+        format!("{len} M")
+    } else {
+        format!("{len:.2} M")
+    };
+    draw_text(img, x + w + 4 * scale, y, &label, scale, black);
+    w + 4 * scale + text_width(&label, scale)
+}
+
 /// Draws one panel of `values` scaled to `[lo, hi]` with `map` into `img` at x offset `x0`.
 #[allow(clippy::too_many_arguments)]
 fn panel(
@@ -138,7 +206,9 @@ pub fn gp_layer_image(
         scale.pixels(grid.height()) as u32,
     );
     let px_per_m = scale.up as f64 / scale.down as f64 / grid.resolution();
-    let mut img = RgbImage::from_pixel(2 * pw + GAP, ph + BAR + 2, Rgb([255, 255, 255]));
+    let ts = text_scale(2 * pw + GAP);
+    let legend_h = 2 * 9 * ts + 6;
+    let mut img = RgbImage::from_pixel(2 * pw + GAP, ph + BAR + 2 + legend_h, Rgb([255, 255, 255]));
     let sd: Vec<f64> = variance.iter().map(|v| v.max(0.0).sqrt()).collect();
     panel(
         &mut img,
@@ -177,6 +247,49 @@ pub fn gp_layer_image(
             }
         }
     }
+    // Legend: the bars' ranges, the markers, and a scale bar.
+    let (black, y0) = (Rgb([0, 0, 0]), ph + BAR + 4);
+    let sf = signal_var.sqrt();
+    draw_text(&mut img, 0, y0, "CROWD MEAN 0", ts, black);
+    let one = "1";
+    draw_text(
+        &mut img,
+        pw.saturating_sub(text_width(one, ts)),
+        y0,
+        one,
+        ts,
+        black,
+    );
+    draw_text(&mut img, pw + GAP, y0, "STD. DEV. 0", ts, black);
+    let top = format!("{sf:.2}");
+    draw_text(
+        &mut img,
+        (2 * pw + GAP).saturating_sub(text_width(&top, ts)),
+        y0,
+        &top,
+        ts,
+        black,
+    );
+    let y1 = y0 + 9 * ts + 2;
+    let mr = (4 * ts) as f64;
+    let mut x = mr as u32 + 1;
+    for (fill, ring, label) in [
+        (Rgb([0, 230, 255]), black, "CROWD"),
+        (black, Rgb([255, 255, 255]), "FREE"),
+        (Rgb([128, 128, 128]), Rgb([255, 255, 255]), "UNKNOWN"),
+    ] {
+        disc(&mut img, x as f64, (y1 + 4 * ts) as f64, mr, fill, ring);
+        draw_text(
+            &mut img,
+            x + mr as u32 + 3 * ts,
+            y1 + ts / 2,
+            label,
+            ts,
+            black,
+        );
+        x += mr as u32 * 2 + 10 * ts + text_width(label, ts);
+    }
+    scale_bar(&mut img, x + 10 * ts, y1, px_per_m, ts);
     img
 }
 
@@ -205,8 +318,8 @@ pub fn cost_colour(c: u8) -> Rgb<u8> {
     }
 }
 
-/// A route to draw: its cells and its colour.
-pub type RouteStyle<'a> = (&'a [(usize, usize)], Rgb<u8>);
+/// A route to draw: its cells, its colour and its label in the legend.
+pub type RouteStyle<'a> = (&'a [(usize, usize)], Rgb<u8>, &'a str);
 
 /// Renders a cost map with routes drawn over it (start: green disc, goal: red disc) and a
 /// colour bar of the costs 0 → 252 underneath.
@@ -215,7 +328,9 @@ pub fn costmap_image(costs: &crate::costmap::CostMap, routes: &[RouteStyle<'_>])
     let scale = Scale::for_grid(grid);
     let (w, h) = (grid.width(), grid.height());
     let (pw, ph) = (scale.pixels(w) as u32, scale.pixels(h) as u32);
-    let mut img = RgbImage::from_pixel(pw, ph + BAR + 2, Rgb([255, 255, 255]));
+    let ts = text_scale(pw);
+    let legend_h = 2 * 9 * ts + 6;
+    let mut img = RgbImage::from_pixel(pw, ph + BAR + 2 + legend_h, Rgb([255, 255, 255]));
     for py in 0..ph as usize {
         for px in 0..pw as usize {
             // The highest cost under the pixel, so thin walls survive downsampling.
@@ -242,7 +357,7 @@ pub fn costmap_image(costs: &crate::costmap::CostMap, routes: &[RouteStyle<'_>])
         )
     };
     let thick = (pw.max(ph) as f64 / 400.0).clamp(1.0, 4.0);
-    for (cells, colour) in routes {
+    for (cells, colour, _) in routes {
         for pair in cells.windows(2) {
             let (a, b) = (centre(pair[0]), centre(pair[1]));
             let steps = ((b.0 - a.0).abs().max((b.1 - a.1).abs()) * 2.0)
@@ -262,13 +377,69 @@ pub fn costmap_image(costs: &crate::costmap::CostMap, routes: &[RouteStyle<'_>])
         }
     }
     let r = (pw.max(ph) as f64 / 90.0).clamp(4.0, 10.0);
-    for (cells, _) in routes {
+    let (start_c, goal_c, black) = (Rgb([0, 170, 60]), Rgb([220, 30, 30]), Rgb([0, 0, 0]));
+    for (cells, _, _) in routes {
         if let (Some(s), Some(g)) = (cells.first(), cells.last()) {
             let (sx, sy) = centre(*s);
             let (gx, gy) = centre(*g);
-            disc(&mut img, sx, sy, r, Rgb([0, 170, 60]), Rgb([0, 0, 0]));
-            disc(&mut img, gx, gy, r, Rgb([220, 30, 30]), Rgb([0, 0, 0]));
+            disc(&mut img, sx, sy, r, start_c, black);
+            disc(&mut img, gx, gy, r, goal_c, black);
         }
     }
+    // Legend: the bar's range and the special costs; the routes, start, goal and a scale bar.
+    let y0 = ph + BAR + 4;
+    draw_text(&mut img, 0, y0, "COST 0", ts, black);
+    let mut x = text_width("COST 0", ts) + 12 * ts;
+    for (c, label) in [
+        (INSCRIBED_COST, "INSCRIBED"),
+        (LETHAL_COST, "LETHAL"),
+        (UNKNOWN_COST, "UNKNOWN"),
+    ] {
+        for dy in 0..7 * ts {
+            for dx in 0..7 * ts {
+                img.put_pixel(x + dx, y0 + dy, cost_colour(c));
+            }
+        }
+        draw_text(&mut img, x + 9 * ts, y0, label, ts, black);
+        x += 9 * ts + text_width(label, ts) + 10 * ts;
+    }
+    let top = "252";
+    draw_text(
+        &mut img,
+        pw.saturating_sub(text_width(top, ts)),
+        y0,
+        top,
+        ts,
+        black,
+    );
+    let y1 = y0 + 9 * ts + 2;
+    let mut x = 0;
+    for (_, colour, label) in routes {
+        for dx in 0..12 * ts {
+            for dy in 0..2 * ts {
+                img.put_pixel(x + dx, y1 + 3 * ts + dy, *colour);
+            }
+        }
+        draw_text(&mut img, x + 14 * ts, y1, label, ts, black);
+        x += 14 * ts + text_width(label, ts) + 10 * ts;
+    }
+    let mr = (4 * ts) as f64;
+    for (colour, label) in [(start_c, "START"), (goal_c, "GOAL")] {
+        disc(
+            &mut img,
+            (x as f64) + mr,
+            (y1 + 4 * ts) as f64,
+            mr,
+            colour,
+            black,
+        );
+        draw_text(&mut img, x + 2 * mr as u32 + 3 * ts, y1, label, ts, black);
+        x += 2 * mr as u32 + 3 * ts + text_width(label, ts) + 10 * ts;
+    }
+    scale_bar(&mut img, x, y1, px_per_cell / grid.resolution(), ts);
     img
 }
+
+const INSCRIBED_COST: u8 = crate::costmap::INSCRIBED;
+const LETHAL_COST: u8 = crate::costmap::LETHAL;
+const UNKNOWN_COST: u8 = crate::costmap::NO_INFORMATION;
