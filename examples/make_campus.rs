@@ -7,9 +7,9 @@
 //! Run: `cargo run --release --example make_campus` (rewrites `examples/campus/`).
 
 use amg_engine::GridSpec;
+use amg_engine::formats::OccupancyGrid;
 use amg_engine::formats::map_server::{self, MapYaml};
 use amg_engine::formats::observations::{self, Label, Observation};
-use amg_engine::formats::{FREE, OCCUPIED, OccupancyGrid};
 use std::path::Path;
 
 const RES: f64 = 0.2;
@@ -44,21 +44,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     std::fs::create_dir_all(&dir)?;
     let (w, h) = ((W_M / RES) as usize, (H_M / RES) as usize);
     let spec = GridSpec::new(w, h, RES, [0.0, 0.0])?;
-    let mut data = vec![FREE; w * h];
-    for r in 0..h {
-        for c in 0..w {
-            let [x, y] = spec.cell_center(r, c);
-            let border = x < 1.0 || y < 1.0 || x > W_M - 1.0 || y > H_M - 1.0;
-            if border
-                || BUILDINGS
-                    .iter()
-                    .any(|b| x >= b[0] && x <= b[2] && y >= b[1] && y <= b[3])
-            {
-                data[r * w + c] = OCCUPIED;
-            }
-        }
-    }
-    let grid = OccupancyGrid::new(spec, data)?;
+    let grid = OccupancyGrid::from_blocks(spec, 1.0, &BUILDINGS);
     map_server::write(
         &dir.join("map.yaml"),
         &MapYaml::new(dir.join("map.pgm"), RES, [0.0, 0.0]),

@@ -14,8 +14,8 @@
 
 use amg_engine::GridSpec;
 use amg_engine::costmap::{self, CostMap, FusionLayer, Inflation};
+use amg_engine::formats::OccupancyGrid;
 use amg_engine::formats::observations::Observation;
-use amg_engine::formats::{FREE, OCCUPIED, OccupancyGrid};
 use amg_engine::gp::{GpHyper, GpLayer, GpModel, PredictMode, TrainingSet};
 use amg_engine::plan::{Cell, PlanParams, Planner, Route};
 use amg_engine::render;
@@ -75,21 +75,7 @@ fn density(trial: usize, p: [f64; 2]) -> f64 {
 fn campus() -> Result<OccupancyGrid> {
     let (w, h) = ((W_M / RES) as usize, (H_M / RES) as usize);
     let spec = GridSpec::new(w, h, RES, [0.0, 0.0])?;
-    let mut data = vec![FREE; w * h];
-    for r in 0..h {
-        for c in 0..w {
-            let [x, y] = spec.cell_center(r, c);
-            let border = x < 1.0 || y < 1.0 || x > W_M - 1.0 || y > H_M - 1.0;
-            if border
-                || BLOCKS
-                    .iter()
-                    .any(|b| x >= b[0] && x <= b[2] && y >= b[1] && y <= b[3])
-            {
-                data[r * w + c] = OCCUPIED;
-            }
-        }
-    }
-    Ok(OccupancyGrid::new(spec, data)?)
+    Ok(OccupancyGrid::from_blocks(spec, 1.0, &BLOCKS))
 }
 
 /// The simulated camera's answers along the drive for one trial.

@@ -94,6 +94,25 @@ fn draw_text(img: &mut RgbImage, x: u32, y: u32, text: &str, scale: u32, colour:
     }
 }
 
+/// Draws `text` with its top-right corner at (x_right, y).
+fn draw_text_right(
+    img: &mut RgbImage,
+    x_right: u32,
+    y: u32,
+    text: &str,
+    scale: u32,
+    colour: Rgb<u8>,
+) {
+    draw_text(
+        img,
+        x_right.saturating_sub(text_width(text, scale)),
+        y,
+        text,
+        scale,
+        colour,
+    );
+}
+
 /// The text scale for a picture `width` pixels wide.
 fn text_scale(width: u32) -> u32 {
     (width / 500).clamp(1, 3)
@@ -252,24 +271,10 @@ pub fn gp_layer_image(
     let sf = signal_var.sqrt();
     draw_text(&mut img, 0, y0, "CROWD MEAN 0", ts, black);
     let one = "1";
-    draw_text(
-        &mut img,
-        pw.saturating_sub(text_width(one, ts)),
-        y0,
-        one,
-        ts,
-        black,
-    );
+    draw_text_right(&mut img, pw, y0, one, ts, black);
     draw_text(&mut img, pw + GAP, y0, "STD. DEV. 0", ts, black);
     let top = format!("{sf:.2}");
-    draw_text(
-        &mut img,
-        (2 * pw + GAP).saturating_sub(text_width(&top, ts)),
-        y0,
-        &top,
-        ts,
-        black,
-    );
+    draw_text_right(&mut img, 2 * pw + GAP, y0, &top, ts, black);
     let y1 = y0 + 9 * ts + 2;
     let mr = (4 * ts) as f64;
     let mut x = mr as u32 + 1;
@@ -404,14 +409,7 @@ pub fn costmap_image(costs: &crate::costmap::CostMap, routes: &[RouteStyle<'_>])
         x += 9 * ts + text_width(label, ts) + 10 * ts;
     }
     let top = "252";
-    draw_text(
-        &mut img,
-        pw.saturating_sub(text_width(top, ts)),
-        y0,
-        top,
-        ts,
-        black,
-    );
+    draw_text_right(&mut img, pw, y0, top, ts, black);
     let y1 = y0 + 9 * ts + 2;
     let mut x = 0;
     for (_, colour, label) in routes {

@@ -47,6 +47,32 @@ impl OccupancyGrid {
         Ok(OccupancyGrid { spec, data })
     }
 
+    /// A map of axis-aligned blocks: cells whose centre lies within `border` metres of the
+    /// grid's edge or inside one of `blocks` (`[x0, y0, x1, y1]`, metres, edges included)
+    /// are occupied, the rest free.
+    pub fn from_blocks(spec: GridSpec, border: f64, blocks: &[[f64; 4]]) -> Self {
+        let [ox, oy] = spec.origin();
+        let (x1, y1) = (
+            ox + spec.width() as f64 * spec.resolution(),
+            oy + spec.height() as f64 * spec.resolution(),
+        );
+        let mut data = vec![FREE; spec.cells()];
+        for r in 0..spec.height() {
+            for c in 0..spec.width() {
+                let [x, y] = spec.cell_center(r, c);
+                let edge = x < ox + border || y < oy + border || x > x1 - border || y > y1 - border;
+                if edge
+                    || blocks
+                        .iter()
+                        .any(|b| x >= b[0] && x <= b[2] && y >= b[1] && y <= b[3])
+                {
+                    data[spec.index(r, c)] = OCCUPIED;
+                }
+            }
+        }
+        OccupancyGrid { spec, data }
+    }
+
     /// The grid.
     pub fn spec(&self) -> &GridSpec {
         &self.spec
