@@ -90,11 +90,7 @@ fn cost_then_plan_round_trip_and_field_matches_reference() {
     let (h, w, field) = npy::read(&d.join("field.npy")).unwrap();
     assert_eq!((h, w), (20, 30));
     let params = PlanParams::default();
-    let weights: Vec<f64> = costs
-        .data()
-        .iter()
-        .map(|c| params.weight(*c).unwrap_or(f64::INFINITY))
-        .collect();
+    let weights = common::traversal_weights(costs.data(), &params);
     let g = Grid {
         width: 30,
         height: 20,

@@ -69,11 +69,7 @@ fn check_map(dir: &Path, name: &str) {
         ..PlanParams::default()
     };
     let planner = Planner::new(&costs, params).unwrap();
-    let weights: Vec<f64> = costs
-        .data()
-        .iter()
-        .map(|c| params.weight(*c).unwrap_or(f64::INFINITY))
-        .collect();
+    let weights = common::traversal_weights(costs.data(), &params);
     let w = occ.spec().width();
     let reference = Grid {
         width: w,

@@ -71,10 +71,7 @@ fn astar_dijkstra_and_bellman_ford_agree_on_every_cell() {
                 ..PlanParams::default()
             };
             let planner = Planner::new(&map, params).unwrap();
-            let weights: Vec<f64> = costs
-                .iter()
-                .map(|c| params.weight(*c).unwrap_or(f64::INFINITY))
-                .collect();
+            let weights = common::traversal_weights(&costs, &params);
             let g = Grid {
                 width: w,
                 height: h,

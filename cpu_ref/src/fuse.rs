@@ -44,11 +44,14 @@ pub fn fuse_cell(geometric: u8, geometric_weight: f64, layers: &[(f64, f64)]) ->
     if geometric > 252 {
         return geometric;
     }
-    let num: f64 = geometric_weight * (geometric as f64 / 252.0)
-        + layers
-            .iter()
-            .map(|(v, w)| w * v.clamp(0.0, 1.0))
-            .sum::<f64>();
+    // 252·(w_g·g/252 + Σ…) summed as w_g·g + 252·Σ…: the same number, but integer costs
+    // and weights with layers at 0 or 1 then sum exactly, so exact halves round up.
+    let num: f64 = geometric_weight * geometric as f64
+        + 252.0
+            * layers
+                .iter()
+                .map(|(v, w)| w * v.clamp(0.0, 1.0))
+                .sum::<f64>();
     let den: f64 = geometric_weight + layers.iter().map(|(_, w)| w).sum::<f64>();
-    (252.0 * num / den).round() as u8
+    (num / den).round() as u8
 }

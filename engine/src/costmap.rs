@@ -241,17 +241,8 @@ pub fn fuse(
     geometric_weight: f64,
     layers: &[FusionLayer<'_>],
 ) -> Result<CostMap> {
-    let total: f64 = geometric_weight + layers.iter().map(|l| l.weight).sum::<f64>();
-    if !(geometric_weight >= 0.0
-        && layers.iter().all(|l| l.weight >= 0.0)
-        && total > 0.0
-        && total.is_finite())
-    {
-        return Err(Error::InvalidArgument(format!(
-            "weights must be zero or positive and not all zero, got geometric {geometric_weight} and layers {:?}",
-            layers.iter().map(|l| l.weight).collect::<Vec<_>>()
-        )));
-    }
+    let weights: Vec<f64> = layers.iter().map(|l| l.weight).collect();
+    let total = fusion_total(geometric_weight, &weights)?;
     if let Some(l) = layers
         .iter()
         .find(|l| l.values.len() != geometric.data.len())
@@ -270,17 +261,35 @@ pub fn fuse(
             if g > MAX_NON_OBSTACLE {
                 return g;
             }
-            let mut s = geometric_weight * (g as f64 / MAX_NON_OBSTACLE as f64);
+            // 252·(w_g·G + Σ wₖ·Lₖ) summed as w_g·cost + 252·Σ wₖ·Lₖ: integer costs and
+            // weights with layers at 0 or 1 then sum exactly, so exact halves round up.
+            let mut s = 0.0;
             for l in layers {
                 s += l.weight * l.values[i].clamp(0.0, 1.0);
             }
-            (MAX_NON_OBSTACLE as f64 * s / total).round() as u8
+            let s = geometric_weight * g as f64 + MAX_NON_OBSTACLE as f64 * s;
+            (s / total).round() as u8
         })
         .collect();
     Ok(CostMap {
         spec: geometric.spec,
         data,
     })
+}
+
+/// Checks fusion weights (zero or positive, not all zero) and returns their sum.
+pub(crate) fn fusion_total(geometric_weight: f64, weights: &[f64]) -> Result<f64> {
+    let total: f64 = geometric_weight + weights.iter().sum::<f64>();
+    if !(geometric_weight >= 0.0
+        && weights.iter().all(|w| *w >= 0.0)
+        && total > 0.0
+        && total.is_finite())
+    {
+        return Err(Error::InvalidArgument(format!(
+            "weights must be zero or positive and not all zero, got geometric {geometric_weight} and layers {weights:?}"
+        )));
+    }
+    Ok(total)
 }
 
 /// `occupied_thresh` of a cost map's YAML: map_server reads 253, 254 and 255 as occupied

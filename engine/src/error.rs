@@ -46,6 +46,9 @@ pub enum Error {
     /// A numerical step failed even after the stated remedies.
     #[error("numerical failure: {0}")]
     Numerical(String),
+    /// The GPU backend failed (no adapter, a device error, a limit the device cannot meet).
+    #[error("GPU: {0}")]
+    Gpu(String),
 }
 
 /// The engine's result type.

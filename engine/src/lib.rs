@@ -29,6 +29,7 @@ pub mod error;
 mod font;
 pub mod formats;
 pub mod gp;
+pub mod gpu;
 pub mod grid;
 pub mod kernel;
 pub mod memory;

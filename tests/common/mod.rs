@@ -109,3 +109,52 @@ pub fn fails_with(args: &[&str], fragments: &[&str]) {
         assert!(err.contains(f), "stderr for {args:?} lacks {f:?}: {err}");
     }
 }
+
+/// f32 on the device against the f64 reference: mean and variance, absolute, σf² = 1.
+pub const GPU_GP_TOL: f64 = 1e-4;
+/// The device field against f64 Dijkstra, relative.
+pub const GPU_FIELD_TOL: f64 = 1e-5;
+
+/// The device the GPU tests share (opened once per test binary, software adapters
+/// included, outputs poisoned before every kernel), or `None` with the reason printed.
+/// With `AMG_REQUIRE_GPU=1` a missing adapter fails the test instead.
+pub fn gpu() -> Option<&'static amg_engine::gpu::Gpu> {
+    use std::sync::OnceLock;
+    static GPU: OnceLock<Option<amg_engine::gpu::Gpu>> = OnceLock::new();
+    let g = GPU.get_or_init(|| match amg_engine::gpu::Gpu::open(true) {
+        Ok(Some(mut g)) => {
+            g.set_poison(true);
+            eprintln!(
+                "GPU tests on {} ({}, {})",
+                g.adapter().name,
+                g.adapter().backend,
+                g.adapter().device_type
+            );
+            Some(g)
+        }
+        Ok(None) => None,
+        Err(e) => {
+            eprintln!("opening the GPU failed: {e}");
+            None
+        }
+    });
+    if g.is_none() {
+        let required = std::env::var("AMG_REQUIRE_GPU").is_ok_and(|v| v == "1");
+        assert!(
+            !required,
+            "AMG_REQUIRE_GPU=1 but wgpu finds no adapter (install mesa-vulkan-drivers)"
+        );
+        eprintln!(
+            "skipping a GPU test: wgpu finds no adapter (set AMG_REQUIRE_GPU=1 to require one)"
+        );
+    }
+    g.as_ref()
+}
+
+/// Traversal weights of a cost map's cells for the reference planner (infinite = blocked).
+pub fn traversal_weights(costs: &[u8], params: &amg_engine::plan::PlanParams) -> Vec<f64> {
+    costs
+        .iter()
+        .map(|c| params.weight(*c).unwrap_or(f64::INFINITY))
+        .collect()
+}

@@ -363,6 +363,11 @@ impl GpModel {
         self.jitter
     }
 
+    /// `(K + diag)⁻¹`, symmetric n×n (the GPU backend uploads it).
+    pub(crate) fn inverse(&self) -> &Mat<f64> {
+        &self.inverse
+    }
+
     /// The training set.
     pub fn data(&self) -> &TrainingSet {
         &self.data
@@ -419,6 +424,21 @@ impl GpModel {
         self.hyper.kernel().radius_for(eps)
     }
 
+    /// The neighbourhood radius of a prediction mode, metres: infinite for the exact mode.
+    pub fn mode_radius(&self, mode: PredictMode) -> Result<f64> {
+        match mode {
+            PredictMode::Exact => Ok(f64::INFINITY),
+            PredictMode::Compact { tolerance } => {
+                if !(tolerance.is_finite() && tolerance > 0.0) {
+                    return Err(Error::InvalidArgument(format!(
+                        "tolerance must be a positive number, got {tolerance}"
+                    )));
+                }
+                Ok(self.compact_radius(tolerance))
+            }
+        }
+    }
+
     /// Mean and variance at every cell centre of `grid`. `progress`, when given, is called
     /// with the number of cells finished as each tile completes.
     pub fn predict_grid(
@@ -435,17 +455,7 @@ impl GpModel {
             ),
             grid.cells() as u128 * 16,
         )?;
-        let radius = match mode {
-            PredictMode::Exact => f64::INFINITY,
-            PredictMode::Compact { tolerance } => {
-                if !(tolerance.is_finite() && tolerance > 0.0) {
-                    return Err(Error::InvalidArgument(format!(
-                        "tolerance must be a positive number, got {tolerance}"
-                    )));
-                }
-                self.compact_radius(tolerance)
-            }
-        };
+        let radius = self.mode_radius(mode)?;
         let (w, h) = (grid.width(), grid.height());
         let mut mean = vec![0.0; grid.cells()];
         let mut variance = vec![0.0; grid.cells()];

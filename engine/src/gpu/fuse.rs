@@ -1,0 +1,241 @@
+//! `fuse` on the device: the geometric cost map and any number of layers, with weights,
+//! into the u8 cost map. The cost maps live on the device packed four cells to a word; the
+//! layers (μ, σ²) and the f32 accumulator go band by band, like the layers `rbf_predict`
+//! leaves there, so a prediction is fused without coming back to the host.
+
+use super::rbf::{Band, DeviceLayer, TILE};
+use super::{Gpu, band_rows};
+use crate::costmap::{CostMap, FusionLayer, fusion_total};
+use crate::{Error, GridSpec, Result};
+
+/// Keep in sync with `shaders/fuse.wgsl` `Params`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+pub(crate) struct FuseParams {
+    cells: u32,
+    word0: u32,
+    mode: u32,
+    pad0: u32,
+    weight: f32,
+    risk: f32,
+    total: f32,
+    pad1: f32,
+}
+
+/// A u8 cost map on the device, four cells to a u32 word, row-major.
+#[derive(Debug)]
+pub struct DeviceCosts {
+    pub(crate) spec: GridSpec,
+    pub(crate) buffer: wgpu::Buffer,
+}
+
+impl DeviceCosts {
+    /// The grid.
+    pub fn spec(&self) -> &GridSpec {
+        &self.spec
+    }
+}
+
+/// Workgroups for `words` invocations of 256, as (x, y) under the per-dimension limit.
+pub(crate) fn groups(invocations: usize) -> (u32, u32) {
+    let g = invocations.div_ceil(256).max(1);
+    let x = g.min(32768);
+    (x as u32, g.div_ceil(x) as u32)
+}
+
+impl Gpu {
+    /// Uploads a cost map.
+    pub fn upload_costs(&self, costs: &CostMap) -> Result<DeviceCosts> {
+        let mut words = vec![0u32; costs.data().len().div_ceil(4)];
+        for (i, c) in costs.data().iter().enumerate() {
+            words[i / 4] |= (*c as u32) << (8 * (i % 4));
+        }
+        if words.len() as u64 * 4 > self.binding_limit {
+            return Err(Error::Gpu(format!(
+                "a {}×{} cost map is larger than the device's {}-byte binding limit",
+                costs.spec().width(),
+                costs.spec().height(),
+                self.binding_limit
+            )));
+        }
+        Ok(DeviceCosts {
+            spec: *costs.spec(),
+            buffer: self.upload("costs", &words),
+        })
+    }
+
+    /// Reads a cost map back.
+    pub fn read_costs(&self, costs: &DeviceCosts) -> Result<CostMap> {
+        let cells = costs.spec.cells();
+        let words: Vec<u32> = self.read(&costs.buffer, 0, (cells.div_ceil(4) * 4) as u64)?;
+        let data = (0..cells)
+            .map(|i| (words[i / 4] >> (8 * (i % 4))) as u8)
+            .collect();
+        CostMap::new(costs.spec, data)
+    }
+
+    /// Uploads a layer's mean and variance, in the bands `rbf_predict` would use.
+    pub fn upload_layer(
+        &self,
+        spec: &GridSpec,
+        mean: &[f64],
+        variance: &[f64],
+    ) -> Result<DeviceLayer> {
+        let (w, h) = (spec.width(), spec.height());
+        if mean.len() != spec.cells() || variance.len() != spec.cells() {
+            return Err(Error::InvalidArgument(format!(
+                "a layer has {} means and {} variances, the grid {} cells",
+                mean.len(),
+                variance.len(),
+                spec.cells()
+            )));
+        }
+        let rows_per_band = band_rows(self, w, 8, h, TILE);
+        let bands = (0..h)
+            .step_by(rows_per_band)
+            .map(|row0| {
+                let rows = rows_per_band.min(h - row0);
+                let cells = row0 * w..(row0 + rows) * w;
+                let v: Vec<[f32; 2]> = mean[cells.clone()]
+                    .iter()
+                    .zip(&variance[cells])
+                    .map(|(m, s)| [*m as f32, *s as f32])
+                    .collect();
+                Band {
+                    row0,
+                    rows,
+                    buffer: self.upload("layer", &v),
+                }
+            })
+            .collect();
+        Ok(DeviceLayer::new(*spec, bands))
+    }
+
+    /// Fuses on the device: `geometric` with weight `geometric_weight` and each layer
+    /// `(layer, weight)` entering as `clamp(μ + risk·σ, 0, 1)`.
+    pub fn fuse_on_device(
+        &self,
+        geometric: &DeviceCosts,
+        geometric_weight: f64,
+        layers: &[(&DeviceLayer, f64)],
+        risk: f64,
+    ) -> Result<DeviceCosts> {
+        let weights: Vec<f64> = layers.iter().map(|l| l.1).collect();
+        let total = fusion_total(geometric_weight, &weights)?;
+        let spec = geometric.spec;
+        let w = spec.width();
+        let rows_per_band = band_rows(self, w, 8, spec.height(), TILE);
+        for (l, _) in layers {
+            let same = l.spec == spec
+                && l.bands
+                    .iter()
+                    .enumerate()
+                    .all(|(i, b)| b.row0 == i * rows_per_band);
+            if !same {
+                return Err(Error::InvalidArgument(
+                    "a layer is not on the cost map's grid (or was banded for another device)"
+                        .to_string(),
+                ));
+            }
+        }
+        let out = self.storage(
+            "fused costs",
+            spec.cells().div_ceil(4) as u64 * 4,
+            wgpu::BufferUsages::empty(),
+        )?;
+        if self.poison {
+            self.fill(&out, super::POISON);
+        }
+        let placeholder = self.upload("no layer", &[0.0f32; 2]);
+        let mut enc = self.device.create_command_encoder(&Default::default());
+        for row0 in (0..spec.height()).step_by(rows_per_band) {
+            let rows = rows_per_band.min(spec.height() - row0);
+            let cells = rows * w;
+            let acc = self.storage(
+                "fuse accumulator",
+                cells as u64 * 4,
+                wgpu::BufferUsages::empty(),
+            )?;
+            let band_index = row0 / rows_per_band;
+            // Mode 0 and 2 bind some layer buffer too (the layout asks for one); a fusion
+            // with no layers binds a placeholder.
+            let any = layers
+                .first()
+                .map(|(l, _)| &l.bands[band_index].buffer)
+                .unwrap_or(&placeholder);
+            let run =
+                |enc: &mut wgpu::CommandEncoder, mode: u32, weight: f64, layer: &wgpu::Buffer| {
+                    let params = FuseParams {
+                        cells: cells as u32,
+                        word0: (row0 * w / 4) as u32,
+                        mode,
+                        pad0: 0,
+                        weight: weight as f32,
+                        risk: risk as f32,
+                        total: total as f32,
+                        pad1: 0.0,
+                    };
+                    let uni = self.uniform("fuse params", &params);
+                    let bg = self.bind(
+                        &self.pipelines.fuse,
+                        &[&uni, &geometric.buffer, layer, &acc, &out],
+                    );
+                    let mut pass = enc.begin_compute_pass(&Default::default());
+                    pass.set_pipeline(&self.pipelines.fuse);
+                    pass.set_bind_group(0, &bg, &[]);
+                    let (x, y) = groups(cells.div_ceil(4));
+                    pass.dispatch_workgroups(x, y, 1);
+                };
+            run(&mut enc, 0, geometric_weight, any);
+            for (l, weight) in layers {
+                run(&mut enc, 1, *weight, &l.bands[band_index].buffer);
+            }
+            run(&mut enc, 2, 0.0, any);
+        }
+        self.queue.submit([enc.finish()]);
+        Ok(DeviceCosts { spec, buffer: out })
+    }
+
+    /// [`crate::costmap::fuse`] on the device: the same inputs, the same cost map within
+    /// one level where f32 rounding lands on the other side of a half.
+    pub fn fuse(
+        &self,
+        geometric: &CostMap,
+        geometric_weight: f64,
+        layers: &[FusionLayer<'_>],
+    ) -> Result<CostMap> {
+        let spec = *geometric.spec();
+        let zeros = vec![0.0; spec.cells()];
+        let geo = self.upload_costs(geometric)?;
+        let mut device_layers = Vec::with_capacity(layers.len());
+        for l in layers {
+            if l.values.len() != spec.cells() {
+                return Err(Error::InvalidArgument(format!(
+                    "a layer has {} cells, the map {}",
+                    l.values.len(),
+                    spec.cells()
+                )));
+            }
+            device_layers.push((self.upload_layer(&spec, l.values, &zeros)?, l.weight));
+        }
+        let refs: Vec<(&DeviceLayer, f64)> = device_layers.iter().map(|(l, w)| (l, *w)).collect();
+        let fused = self.fuse_on_device(&geo, geometric_weight, &refs, 0.0)?;
+        self.read_costs(&fused)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn params_match_the_shader_layout() {
+        assert_eq!(std::mem::size_of::<FuseParams>(), 32);
+    }
+
+    #[test]
+    fn dispatch_fits_the_dimension_limit() {
+        assert_eq!(groups(1), (1, 1));
+        assert_eq!(groups(256 * 32768 + 1), (32768, 2));
+    }
+}

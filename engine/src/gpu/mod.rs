@@ -1,0 +1,495 @@
+//! The GPU backend: WGSL compute kernels (`shaders/`) run through `wgpu`, with the CPU
+//! paths of this crate and the `amg-cpu-ref` crate as their oracle.
+//!
+//! A [`Gpu`] is made once and reused: instance, adapter, device, queue and every compute
+//! pipeline. The kernels are
+//!
+//! * [`rbf`] — `rbf_predict.wgsl`: GP mean and variance at every cell, exact or compact;
+//! * [`fuse`] — `fuse.wgsl`: layers and weights into the u8 cost map;
+//! * [`field`] — `path_field.wgsl` + `path_field_next.wgsl`: the shortest-path field by
+//!   tile-local relaxation over a worklist of tiles, and `path_route.wgsl`: the route by
+//!   steepest descent of the field, on the device, so only the route comes back.
+//!
+//! Grids larger than the device's storage-binding limit are processed in bands of rows
+//! (each band its own buffer), never refused for their size alone.
+
+pub mod field;
+pub mod fuse;
+pub mod rbf;
+
+use crate::{Error, Result};
+use std::sync::mpsc;
+
+/// Which compute backend runs the heavy stages.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum BackendChoice {
+    /// A hardware adapter when there is one, the CPU otherwise.
+    #[default]
+    Auto,
+    /// Any adapter, software ones included; an error when there is none.
+    Gpu,
+    /// The CPU.
+    Cpu,
+}
+
+impl std::str::FromStr for BackendChoice {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s.to_ascii_lowercase().as_str() {
+            "auto" => Ok(BackendChoice::Auto),
+            "gpu" => Ok(BackendChoice::Gpu),
+            "cpu" => Ok(BackendChoice::Cpu),
+            other => Err(Error::InvalidArgument(format!(
+                "unknown backend {other:?}: use auto, gpu or cpu"
+            ))),
+        }
+    }
+}
+
+/// What wgpu reports about one adapter, and the limits that matter to amg.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct AdapterSummary {
+    /// The adapter's name.
+    pub name: String,
+    /// The graphics API (Vulkan, Metal, Dx12, Gl).
+    pub backend: String,
+    /// Discrete, integrated, virtual, CPU (a software adapter) or other.
+    pub device_type: String,
+    /// The driver and its version.
+    pub driver: String,
+    /// The largest storage buffer one binding may cover, bytes.
+    pub max_storage_buffer_binding_size: u64,
+    /// The largest buffer, bytes.
+    pub max_buffer_size: u64,
+    /// Storage buffers one compute stage may bind.
+    pub max_storage_buffers_per_shader_stage: u32,
+    /// Workgroup memory, bytes.
+    pub max_compute_workgroup_storage_size: u32,
+    /// Invocations in one workgroup.
+    pub max_compute_invocations_per_workgroup: u32,
+    /// Workgroups along one dimension of a dispatch.
+    pub max_compute_workgroups_per_dimension: u32,
+}
+
+impl AdapterSummary {
+    fn of(adapter: &wgpu::Adapter) -> Self {
+        let info = adapter.get_info();
+        let l = adapter.limits();
+        AdapterSummary {
+            name: info.name,
+            backend: format!("{:?}", info.backend),
+            device_type: format!("{:?}", info.device_type),
+            driver: format!("{} {}", info.driver, info.driver_info)
+                .trim()
+                .to_string(),
+            max_storage_buffer_binding_size: l.max_storage_buffer_binding_size,
+            max_buffer_size: l.max_buffer_size,
+            max_storage_buffers_per_shader_stage: l.max_storage_buffers_per_shader_stage,
+            max_compute_workgroup_storage_size: l.max_compute_workgroup_storage_size,
+            max_compute_invocations_per_workgroup: l.max_compute_invocations_per_workgroup,
+            max_compute_workgroups_per_dimension: l.max_compute_workgroups_per_dimension,
+        }
+    }
+
+    /// Whether this is a software adapter (a CPU emulating a GPU, such as lavapipe).
+    pub fn is_software(&self) -> bool {
+        self.device_type == "Cpu"
+    }
+}
+
+fn instance() -> wgpu::Instance {
+    wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env())
+}
+
+/// Every adapter wgpu sees on this machine.
+pub fn adapters() -> Vec<AdapterSummary> {
+    pollster::block_on(instance().enumerate_adapters(wgpu::Backends::all()))
+        .iter()
+        .map(AdapterSummary::of)
+        .collect()
+}
+
+/// Preference among adapters: discrete, integrated, virtual, then software.
+fn rank(t: wgpu::DeviceType) -> u8 {
+    match t {
+        wgpu::DeviceType::DiscreteGpu => 0,
+        wgpu::DeviceType::IntegratedGpu => 1,
+        wgpu::DeviceType::VirtualGpu => 2,
+        wgpu::DeviceType::Other => 3,
+        wgpu::DeviceType::Cpu => 4,
+    }
+}
+
+/// An open device with every amg pipeline compiled.
+pub struct Gpu {
+    device: wgpu::Device,
+    queue: wgpu::Queue,
+    summary: AdapterSummary,
+    /// The largest binding amg uses, bytes: the device's limit, or lower when forced.
+    binding_limit: u64,
+    /// Whether outputs are filled with [`POISON`] before each kernel writes them.
+    poison: bool,
+    pipelines: Pipelines,
+}
+
+/// The pattern outputs are poisoned with (a quiet f32 NaN; as u8 cells 0xC0 and 0x7F).
+pub const POISON: u32 = 0x7fc0_c07f;
+
+impl std::fmt::Debug for Gpu {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Gpu")
+            .field("adapter", &self.summary.name)
+            .field("binding_limit", &self.binding_limit)
+            .finish()
+    }
+}
+
+struct Pipelines {
+    rbf_predict: wgpu::ComputePipeline,
+    fuse: wgpu::ComputePipeline,
+    path_field: wgpu::ComputePipeline,
+    path_field_next: wgpu::ComputePipeline,
+    path_route: wgpu::ComputePipeline,
+}
+
+/// The WGSL sources, by kernel name (keep in step with `shaders/`); a kernel that uses a
+/// snippet of `shaders/shared/` has it prepended.
+pub const SHADERS: [(&str, &str); 5] = [
+    (
+        "rbf_predict",
+        include_str!("../../../shaders/rbf_predict.wgsl"),
+    ),
+    ("fuse", include_str!("../../../shaders/fuse.wgsl")),
+    (
+        "path_field",
+        concat!(
+            include_str!("../../../shaders/shared/field_common.wgsl"),
+            include_str!("../../../shaders/path_field.wgsl")
+        ),
+    ),
+    (
+        "path_field_next",
+        include_str!("../../../shaders/path_field_next.wgsl"),
+    ),
+    (
+        "path_route",
+        concat!(
+            include_str!("../../../shaders/shared/field_common.wgsl"),
+            include_str!("../../../shaders/path_route.wgsl")
+        ),
+    ),
+];
+
+impl Gpu {
+    /// Opens the preferred adapter: a hardware one, or with `software_ok` a software one
+    /// too. `Ok(None)` when there is no acceptable adapter.
+    pub fn open(software_ok: bool) -> Result<Option<Gpu>> {
+        let inst = instance();
+        let mut all = pollster::block_on(inst.enumerate_adapters(wgpu::Backends::all()));
+        all.retain(|a| software_ok || a.get_info().device_type != wgpu::DeviceType::Cpu);
+        all.sort_by_key(|a| rank(a.get_info().device_type));
+        let Some(adapter) = all.into_iter().next() else {
+            return Ok(None);
+        };
+        let summary = AdapterSummary::of(&adapter);
+        let limits = adapter.limits();
+        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+            label: Some("amg"),
+            required_features: wgpu::Features::empty(),
+            required_limits: limits.clone(),
+            experimental_features: wgpu::ExperimentalFeatures::disabled(),
+            memory_hints: wgpu::MemoryHints::Performance,
+            trace: wgpu::Trace::Off,
+        }))
+        .map_err(|e| gpu_error(format!("cannot open {}: {e}", summary.name)))?;
+        let binding_limit = limits
+            .max_storage_buffer_binding_size
+            .min(limits.max_buffer_size);
+        let make = |name: &str| -> wgpu::ComputePipeline {
+            let src = SHADERS
+                .iter()
+                .find(|(n, _)| *n == name)
+                .map(|(_, s)| *s)
+                .unwrap_or_default();
+            let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+                label: Some(name),
+                source: wgpu::ShaderSource::Wgsl(src.into()),
+            });
+            device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                label: Some(name),
+                layout: None,
+                module: &module,
+                entry_point: Some("main"),
+                compilation_options: Default::default(),
+                cache: None,
+            })
+        };
+        let pipelines = Pipelines {
+            rbf_predict: make("rbf_predict"),
+            fuse: make("fuse"),
+            path_field: make("path_field"),
+            path_field_next: make("path_field_next"),
+            path_route: make("path_route"),
+        };
+        Ok(Some(Gpu {
+            device,
+            queue,
+            summary,
+            binding_limit,
+            poison: false,
+            pipelines,
+        }))
+    }
+
+    /// The adapter in use.
+    pub fn adapter(&self) -> &AdapterSummary {
+        &self.summary
+    }
+
+    /// The largest buffer binding amg makes, bytes.
+    pub fn binding_limit(&self) -> u64 {
+        self.binding_limit
+    }
+
+    /// Lowers the binding limit amg plans its bands for (tests force banding with it).
+    pub fn set_binding_limit(&mut self, bytes: u64) {
+        self.binding_limit = bytes.clamp(1 << 12, self.binding_limit);
+    }
+
+    /// Fills every output buffer with [`POISON`] before a kernel writes it, so that a cell
+    /// the kernel misses shows as NaN (or a wrong cost) instead of a stale value.
+    pub fn set_poison(&mut self, on: bool) {
+        self.poison = on;
+    }
+
+    /// A storage buffer holding `data`.
+    fn upload<T: bytemuck::Pod>(&self, label: &str, data: &[T]) -> wgpu::Buffer {
+        use wgpu::util::DeviceExt;
+        let bytes: &[u8] = bytemuck::cast_slice(data);
+        // A zero-sized binding is invalid: give empty inputs one padding word.
+        let pad = [0u8; 4];
+        self.device
+            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some(label),
+                contents: if bytes.is_empty() { &pad } else { bytes },
+                usage: wgpu::BufferUsages::STORAGE
+                    | wgpu::BufferUsages::COPY_SRC
+                    | wgpu::BufferUsages::COPY_DST,
+            })
+    }
+
+    /// A uniform buffer holding `value`.
+    fn uniform<T: bytemuck::Pod>(&self, label: &str, value: &T) -> wgpu::Buffer {
+        use wgpu::util::DeviceExt;
+        self.device
+            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some(label),
+                contents: bytemuck::bytes_of(value),
+                usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            })
+    }
+
+    /// An uninitialised storage buffer of `bytes` (rounded up to 4).
+    fn storage(&self, label: &str, bytes: u64, extra: wgpu::BufferUsages) -> Result<wgpu::Buffer> {
+        let size = bytes.max(4).div_ceil(4) * 4;
+        if size > self.binding_limit {
+            return Err(gpu_error(format!(
+                "{label} needs a {size}-byte buffer; the device binds at most {} bytes",
+                self.binding_limit
+            )));
+        }
+        Ok(self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some(label),
+            size,
+            usage: wgpu::BufferUsages::STORAGE
+                | wgpu::BufferUsages::COPY_SRC
+                | wgpu::BufferUsages::COPY_DST
+                | extra,
+            mapped_at_creation: false,
+        }))
+    }
+
+    /// Fills `buffer` with the 32-bit pattern `word` (tests poison outputs with it).
+    pub(crate) fn fill(&self, buffer: &wgpu::Buffer, word: u32) {
+        let n = (buffer.size() / 4) as usize;
+        self.queue
+            .write_buffer(buffer, 0, bytemuck::cast_slice(&vec![word; n]));
+    }
+
+    fn bind(&self, pipeline: &wgpu::ComputePipeline, buffers: &[&wgpu::Buffer]) -> wgpu::BindGroup {
+        let layout = pipeline.get_bind_group_layout(0);
+        let entries: Vec<wgpu::BindGroupEntry> = buffers
+            .iter()
+            .enumerate()
+            .map(|(i, b)| wgpu::BindGroupEntry {
+                binding: i as u32,
+                resource: b.as_entire_binding(),
+            })
+            .collect();
+        self.device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: None,
+            layout: &layout,
+            entries: &entries,
+        })
+    }
+
+    /// Copies `bytes` of `buffer` from `offset` back to the host.
+    fn read<T: bytemuck::Pod>(
+        &self,
+        buffer: &wgpu::Buffer,
+        offset: u64,
+        bytes: u64,
+    ) -> Result<Vec<T>> {
+        let size = bytes.div_ceil(4) * 4;
+        let staging = self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("readback"),
+            size: size.max(4),
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let mut enc = self.device.create_command_encoder(&Default::default());
+        enc.copy_buffer_to_buffer(buffer, offset, &staging, 0, size);
+        self.queue.submit([enc.finish()]);
+        let slice = staging.slice(..size);
+        let (tx, rx) = mpsc::channel();
+        slice.map_async(wgpu::MapMode::Read, move |r| {
+            let _ = tx.send(r);
+        });
+        self.wait()?;
+        rx.recv()
+            .map_err(|e| gpu_error(format!("readback lost: {e}")))?
+            .map_err(|e| gpu_error(format!("readback failed: {e}")))?;
+        let view = slice
+            .get_mapped_range()
+            .map_err(|e| gpu_error(format!("readback failed: {e}")))?;
+        let out = bytemuck::cast_slice::<u8, T>(&view[..bytes as usize]).to_vec();
+        drop(view);
+        staging.unmap();
+        Ok(out)
+    }
+
+    /// Waits for all submitted work.
+    fn wait(&self) -> Result<()> {
+        self.device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map(|_| ())
+            .map_err(|e| gpu_error(format!("the device did not finish: {e}")))
+    }
+}
+
+fn gpu_error(message: String) -> Error {
+    Error::Gpu(message)
+}
+
+/// The compute backend chosen for a run.
+#[derive(Debug)]
+pub enum Compute {
+    /// The CPU paths.
+    Cpu,
+    /// A device.
+    Gpu(Box<Gpu>),
+}
+
+impl Compute {
+    /// Resolves a choice: returns the backend and, where `auto` fell back to the CPU or
+    /// picked a device, a one-line notice for the user.
+    pub fn select(choice: BackendChoice) -> Result<(Compute, Option<String>)> {
+        match choice {
+            BackendChoice::Cpu => Ok((Compute::Cpu, None)),
+            BackendChoice::Gpu => match Gpu::open(true)? {
+                Some(g) => {
+                    let note = format!(
+                        "backend gpu: {} ({}, {})",
+                        g.summary.name, g.summary.backend, g.summary.device_type
+                    );
+                    Ok((Compute::Gpu(Box::new(g)), Some(note)))
+                }
+                None => Err(gpu_error(
+                    "--backend gpu: wgpu finds no adapter on this machine (install a Vulkan driver; \
+                     on Debian `mesa-vulkan-drivers` gives the software adapter lavapipe); \
+                     `amg adapters` lists what it sees"
+                        .to_string(),
+                )),
+            },
+            BackendChoice::Auto => match Gpu::open(false) {
+                Ok(Some(g)) => {
+                    let note = format!("backend auto: GPU {} ({})", g.summary.name, g.summary.backend);
+                    Ok((Compute::Gpu(Box::new(g)), Some(note)))
+                }
+                Ok(None) => Ok((
+                    Compute::Cpu,
+                    Some("backend auto: no hardware GPU adapter, computing on the CPU".to_string()),
+                )),
+                Err(e) => Ok((
+                    Compute::Cpu,
+                    Some(format!("backend auto: {e}; computing on the CPU")),
+                )),
+            },
+        }
+    }
+
+    /// The device, if this is the GPU backend.
+    pub fn gpu(&self) -> Option<&Gpu> {
+        match self {
+            Compute::Gpu(g) => Some(g),
+            Compute::Cpu => None,
+        }
+    }
+
+    /// "cpu" or "gpu".
+    pub fn name(&self) -> &'static str {
+        match self {
+            Compute::Cpu => "cpu",
+            Compute::Gpu(_) => "gpu",
+        }
+    }
+}
+
+/// Rows per band so that a band of `bytes_per_cell`·width·rows fits the binding limit,
+/// a multiple of `multiple` (at least one multiple).
+fn band_rows(
+    gpu: &Gpu,
+    width: usize,
+    bytes_per_cell: u64,
+    height: usize,
+    multiple: usize,
+) -> usize {
+    let per_row = (width as u64 * bytes_per_cell).max(1);
+    let rows = (gpu.binding_limit / per_row) as usize;
+    let rows = (rows / multiple).max(1) * multiple;
+    rows.min(height.div_ceil(multiple) * multiple)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every kernel parses and validates with naga, GPU or not.
+    #[test]
+    fn shaders_validate() {
+        for (name, src) in SHADERS {
+            let module = naga::front::wgsl::parse_str(src)
+                .unwrap_or_else(|e| panic!("{name}.wgsl: {}", e.emit_to_string(src)));
+            naga::valid::Validator::new(
+                naga::valid::ValidationFlags::all(),
+                naga::valid::Capabilities::empty(),
+            )
+            .validate(&module)
+            .unwrap_or_else(|e| panic!("{name}.wgsl: {e:?}"));
+            assert!(
+                module.entry_points.iter().any(|e| e.name == "main"),
+                "{name}.wgsl has no entry point main"
+            );
+        }
+    }
+
+    #[test]
+    fn backend_choice_parses() {
+        assert_eq!("GPU".parse::<BackendChoice>().unwrap(), BackendChoice::Gpu);
+        assert_eq!(
+            "auto".parse::<BackendChoice>().unwrap(),
+            BackendChoice::Auto
+        );
+        assert!("cuda".parse::<BackendChoice>().is_err());
+    }
+}

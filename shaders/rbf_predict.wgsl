@@ -1,0 +1,164 @@
+// rbf_predict: GP posterior mean and variance at every cell of a band of rows.
+//
+// One workgroup per 16×16 tile of cells, one invocation per cell. The observations that
+// enter the tile (all of them in the exact mode; in the compact mode the tile's neighbour
+// list, made on the host from the kernel bound) are taken in chunks of 32: the chunk's
+// separable kernel factors exp(−dx²/2ℓ²) per tile column and exp(−dy²/2ℓ²) per tile row go
+// to workgroup memory, with the 32×32 block of (K + diag)⁻¹ for each pair of chunks, so
+//   μ  = m + Σᵢ αᵢ kᵢ,   σ² = max(σf² − Σᵢ Σⱼ kᵢ Bᵢⱼ kⱼ, 0)
+// costs one multiply per kernel value and one FMA per entry of the block. B is symmetric:
+// only chunk pairs j ≥ i are visited, off-diagonal pairs counted twice.
+//
+// Coordinates are relative to the centre of grid cell (row 0, col 0), y growing with the
+// row, so f32 keeps them exact to well below a millimetre on any campus.
+
+// Keep in sync with engine/src/gpu/rbf.rs `RbfParams`.
+struct Params {
+    width: u32,      // grid columns
+    rows: u32,       // rows in this band
+    row0: u32,       // the grid row of the band's first row
+    tiles_x: u32,    // tiles across the grid
+    n: u32,          // observations (the row stride of `inv`)
+    exact: u32,      // 1: every observation enters every tile; 0: the tile lists in `nbr`
+    pad0: u32,
+    pad1: u32,
+    res: f32,        // metres per cell
+    sf2: f32,        // σf²
+    inv_two_l2: f32, // 1 / (2ℓ²)
+    prior_mean: f32, // m
+}
+
+@group(0) @binding(0) var<uniform> p: Params;
+// Per observation: x, y (metres from the centre of cell (0, 0), y downwards), αᵢ, unused.
+@group(0) @binding(1) var<storage, read> obs: array<vec4<f32>>;
+// (K + diag)⁻¹, row-major n×n.
+@group(0) @binding(2) var<storage, read> inv: array<f32>;
+// Compact mode: offsets[tiles + 1] then the concatenated neighbour lists of the band's tiles.
+@group(0) @binding(3) var<storage, read> nbr: array<u32>;
+// μ, σ² per cell of the band, row-major.
+@group(0) @binding(4) var<storage, read_write> out: array<vec2<f32>>;
+
+const T: u32 = 16u;
+const C: u32 = 32u;
+const NONE: u32 = 0xffffffffu;
+
+var<workgroup> sh_start: u32;
+var<workgroup> sh_count: u32;
+var<workgroup> idx_i: array<u32, C>;
+var<workgroup> idx_j: array<u32, C>;
+var<workgroup> alpha_i: array<f32, C>;
+var<workgroup> gx_i: array<f32, 512>; // [C][T]
+var<workgroup> gy_i: array<f32, 512>;
+var<workgroup> gx_j: array<f32, 512>;
+var<workgroup> gy_j: array<f32, 512>;
+var<workgroup> blk: array<f32, 1024>; // [C][C]: blk[a*C + b] = B[idx_i[a], idx_j[b]]
+
+fn obs_index(k: u32, start: u32, count: u32) -> u32 {
+    if k >= count {
+        return NONE;
+    }
+    if p.exact == 1u {
+        return k;
+    }
+    return nbr[start + k];
+}
+
+fn axis(d: f32) -> f32 {
+    return exp(-d * d * p.inv_two_l2);
+}
+
+// The kernel factors of observation `id` for tile column k (x) and tile row k (y); zero
+// for the padding of a short chunk.
+fn factors(id: u32, k: u32, c0: f32, r0: f32) -> vec2<f32> {
+    if id == NONE {
+        return vec2<f32>(0.0, 0.0);
+    }
+    let o = obs[id];
+    return vec2<f32>(axis((c0 + f32(k)) * p.res - o.x), axis((r0 + f32(k)) * p.res - o.y));
+}
+
+@compute @workgroup_size(16, 16, 1)
+fn main(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(local_invocation_id) lid: vec3<u32>,
+    @builtin(local_invocation_index) li: u32,
+) {
+    if li == 0u {
+        if p.exact == 1u {
+            sh_start = 0u;
+            sh_count = p.n;
+        } else {
+            let tiles = p.tiles_x * ((p.rows + T - 1u) / T);
+            let tile = wid.y * p.tiles_x + wid.x;
+            let a = nbr[tile];
+            let b = nbr[tile + 1u];
+            sh_start = tiles + 1u + a;
+            sh_count = b - a;
+        }
+    }
+    let start = workgroupUniformLoad(&sh_start);
+    let count = workgroupUniformLoad(&sh_count);
+    let chunks = (count + C - 1u) / C;
+    let c0 = f32(wid.x * T);
+    let r0 = f32(p.row0 + wid.y * T);
+    var mu = 0.0;
+    var quad = 0.0;
+    for (var ci = 0u; ci < chunks; ci++) {
+        workgroupBarrier();
+        if li < C {
+            let id = obs_index(ci * C + li, start, count);
+            idx_i[li] = id;
+            alpha_i[li] = select(0.0, obs[min(id, p.n - 1u)].z, id != NONE);
+        }
+        workgroupBarrier();
+        for (var e = li; e < C * T; e += T * T) {
+            let f = factors(idx_i[e / T], e % T, c0, r0);
+            gx_i[e] = f.x;
+            gy_i[e] = f.y;
+        }
+        workgroupBarrier();
+        var ki: array<f32, C>;
+        for (var a = 0u; a < C; a++) {
+            let kv = p.sf2 * gx_i[a * T + lid.x] * gy_i[a * T + lid.y];
+            ki[a] = kv;
+            mu += alpha_i[a] * kv;
+        }
+        for (var cj = ci; cj < chunks; cj++) {
+            workgroupBarrier();
+            if li < C {
+                idx_j[li] = obs_index(cj * C + li, start, count);
+            }
+            workgroupBarrier();
+            for (var e = li; e < C * T; e += T * T) {
+                let f = factors(idx_j[e / T], e % T, c0, r0);
+                gx_j[e] = f.x;
+                gy_j[e] = f.y;
+            }
+            for (var e = li; e < C * C; e += T * T) {
+                let ia = idx_i[e / C];
+                let ib = idx_j[e % C];
+                var v = 0.0;
+                if ia != NONE && ib != NONE {
+                    v = inv[ia * p.n + ib];
+                }
+                blk[e] = v;
+            }
+            workgroupBarrier();
+            var s = 0.0;
+            for (var b = 0u; b < C; b++) {
+                let kj = p.sf2 * gx_j[b * T + lid.x] * gy_j[b * T + lid.y];
+                var t = 0.0;
+                for (var a = 0u; a < C; a++) {
+                    t += blk[a * C + b] * ki[a];
+                }
+                s += t * kj;
+            }
+            quad += select(2.0, 1.0, cj == ci) * s;
+        }
+    }
+    let col = wid.x * T + lid.x;
+    let row = wid.y * T + lid.y;
+    if col < p.width && row < p.rows {
+        out[row * p.width + col] = vec2<f32>(p.prior_mean + mu, max(p.sf2 - quad, 0.0));
+    }
+}

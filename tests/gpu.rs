@@ -1,0 +1,363 @@
+//! The GPU kernels against the CPU reference, on whatever adapter wgpu finds (the
+//! software adapter lavapipe in CI, `AMG_REQUIRE_GPU=1`): one test body per kernel runs
+//! both backends on seeded random inputs at several sizes, most of them not multiples of
+//! the 16-cell workgroup tile. Every output buffer is poisoned (NaN) before each run.
+
+#![allow(clippy::unwrap_used)] // a test that cannot unwrap has failed
+
+mod common;
+
+use amg_cpu_ref::path_field::Grid;
+use amg_cpu_ref::rbf_predict as reference;
+use amg_engine::GridSpec;
+use amg_engine::costmap::{self, CostMap, FusionLayer, LETHAL};
+use amg_engine::gp::{GpHyper, GpModel, PredictMode, TrainingSet};
+use amg_engine::plan::{Cell, PlanParams, Planner};
+use common::{GPU_FIELD_TOL, GPU_GP_TOL, gpu, xorshift};
+
+fn uniform(r: &mut impl FnMut() -> u64) -> f64 {
+    (r() % 1_000_000) as f64 / 1_000_000.0
+}
+
+/// A seeded training set over a `w×h` grid of `res` metres (some points off the grid).
+fn random_model(seed: u64, n: usize, spec: &GridSpec, hyper: GpHyper) -> GpModel {
+    let mut r = xorshift(seed);
+    let (wm, hm) = (
+        spec.width() as f64 * spec.resolution(),
+        spec.height() as f64 * spec.resolution(),
+    );
+    let [ox, oy] = spec.origin();
+    let points: Vec<[f64; 2]> = (0..n)
+        .map(|_| {
+            [
+                ox - 2.0 + uniform(&mut r) * (wm + 4.0),
+                oy - 2.0 + uniform(&mut r) * (hm + 4.0),
+            ]
+        })
+        .collect();
+    let targets: Vec<f64> = (0..n).map(|_| (r() % 2) as f64).collect();
+    GpModel::fit(&TrainingSet::new(points, targets).unwrap(), hyper).unwrap()
+}
+
+#[test]
+fn rbf_predict_matches_the_reference() {
+    let Some(gpu) = gpu() else { return };
+    let cases = [
+        // (width, height, resolution, observations, length scale)
+        (1, 1, 0.5, 1, 3.0),
+        (17, 23, 0.25, 5, 1.0),
+        (64, 48, 0.1, 40, 0.7),
+        (100, 37, 0.2, 150, 3.0),
+        (33, 70, 0.3, 300, 2.0),
+    ];
+    let mut worst = (0.0f64, 0.0f64);
+    for (k, &(w, h, res, n, ell)) in cases.iter().enumerate() {
+        let spec = GridSpec::new(w, h, res, [-3.5, 12.25]).unwrap();
+        let hyper = GpHyper {
+            signal_var: 1.0,
+            length_scale: ell,
+            noise_var: 0.05,
+            prior_mean: 0.1,
+        };
+        let model = random_model(k as u64 + 7, n, &spec, hyper);
+        let refh = reference::Hyper {
+            signal_var: hyper.signal_var,
+            length_scale: hyper.length_scale,
+            noise_var: hyper.noise_var,
+            prior_mean: hyper.prior_mean,
+        };
+        let data = model.data();
+        let fitted = reference::fit(data.points(), data.targets(), data.weights(), refh).unwrap();
+        let (rm, rv) = fitted.predict_grid(w, h, res, spec.origin());
+        for mode in [PredictMode::Exact, PredictMode::Compact { tolerance: 1e-6 }] {
+            let layer = gpu.predict(&model, &spec, mode).unwrap();
+            let what = format!("case {k} ({w}×{h}, {n} obs, {mode:?})");
+            common::assert_all_close(&format!("{what} mean"), &layer.mean, &rm, GPU_GP_TOL);
+            common::assert_all_close(
+                &format!("{what} variance"),
+                &layer.variance,
+                &rv,
+                GPU_GP_TOL,
+            );
+            worst.0 = worst.0.max(common::max_abs_diff(&layer.mean, &rm));
+            worst.1 = worst.1.max(common::max_abs_diff(&layer.variance, &rv));
+        }
+    }
+    eprintln!(
+        "rbf_predict: worst |Δμ| {:.2e}, |Δσ²| {:.2e} (limit {GPU_GP_TOL:e})",
+        worst.0, worst.1
+    );
+}
+
+#[test]
+fn rbf_predict_in_bands_matches_one_band() {
+    let Some(gpu) = gpu() else { return };
+    let spec = GridSpec::new(75, 130, 0.2, [0.0, 0.0]).unwrap();
+    let model = random_model(
+        3,
+        30,
+        &spec,
+        GpHyper {
+            signal_var: 1.0,
+            ..GpHyper::default()
+        },
+    );
+    let whole = gpu.predict(&model, &spec, PredictMode::default()).unwrap();
+    // A binding limit of 16 rows' worth forces 9 bands.
+    let mut small = amg_engine::gpu::Gpu::open(true).unwrap().unwrap();
+    small.set_poison(true);
+    small.set_binding_limit(75 * 16 * 8);
+    let device = small
+        .predict_on_device(&model, &spec, PredictMode::default())
+        .unwrap();
+    assert_eq!(device.bands(), 9);
+    let banded = small.read_layer(&device).unwrap();
+    common::assert_all_close("banded mean", &banded.mean, &whole.mean, 1e-6);
+    common::assert_all_close("banded variance", &banded.variance, &whole.variance, 1e-6);
+    let cpu = model
+        .predict_grid(&spec, PredictMode::default(), None)
+        .unwrap();
+    common::assert_all_close("banded vs cpu mean", &banded.mean, &cpu.mean, GPU_GP_TOL);
+    common::assert_all_close(
+        "banded vs cpu variance",
+        &banded.variance,
+        &cpu.variance,
+        GPU_GP_TOL,
+    );
+}
+
+/// Random costs, some lethal, inscribed and unknown.
+fn random_costs(r: &mut impl FnMut() -> u64, cells: usize, blocked_pct: u64) -> Vec<u8> {
+    (0..cells)
+        .map(|_| match r() % 100 {
+            x if x < blocked_pct => [LETHAL, 253, 255][(r() % 3) as usize],
+            _ => (r() % 253) as u8,
+        })
+        .collect()
+}
+
+#[test]
+fn fuse_matches_the_reference() {
+    let Some(gpu) = gpu() else { return };
+    let mut off_by_one = 0usize;
+    let mut cells_total = 0usize;
+    for (k, &(w, h, layers)) in [
+        (1usize, 1usize, 1usize),
+        (13, 7, 0),
+        (50, 31, 1),
+        (129, 65, 2),
+        (255, 17, 3),
+    ]
+    .iter()
+    .enumerate()
+    {
+        let mut r = xorshift(100 + k as u64);
+        let spec = GridSpec::new(w, h, 0.1, [0.0, 0.0]).unwrap();
+        let geo = CostMap::new(spec, random_costs(&mut r, w * h, 15)).unwrap();
+        let values: Vec<Vec<f64>> = (0..layers)
+            .map(|_| (0..w * h).map(|_| uniform(&mut r) * 1.2 - 0.1).collect())
+            .collect();
+        for weights in [
+            [1.0, 1.0, 1.0, 1.0],
+            [9.0, 1.0, 0.5, 2.0],
+            [4.0, 4.0, 1.0, 0.0],
+        ] {
+            let fl: Vec<FusionLayer> = values
+                .iter()
+                .zip(&weights[1..])
+                .map(|(v, w)| FusionLayer {
+                    values: v,
+                    weight: *w,
+                })
+                .collect();
+            let cpu = costmap::fuse(&geo, weights[0], &fl).unwrap();
+            let dev = gpu.fuse(&geo, weights[0], &fl).unwrap();
+            for i in 0..w * h {
+                let layer_pairs: Vec<(f64, f64)> =
+                    fl.iter().map(|l| (l.values[i], l.weight)).collect();
+                let oracle = amg_cpu_ref::fuse::fuse_cell(geo.data()[i], weights[0], &layer_pairs);
+                assert_eq!(cpu.data()[i], oracle);
+                let d = (dev.data()[i] as i32 - oracle as i32).abs();
+                assert!(
+                    d <= 1,
+                    "case {k} cell {i}: device {} vs reference {oracle}",
+                    dev.data()[i]
+                );
+                if d == 1 {
+                    assert!(oracle <= 252, "an obstacle cost changed at cell {i}");
+                    off_by_one += 1;
+                }
+            }
+            cells_total += w * h;
+        }
+    }
+    let share = off_by_one as f64 / cells_total as f64;
+    eprintln!(
+        "fuse: {off_by_one} of {cells_total} cells off by one level ({:.4}%)",
+        share * 100.0
+    );
+    assert!(
+        share <= 1e-3,
+        "{off_by_one} of {cells_total} cells off by one"
+    );
+}
+
+/// Checks a route: 8-connected, no blocked cell, no cut corner unless allowed.
+fn check_route(cells: &[Cell], planner_costs: &[u8], w: usize, params: &PlanParams, what: &str) {
+    let passable = |(r, c): Cell| params.weight(planner_costs[r * w + c]).is_some();
+    for &cell in cells {
+        assert!(
+            passable(cell),
+            "{what}: the route crosses blocked cell {cell:?}"
+        );
+    }
+    for pair in cells.windows(2) {
+        let ((r0, c0), (r1, c1)) = (pair[0], pair[1]);
+        let (dr, dc) = (r0.abs_diff(r1), c0.abs_diff(c1));
+        assert!(
+            dr <= 1 && dc <= 1 && dr + dc > 0,
+            "{what}: {:?} → {:?} is not a step",
+            pair[0],
+            pair[1]
+        );
+        if dr == 1 && dc == 1 && !params.corner_cutting {
+            assert!(
+                passable((r0, c1)) && passable((r1, c0)),
+                "{what}: {:?} → {:?} cuts a corner",
+                pair[0],
+                pair[1]
+            );
+        }
+    }
+}
+
+fn field_case(
+    gpu: &amg_engine::gpu::Gpu,
+    what: &str,
+    map: &CostMap,
+    params: PlanParams,
+    start: Cell,
+    goals: &[Cell],
+) -> u32 {
+    let spec = *map.spec();
+    let (w, h) = (spec.width(), spec.height());
+    let weights = common::traversal_weights(map.data(), &params);
+    let g = Grid {
+        width: w,
+        height: h,
+        resolution: spec.resolution(),
+        weights: &weights,
+        corner_cutting: params.corner_cutting,
+    };
+    let (dj, _) = g.dijkstra(start.0 * w + start.1);
+    let costs = gpu.upload_costs(map).unwrap();
+    let field = gpu.field_on_device(&costs, params, start).unwrap();
+    let dev = gpu.read_field(&field).unwrap();
+    for i in 0..w * h {
+        let (a, b) = (dev[i], dj[i]);
+        let ok = (a.is_infinite() && b.is_infinite())
+            || (a - b).abs() <= GPU_FIELD_TOL * b.abs().max(1e-30);
+        assert!(ok, "{what}: cell {i} device {a} vs Dijkstra {b}");
+    }
+    for &goal in goals {
+        let gi = goal.0 * w + goal.1;
+        match gpu.route_on_device(&costs, &field, params, goal) {
+            Ok(route) => {
+                assert_eq!(route.cells.first(), Some(&start));
+                assert_eq!(route.cells.last(), Some(&goal));
+                check_route(&route.cells, map.data(), w, &params, what);
+                let rel = (route.cost - dj[gi]).abs() / dj[gi].max(1e-30);
+                assert!(
+                    rel <= GPU_FIELD_TOL,
+                    "{what}: route to {goal:?} costs {} vs optimum {}",
+                    route.cost,
+                    dj[gi]
+                );
+            }
+            Err(e) => assert!(
+                dj[gi].is_infinite(),
+                "{what}: no route to {goal:?} ({e}) but Dijkstra reaches it"
+            ),
+        }
+    }
+    field.passes
+}
+
+#[test]
+fn field_and_route_match_dijkstra() {
+    let Some(gpu) = gpu() else { return };
+    for (k, &(w, h, blocked)) in [
+        (1usize, 1usize, 0u64),
+        (5, 3, 10),
+        (17, 33, 20),
+        (100, 61, 30),
+        (130, 129, 10),
+        (64, 64, 0),
+    ]
+    .iter()
+    .enumerate()
+    {
+        let mut r = xorshift(500 + k as u64);
+        let spec = GridSpec::new(w, h, 0.05 + uniform(&mut r), [0.0, 0.0]).unwrap();
+        let map = CostMap::new(spec, random_costs(&mut r, w * h, blocked)).unwrap();
+        let free: Vec<usize> = (0..w * h).filter(|i| map.data()[*i] <= 252).collect();
+        if free.is_empty() {
+            continue;
+        }
+        let start = free[(r() % free.len() as u64) as usize];
+        let goals: Vec<Cell> = (0..6)
+            .map(|_| free[(r() % free.len() as u64) as usize])
+            .map(|i| (i / w, i % w))
+            .collect();
+        for corner_cutting in [false, true] {
+            for allow_unknown in [false, true] {
+                let params = PlanParams {
+                    corner_cutting,
+                    allow_unknown,
+                    ..PlanParams::default()
+                };
+                let what = format!(
+                    "case {k} ({w}×{h}, cutting {corner_cutting}, unknown {allow_unknown})"
+                );
+                let passes = field_case(gpu, &what, &map, params, (start / w, start % w), &goals);
+                eprintln!("{what}: {passes} passes");
+            }
+        }
+    }
+}
+
+/// A serpentine maze: walls across the grid with one gap, alternating sides, so the
+/// shortest path winds through every corridor (the tile worklist's worst case).
+#[test]
+fn field_on_a_maze_matches_dijkstra() {
+    let Some(gpu) = gpu() else { return };
+    let (w, h) = (97, 90);
+    let mut costs = vec![0u8; w * h];
+    for (k, r) in (3..h).step_by(4).enumerate() {
+        for c in 0..w {
+            let gap = if k % 2 == 0 { c == w - 1 } else { c == 0 };
+            if !gap {
+                costs[r * w + c] = LETHAL;
+            }
+        }
+    }
+    let map = CostMap::new(GridSpec::new(w, h, 1.0, [0.0, 0.0]).unwrap(), costs).unwrap();
+    let params = PlanParams {
+        neutral: 1.0,
+        factor: 0.0,
+        ..PlanParams::default()
+    };
+    let passes = field_case(
+        gpu,
+        "maze",
+        &map,
+        params,
+        (0, 0),
+        &[(h - 1, w - 1), (h - 1, 0), (40, 50)],
+    );
+    eprintln!("maze {w}×{h}: {passes} passes");
+    // The planner agrees with its own CPU field too.
+    let planner = Planner::new(&map, params).unwrap();
+    let route = planner.route((0, 0), (h - 1, w - 1)).unwrap();
+    assert!(route.cost > 22.0 * w as f64);
+}
