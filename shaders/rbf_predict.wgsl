@@ -117,8 +117,10 @@ fn main(
             gy_i[e] = f.y;
         }
         workgroupBarrier();
+        // The chunk's real length: the padding of a short chunk is skipped, not summed.
+        let ni = min(C, count - ci * C);
         var ki: array<f32, C>;
-        for (var a = 0u; a < C; a++) {
+        for (var a = 0u; a < ni; a++) {
             let kv = p.sf2 * gx_i[a * T + lid.x] * gy_i[a * T + lid.y];
             ki[a] = kv;
             mu += alpha_i[a] * kv;
@@ -144,11 +146,12 @@ fn main(
                 blk[e] = v;
             }
             workgroupBarrier();
+            let nj = min(C, count - cj * C);
             var s = 0.0;
-            for (var b = 0u; b < C; b++) {
+            for (var b = 0u; b < nj; b++) {
                 let kj = p.sf2 * gx_j[b * T + lid.x] * gy_j[b * T + lid.y];
                 var t = 0.0;
-                for (var a = 0u; a < C; a++) {
+                for (var a = 0u; a < ni; a++) {
                     t += blk[a * C + b] * ki[a];
                 }
                 s += t * kj;

@@ -76,6 +76,9 @@ pub(crate) struct CostArgs {
     /// Print a JSON summary on stdout.
     #[arg(long)]
     json: bool,
+
+    #[command(flatten)]
+    backend: crate::backend::BackendArgs,
 }
 
 fn parse_layer(arg: &str) -> Result<(PathBuf, f64)> {
@@ -171,7 +174,11 @@ pub(crate) fn run(args: &CostArgs) -> Result<()> {
             weight: *w,
         })
         .collect();
-    let fused = costmap::fuse(&geo, geometric_weight, &fl)?;
+    let compute = args.backend.select()?;
+    let fused = match compute.gpu() {
+        Some(gpu) => gpu.fuse(&geo, geometric_weight, &fl)?,
+        None => costmap::fuse(&geo, geometric_weight, &fl)?,
+    };
     if let Some(dir) = args.out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
@@ -188,6 +195,7 @@ pub(crate) fn run(args: &CostArgs) -> Result<()> {
         println!(
             "{}",
             serde_json::to_string_pretty(&serde_json::json!({
+                "backend": compute.name(),
                 "cells": fused.data().len(),
                 "lethal": count(&|c| c == costmap::LETHAL),
                 "inscribed": count(&|c| c == costmap::INSCRIBED),

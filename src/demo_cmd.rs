@@ -34,6 +34,9 @@ pub(crate) struct DemoArgs {
     /// No progress bar.
     #[arg(long, short)]
     quiet: bool,
+
+    #[command(flatten)]
+    backend: crate::backend::BackendArgs,
 }
 
 const RES: f64 = 0.1;
@@ -142,6 +145,7 @@ pub(crate) fn run(args: &DemoArgs) -> Result<()> {
         ProgressStyle::with_template("{bar:30} {pos}/{len} {msg}")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
+    let compute = args.backend.select()?;
     bar.set_message("campus and geometric layer");
     let occ = campus()?;
     let spec = *occ.spec();
@@ -156,10 +160,21 @@ pub(crate) fn run(args: &DemoArgs) -> Result<()> {
     bar.set_message("crowd layers (GP)");
     let hyper = GpHyper::default();
     let mut layers: Vec<(Vec<Observation>, GpLayer)> = Vec::new();
+    // On the GPU backend the layers, the fused cost maps and the fields stay on the
+    // device; the layers and cost maps come back only for the pictures.
+    let mut device_layers = Vec::new();
     for trial in 0..2 {
         let obs = answers(trial, 7 + trial as u64);
         let model = GpModel::fit(&TrainingSet::from_observations(&obs)?, hyper)?;
-        let layer = model.predict_grid(&spec, PredictMode::default(), None)?;
+        let layer = match compute.gpu() {
+            Some(gpu) => {
+                let d = gpu.predict_on_device(&model, &spec, PredictMode::default())?;
+                let layer = gpu.read_layer(&d)?;
+                device_layers.push(d);
+                layer
+            }
+            None => model.predict_grid(&spec, PredictMode::default(), None)?,
+        };
         let img = render::gp_layer_image(
             &spec,
             &layer.mean,
@@ -196,6 +211,11 @@ pub(crate) fn run(args: &DemoArgs) -> Result<()> {
         ("both 4:4:1", 4.0, &[(0, 4.0), (1, 1.0)]),
     ];
     let mut fused = Vec::new();
+    let mut device_fused = Vec::new();
+    let device_geo = match compute.gpu() {
+        Some(gpu) => Some(gpu.upload_costs(&geo)?),
+        None => None,
+    };
     for (name, gw, ls) in weightings {
         let fl: Vec<FusionLayer> = ls
             .iter()
@@ -204,16 +224,43 @@ pub(crate) fn run(args: &DemoArgs) -> Result<()> {
                 weight: *w,
             })
             .collect();
-        fused.push((name, costmap::fuse(&geo, gw, &fl)?));
+        match compute.gpu() {
+            Some(gpu) => {
+                let on: Vec<_> = ls.iter().map(|(t, w)| (&device_layers[*t], *w)).collect();
+                let d = gpu.fuse_on_device(
+                    device_geo.as_ref().context("no device map")?,
+                    gw,
+                    &on,
+                    0.0,
+                )?;
+                fused.push((name, gpu.read_costs(&d)?));
+                device_fused.push(d);
+            }
+            None => fused.push((name, costmap::fuse(&geo, gw, &fl)?)),
+        }
     }
     bar.inc(1);
 
     bar.set_message("routes");
     let params = PlanParams::default();
-    let shortest = Planner::new(&geo, params)?.route(s, g)?;
+    let route_on = |cm: &CostMap, i: Option<usize>| -> Result<Route> {
+        match (compute.gpu(), i) {
+            (Some(gpu), Some(i)) => {
+                let field = gpu.field_on_device(&device_fused[i], params, s)?;
+                Ok(gpu.route_on_device(&device_fused[i], &field, params, g)?)
+            }
+            (Some(gpu), None) => {
+                let d = device_geo.as_ref().context("no device map")?;
+                let field = gpu.field_on_device(d, params, s)?;
+                Ok(gpu.route_on_device(d, &field, params, g)?)
+            }
+            (None, _) => Ok(Planner::new(cm, params)?.route(s, g)?),
+        }
+    };
+    let shortest = route_on(&geo, None)?;
     let mut rows = vec![("geometric only (shortest)".to_string(), shortest.clone())];
-    for (name, cm) in &fused {
-        rows.push((name.to_string(), Planner::new(cm, params)?.route(s, g)?));
+    for (i, (name, cm)) in fused.iter().enumerate() {
+        rows.push((name.to_string(), route_on(cm, Some(i))?));
     }
     bar.inc(1);
 

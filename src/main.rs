@@ -1,6 +1,7 @@
 //! `amg`, the Abstraction Map Generator's command line: crowd maps from a robot's
 //! pose-stamped crowd/free answers, in the files nav2, NumPy and image viewers open.
 
+mod backend;
 mod cost_cmd;
 mod demo_cmd;
 mod map_cmd;
@@ -30,6 +31,8 @@ enum Command {
     Plan(Box<plan_cmd::PlanArgs>),
     /// The paper's experiment end to end on a built-in campus: crowd layers, fusion, routes.
     Demo(Box<demo_cmd::DemoArgs>),
+    /// List the GPU adapters wgpu sees (name, API, type, the limits that matter here).
+    Adapters(backend::AdaptersArgs),
 }
 
 fn main() -> ExitCode {
@@ -39,6 +42,7 @@ fn main() -> ExitCode {
         Command::Cost(args) => cost_cmd::run(&args),
         Command::Plan(args) => plan_cmd::run(&args),
         Command::Demo(args) => demo_cmd::run(&args),
+        Command::Adapters(args) => backend::run_adapters(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

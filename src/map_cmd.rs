@@ -100,6 +100,9 @@ pub(crate) struct MapArgs {
     /// No progress bar.
     #[arg(long, short)]
     quiet: bool,
+
+    #[command(flatten)]
+    backend: crate::backend::BackendArgs,
 }
 
 /// Keeps the observations that belong to the layer and lie on the map; warns or fails on
@@ -213,9 +216,13 @@ pub(crate) fn run(args: &MapArgs) -> Result<()> {
             tolerance: args.tolerance,
         }
     };
+    let compute = args.backend.select()?;
     let t_pred = Instant::now();
     let progress = |n: u64| bar.inc(n);
-    let layer_out = model.predict_grid(&spec, mode, Some(&progress))?;
+    let layer_out = match compute.gpu() {
+        Some(gpu) => gpu.predict(&model, &spec, mode)?,
+        None => model.predict_grid(&spec, mode, Some(&progress))?,
+    };
     let predict_ms = t_pred.elapsed().as_secs_f64() * 1e3;
     bar.finish_and_clear();
 
@@ -246,6 +253,7 @@ pub(crate) fn run(args: &MapArgs) -> Result<()> {
 
     if args.json {
         let summary = serde_json::json!({
+            "backend": compute.name(),
             "layer": name,
             "cells": spec.cells(),
             "width": spec.width(),

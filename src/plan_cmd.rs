@@ -3,6 +3,7 @@
 use amg_engine::GridSpec;
 use amg_engine::costmap::CostMap;
 use amg_engine::formats::{self as fmt, npy};
+use amg_engine::gpu::Compute;
 use amg_engine::plan::{Cell, NAVFN_FACTOR, NAVFN_NEUTRAL, PlanParams, Planner, Route};
 use amg_engine::render;
 use anyhow::{Context, Result, bail};
@@ -86,6 +87,20 @@ pub(crate) struct PlanArgs {
     /// backend and milliseconds.
     #[arg(long)]
     json: bool,
+
+    #[command(flatten)]
+    backend: crate::backend::BackendArgs,
+}
+
+impl PlanArgs {
+    fn params(&self) -> PlanParams {
+        PlanParams {
+            neutral: self.neutral,
+            factor: self.factor,
+            corner_cutting: self.corner_cutting,
+            allow_unknown: self.allow_unknown,
+        }
+    }
 }
 
 /// Parses "A,B" into two numbers.
@@ -143,8 +158,20 @@ fn write_route(path: &PathBuf, spec: &GridSpec, route: &Route) -> Result<()> {
         .with_context(|| format!("writing {}", path.display()))
 }
 
-fn run_batch(args: &PlanArgs, planner: &Planner, batch: &PathBuf, out: &PathBuf) -> Result<()> {
+fn run_batch(
+    args: &PlanArgs,
+    planner: &Planner,
+    costs: &CostMap,
+    compute: &Compute,
+    batch: &PathBuf,
+    out: &PathBuf,
+) -> Result<()> {
     let spec = *planner.spec();
+    let params = args.params();
+    let device = match compute.gpu() {
+        Some(gpu) => Some((gpu, gpu.upload_costs(costs)?)),
+        None => None,
+    };
     let mut rdr = csv::ReaderBuilder::new()
         .trim(csv::Trim::All)
         .from_path(batch)
@@ -182,7 +209,17 @@ fn run_batch(args: &PlanArgs, planner: &Planner, batch: &PathBuf, out: &PathBuf)
         total += 1;
         let result = to_cell(&spec, (v[0], v[1]), args.cells, "start")
             .and_then(|s| Ok((s, to_cell(&spec, (v[2], v[3]), args.cells, "goal")?)))
-            .and_then(|(s, g)| Ok(planner.route(s, g)?));
+            .and_then(|(s, g)| {
+                planner.check_cell(s, "start")?;
+                planner.check_cell(g, "goal")?;
+                Ok(match &device {
+                    Some((gpu, dc)) => {
+                        let field = gpu.field_on_device(dc, params, s)?;
+                        gpu.route_on_device(dc, &field, params, g)?
+                    }
+                    None => planner.route(s, g)?,
+                })
+            });
         let fields = |status: &str, cost: String, length: String| {
             [
                 v[0].to_string(),
@@ -216,7 +253,7 @@ fn run_batch(args: &PlanArgs, planner: &Planner, batch: &PathBuf, out: &PathBuf)
     if args.json {
         println!(
             "{}",
-            serde_json::json!({ "queries": total, "solved": solved, "backend": "cpu", "ms": t.elapsed().as_secs_f64() * 1e3 })
+            serde_json::json!({ "queries": total, "solved": solved, "backend": compute.name(), "ms": t.elapsed().as_secs_f64() * 1e3 })
         );
     }
     Ok(())
@@ -228,33 +265,45 @@ pub(crate) fn run(args: &PlanArgs) -> Result<()> {
         (None, Some(c)) => CostMap::read(c)?,
         (None, None) => bail!("give --map or --cost"),
     };
-    let params = PlanParams {
-        neutral: args.neutral,
-        factor: args.factor,
-        corner_cutting: args.corner_cutting,
-        allow_unknown: args.allow_unknown,
-    };
+    let params = args.params();
     let planner = Planner::new(&costs, params)?;
     let spec = *costs.spec();
     if let Some(batch) = &args.batch {
         let out = args.out.as_ref().context("--batch needs --out")?;
-        return run_batch(args, &planner, batch, out);
+        let compute = args.backend.select()?;
+        return run_batch(args, &planner, &costs, &compute, batch, out);
     }
     let (Some(start), Some(goal)) = (&args.start, &args.goal) else {
         bail!("give --start and --goal, or --batch")
     };
     let s = to_cell(&spec, pair(start, "--start")?, args.cells, "start")?;
     let g = to_cell(&spec, pair(goal, "--goal")?, args.cells, "goal")?;
+    planner.check_cell(s, "start")?;
+    planner.check_cell(g, "goal")?;
+    let compute = args.backend.select()?;
     let t = Instant::now();
-    let (route, field) = if args.field_out.is_some() {
-        let field = planner.field(s)?;
-        (planner.route_from_field(&field, g)?, Some(field))
-    } else {
-        (planner.route(s, g)?, None)
+    let (route, field) = match compute.gpu() {
+        Some(gpu) => {
+            // The field and the descent run on the device; the field comes back only
+            // when asked for.
+            let device_costs = gpu.upload_costs(&costs)?;
+            let field = gpu.field_on_device(&device_costs, params, s)?;
+            let route = gpu.route_on_device(&device_costs, &field, params, g)?;
+            let cost = match &args.field_out {
+                Some(_) => Some(gpu.read_field(&field)?),
+                None => None,
+            };
+            (route, cost)
+        }
+        None if args.field_out.is_some() => {
+            let field = planner.field(s)?;
+            (planner.route_from_field(&field, g)?, Some(field.cost))
+        }
+        None => (planner.route(s, g)?, None),
     };
     let ms = t.elapsed().as_secs_f64() * 1e3;
     if let (Some(path), Some(field)) = (&args.field_out, &field) {
-        npy::write(path, spec.height(), spec.width(), &field.cost)?;
+        npy::write(path, spec.height(), spec.width(), field)?;
     }
     if let Some(out) = &args.out {
         write_route(out, &spec, &route)?;
@@ -276,7 +325,7 @@ pub(crate) fn run(args: &PlanArgs) -> Result<()> {
                 "length_m": route.length,
                 "cells": route.cells.len(),
                 "expanded": route.expanded,
-                "backend": "cpu",
+                "backend": compute.name(),
                 "ms": ms,
                 "start": { "row": s.0, "col": s.1 },
                 "goal": { "row": g.0, "col": g.1 },

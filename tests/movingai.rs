@@ -117,3 +117,51 @@ fn engine_and_reference_match_every_scenario() {
         check_map(&dir, name);
     }
 }
+
+/// Maps whose full scenario files run on the GPU backend (a field and a descent per
+/// scenario on the device; the software adapter in CI).
+const GPU_MAPS: [&str; 2] = ["den312d", "Paris_1_256"];
+
+/// The GPU backend on the same scenarios: its route (summed in f64 on the host from the
+/// cells the device's descent returns) must be optimal within f32's 1e-5 relative.
+#[test]
+fn gpu_backend_matches_every_scenario_of_the_smaller_maps() {
+    let Some(dir) = common::shared_data("movingai") else {
+        return;
+    };
+    let Some(gpu) = common::gpu() else { return };
+    let params = PlanParams {
+        neutral: 1.0,
+        factor: 0.0,
+        ..PlanParams::default()
+    };
+    for name in GPU_MAPS {
+        let occ = movingai::read(&dir.join(format!("{name}.map")), 1.0).unwrap();
+        let costs = CostMap::from_occupancy(&occ);
+        let device = gpu.upload_costs(&costs).unwrap();
+        let scen = scenarios(&dir.join(format!("{name}.map.scen")));
+        let (mut worst, mut passes) = (0.0f64, 0u32);
+        for s in &scen {
+            let field = gpu.field_on_device(&device, params, s.start).unwrap();
+            passes = passes.max(field.passes);
+            let route = gpu
+                .route_on_device(&device, &field, params, s.goal)
+                .unwrap();
+            let tol = LENGTH_TOL.max(common::GPU_FIELD_TOL * s.optimal);
+            assert!(
+                (route.cost - s.optimal).abs() <= tol,
+                "{name}.map.scen line {}: GPU route {}, optimal {} (start {:?}, goal {:?})",
+                s.line,
+                route.cost,
+                s.optimal,
+                s.start,
+                s.goal
+            );
+            worst = worst.max((route.cost - s.optimal).abs());
+        }
+        println!(
+            "{name} on the GPU: {} scenarios, max |length − optimal| {worst:.2e}, at most {passes} passes",
+            scen.len()
+        );
+    }
+}
