@@ -10,12 +10,20 @@
 //!   (1e-6 m) since it needs an `Ord` cost. Needs `../shared/data/movingai/`; skipped
 //!   with a message when absent.
 //!
+//! * `field/1024x1024_random`, `field/1024x1024_maze`, `field/2048x2048_random`: the field
+//!   from the centre (the maze: from a corner) on the CPU (`cpu_dijkstra`) and on the GPU
+//!   (`gpu`: tile relaxation over the worklist, costs already on the device, the field left
+//!   there; `gpu_readback`: reading that field back). The maze is a seeded depth-first
+//!   maze with 1-cell corridors, the worklist's worst case. The GPU's global pass count
+//!   is printed per case. Without an adapter the GPU rows are skipped with a message.
+//!
 //! The planner and the inputs are built outside the timed loop.
-//! Run: `cargo bench --bench plan`.
+//! Run: `cargo bench --bench plan` (`-- field` for the field rows alone).
 
 use amg_engine::GridSpec;
 use amg_engine::costmap::{CostMap, LETHAL};
 use amg_engine::formats::movingai;
+use amg_engine::gpu::Gpu;
 use amg_engine::plan::{PlanParams, Planner};
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use std::path::PathBuf;
@@ -32,6 +40,102 @@ fn random_costs(n: usize) -> CostMap {
         })
         .collect();
     CostMap::new(GridSpec::new(n, n, 1.0, [0.0, 0.0]).expect("grid"), costs).expect("costs")
+}
+
+/// A seeded depth-first maze on an `n`×`n` grid: cells with odd row and column are rooms,
+/// walls between them knocked down along the DFS tree, so every corridor is 1 cell wide.
+fn maze(n: usize) -> CostMap {
+    let mut s: u64 = 0xDEAD_BEEF_1234_5678;
+    let mut rnd = move || {
+        s ^= s << 13;
+        s ^= s >> 7;
+        s ^= s << 17;
+        s
+    };
+    let mut costs = vec![LETHAL; n * n];
+    let rooms = (n - 1) / 2;
+    let mut seen = vec![false; rooms * rooms];
+    let mut stack = vec![(0usize, 0usize)];
+    seen[0] = true;
+    costs[n + 1] = 0;
+    while let Some(&(r, c)) = stack.last() {
+        let mut next = Vec::with_capacity(4);
+        for (dr, dc) in [(-1isize, 0isize), (1, 0), (0, -1), (0, 1)] {
+            let (nr, nc) = (r as isize + dr, c as isize + dc);
+            if nr >= 0
+                && nc >= 0
+                && (nr as usize) < rooms
+                && (nc as usize) < rooms
+                && !seen[nr as usize * rooms + nc as usize]
+            {
+                next.push((nr as usize, nc as usize));
+            }
+        }
+        if next.is_empty() {
+            stack.pop();
+            continue;
+        }
+        let (nr, nc) = next[(rnd() % next.len() as u64) as usize];
+        seen[nr * rooms + nc] = true;
+        costs[(2 * nr + 1) * n + 2 * nc + 1] = 0;
+        costs[(r + nr + 1) * n + c + nc + 1] = 0;
+        stack.push((nr, nc));
+    }
+    CostMap::new(GridSpec::new(n, n, 1.0, [0.0, 0.0]).expect("grid"), costs).expect("costs")
+}
+
+/// CPU Dijkstra against the GPU field on one map.
+fn field_rows(
+    g: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>,
+    gpu: Option<&Gpu>,
+    name: &str,
+    costs: &CostMap,
+    start: (usize, usize),
+) {
+    let params = PlanParams {
+        corner_cutting: true,
+        ..PlanParams::default()
+    };
+    let planner = Planner::new(costs, params).expect("planner");
+    g.throughput(Throughput::Elements(costs.data().len() as u64));
+    g.bench_function(format!("field/{name}/cpu_dijkstra"), |b| {
+        b.iter(|| planner.field(start).expect("field"))
+    });
+    let Some(gpu) = gpu else {
+        println!("plan/field/{name}/gpu: skipped, wgpu finds no adapter");
+        return;
+    };
+    let device = gpu.upload_costs(costs).expect("upload");
+    let field = gpu.field_on_device(&device, params, start).expect("field");
+    // The two must agree before their times mean anything.
+    let cpu = planner.field(start).expect("field").cost;
+    let dev = gpu.read_field(&field).expect("readback");
+    let worst = cpu
+        .iter()
+        .zip(&dev)
+        .filter(|(a, _)| a.is_finite())
+        .map(|(a, b)| (a - b).abs() / a.max(1e-30))
+        .fold(0.0, f64::max);
+    assert!(
+        worst <= 1e-5,
+        "{name}: GPU field differs by {worst:e} relative"
+    );
+    println!(
+        "plan/field/{name}/gpu: {} global passes, {} tile visits ({} tiles), worst relative difference {worst:.1e}",
+        field.passes,
+        field.tile_visits,
+        costs.spec().width().div_ceil(16) * costs.spec().height().div_ceil(16)
+    );
+    g.bench_function(format!("field/{name}/gpu"), |b| {
+        b.iter(|| {
+            gpu.field_on_device(&device, params, start)
+                .expect("field")
+                .passes
+        })
+    });
+    g.bench_function(format!("field/{name}/gpu_readback"), |b| {
+        b.iter(|| gpu.read_field(&field).expect("readback").len())
+    });
 }
 
 struct Problem {
@@ -128,6 +232,33 @@ fn bench(c: &mut Criterion) {
     g.sample_size(10)
         .warm_up_time(Duration::from_secs(1))
         .measurement_time(Duration::from_secs(10));
+
+    let gpu = match Gpu::open(true) {
+        Ok(Some(gpu)) => {
+            println!(
+                "plan: GPU rows on {} ({:?})",
+                gpu.adapter().name,
+                gpu.adapter().device_type
+            );
+            Some(gpu)
+        }
+        _ => None,
+    };
+    field_rows(
+        &mut g,
+        gpu.as_ref(),
+        "1024x1024_random",
+        &random_costs(1024),
+        (512, 512),
+    );
+    field_rows(&mut g, gpu.as_ref(), "1024x1024_maze", &maze(1024), (1, 1));
+    field_rows(
+        &mut g,
+        gpu.as_ref(),
+        "2048x2048_random",
+        &random_costs(2048),
+        (1024, 1024),
+    );
 
     let costs = random_costs(2048);
     let planner = Planner::new(

@@ -1,14 +1,18 @@
 //! Criterion group `rbf_predict`: the crowd layer's mean and variance at every cell, for
 //! the CPU reference (exact, nalgebra) and the engine's CPU path (compact, faer + rayon),
 //! at 256², 1024² and 2048² cells of 0.1 m with 100 and 1000 observations spread over the
-//! map. The fit is done outside the timed loop. Sizes whose iteration would take more
-//! than a minute are left out, and the bench prints which.
+//! map, and for the GPU (`gpu`: `predict_on_device`, compact, the layer left on the
+//! device; `gpu_readback`: reading μ and σ² back), plus 4096² with 1000 observations for
+//! the engine's CPU path and the GPU. The fit is done outside the timed loop. Sizes whose
+//! iteration would take more than a minute (the GPU: more than 20 s, measured once) are
+//! left out, and the bench prints which.
 //!
 //! Run: `cargo bench --bench rbf_predict` (filters as usual, e.g. `-- engine`).
 
 use amg_cpu_ref::rbf_predict as reference;
 use amg_engine::GridSpec;
 use amg_engine::gp::{GpHyper, GpModel, PredictMode, TrainingSet};
+use amg_engine::gpu::Gpu;
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use std::time::Duration;
 
@@ -46,8 +50,30 @@ fn bench(c: &mut Criterion) {
         .warm_up_time(Duration::from_secs(1))
         .measurement_time(Duration::from_secs(5));
     let hyper = GpHyper::default();
-    for side in [256usize, 1024, 2048] {
-        for n in [100usize, 1000] {
+    let gpu = match Gpu::open(true) {
+        Ok(Some(gpu)) => {
+            println!(
+                "rbf_predict: GPU rows on {} ({})",
+                gpu.adapter().name,
+                gpu.adapter().device_type
+            );
+            Some(gpu)
+        }
+        _ => {
+            println!("rbf_predict: GPU rows skipped, wgpu finds no adapter");
+            None
+        }
+    };
+    for (side, n) in [
+        (256usize, 100usize),
+        (256, 1000),
+        (1024, 100),
+        (1024, 1000),
+        (2048, 100),
+        (2048, 1000),
+        (4096, 1000),
+    ] {
+        {
             let grid = GridSpec::new(side, side, RES, [0.0, 0.0]).expect("valid grid");
             let (pts, y) = observations(n, side as f64 * RES);
             g.throughput(Throughput::Elements(grid.cells() as u64));
@@ -62,6 +88,49 @@ fn bench(c: &mut Criterion) {
                         .expect("predicts")
                 })
             });
+            if let Some(gpu) = &gpu {
+                let t = std::time::Instant::now();
+                let layer = gpu
+                    .predict_on_device(&model, &grid, PredictMode::default())
+                    .expect("predicts");
+                gpu.finish().expect("finish");
+                let once = t.elapsed().as_secs_f64();
+                // The two must agree before their times mean anything.
+                let dev = gpu.read_layer(&layer).expect("readback");
+                let cpu = model
+                    .predict_grid(&grid, PredictMode::default(), None)
+                    .expect("predicts");
+                let worst = dev
+                    .mean
+                    .iter()
+                    .zip(&cpu.mean)
+                    .chain(dev.variance.iter().zip(&cpu.variance))
+                    .map(|(a, b)| (a - b).abs())
+                    .fold(0.0, f64::max);
+                assert!(
+                    worst <= 1e-4,
+                    "rbf_predict/gpu/{label}: differs by {worst:e}"
+                );
+                if once > 20.0 {
+                    println!("rbf_predict/gpu/{label}: left out, {once:.0} s an iteration");
+                } else {
+                    g.bench_function(BenchmarkId::new("gpu", &label), |b| {
+                        b.iter(|| {
+                            let l = gpu
+                                .predict_on_device(&model, &grid, PredictMode::default())
+                                .expect("predicts");
+                            gpu.finish().expect("finish");
+                            l
+                        })
+                    });
+                    g.bench_function(BenchmarkId::new("gpu_readback", &label), |b| {
+                        b.iter(|| gpu.read_layer(&layer).expect("readback"))
+                    });
+                }
+            }
+            if side > 2048 {
+                continue;
+            }
 
             if reference_seconds(grid.cells(), n) > 60.0 {
                 println!(

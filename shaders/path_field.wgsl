@@ -1,35 +1,58 @@
 // path_field: one global pass of the shortest-path field by tile-local relaxation.
 //
-// One workgroup per active 16×16 tile (taken from the current worklist), one invocation
-// per cell. The tile and a one-cell halo are loaded into workgroup memory and relaxed
-// (every cell from its 8 neighbours) until no cell of the tile improves, so a pass moves
-// the front across a whole tile, not one cell: the number of passes grows with the
-// grid's diameter divided by the tile size. Improved cells are written back; where a
-// border cell improved, the tiles beside it join the next worklist (each once, by flag).
+// A pass is one dispatch of a fixed number of workgroups that share the current worklist
+// of 16×16 tiles (workgroup g takes entries g, g + G, g + 2G, …), one invocation per cell.
+// A tile and a one-cell halo are loaded into workgroup memory and relaxed (every cell
+// from its 8 neighbours) until no cell of the tile improves, so a pass moves the front
+// across a whole tile, not one cell: the number of passes grows with the grid's diameter
+// divided by the tile size. Improved cells are written back; where a border cell improved
+// so that it would improve the cell beside it in the next tile (as loaded in the halo),
+// that tile joins the next worklist (once, by flag), so tiles behind the front are not
+// visited again for nothing. The last workgroup of a pass to finish switches the lists.
 // Tiles never write each other's cells, and every value is always the cost of a real
 // path, so concurrent tiles reading a neighbour's border old or new stay correct.
+//
+// One pipeline, one bind group, one plain dispatch per pass: on the software adapter a
+// pipeline or bind-group switch between passes costs ~3 ms, more than a pass's work.
+//
+// Each cell's 8 step costs are computed once per tile visit; a sweep is then 8 loads, 8
+// fixed-point additions and a minimum, with no branch, reading one copy of the tile and
+// writing the other, so one barrier (the convergence check's) separates sweeps.
 //
 // Weights: κ(c) = neutral + factor·c for c ≤ 252, blocked for 253 and 254, and for 255
 // unless unknown is allowed (then κ(252)). A step a→b costs d·res·(κa + κb)/2, d = 1 or √2;
 // without corner cutting a diagonal step needs both orthogonal neighbours passable.
 
-// Params, p, costs, UNREACHED, cost_of and weight: shared/field_common.wgsl.
+// Params, p, costs, cost_of, weight and the fixed-point helpers: shared/field_common.wgsl.
 
-@group(0) @binding(2) var<storage, read_write> dist: array<f32>;
-// [0], [1]: worklist lengths; [2]: the list being processed; [3]: passes run; then
-// flags[2][tiles], lists[2][tiles].
+@group(0) @binding(2) var<storage, read_write> dist: array<vec2<u32>>;
+// [0], [1]: worklist lengths; [2]: the list being processed; [3]: passes run; [4]: tile
+// visits; [5]: sweeps; [6]: workgroups finished in this pass; then flags[2][tiles],
+// lists[2][tiles].
 @group(0) @binding(3) var<storage, read_write> state: array<atomic<u32>>;
 
 const T: u32 = 16u;
 const H: u32 = 18u; // T + 2
-const HEADER: u32 = 4u;
+const HEADER: u32 = 8u;
 
-var<workgroup> sd: array<f32, 324>;
+// Inside a visit, unreached cells hold FAR, not (0, 0), so the sweep needs no branch.
+// Two copies: a sweep reads one and writes the other, so one barrier separates sweeps.
+var<workgroup> sd: array<array<vec2<u32>, 324>, 2>;
 var<workgroup> sw: array<f32, 324>;
-var<workgroup> sh_valid: u32;
+var<workgroup> sh_count: u32;
 var<workgroup> sh_tile: u32;
 var<workgroup> sh_par: u32;
 var<workgroup> sh_changed: array<u32, 3>;
+const FAR: vec2<u32> = vec2<u32>(0u, 0x80000000u);
+
+// a < b, plain lexicographic (no unreached case: FAR is simply large).
+fn fx_below(a: vec2<u32>, b: vec2<u32>) -> bool {
+    return a.y < b.y || (a.y == b.y && a.x < b.x);
+}
+
+fn fx_min(a: vec2<u32>, b: vec2<u32>) -> vec2<u32> {
+    return select(a, b, fx_below(b, a));
+}
 
 fn flag_at(par: u32, tile: u32) -> u32 {
     return HEADER + par * p.tiles + tile;
@@ -50,6 +73,106 @@ fn activate(tx: i32, ty: i32, par: u32) {
     }
 }
 
+// Relaxes one tile to convergence, writes it back and activates its neighbours.
+fn visit(tile: u32, par: u32, lid: vec3<u32>, li: u32) {
+    let tx = tile % p.tiles_x;
+    let ty = tile / p.tiles_x;
+    for (var e = li; e < H * H; e += T * T) {
+        let r = i32(ty * T + e / H) - 1;
+        let c = i32(tx * T + e % H) - 1;
+        var d = FAR;
+        var w = -1.0;
+        if r >= 0 && c >= 0 && u32(r) < p.height && u32(c) < p.width {
+            let cell = u32(r) * p.width + u32(c);
+            let stored = dist[cell];
+            if reached(stored) {
+                d = stored;
+            }
+            w = weight(cell);
+        }
+        sd[0][e] = d;
+        sd[1][e] = d;
+        sw[e] = w;
+    }
+    workgroupBarrier();
+    let me = (lid.y + 1u) * H + lid.x + 1u;
+    let wme = sw[me];
+    let old = sd[0][me];
+    // The step costs between this cell and its 8 neighbours (the same both ways). A step
+    // that is not allowed points at the cell itself at no cost: harmless.
+    var nb: array<u32, 8>;
+    var ec: array<u32, 8>;
+    var k = 0u;
+    for (var dr = -1; dr <= 1; dr++) {
+        for (var dc = -1; dc <= 1; dc++) {
+            if dr == 0 && dc == 0 {
+                continue;
+            }
+            let n = u32(i32(me) + dr * i32(H) + dc);
+            let wn = sw[n];
+            var cost = 0u;
+            var src = me;
+            if wme >= 0.0 && wn >= 0.0 {
+                if dr == 0 || dc == 0 {
+                    cost = step_units(1.0, wme, wn);
+                    src = n;
+                } else if p.corner_cutting == 1u
+                    || (sw[u32(i32(me) + dr * i32(H))] >= 0.0 && sw[u32(i32(me) + dc)] >= 0.0) {
+                    cost = step_units(1.41421356237309505, wme, wn);
+                    src = n;
+                }
+            }
+            nb[k] = src;
+            ec[k] = cost;
+            k++;
+        }
+    }
+    var it = 0u;
+    var v = old;
+    loop {
+        if li == 0u {
+            sh_changed[(it + 1u) % 3u] = 0u;
+        }
+        // Branch-free: FAR plus any step stays far above every real value.
+        let src = it % 2u;
+        var best = v;
+        for (var j = 0u; j < 8u; j++) {
+            best = fx_min(best, fx_add(sd[src][nb[j]], ec[j]));
+        }
+        if fx_below(best, v) {
+            v = best;
+            sh_changed[it % 3u] = 1u;
+        }
+        sd[1u - src][me] = v;
+        it++;
+        if workgroupUniformLoad(&sh_changed[(it - 1u) % 3u]) == 0u {
+            break;
+        }
+    }
+    if li == 0u {
+        atomicAdd(&state[5], it);
+    }
+    let r = ty * T + lid.y;
+    let c = tx * T + lid.x;
+    if r < p.height && c < p.width && fx_below(v, old) {
+        dist[r * p.width + c] = v;
+        let next = 1u - par;
+        for (var j = 0u; j < 8u; j++) {
+            let n = nb[j];
+            let hr = n / H;
+            let hc = n % H;
+            let halo = hr == 0u || hr == H - 1u || hc == 0u || hc == H - 1u;
+            if halo && fx_below(fx_add(v, ec[j]), sd[0][n]) {
+                let dx = select(select(0, 1, hc == H - 1u), -1, hc == 0u);
+                let dy = select(select(0, 1, hr == H - 1u), -1, hr == 0u);
+                activate(i32(tx) + dx, i32(ty) + dy, next);
+            }
+        }
+    }
+    // The next visit overwrites the workgroup arrays.
+    workgroupBarrier();
+}
+
 @compute @workgroup_size(16, 16, 1)
 fn main(
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -59,103 +182,36 @@ fn main(
 ) {
     if li == 0u {
         let par = atomicLoad(&state[2]);
-        let slot = wid.y * nwg.x + wid.x;
         sh_par = par;
-        sh_valid = 0u;
-        if slot < atomicLoad(&state[par]) {
-            let tile = atomicLoad(&state[list_at(par, slot)]);
-            atomicStore(&state[flag_at(par, tile)], 0u);
-            sh_tile = tile;
-            sh_valid = 1u;
-        }
+        sh_count = atomicLoad(&state[par]);
         sh_changed[0] = 0u;
         sh_changed[1] = 0u;
         sh_changed[2] = 0u;
     }
-    if workgroupUniformLoad(&sh_valid) == 0u {
-        return;
-    }
-    let tile = workgroupUniformLoad(&sh_tile);
     let par = workgroupUniformLoad(&sh_par);
-    let tx = tile % p.tiles_x;
-    let ty = tile / p.tiles_x;
-    for (var e = li; e < H * H; e += T * T) {
-        let r = i32(ty * T + e / H) - 1;
-        let c = i32(tx * T + e % H) - 1;
-        var d = UNREACHED;
-        var w = -1.0;
-        if r >= 0 && c >= 0 && u32(r) < p.height && u32(c) < p.width {
-            let cell = u32(r) * p.width + u32(c);
-            d = dist[cell];
-            w = weight(cell);
-        }
-        sd[e] = d;
-        sw[e] = w;
-    }
-    workgroupBarrier();
-    let me = (lid.y + 1u) * H + lid.x + 1u;
-    let wme = sw[me];
-    let old = sd[me];
-    let straight = p.res * 0.5;
-    let diagonal = p.res * 0.70710678118654752; // √2 / 2
-    for (var it = 0u; ; it++) {
+    let count = workgroupUniformLoad(&sh_count);
+    let groups = nwg.x * nwg.y;
+    for (var slot = wid.y * nwg.x + wid.x; slot < count; slot += groups) {
         if li == 0u {
-            sh_changed[(it + 1u) % 3u] = 0u;
+            let tile = atomicLoad(&state[list_at(par, slot)]);
+            atomicStore(&state[flag_at(par, tile)], 0u);
+            sh_tile = tile;
         }
-        var best = sd[me];
-        if wme >= 0.0 {
-            for (var dr = -1; dr <= 1; dr++) {
-                for (var dc = -1; dc <= 1; dc++) {
-                    if dr == 0 && dc == 0 {
-                        continue;
-                    }
-                    let nb = u32(i32(me) + dr * i32(H) + dc);
-                    let wn = sw[nb];
-                    if wn < 0.0 || sd[nb] >= UNREACHED {
-                        continue;
-                    }
-                    var step = straight;
-                    if dr != 0 && dc != 0 {
-                        if p.corner_cutting == 0u {
-                            let o1 = u32(i32(me) + dr * i32(H));
-                            let o2 = u32(i32(me) + dc);
-                            if sw[o1] < 0.0 || sw[o2] < 0.0 {
-                                continue;
-                            }
-                        }
-                        step = diagonal;
-                    }
-                    best = min(best, sd[nb] + step * (wme + wn));
-                }
-            }
-        }
-        workgroupBarrier();
-        if best < sd[me] {
-            sd[me] = best;
-            sh_changed[it % 3u] = 1u;
-        }
-        if workgroupUniformLoad(&sh_changed[it % 3u]) == 0u {
-            break;
-        }
+        visit(workgroupUniformLoad(&sh_tile), par, lid, li);
     }
-    let r = ty * T + lid.y;
-    let c = tx * T + lid.x;
-    if r < p.height && c < p.width && sd[me] < old {
-        dist[r * p.width + c] = sd[me];
+    // Every activation of this workgroup is done before it counts itself finished; the
+    // last workgroup to finish retires the list just processed and makes the next current.
+    storageBarrier();
+    workgroupBarrier();
+    if li == 0u && atomicAdd(&state[6], 1u) == groups - 1u {
+        atomicStore(&state[6], 0u);
+        atomicStore(&state[par], 0u);
         let next = 1u - par;
-        let x = i32(tx);
-        let y = i32(ty);
-        let left = lid.x == 0u;
-        let right = lid.x == T - 1u;
-        let up = lid.y == 0u;
-        let down = lid.y == T - 1u;
-        if left { activate(x - 1, y, next); }
-        if right { activate(x + 1, y, next); }
-        if up { activate(x, y - 1, next); }
-        if down { activate(x, y + 1, next); }
-        if left && up { activate(x - 1, y - 1, next); }
-        if right && up { activate(x + 1, y - 1, next); }
-        if left && down { activate(x - 1, y + 1, next); }
-        if right && down { activate(x + 1, y + 1, next); }
+        atomicStore(&state[2], next);
+        let n = atomicLoad(&state[next]);
+        if n > 0u {
+            atomicAdd(&state[3], 1u);
+            atomicAdd(&state[4], n);
+        }
     }
 }

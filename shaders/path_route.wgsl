@@ -5,9 +5,9 @@
 // at every reached cell but the start, so the walk ends. Every route cell is written with
 // its cost byte, so the host sums the route's cost in f64.
 
-// Params, p, costs, UNREACHED, cost_of and weight: shared/field_common.wgsl.
+// Params, p, costs, cost_of, weight and the fixed-point helpers: shared/field_common.wgsl.
 
-@group(0) @binding(2) var<storage, read> dist: array<f32>;
+@group(0) @binding(2) var<storage, read> dist: array<vec2<u32>>;
 // [0]: cells written; [1]: 0 reached the start, 1 unreachable goal, 2 stuck, 3 too long;
 // then (cell, cost) pairs from the goal back to the start.
 @group(0) @binding(3) var<storage, read_write> route: array<u32>;
@@ -17,7 +17,7 @@ fn main() {
     var cur = p.goal;
     var n = 0u;
     route[1] = 0u;
-    if dist[cur] >= UNREACHED {
+    if !reached(dist[cur]) {
         route[0] = 0u;
         route[1] = 1u;
         return;
@@ -36,7 +36,7 @@ fn main() {
         let r = i32(cur / p.width);
         let c = i32(cur % p.width);
         let wc = weight(cur);
-        var best = UNREACHED;
+        var best = vec2<u32>(0u, 0u);
         var next = cur;
         for (var dr = -1; dr <= 1; dr++) {
             for (var dc = -1; dc <= 1; dc++) {
@@ -47,20 +47,20 @@ fn main() {
                 }
                 let nb = u32(nr) * p.width + u32(nc);
                 let wn = weight(nb);
-                if wn < 0.0 || dist[nb] >= dist[cur] {
+                if wn < 0.0 || !fx_less(dist[nb], dist[cur]) {
                     continue;
                 }
-                var step = 0.5 * p.res;
+                var d = 1.0;
                 if dr != 0 && dc != 0 {
                     if p.corner_cutting == 0u {
                         if weight(u32(nr) * p.width + u32(c)) < 0.0 || weight(u32(r) * p.width + u32(nc)) < 0.0 {
                             continue;
                         }
                     }
-                    step = 0.70710678118654752 * p.res;
+                    d = 1.41421356237309505;
                 }
-                let v = dist[nb] + step * (wc + wn);
-                if v < best {
+                let v = fx_add(dist[nb], step_units(d, wc, wn));
+                if fx_less(v, best) {
                     best = v;
                     next = nb;
                 }

@@ -361,3 +361,90 @@ fn field_on_a_maze_matches_dijkstra() {
     let route = planner.route((0, 0), (h - 1, w - 1)).unwrap();
     assert!(route.cost > 22.0 * w as f64);
 }
+
+/// predict → fuse → field → route on the device, nothing read back but the route; the
+/// same stages on the CPU give the same cost map (within one level) and route cost.
+#[test]
+fn the_stages_chain_on_the_device() {
+    let Some(gpu) = gpu() else { return };
+    let mut r = xorshift(77);
+    let spec = GridSpec::new(150, 97, 0.2, [1.0, -2.0]).unwrap();
+    let geo = CostMap::new(spec, random_costs(&mut r, spec.cells(), 8)).unwrap();
+    let hyper = GpHyper {
+        signal_var: 1.0,
+        ..GpHyper::default()
+    };
+    let model = random_model(78, 60, &spec, hyper);
+    let params = PlanParams::default();
+    let free: Vec<usize> = (0..spec.cells())
+        .filter(|i| geo.data()[*i] <= 252)
+        .collect();
+    let (start, goal) = (free[3], free[free.len() - 5]);
+    let (start, goal) = ((start / 150, start % 150), (goal / 150, goal % 150));
+
+    let layer = gpu
+        .predict_on_device(&model, &spec, PredictMode::default())
+        .unwrap();
+    let g = gpu.upload_costs(&geo).unwrap();
+    let fused = gpu.fuse_on_device(&g, 1.0, &[(&layer, 2.0)], 0.5).unwrap();
+    let field = gpu.field_on_device(&fused, params, start).unwrap();
+    let route = gpu.route_on_device(&fused, &field, params, goal).unwrap();
+
+    let cpu_layer = model
+        .predict_grid(&spec, PredictMode::default(), None)
+        .unwrap();
+    let values: Vec<f64> = cpu_layer
+        .mean
+        .iter()
+        .zip(&cpu_layer.variance)
+        .map(|(m, v)| costmap::gp_value(*m, *v, 0.5))
+        .collect();
+    let cpu_fused = costmap::fuse(
+        &geo,
+        1.0,
+        &[FusionLayer {
+            values: &values,
+            weight: 2.0,
+        }],
+    )
+    .unwrap();
+    // Read back here only to check; the chain above needed none of it.
+    let dev_fused = gpu.read_costs(&fused).unwrap();
+    let off = (0..spec.cells())
+        .filter(|i| cpu_fused.data()[*i] != dev_fused.data()[*i])
+        .count();
+    assert!(
+        (0..spec.cells()).all(|i| cpu_fused.data()[i].abs_diff(dev_fused.data()[i]) <= 1),
+        "a fused cost differs by more than one level"
+    );
+    assert!(
+        off as f64 <= 1e-3 * spec.cells() as f64,
+        "{off} cells off by one"
+    );
+    check_route(&route.cells, dev_fused.data(), 150, &params, "chain");
+    let weights = common::traversal_weights(dev_fused.data(), &params);
+    let grid = Grid {
+        width: 150,
+        height: 97,
+        resolution: 0.2,
+        weights: &weights,
+        corner_cutting: false,
+    };
+    let optimum = grid.cost_to(start.0 * 150 + start.1, goal.0 * 150 + goal.1);
+    assert!(
+        (route.cost - optimum).abs() <= GPU_FIELD_TOL * optimum,
+        "chain route {} vs optimum {optimum}",
+        route.cost
+    );
+    let cpu_route = Planner::new(&cpu_fused, params)
+        .unwrap()
+        .route(start, goal)
+        .unwrap();
+    eprintln!(
+        "chain: {off} fused cells off by one; route {} (device) vs {} (CPU stages)",
+        route.cost, cpu_route.cost
+    );
+    if off == 0 {
+        assert!((route.cost - cpu_route.cost).abs() <= GPU_FIELD_TOL * cpu_route.cost);
+    }
+}

@@ -13,7 +13,7 @@ struct Params {
     goal: u32,         // the goal cell, for path_route
     neutral: f32,
     factor: f32,
-    res: f32,
+    step_scale: f32,   // metres per cell / the fixed-point unit
     max_route: u32,    // cells path_route may write
 }
 
@@ -21,8 +21,36 @@ struct Params {
 // The cost map, four u8 cells per word, row-major.
 @group(0) @binding(1) var<storage, read> costs: array<u32>;
 
-// Field values at or above this are unreached.
-const UNREACHED: f32 = 3.0e38;
+// A step cost that is not allowed.
+const BLOCKED: u32 = 0xffffffffu;
+
+// Field values are 64-bit fixed-point integers (lo, hi) in units of `1 / step_scale`
+// cells·weight (the host picks the unit so the largest step fits 31 bits and the smallest
+// has 24): sums are exact, so a route of a million steps is as accurate as one step
+// (~3e-8 relative), which neither f32 (2e-4 on a 1024² maze) nor a double-float (whose
+// two-sum the shader compiler may simplify away) gives. They carry a bias of one unit, so
+// a cleared buffer (0, 0) means unreached and the start holds (1, 0).
+fn reached(a: vec2<u32>) -> bool {
+    return a.x != 0u || a.y != 0u;
+}
+
+fn fx_add(a: vec2<u32>, b: u32) -> vec2<u32> {
+    let lo = a.x + b;
+    return vec2<u32>(lo, a.y + select(0u, 1u, lo < a.x));
+}
+
+// a < b; anything reached is below the unreached.
+fn fx_less(a: vec2<u32>, b: vec2<u32>) -> bool {
+    if !reached(b) {
+        return reached(a);
+    }
+    return a.y < b.y || (a.y == b.y && a.x < b.x);
+}
+
+// The cost of a step between cells of weights wa and wb, `d` = 1 or √2, in units.
+fn step_units(d: f32, wa: f32, wb: f32) -> u32 {
+    return u32(round(0.5 * d * p.step_scale * (wa + wb)));
+}
 
 fn cost_of(cell: u32) -> u32 {
     return (costs[cell / 4u] >> (8u * (cell % 4u))) & 0xffu;

@@ -1,16 +1,25 @@
 //! The shortest-path field on the device, and the route from it.
 //!
 //! `path_field.wgsl` relaxes each active 16×16 tile to convergence in workgroup memory;
-//! tiles whose border improved put their neighbours on the next worklist, and
-//! `path_field_next.wgsl` turns that list into the next pass's indirect dispatch, so only
-//! tiles with work are dispatched and the global pass count grows with the grid's
-//! diameter over the tile size. The host queues passes in batches and reads back four
-//! words between batches to see whether the worklist ran dry.
+//! tiles whose border improved put their neighbours on the next worklist, which the last
+//! workgroup of a pass makes current, so only tiles with work are visited and the global
+//! pass count grows with the grid's diameter over the tile size. A pass is one plain
+//! dispatch of a fixed number of workgroups sharing the worklist (an indirect dispatch
+//! sized to the list needs a second kernel or bind group per pass to write its
+//! arguments, and on the software adapter each switch costs ~3 ms, more than the pass).
+//! The host queues passes in batches and reads back six words between batches to see
+//! whether the worklist ran dry.
 //!
 //! The route is read off the field on the device (`path_route.wgsl`, steepest descent
 //! from the goal): a descent is one short sequential walk, so one invocation does it where
 //! the field already is, and only the route's cells come back, never the field. The host
 //! sums the route's cost in f64 from the cost bytes written beside each cell.
+//!
+//! Field values are 64-bit fixed-point integers (see `shaders/shared/field_common.wgsl`):
+//! in plain f32 the rounding of a running sum grows with the route, and on a 1024² maze
+//! (routes of ~500,000 steps) it reached 2e-4 relative; a double-float's two-sum was
+//! simplified away by the shader compiler (same error). Integer sums are exact; each step is
+//! rounded to the unit once, ≤ 2⁻²⁵ of the smallest step.
 
 use super::Gpu;
 use super::fuse::DeviceCosts;
@@ -19,8 +28,8 @@ use crate::{Error, Result};
 
 /// The kernel's tile side, cells.
 pub const TILE: usize = 16;
-/// Field values at or above this are unreached (`UNREACHED` in the shaders).
-const UNREACHED: f32 = 3.0e38;
+/// Words before the flags and worklists in the state buffer (`HEADER` in path_field.wgsl).
+const HEADER: usize = 8;
 
 /// Keep in sync with `shaders/path_field.wgsl` and `shaders/path_route.wgsl` `Params`.
 #[repr(C)]
@@ -36,7 +45,7 @@ pub(crate) struct FieldParams {
     goal: u32,
     neutral: f32,
     factor: f32,
-    res: f32,
+    step_scale: f32,
     max_route: u32,
 }
 
@@ -44,10 +53,16 @@ pub(crate) struct FieldParams {
 #[derive(Debug)]
 pub struct DeviceField {
     params: FieldParams,
+    /// Metres·weight per fixed-point unit.
+    unit: f64,
     dist: wgpu::Buffer,
     start: Cell,
     /// Global passes that dispatched at least one tile.
     pub passes: u32,
+    /// Tiles dispatched over all passes (the grid has `⌈w/16⌉·⌈h/16⌉`).
+    pub tile_visits: u64,
+    /// Relaxation sweeps over all tile visits.
+    pub sweeps: u64,
 }
 
 fn inside(spec: &crate::GridSpec, cell: Cell, what: &str) -> Result<()> {
@@ -59,6 +74,22 @@ fn inside(spec: &crate::GridSpec, cell: Cell, what: &str) -> Result<()> {
         )));
     }
     Ok(())
+}
+
+/// The fixed-point unit, metres·weight: the smallest step gets ≥ 2²⁴ units (rounding ≤
+/// 3e-8 of it) unless the largest step would then pass 2³¹ units.
+fn fixed_point_unit(res: f64, params: PlanParams) -> Result<f64> {
+    let lightest = params.neutral;
+    let heaviest = params.neutral + params.factor * crate::costmap::MAX_NON_OBSTACLE as f64;
+    if !(lightest > 0.0 && params.factor >= 0.0 && heaviest.is_finite()) {
+        return Err(Error::InvalidArgument(format!(
+            "neutral must be positive and factor zero or positive, got {} and {}",
+            params.neutral, params.factor
+        )));
+    }
+    let smallest = res * lightest;
+    let largest = std::f64::consts::SQRT_2 * res * heaviest;
+    Ok((smallest / (1u64 << 24) as f64).max(largest / (1u64 << 31) as f64))
 }
 
 impl Gpu {
@@ -74,6 +105,7 @@ impl Gpu {
         inside(&spec, start, "start")?;
         let tiles_x = w.div_ceil(TILE);
         let tiles = tiles_x * h.div_ceil(TILE);
+        let unit = fixed_point_unit(spec.resolution(), params)?;
         let fp = FieldParams {
             width: w as u32,
             height: h as u32,
@@ -85,68 +117,59 @@ impl Gpu {
             goal: 0,
             neutral: params.neutral as f32,
             factor: params.factor as f32,
-            res: spec.resolution() as f32,
+            step_scale: (spec.resolution() / unit) as f32,
             max_route: 0,
         };
         let dist = self.storage(
             "field",
-            spec.cells() as u64 * 4,
+            spec.cells() as u64 * 8,
             wgpu::BufferUsages::empty(),
         )?;
-        // Unreached everywhere (this also overwrites any poison), 0 at the start.
-        self.fill(&dist, UNREACHED.to_bits());
+        // (0, 0) is unreached; the start holds the bias (1, 0).
+        let mut enc = self.device.create_command_encoder(&Default::default());
+        enc.clear_buffer(&dist, 0, None);
+        self.queue.submit([enc.finish()]);
         self.queue
-            .write_buffer(&dist, fp.start as u64 * 4, bytemuck::bytes_of(&0.0f32));
-        let mut state = vec![0u32; 4 + 4 * tiles];
+            .write_buffer(&dist, fp.start as u64 * 8, bytemuck::cast_slice(&[1u32, 0]));
+        let mut state = vec![0u32; HEADER + 4 * tiles];
         let start_tile = (start.0 / TILE) * tiles_x + start.1 / TILE;
-        // List 0 holds the start tile; list 1 (empty) counts as just processed, so the first
-        // path_field_next switches to list 0.
+        // List 0, current, holds the start tile: one pass and one visit so far.
         state[0] = 1;
-        state[2] = 1;
-        state[4 + start_tile] = 1;
-        state[4 + 2 * tiles] = start_tile as u32;
+        state[3] = 1;
+        state[4] = 1;
+        state[HEADER + start_tile] = 1;
+        state[HEADER + 2 * tiles] = start_tile as u32;
         let state_buf = self.upload("field worklists", &state);
-        let args = self.storage("field dispatch", 12, wgpu::BufferUsages::INDIRECT)?;
         let uni = self.uniform("field params", &fp);
         let relax = self.bind(
             &self.pipelines.path_field,
             &[&uni, &costs.buffer, &dist, &state_buf],
         );
-        let next = self.bind(&self.pipelines.path_field_next, &[&state_buf, &args]);
-        let encode_next = |pass: &mut wgpu::ComputePass<'_>| {
-            pass.set_pipeline(&self.pipelines.path_field_next);
-            pass.set_bind_group(0, &next, &[]);
-            pass.dispatch_workgroups(1, 1, 1);
-        };
-        {
-            let mut enc = self.device.create_command_encoder(&Default::default());
-            let mut pass = enc.begin_compute_pass(&Default::default());
-            encode_next(&mut pass);
-            drop(pass);
-            self.queue.submit([enc.finish()]);
-        }
+        let groups = self.field_workgroups.min(tiles as u32).max(1);
         let mut batch = 8;
         let mut queued = 0u64;
         loop {
             let mut enc = self.device.create_command_encoder(&Default::default());
             {
                 let mut pass = enc.begin_compute_pass(&Default::default());
+                pass.set_pipeline(&self.pipelines.path_field);
+                pass.set_bind_group(0, &relax, &[]);
                 for _ in 0..batch {
-                    pass.set_pipeline(&self.pipelines.path_field);
-                    pass.set_bind_group(0, &relax, &[]);
-                    pass.dispatch_workgroups_indirect(&args, 0);
-                    encode_next(&mut pass);
+                    pass.dispatch_workgroups(groups, 1, 1);
                 }
             }
             self.queue.submit([enc.finish()]);
             queued += batch as u64;
-            let head: Vec<u32> = self.read(&state_buf, 0, 16)?;
+            let head: Vec<u32> = self.read(&state_buf, 0, 24)?;
             if head[head[2] as usize] == 0 {
                 return Ok(DeviceField {
                     params: fp,
+                    unit,
                     dist,
                     start,
                     passes: head[3],
+                    tile_visits: head[4] as u64,
+                    sweeps: head[5] as u64,
                 });
             }
             // Every pass settles at least one tile for good, so this bounds the work.
@@ -162,14 +185,11 @@ impl Gpu {
     /// Reads a device field back: cost from the start at every cell, infinite where unreachable.
     pub fn read_field(&self, field: &DeviceField) -> Result<Vec<f64>> {
         let cells = (field.params.width * field.params.height) as u64;
-        let v: Vec<f32> = self.read(&field.dist, 0, cells * 4)?;
+        let v: Vec<[u32; 2]> = self.read(&field.dist, 0, cells * 8)?;
         Ok(v.iter()
-            .map(|d| {
-                if *d >= UNREACHED {
-                    f64::INFINITY
-                } else {
-                    *d as f64
-                }
+            .map(|[lo, hi]| match ((*hi as u64) << 32) | *lo as u64 {
+                0 => f64::INFINITY,
+                units => (units - 1) as f64 * field.unit,
             })
             .collect())
     }
@@ -197,6 +217,9 @@ impl Gpu {
             8 + max_route as u64 * 8,
             wgpu::BufferUsages::empty(),
         )?;
+        if self.poison {
+            self.fill(&out, super::POISON);
+        }
         let bg = self.bind(
             &self.pipelines.path_route,
             &[&uni, &costs.buffer, &field.dist, &out],

@@ -6,9 +6,9 @@
 //!
 //! * [`rbf`] — `rbf_predict.wgsl`: GP mean and variance at every cell, exact or compact;
 //! * [`fuse`] — `fuse.wgsl`: layers and weights into the u8 cost map;
-//! * [`field`] — `path_field.wgsl` + `path_field_next.wgsl`: the shortest-path field by
-//!   tile-local relaxation over a worklist of tiles, and `path_route.wgsl`: the route by
-//!   steepest descent of the field, on the device, so only the route comes back.
+//! * [`field`] — `path_field.wgsl`: the shortest-path field by tile-local relaxation over a
+//!   worklist of tiles, and `path_route.wgsl`: the route by steepest descent of the field,
+//!   on the device, so only the route comes back.
 //!
 //! Grids larger than the device's storage-binding limit are processed in bands of rows
 //! (each band its own buffer), never refused for their size alone.
@@ -129,6 +129,9 @@ pub struct Gpu {
     binding_limit: u64,
     /// Whether outputs are filled with [`POISON`] before each kernel writes them.
     poison: bool,
+    /// Workgroups per path_field pass: enough to fill a hardware GPU, few on a software
+    /// adapter, where each idle workgroup costs ~10 µs.
+    field_workgroups: u32,
     pipelines: Pipelines,
 }
 
@@ -148,13 +151,12 @@ struct Pipelines {
     rbf_predict: wgpu::ComputePipeline,
     fuse: wgpu::ComputePipeline,
     path_field: wgpu::ComputePipeline,
-    path_field_next: wgpu::ComputePipeline,
     path_route: wgpu::ComputePipeline,
 }
 
 /// The WGSL sources, by kernel name (keep in step with `shaders/`); a kernel that uses a
 /// snippet of `shaders/shared/` has it prepended.
-pub const SHADERS: [(&str, &str); 5] = [
+pub const SHADERS: [(&str, &str); 4] = [
     (
         "rbf_predict",
         include_str!("../../../shaders/rbf_predict.wgsl"),
@@ -166,10 +168,6 @@ pub const SHADERS: [(&str, &str); 5] = [
             include_str!("../../../shaders/shared/field_common.wgsl"),
             include_str!("../../../shaders/path_field.wgsl")
         ),
-    ),
-    (
-        "path_field_next",
-        include_str!("../../../shaders/path_field_next.wgsl"),
     ),
     (
         "path_route",
@@ -192,6 +190,11 @@ impl Gpu {
             return Ok(None);
         };
         let summary = AdapterSummary::of(&adapter);
+        let field_workgroups = if summary.is_software() {
+            4 * std::thread::available_parallelism().map_or(2, |n| n.get()) as u32
+        } else {
+            1024
+        };
         let limits = adapter.limits();
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
             label: Some("amg"),
@@ -228,7 +231,6 @@ impl Gpu {
             rbf_predict: make("rbf_predict"),
             fuse: make("fuse"),
             path_field: make("path_field"),
-            path_field_next: make("path_field_next"),
             path_route: make("path_route"),
         };
         Ok(Some(Gpu {
@@ -237,6 +239,7 @@ impl Gpu {
             summary,
             binding_limit,
             poison: false,
+            field_workgroups,
             pipelines,
         }))
     }
@@ -366,6 +369,11 @@ impl Gpu {
         drop(view);
         staging.unmap();
         Ok(out)
+    }
+
+    /// Waits until the device has finished everything submitted (benches time with it).
+    pub fn finish(&self) -> Result<()> {
+        self.wait()
     }
 
     /// Waits for all submitted work.

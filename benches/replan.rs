@@ -1,0 +1,168 @@
+//! Criterion group `replan`: what a robot pays when one new answer arrives — refit the
+//! GP with it, predict the crowd layer, fuse it with the geometric map, plan the route —
+//! on a campus-like map (four buildings, 0.1 m cells) at 512², 1024² and 2048² cells,
+//! with answers every 3 m along a loop through it.
+//!
+//! * `cpu`: fit (faer) → `predict_grid` (compact) → `gp_value` + `fuse` → `Planner::new`
+//!   + A*.
+//! * `gpu`: fit (faer, on the host) → `predict_on_device` → `fuse_on_device` →
+//!   `field_on_device` + `route_on_device`: only the route comes back. The geometric map
+//!   is uploaded once, outside the timed loop, as a robot would keep it there.
+//!
+//! Run: `cargo bench --bench replan`.
+
+use amg_engine::GridSpec;
+use amg_engine::costmap::{self, CostMap, FusionLayer, Inflation};
+use amg_engine::formats::OccupancyGrid;
+use amg_engine::gp::{GpHyper, GpModel, PredictMode, TrainingSet};
+use amg_engine::gpu::Gpu;
+use amg_engine::plan::{PlanParams, Planner};
+use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
+use std::time::Duration;
+
+const RES: f64 = 0.1;
+
+/// The map, the answers so far and the new one, the start and the goal.
+#[allow(clippy::type_complexity)]
+fn campus(
+    n: usize,
+) -> (
+    CostMap,
+    Vec<[f64; 2]>,
+    Vec<f64>,
+    (usize, usize),
+    (usize, usize),
+) {
+    let side = n as f64 * RES;
+    let spec = GridSpec::new(n, n, RES, [0.0, 0.0]).expect("grid");
+    let b = |x0: f64, y0: f64, x1: f64, y1: f64| [x0 * side, y0 * side, x1 * side, y1 * side];
+    let blocks = [
+        b(0.1, 0.1, 0.45, 0.4),
+        b(0.55, 0.1, 0.9, 0.4),
+        b(0.1, 0.6, 0.45, 0.9),
+        b(0.55, 0.6, 0.9, 0.9),
+    ];
+    let occ = OccupancyGrid::from_blocks(spec, 0.5, &blocks);
+    let geo = CostMap::geometric(&occ, &Inflation::default()).expect("geometric");
+    // A loop around the central avenues, an answer every 3 m; a crowd near its middle.
+    let mut pts = Vec::new();
+    let mut y = Vec::new();
+    let (a, z) = (0.05 * side, 0.95 * side);
+    let mut d = 0.0;
+    while d < 4.0 * (z - a) {
+        let t = d % (z - a);
+        let p = match (d / (z - a)) as usize {
+            0 => [a + t, 0.5 * side],
+            1 => [0.5 * side, a + t],
+            2 => [z - t, 0.5 * side - 2.0],
+            _ => [0.5 * side - 2.0, z - t],
+        };
+        let crowd =
+            ((p[0] - 0.3 * side).powi(2) + (p[1] - 0.5 * side).powi(2)).sqrt() < 0.08 * side;
+        pts.push(p);
+        y.push(f64::from(crowd));
+        d += 3.0;
+    }
+    let cell = |x: f64, y: f64| spec.world_to_cell(x, y).expect("inside");
+    (
+        geo,
+        pts,
+        y,
+        cell(0.03 * side, 0.5 * side),
+        cell(0.97 * side, 0.5 * side),
+    )
+}
+
+fn bench(c: &mut Criterion) {
+    let mut g = c.benchmark_group("replan");
+    g.sample_size(10)
+        .warm_up_time(Duration::from_secs(1))
+        .measurement_time(Duration::from_secs(5));
+    let gpu = match Gpu::open(true) {
+        Ok(Some(gpu)) => {
+            println!(
+                "replan: GPU rows on {} ({})",
+                gpu.adapter().name,
+                gpu.adapter().device_type
+            );
+            Some(gpu)
+        }
+        _ => {
+            println!("replan: GPU rows skipped, wgpu finds no adapter");
+            None
+        }
+    };
+    let hyper = GpHyper::default();
+    let params = PlanParams::default();
+    for n in [512usize, 1024, 2048] {
+        let (geo, pts, y, start, goal) = campus(n);
+        let spec = *geo.spec();
+        let label = format!("{n}x{n}/{}obs", pts.len());
+        g.throughput(Throughput::Elements((n * n) as u64));
+        let cpu = || {
+            let model = GpModel::fit(
+                &TrainingSet::new(pts.clone(), y.clone()).expect("data"),
+                hyper,
+            )
+            .expect("fit");
+            let layer = model
+                .predict_grid(&spec, PredictMode::default(), None)
+                .expect("predict");
+            let values: Vec<f64> = layer
+                .mean
+                .iter()
+                .zip(&layer.variance)
+                .map(|(m, v)| costmap::gp_value(*m, *v, 0.0))
+                .collect();
+            let fused = costmap::fuse(
+                &geo,
+                1.0,
+                &[FusionLayer {
+                    values: &values,
+                    weight: 1.0,
+                }],
+            )
+            .expect("fuse");
+            Planner::new(&fused, params)
+                .expect("planner")
+                .route(start, goal)
+                .expect("route")
+        };
+        let cpu_route = cpu();
+        g.bench_function(BenchmarkId::new("cpu", &label), |b| b.iter(cpu));
+        let Some(gpu) = &gpu else { continue };
+        let d_geo = gpu.upload_costs(&geo).expect("upload");
+        let on_gpu = || {
+            let model = GpModel::fit(
+                &TrainingSet::new(pts.clone(), y.clone()).expect("data"),
+                hyper,
+            )
+            .expect("fit");
+            let layer = gpu
+                .predict_on_device(&model, &spec, PredictMode::default())
+                .expect("predict");
+            let fused = gpu
+                .fuse_on_device(&d_geo, 1.0, &[(&layer, 1.0)], 0.0)
+                .expect("fuse");
+            let field = gpu.field_on_device(&fused, params, start).expect("field");
+            gpu.route_on_device(&fused, &field, params, goal)
+                .expect("route")
+        };
+        let gpu_route = on_gpu();
+        // Within a level of fusion rounding the two plan the same route.
+        let rel = (gpu_route.cost - cpu_route.cost).abs() / cpu_route.cost;
+        println!(
+            "replan/{label}: route cost cpu {:.3}, gpu {:.3} (relative {rel:.1e})",
+            cpu_route.cost, gpu_route.cost
+        );
+        assert!(
+            rel < 1e-3,
+            "{label}: the backends' routes differ by {rel:e}"
+        );
+        g.bench_function(BenchmarkId::new("gpu", &label), |b| b.iter(on_gpu));
+    }
+    g.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);
