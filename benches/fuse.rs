@@ -9,9 +9,10 @@
 //!
 //! Run: `cargo bench --bench fuse`.
 
+mod common;
+
 use amg_engine::GridSpec;
 use amg_engine::costmap::{self, CostMap, FusionLayer};
-use amg_engine::gpu::Gpu;
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use std::time::Duration;
 
@@ -46,49 +47,39 @@ fn inputs(n: usize) -> (CostMap, Vec<Layer>) {
     (CostMap::new(spec, geo).expect("costs"), layers)
 }
 
+/// The CPU side: each layer's `clamp(μ + 0.5σ, 0, 1)`, fused at 2:1:1.
+fn cpu_fuse(geo: &CostMap, layers: &[Layer]) -> CostMap {
+    let values: Vec<Vec<f64>> = layers
+        .iter()
+        .map(|(m, v)| {
+            m.iter()
+                .zip(v)
+                .map(|(m, v)| costmap::gp_value(*m, *v, 0.5))
+                .collect()
+        })
+        .collect();
+    let fl: Vec<FusionLayer> = values
+        .iter()
+        .map(|v| FusionLayer {
+            values: v,
+            weight: 1.0,
+        })
+        .collect();
+    costmap::fuse(geo, 2.0, &fl).expect("fuse")
+}
+
 fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("fuse");
     g.sample_size(10)
         .warm_up_time(Duration::from_secs(1))
         .measurement_time(Duration::from_secs(5));
-    let gpu = match Gpu::open(true) {
-        Ok(Some(gpu)) => {
-            println!(
-                "fuse: GPU rows on {} ({})",
-                gpu.adapter().name,
-                gpu.adapter().device_type
-            );
-            Some(gpu)
-        }
-        _ => {
-            println!("fuse: GPU rows skipped, wgpu finds no adapter");
-            None
-        }
-    };
+    let gpu = common::open_gpu("fuse");
     for n in [1024usize, 2048, 4096] {
         let (geo, layers) = inputs(n);
         let label = format!("{n}x{n}");
         g.throughput(Throughput::Elements((n * n) as u64));
         g.bench_function(BenchmarkId::new("cpu", &label), |b| {
-            b.iter(|| {
-                let values: Vec<Vec<f64>> = layers
-                    .iter()
-                    .map(|(m, v)| {
-                        m.iter()
-                            .zip(v)
-                            .map(|(m, v)| costmap::gp_value(*m, *v, 0.5))
-                            .collect()
-                    })
-                    .collect();
-                let fl: Vec<FusionLayer> = values
-                    .iter()
-                    .map(|v| FusionLayer {
-                        values: v,
-                        weight: 1.0,
-                    })
-                    .collect();
-                costmap::fuse(&geo, 2.0, &fl).expect("fuse")
-            })
+            b.iter(|| cpu_fuse(&geo, &layers))
         });
         let Some(gpu) = &gpu else { continue };
         let spec = *geo.spec();
@@ -107,23 +98,7 @@ fn bench(c: &mut Criterion) {
         let dev = gpu
             .read_costs(&gpu.fuse_on_device(&d_geo, 2.0, &on, 0.5).expect("fuse"))
             .expect("read");
-        let values: Vec<Vec<f64>> = layers
-            .iter()
-            .map(|(m, v)| {
-                m.iter()
-                    .zip(v)
-                    .map(|(m, v)| costmap::gp_value(*m, *v, 0.5))
-                    .collect()
-            })
-            .collect();
-        let fl: Vec<FusionLayer> = values
-            .iter()
-            .map(|v| FusionLayer {
-                values: v,
-                weight: 1.0,
-            })
-            .collect();
-        let cpu = costmap::fuse(&geo, 2.0, &fl).expect("fuse");
+        let cpu = cpu_fuse(&geo, &layers);
         let off = cpu
             .data()
             .iter()

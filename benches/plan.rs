@@ -20,6 +20,8 @@
 //! The planner and the inputs are built outside the timed loop.
 //! Run: `cargo bench --bench plan` (`-- field` for the field rows alone).
 
+mod common;
+
 use amg_engine::GridSpec;
 use amg_engine::costmap::{CostMap, LETHAL};
 use amg_engine::formats::movingai;
@@ -233,17 +235,7 @@ fn bench(c: &mut Criterion) {
         .warm_up_time(Duration::from_secs(1))
         .measurement_time(Duration::from_secs(10));
 
-    let gpu = match Gpu::open(true) {
-        Ok(Some(gpu)) => {
-            println!(
-                "plan: GPU rows on {} ({:?})",
-                gpu.adapter().name,
-                gpu.adapter().device_type
-            );
-            Some(gpu)
-        }
-        _ => None,
-    };
+    let gpu = common::open_gpu("plan");
     field_rows(
         &mut g,
         gpu.as_ref(),

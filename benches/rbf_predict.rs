@@ -9,10 +9,11 @@
 //!
 //! Run: `cargo bench --bench rbf_predict` (filters as usual, e.g. `-- engine`).
 
+mod common;
+
 use amg_cpu_ref::rbf_predict as reference;
 use amg_engine::GridSpec;
 use amg_engine::gp::{GpHyper, GpModel, PredictMode, TrainingSet};
-use amg_engine::gpu::Gpu;
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use std::time::Duration;
 
@@ -50,20 +51,7 @@ fn bench(c: &mut Criterion) {
         .warm_up_time(Duration::from_secs(1))
         .measurement_time(Duration::from_secs(5));
     let hyper = GpHyper::default();
-    let gpu = match Gpu::open(true) {
-        Ok(Some(gpu)) => {
-            println!(
-                "rbf_predict: GPU rows on {} ({})",
-                gpu.adapter().name,
-                gpu.adapter().device_type
-            );
-            Some(gpu)
-        }
-        _ => {
-            println!("rbf_predict: GPU rows skipped, wgpu finds no adapter");
-            None
-        }
-    };
+    let gpu = common::open_gpu("rbf_predict");
     for (side, n) in [
         (256usize, 100usize),
         (256, 1000),

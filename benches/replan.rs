@@ -11,11 +11,12 @@
 //!
 //! Run: `cargo bench --bench replan`.
 
+mod common;
+
 use amg_engine::GridSpec;
 use amg_engine::costmap::{self, CostMap, FusionLayer, Inflation};
 use amg_engine::formats::OccupancyGrid;
 use amg_engine::gp::{GpHyper, GpModel, PredictMode, TrainingSet};
-use amg_engine::gpu::Gpu;
 use amg_engine::plan::{PlanParams, Planner};
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use std::time::Duration;
@@ -78,20 +79,7 @@ fn bench(c: &mut Criterion) {
     g.sample_size(10)
         .warm_up_time(Duration::from_secs(1))
         .measurement_time(Duration::from_secs(5));
-    let gpu = match Gpu::open(true) {
-        Ok(Some(gpu)) => {
-            println!(
-                "replan: GPU rows on {} ({})",
-                gpu.adapter().name,
-                gpu.adapter().device_type
-            );
-            Some(gpu)
-        }
-        _ => {
-            println!("replan: GPU rows skipped, wgpu finds no adapter");
-            None
-        }
-    };
+    let gpu = common::open_gpu("replan");
     let hyper = GpHyper::default();
     let params = PlanParams::default();
     for n in [512usize, 1024, 2048] {
