@@ -30,6 +30,16 @@
 // visits; [5]: sweeps; [6]: workgroups finished in this pass; then flags[2][tiles],
 // lists[2][tiles].
 @group(0) @binding(3) var<storage, read_write> state: array<atomic<u32>>;
+// A check word per cell, written with it: a tile may read a neighbour's border while that
+// neighbour writes it back, and a store of two words can be seen half done (the software
+// adapter stores them one by one); a value whose check does not match is read as
+// unreached, which is safe: if the new value could improve this tile, its writer
+// activates this tile for the next pass anyway.
+@group(0) @binding(4) var<storage, read_write> check: array<u32>;
+
+fn fx_check(v: vec2<u32>) -> u32 {
+    return v.x * 0x9E3779B1u + v.y * 0x85EBCA77u + 0x27D4EB2Fu;
+}
 
 const T: u32 = 16u;
 const H: u32 = 18u; // T + 2
@@ -85,7 +95,7 @@ fn visit(tile: u32, par: u32, lid: vec3<u32>, li: u32) {
         if r >= 0 && c >= 0 && u32(r) < p.height && u32(c) < p.width {
             let cell = u32(r) * p.width + u32(c);
             let stored = dist[cell];
-            if reached(stored) {
+            if reached(stored) && check[cell] == fx_check(stored) {
                 d = stored;
             }
             w = weight(cell);
@@ -156,6 +166,7 @@ fn visit(tile: u32, par: u32, lid: vec3<u32>, li: u32) {
     let c = tx * T + lid.x;
     if r < p.height && c < p.width && fx_below(v, old) {
         dist[r * p.width + c] = v;
+        check[r * p.width + c] = fx_check(v);
         let next = 1u - par;
         for (var j = 0u; j < 8u; j++) {
             let n = nb[j];

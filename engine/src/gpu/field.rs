@@ -76,6 +76,13 @@ fn inside(spec: &crate::GridSpec, cell: Cell, what: &str) -> Result<()> {
     Ok(())
 }
 
+/// `fx_check` of `shaders/path_field.wgsl` (keep in sync).
+fn fx_check(v: [u32; 2]) -> u32 {
+    v[0].wrapping_mul(0x9E37_79B1)
+        .wrapping_add(v[1].wrapping_mul(0x85EB_CA77))
+        .wrapping_add(0x27D4_EB2F)
+}
+
 /// The fixed-point unit, metres·weight: the smallest step gets ≥ 2²⁴ units (rounding ≤
 /// 3e-8 of it) unless the largest step would then pass 2³¹ units.
 fn fixed_point_unit(res: f64, params: PlanParams) -> Result<f64> {
@@ -126,11 +133,21 @@ impl Gpu {
             wgpu::BufferUsages::empty(),
         )?;
         // (0, 0) is unreached; the start holds the bias (1, 0).
+        let check = self.storage(
+            "field checks",
+            spec.cells() as u64 * 4,
+            wgpu::BufferUsages::empty(),
+        )?;
         let mut enc = self.device.create_command_encoder(&Default::default());
         enc.clear_buffer(&dist, 0, None);
         self.queue.submit([enc.finish()]);
         self.queue
             .write_buffer(&dist, fp.start as u64 * 8, bytemuck::cast_slice(&[1u32, 0]));
+        self.queue.write_buffer(
+            &check,
+            fp.start as u64 * 4,
+            bytemuck::bytes_of(&fx_check([1, 0])),
+        );
         let mut state = vec![0u32; HEADER + 4 * tiles];
         let start_tile = (start.0 / TILE) * tiles_x + start.1 / TILE;
         // List 0, current, holds the start tile: one pass and one visit so far.
@@ -143,7 +160,7 @@ impl Gpu {
         let uni = self.uniform("field params", &fp);
         let relax = self.bind(
             &self.pipelines.path_field,
-            &[&uni, &costs.buffer, &dist, &state_buf],
+            &[&uni, &costs.buffer, &dist, &state_buf, &check],
         );
         let groups = self.field_workgroups.min(tiles as u32).max(1);
         let mut batch = 8;
