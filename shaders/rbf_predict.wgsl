@@ -6,8 +6,13 @@
 // separable kernel factors exp(−dx²/2ℓ²) per tile column and exp(−dy²/2ℓ²) per tile row go
 // to workgroup memory, with the 32×32 block of (K + diag)⁻¹ for each pair of chunks, so
 //   μ  = m + Σᵢ αᵢ kᵢ,   σ² = max(σf² − Σᵢ Σⱼ kᵢ Bᵢⱼ kⱼ, 0)
-// costs one multiply per kernel value and one FMA per entry of the block. B is symmetric:
+// costs a few multiplies per entry of the block, with kᵢ = σf²·gxᵢ·gyᵢ formed in place. B is symmetric:
 // only chunk pairs j ≥ i are visited, off-diagonal pairs counted twice.
+//
+// A dispatch does the chunk pairs pair0..pair1 of every tile, so the host can split a
+// dense neighbourhood over several dispatches: the software adapter stops any loop after
+// 65,535 iterations in all per invocation (gallivm's loop limiter), which silently dropped
+// the last chunks of tiles with more than ~330 observations.
 //
 // Coordinates are relative to the centre of grid cell (row 0, col 0), y growing with the
 // row, so f32 keeps them exact to well below a millimetre on any campus.
@@ -20,8 +25,8 @@ struct Params {
     tiles_x: u32,    // tiles across the grid
     n: u32,          // observations (the row stride of `inv`)
     exact: u32,      // 1: every observation enters every tile; 0: the tile lists in `nbr`
-    pad0: u32,
-    pad1: u32,
+    pair0: u32,      // the chunk pairs this dispatch does: pair0 .. pair1 of each tile's
+    pair1: u32,      //   (earlier dispatches left (Σαk, Σ kBk) in `out`)
     res: f32,        // metres per cell
     sf2: f32,        // σf²
     inv_two_l2: f32, // 1 / (2ℓ²)
@@ -101,67 +106,105 @@ fn main(
     let chunks = (count + C - 1u) / C;
     let c0 = f32(wid.x * T);
     let r0 = f32(p.row0 + wid.y * T);
-    var mu = 0.0;
-    var quad = 0.0;
-    for (var ci = 0u; ci < chunks; ci++) {
-        workgroupBarrier();
-        if li < C {
-            let id = obs_index(ci * C + li, start, count);
-            idx_i[li] = id;
-            alpha_i[li] = select(0.0, obs[min(id, p.n - 1u)].z, id != NONE);
-        }
-        workgroupBarrier();
-        for (var e = li; e < C * T; e += T * T) {
-            let f = factors(idx_i[e / T], e % T, c0, r0);
-            gx_i[e] = f.x;
-            gy_i[e] = f.y;
-        }
-        workgroupBarrier();
-        // The chunk's real length: the padding of a short chunk is skipped, not summed.
-        let ni = min(C, count - ci * C);
-        var ki: array<f32, C>;
-        for (var a = 0u; a < ni; a++) {
-            let kv = p.sf2 * gx_i[a * T + lid.x] * gy_i[a * T + lid.y];
-            ki[a] = kv;
-            mu += alpha_i[a] * kv;
-        }
-        for (var cj = ci; cj < chunks; cj++) {
-            workgroupBarrier();
-            if li < C {
-                idx_j[li] = obs_index(cj * C + li, start, count);
-            }
-            workgroupBarrier();
-            for (var e = li; e < C * T; e += T * T) {
-                let f = factors(idx_j[e / T], e % T, c0, r0);
-                gx_j[e] = f.x;
-                gy_j[e] = f.y;
-            }
-            for (var e = li; e < C * C; e += T * T) {
-                let ia = idx_i[e / C];
-                let ib = idx_j[e % C];
-                var v = 0.0;
-                if ia != NONE && ib != NONE {
-                    v = inv[ia * p.n + ib];
-                }
-                blk[e] = v;
-            }
-            workgroupBarrier();
-            let nj = min(C, count - cj * C);
-            var s = 0.0;
-            for (var b = 0u; b < nj; b++) {
-                let kj = p.sf2 * gx_j[b * T + lid.x] * gy_j[b * T + lid.y];
-                var t = 0.0;
-                for (var a = 0u; a < ni; a++) {
-                    t += blk[a * C + b] * ki[a];
-                }
-                s += t * kj;
-            }
-            quad += select(2.0, 1.0, cj == ci) * s;
-        }
+    // The chunk pairs (ci, cj ≥ ci) in one flat loop: (0,0), (0,1), …, (1,1), ….
+    let pairs = chunks * (chunks + 1u) / 2u;
+    if p.pair0 > 0u && pairs <= p.pair0 {
+        return; // finished by an earlier dispatch
     }
     let col = wid.x * T + lid.x;
     let row = wid.y * T + lid.y;
-    if col < p.width && row < p.rows {
-        out[row * p.width + col] = vec2<f32>(p.prior_mean + mu, max(p.sf2 - quad, 0.0));
+    let valid = col < p.width && row < p.rows;
+    let cell = row * p.width + col;
+    var mu = 0.0;
+    var quad = 0.0;
+    if p.pair0 > 0u && valid {
+        let partial = out[cell];
+        mu = partial.x;
+        quad = partial.y;
+    }
+    // The pair pair0 is (ci, cj): walk the rows of the triangle.
+    var ci = 0u;
+    var cj = p.pair0;
+    while cj >= chunks - ci && ci < chunks {
+        cj -= chunks - ci;
+        ci++;
+    }
+    cj += ci;
+    var ni = 0u;
+    let end = min(pairs, p.pair1);
+    for (var pair = p.pair0; pair < end; pair++) {
+        if cj == ci || pair == p.pair0 {
+            workgroupBarrier();
+            if li < C {
+                let id = obs_index(ci * C + li, start, count);
+                idx_i[li] = id;
+                alpha_i[li] = select(0.0, obs[min(id, p.n - 1u)].z, id != NONE);
+            }
+            workgroupBarrier();
+            for (var e = li; e < C * T; e += T * T) {
+                let f = factors(idx_i[e / T], e % T, c0, r0);
+                gx_i[e] = f.x;
+                gy_i[e] = f.y;
+            }
+            workgroupBarrier();
+            // The chunk's real length: the padding of a short chunk is skipped, not summed.
+            ni = min(C, count - ci * C);
+            if cj == ci {
+                for (var a = 0u; a < ni; a++) {
+                    mu += alpha_i[a] * p.sf2 * gx_i[a * T + lid.x] * gy_i[a * T + lid.y];
+                }
+            }
+        }
+        workgroupBarrier();
+        if li < C {
+            idx_j[li] = obs_index(cj * C + li, start, count);
+        }
+        workgroupBarrier();
+        for (var e = li; e < C * T; e += T * T) {
+            let f = factors(idx_j[e / T], e % T, c0, r0);
+            gx_j[e] = f.x;
+            gy_j[e] = f.y;
+        }
+        for (var e = li; e < C * C; e += T * T) {
+            let ia = idx_i[e / C];
+            let ib = idx_j[e % C];
+            var v = 0.0;
+            if ia != NONE && ib != NONE {
+                v = inv[ia * p.n + ib];
+            }
+            blk[e] = v;
+        }
+        workgroupBarrier();
+        // kᵢ = σf²·gxᵢ·gyᵢ formed where used; the inner sum over the whole (zero-padded)
+        // chunk is written out in eights, so it costs the loop limiter 4 iterations, not 32.
+        var s = 0.0;
+        for (var a = 0u; a < ni; a++) {
+            let ka = gx_i[a * T + lid.x] * gy_i[a * T + lid.y];
+            var t = 0.0;
+            for (var b = 0u; b < C; b += 8u) {
+                t += blk[a * C + b] * gx_j[b * T + lid.x] * gy_j[b * T + lid.y]
+                    + blk[a * C + b + 1u] * gx_j[(b + 1u) * T + lid.x] * gy_j[(b + 1u) * T + lid.y]
+                    + blk[a * C + b + 2u] * gx_j[(b + 2u) * T + lid.x] * gy_j[(b + 2u) * T + lid.y]
+                    + blk[a * C + b + 3u] * gx_j[(b + 3u) * T + lid.x] * gy_j[(b + 3u) * T + lid.y]
+                    + blk[a * C + b + 4u] * gx_j[(b + 4u) * T + lid.x] * gy_j[(b + 4u) * T + lid.y]
+                    + blk[a * C + b + 5u] * gx_j[(b + 5u) * T + lid.x] * gy_j[(b + 5u) * T + lid.y]
+                    + blk[a * C + b + 6u] * gx_j[(b + 6u) * T + lid.x] * gy_j[(b + 6u) * T + lid.y]
+                    + blk[a * C + b + 7u] * gx_j[(b + 7u) * T + lid.x] * gy_j[(b + 7u) * T + lid.y];
+            }
+            s += ka * t;
+        }
+        quad += select(2.0, 1.0, cj == ci) * p.sf2 * p.sf2 * s;
+        cj++;
+        if cj == chunks {
+            ci++;
+            cj = ci;
+        }
+    }
+    if valid {
+        if end == pairs {
+            out[cell] = vec2<f32>(p.prior_mean + mu, max(p.sf2 - quad, 0.0));
+        } else {
+            out[cell] = vec2<f32>(mu, quad);
+        }
     }
 }

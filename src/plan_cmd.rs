@@ -270,7 +270,7 @@ pub(crate) fn run(args: &PlanArgs) -> Result<()> {
     let spec = *costs.spec();
     if let Some(batch) = &args.batch {
         let out = args.out.as_ref().context("--batch needs --out")?;
-        let compute = args.backend.select()?;
+        let compute = args.backend.select_for_field(&spec)?;
         return run_batch(args, &planner, &costs, &compute, batch, out);
     }
     let (Some(start), Some(goal)) = (&args.start, &args.goal) else {
@@ -280,7 +280,7 @@ pub(crate) fn run(args: &PlanArgs) -> Result<()> {
     let g = to_cell(&spec, pair(goal, "--goal")?, args.cells, "goal")?;
     planner.check_cell(s, "start")?;
     planner.check_cell(g, "goal")?;
-    let compute = args.backend.select()?;
+    let compute = args.backend.select_for_field(&spec)?;
     let t = Instant::now();
     let (route, field) = match compute.gpu() {
         Some(gpu) => {

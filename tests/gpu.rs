@@ -13,7 +13,7 @@ use amg_engine::GridSpec;
 use amg_engine::costmap::{self, CostMap, FusionLayer, LETHAL};
 use amg_engine::gp::{GpHyper, GpModel, PredictMode, TrainingSet};
 use amg_engine::plan::{Cell, PlanParams, Planner};
-use common::{GPU_FIELD_TOL, GPU_GP_TOL, gpu, xorshift};
+use common::{GPU_FIELD_TOL, GPU_GP_DENSE_TOL, GPU_GP_TOL, gpu, xorshift};
 
 fn uniform(r: &mut impl FnMut() -> u64) -> f64 {
     (r() % 1_000_000) as f64 / 1_000_000.0
@@ -49,6 +49,9 @@ fn rbf_predict_matches_the_reference() {
         (64, 48, 0.1, 40, 0.7),
         (100, 37, 0.2, 150, 3.0),
         (33, 70, 0.3, 300, 2.0),
+        // Dense: 1000 observations, 1.1 per m² (a tile sees all of them, 32 chunks of 32).
+        (64, 64, 0.4, 1000, 3.0),
+        (48, 80, 0.5, 700, 1.5),
     ];
     let mut worst = (0.0f64, 0.0f64);
     for (k, &(w, h, res, n, ell)) in cases.iter().enumerate() {
@@ -72,13 +75,23 @@ fn rbf_predict_matches_the_reference() {
         for mode in [PredictMode::Exact, PredictMode::Compact { tolerance: 1e-6 }] {
             let layer = gpu.predict(&model, &spec, mode).unwrap();
             let what = format!("case {k} ({w}×{h}, {n} obs, {mode:?})");
-            common::assert_all_close(&format!("{what} mean"), &layer.mean, &rm, GPU_GP_TOL);
-            common::assert_all_close(
-                &format!("{what} variance"),
-                &layer.variance,
-                &rv,
-                GPU_GP_TOL,
+            // Beyond ~1 observation per m² at ℓ = 3 m, f32 rounding in kᵀ(K + σn²I)⁻¹k
+            // grows past 1e-4 (2.4e-4 at 1.1 per m²): such tiles are held to the dense bound.
+            let tol = if n as f64 / ((w as f64 * res + 4.0) * (h as f64 * res + 4.0)) > 1.0 {
+                GPU_GP_DENSE_TOL
+            } else {
+                GPU_GP_TOL
+            };
+            common::assert_all_close(&format!("{what} mean"), &layer.mean, &rm, tol);
+            common::assert_all_close(&format!("{what} variance"), &layer.variance, &rv, tol);
+            eprintln!(
+                "{what}: |Δμ| {:.2e} |Δσ²| {:.2e} (limit {tol:e})",
+                common::max_abs_diff(&layer.mean, &rm),
+                common::max_abs_diff(&layer.variance, &rv)
             );
+            if tol > GPU_GP_TOL {
+                continue;
+            }
             worst.0 = worst.0.max(common::max_abs_diff(&layer.mean, &rm));
             worst.1 = worst.1.max(common::max_abs_diff(&layer.variance, &rv));
         }
@@ -90,7 +103,7 @@ fn rbf_predict_matches_the_reference() {
 }
 
 #[test]
-fn rbf_predict_in_bands_matches_one_band() {
+fn rbf_predict_and_fuse_in_bands_match_one_band() {
     let Some(gpu) = gpu() else { return };
     let spec = GridSpec::new(75, 130, 0.2, [0.0, 0.0]).unwrap();
     let model = random_model(
@@ -103,14 +116,14 @@ fn rbf_predict_in_bands_matches_one_band() {
         },
     );
     let whole = gpu.predict(&model, &spec, PredictMode::default()).unwrap();
-    // A binding limit of 16 rows' worth forces 9 bands.
+    // A binding limit of 32 rows of (μ, σ²) forces 5 bands.
     let mut small = amg_engine::gpu::Gpu::open(true).unwrap().unwrap();
     small.set_poison(true);
-    small.set_binding_limit(75 * 16 * 8);
+    small.set_binding_limit(75 * 32 * 8);
     let device = small
         .predict_on_device(&model, &spec, PredictMode::default())
         .unwrap();
-    assert_eq!(device.bands(), 9);
+    assert_eq!(device.bands(), 5);
     let banded = small.read_layer(&device).unwrap();
     common::assert_all_close("banded mean", &banded.mean, &whole.mean, 1e-6);
     common::assert_all_close("banded variance", &banded.variance, &whole.variance, 1e-6);
@@ -123,6 +136,41 @@ fn rbf_predict_in_bands_matches_one_band() {
         &banded.variance,
         &cpu.variance,
         GPU_GP_TOL,
+    );
+    // The banded layer fused on the device equals the CPU's fusion within a level.
+    let mut r = xorshift(9);
+    let geo = CostMap::new(spec, random_costs(&mut r, spec.cells(), 10)).unwrap();
+    let fused = small
+        .fuse_on_device(
+            &small.upload_costs(&geo).unwrap(),
+            1.0,
+            &[(&device, 3.0)],
+            1.0,
+        )
+        .unwrap();
+    let dev = small.read_costs(&fused).unwrap();
+    let values: Vec<f64> = cpu
+        .mean
+        .iter()
+        .zip(&cpu.variance)
+        .map(|(m, v)| costmap::gp_value(*m, *v, 1.0))
+        .collect();
+    let cpu_fused = costmap::fuse(
+        &geo,
+        1.0,
+        &[FusionLayer {
+            values: &values,
+            weight: 3.0,
+        }],
+    )
+    .unwrap();
+    let off = (0..spec.cells())
+        .filter(|i| dev.data()[*i] != cpu_fused.data()[*i])
+        .count();
+    assert!((0..spec.cells()).all(|i| dev.data()[i].abs_diff(cpu_fused.data()[i]) <= 1));
+    assert!(
+        off as f64 <= 1e-3 * spec.cells() as f64,
+        "{off} cells off by one"
     );
 }
 

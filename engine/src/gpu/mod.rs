@@ -132,6 +132,9 @@ pub struct Gpu {
     /// Workgroups per path_field pass: enough to fill a hardware GPU, few on a software
     /// adapter, where each idle workgroup costs ~10 µs.
     field_workgroups: u32,
+    /// Chunk pairs per `rbf_predict` dispatch: the software adapter stops every loop after
+    /// 65,535 iterations per invocation, so there a dense tile is split over dispatches.
+    rbf_pairs_per_dispatch: usize,
     pipelines: Pipelines,
 }
 
@@ -190,10 +193,13 @@ impl Gpu {
             return Ok(None);
         };
         let summary = AdapterSummary::of(&adapter);
-        let field_workgroups = if summary.is_software() {
-            4 * std::thread::available_parallelism().map_or(2, |n| n.get()) as u32
+        // On the software adapter every idle workgroup costs ~10 µs, and each invocation
+        // may run only 65,535 loop iterations per dispatch (gallivm's loop limiter): 32
+        // workgroups keep a pass's share of a large grid's tiles well under that.
+        let (field_workgroups, rbf_pairs_per_dispatch) = if summary.is_software() {
+            (32, 256)
         } else {
-            1024
+            (1024, usize::MAX / 2)
         };
         let limits = adapter.limits();
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
@@ -240,6 +246,7 @@ impl Gpu {
             binding_limit,
             poison: false,
             field_workgroups,
+            rbf_pairs_per_dispatch,
             pipelines,
         }))
     }

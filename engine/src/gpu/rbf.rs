@@ -13,6 +13,8 @@ use crate::{Error, GridSpec, Result};
 
 /// The kernel's tile side, cells (`T` in `shaders/rbf_predict.wgsl`).
 pub const TILE: usize = 16;
+/// Observations per chunk (`C` in `shaders/rbf_predict.wgsl`).
+const CHUNK: usize = 32;
 
 /// Keep in sync with `shaders/rbf_predict.wgsl` `Params`.
 #[repr(C)]
@@ -24,8 +26,8 @@ pub(crate) struct RbfParams {
     tiles_x: u32,
     n: u32,
     exact: u32,
-    pad0: u32,
-    pad1: u32,
+    pair0: u32,
+    pair1: u32,
     res: f32,
     sf2: f32,
     inv_two_l2: f32,
@@ -190,6 +192,13 @@ impl Gpu {
         for row0 in (0..h).step_by(rows_per_band) {
             let rows = rows_per_band.min(h - row0);
             let tiles_y = rows.div_ceil(TILE);
+            // The most chunk pairs any tile of the band has (a tile of c observations has
+            // ⌈c/32⌉·(⌈c/32⌉ + 1)/2), to split them over dispatches.
+            let pairs_of = |c: usize| {
+                let k = c.div_ceil(CHUNK);
+                k * (k + 1) / 2
+            };
+            let mut max_pairs = if exact { pairs_of(n) } else { 0 };
             let nbr: Vec<u32> = match &buckets {
                 None => vec![0],
                 Some(b) => {
@@ -214,6 +223,7 @@ impl Gpu {
                                 }
                             });
                             near.sort_unstable();
+                            max_pairs = max_pairs.max(pairs_of(near.len()));
                             lists.extend_from_slice(&near);
                             offsets.push(lists.len() as u32);
                         }
@@ -235,26 +245,27 @@ impl Gpu {
             if self.poison {
                 self.fill(&out, super::POISON);
             }
-            let params = RbfParams {
-                width: w as u32,
-                rows: rows as u32,
-                row0: row0 as u32,
-                tiles_x: tiles_x as u32,
-                n: n as u32,
-                exact: exact as u32,
-                pad0: 0,
-                pad1: 0,
-                res: res as f32,
-                sf2: hyper.signal_var as f32,
-                inv_two_l2: (0.5 / (hyper.length_scale * hyper.length_scale)) as f32,
-                prior_mean: hyper.prior_mean as f32,
-            };
-            let uni = self.uniform("rbf_predict params", &params);
-            let bg = self.bind(
-                &self.pipelines.rbf_predict,
-                &[&uni, &obs_buf, &inv_buf, &nbr_buf, &out],
-            );
-            {
+            let per = self.rbf_pairs_per_dispatch;
+            for pair0 in (0..max_pairs.max(1)).step_by(per) {
+                let params = RbfParams {
+                    width: w as u32,
+                    rows: rows as u32,
+                    row0: row0 as u32,
+                    tiles_x: tiles_x as u32,
+                    n: n as u32,
+                    exact: exact as u32,
+                    pair0: pair0 as u32,
+                    pair1: (pair0 + per).min(u32::MAX as usize) as u32,
+                    res: res as f32,
+                    sf2: hyper.signal_var as f32,
+                    inv_two_l2: (0.5 / (hyper.length_scale * hyper.length_scale)) as f32,
+                    prior_mean: hyper.prior_mean as f32,
+                };
+                let uni = self.uniform("rbf_predict params", &params);
+                let bg = self.bind(
+                    &self.pipelines.rbf_predict,
+                    &[&uni, &obs_buf, &inv_buf, &nbr_buf, &out],
+                );
                 let mut pass = enc.begin_compute_pass(&Default::default());
                 pass.set_pipeline(&self.pipelines.rbf_predict);
                 pass.set_bind_group(0, &bg, &[]);
