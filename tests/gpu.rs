@@ -149,21 +149,7 @@ fn rbf_predict_and_fuse_in_bands_match_one_band() {
         )
         .unwrap();
     let dev = small.read_costs(&fused).unwrap();
-    let values: Vec<f64> = cpu
-        .mean
-        .iter()
-        .zip(&cpu.variance)
-        .map(|(m, v)| costmap::gp_value(*m, *v, 1.0))
-        .collect();
-    let cpu_fused = costmap::fuse(
-        &geo,
-        1.0,
-        &[FusionLayer {
-            values: &values,
-            weight: 3.0,
-        }],
-    )
-    .unwrap();
+    let cpu_fused = cpu_fuse(&geo, &cpu, 3.0, 1.0);
     let off = (0..spec.cells())
         .filter(|i| dev.data()[*i] != cpu_fused.data()[*i])
         .count();
@@ -248,6 +234,25 @@ fn fuse_matches_the_reference() {
         share <= 1e-3,
         "{off_by_one} of {cells_total} cells off by one"
     );
+}
+
+/// The CPU side of a fusion of `geo` (weight 1) with one GP layer of weight `weight` at `risk`.
+fn cpu_fuse(geo: &CostMap, layer: &amg_engine::gp::GpLayer, weight: f64, risk: f64) -> CostMap {
+    let values: Vec<f64> = layer
+        .mean
+        .iter()
+        .zip(&layer.variance)
+        .map(|(m, v)| costmap::gp_value(*m, *v, risk))
+        .collect();
+    costmap::fuse(
+        geo,
+        1.0,
+        &[FusionLayer {
+            values: &values,
+            weight,
+        }],
+    )
+    .unwrap()
 }
 
 /// Checks a route: 8-connected, no blocked cell, no cut corner unless allowed.
@@ -441,21 +446,7 @@ fn the_stages_chain_on_the_device() {
     let cpu_layer = model
         .predict_grid(&spec, PredictMode::default(), None)
         .unwrap();
-    let values: Vec<f64> = cpu_layer
-        .mean
-        .iter()
-        .zip(&cpu_layer.variance)
-        .map(|(m, v)| costmap::gp_value(*m, *v, 0.5))
-        .collect();
-    let cpu_fused = costmap::fuse(
-        &geo,
-        1.0,
-        &[FusionLayer {
-            values: &values,
-            weight: 2.0,
-        }],
-    )
-    .unwrap();
+    let cpu_fused = cpu_fuse(&geo, &cpu_layer, 2.0, 0.5);
     // Read back here only to check; the chain above needed none of it.
     let dev_fused = gpu.read_costs(&fused).unwrap();
     let off = (0..spec.cells())
