@@ -175,21 +175,23 @@ fn main(
             blk[e] = v;
         }
         workgroupBarrier();
-        // kᵢ = σf²·gxᵢ·gyᵢ formed where used; the inner sum over the whole (zero-padded)
-        // chunk is written out in eights, so it costs the loop limiter 4 iterations, not 32.
+        // The chunk j's kernel factors per cell once (zero past a short chunk), then the
+        // inner sum over the whole chunk written out in eights, so the loop limiter counts
+        // 4 iterations of it, not 32.
+        var kj: array<f32, C>;
+        for (var b = 0u; b < C; b++) {
+            kj[b] = gx_j[b * T + lid.x] * gy_j[b * T + lid.y];
+        }
         var s = 0.0;
         for (var a = 0u; a < ni; a++) {
             let ka = gx_i[a * T + lid.x] * gy_i[a * T + lid.y];
+            let row = a * C;
             var t = 0.0;
             for (var b = 0u; b < C; b += 8u) {
-                t += blk[a * C + b] * gx_j[b * T + lid.x] * gy_j[b * T + lid.y]
-                    + blk[a * C + b + 1u] * gx_j[(b + 1u) * T + lid.x] * gy_j[(b + 1u) * T + lid.y]
-                    + blk[a * C + b + 2u] * gx_j[(b + 2u) * T + lid.x] * gy_j[(b + 2u) * T + lid.y]
-                    + blk[a * C + b + 3u] * gx_j[(b + 3u) * T + lid.x] * gy_j[(b + 3u) * T + lid.y]
-                    + blk[a * C + b + 4u] * gx_j[(b + 4u) * T + lid.x] * gy_j[(b + 4u) * T + lid.y]
-                    + blk[a * C + b + 5u] * gx_j[(b + 5u) * T + lid.x] * gy_j[(b + 5u) * T + lid.y]
-                    + blk[a * C + b + 6u] * gx_j[(b + 6u) * T + lid.x] * gy_j[(b + 6u) * T + lid.y]
-                    + blk[a * C + b + 7u] * gx_j[(b + 7u) * T + lid.x] * gy_j[(b + 7u) * T + lid.y];
+                t += blk[row + b] * kj[b] + blk[row + b + 1u] * kj[b + 1u]
+                    + blk[row + b + 2u] * kj[b + 2u] + blk[row + b + 3u] * kj[b + 3u]
+                    + blk[row + b + 4u] * kj[b + 4u] + blk[row + b + 5u] * kj[b + 5u]
+                    + blk[row + b + 6u] * kj[b + 6u] + blk[row + b + 7u] * kj[b + 7u];
             }
             s += ka * t;
         }

@@ -197,7 +197,7 @@ impl Gpu {
         // may run only 65,535 loop iterations per dispatch (gallivm's loop limiter): 32
         // workgroups keep a pass's share of a large grid's tiles well under that.
         let (field_workgroups, rbf_pairs_per_dispatch) = if summary.is_software() {
-            (32, 256)
+            (32, 192)
         } else {
             (1024, usize::MAX / 2)
         };
