@@ -162,7 +162,16 @@ impl Gpu {
             &self.pipelines.path_field,
             &[&uni, &costs.buffer, &dist, &state_buf, &check],
         );
-        let groups = self.field_workgroups.min(tiles as u32).max(1);
+        // On a software adapter each idle workgroup of a pass costs ~40 µs, but each
+        // invocation may loop only 65,535 times a dispatch: few workgroups on small grids
+        // (whose passes are many and light), more as the grid, and a pass's share, grows.
+        let groups = if self.summary.is_software() {
+            (tiles as u32 / 512).clamp(8, self.field_workgroups)
+        } else {
+            self.field_workgroups
+        }
+        .min(tiles as u32)
+        .max(1);
         let mut batch = 8;
         let mut queued = 0u64;
         loop {

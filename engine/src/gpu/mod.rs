@@ -193,9 +193,10 @@ impl Gpu {
             return Ok(None);
         };
         let summary = AdapterSummary::of(&adapter);
-        // On the software adapter every idle workgroup costs ~10 µs, and each invocation
-        // may run only 65,535 loop iterations per dispatch (gallivm's loop limiter): 32
-        // workgroups keep a pass's share of a large grid's tiles well under that.
+        // On the software adapter every idle workgroup costs ~40 µs, and each invocation
+        // may run only 65,535 loop iterations per dispatch (gallivm's loop limiter): up to
+        // 32 field workgroups (fewer on small grids, see `field`) keep a pass's share of a
+        // large grid's tiles well under that, and rbf_predict splits dense tiles.
         let (field_workgroups, rbf_pairs_per_dispatch) = if summary.is_software() {
             (32, 192)
         } else {
