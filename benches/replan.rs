@@ -6,7 +6,7 @@
 //! * `cpu`: fit (faer) → `predict_grid` (compact) → `gp_value` + `fuse` → `Planner::new`
 //!   + A*.
 //! * `gpu`: fit (faer, on the host) → `predict_on_device` → `fuse_on_device` →
-//!   `field_on_device` + `route_on_device`: only the route comes back. The geometric map
+//!   `plan` (the field and the descent on the device): only the route comes back. The geometric map
 //!   is uploaded once, outside the timed loop, as a robot would keep it there.
 //!
 //! Run: `cargo bench --bench replan`.
@@ -132,9 +132,7 @@ fn bench(c: &mut Criterion) {
             let fused = gpu
                 .fuse_on_device(&d_geo, 1.0, &[(&layer, 1.0)], 0.0)
                 .expect("fuse");
-            let field = gpu.field_on_device(&fused, params, start).expect("field");
-            gpu.route_on_device(&fused, &field, params, goal)
-                .expect("route")
+            gpu.plan(&fused, params, start, goal).expect("route")
         };
         let gpu_route = on_gpu();
         // Within a level of fusion rounding the two plan the same route.

@@ -29,30 +29,27 @@ impl BackendArgs {
         }
         Ok(compute)
     }
-}
 
-impl BackendArgs {
-    /// [`BackendArgs::select`] for planning: the device field needs 12 bytes a cell in
-    /// bindings of 8 and 4; where a grid is larger than the device binds, `auto` plans on
-    /// the CPU (saying so) and `gpu` is an error.
+    /// [`BackendArgs::select`] for planning: where the grid's field is larger than the
+    /// device binds (`Gpu::fits_field`), `auto` plans on the CPU (saying so) and `gpu` is
+    /// an error.
     pub(crate) fn select_for_field(&self, spec: &amg_engine::GridSpec) -> Result<Compute> {
         let compute = self.select()?;
-        if let Some(gpu) = compute.gpu() {
-            let need = spec.cells() as u64 * 8;
-            if need > gpu.binding_limit() {
-                let msg = format!(
-                    "the field of a {}×{} grid needs a {need}-byte binding; {} binds at most {}",
-                    spec.width(),
-                    spec.height(),
-                    gpu.adapter().name,
-                    gpu.binding_limit()
-                );
-                if self.backend == BackendChoice::Gpu {
-                    anyhow::bail!("{msg}: use --backend cpu");
-                }
-                eprintln!("backend auto: {msg}; planning on the CPU");
-                return Ok(Compute::Cpu);
+        if let Some(gpu) = compute.gpu()
+            && !gpu.fits_field(spec)
+        {
+            let msg = format!(
+                "the field of a {}×{} grid is larger than {} binds ({} bytes)",
+                spec.width(),
+                spec.height(),
+                gpu.adapter().name,
+                gpu.binding_limit()
+            );
+            if self.backend == BackendChoice::Gpu {
+                anyhow::bail!("{msg}: use --backend cpu");
             }
+            eprintln!("backend auto: {msg}; planning on the CPU");
+            return Ok(Compute::Cpu);
         }
         Ok(compute)
     }

@@ -17,6 +17,7 @@ use amg_engine::costmap::{self, CostMap, FusionLayer, Inflation};
 use amg_engine::formats::OccupancyGrid;
 use amg_engine::formats::observations::Observation;
 use amg_engine::gp::{GpHyper, GpLayer, GpModel, PredictMode, TrainingSet};
+use amg_engine::gpu::fuse::DeviceCosts;
 use amg_engine::plan::{Cell, PlanParams, Planner, Route};
 use amg_engine::render;
 use anyhow::{Context, Result};
@@ -243,24 +244,17 @@ pub(crate) fn run(args: &DemoArgs) -> Result<()> {
 
     bar.set_message("routes");
     let params = PlanParams::default();
-    let route_on = |cm: &CostMap, i: Option<usize>| -> Result<Route> {
-        match (compute.gpu(), i) {
-            (Some(gpu), Some(i)) => {
-                let field = gpu.field_on_device(&device_fused[i], params, s)?;
-                Ok(gpu.route_on_device(&device_fused[i], &field, params, g)?)
-            }
-            (Some(gpu), None) => {
-                let d = device_geo.as_ref().context("no device map")?;
-                let field = gpu.field_on_device(d, params, s)?;
-                Ok(gpu.route_on_device(d, &field, params, g)?)
-            }
-            (None, _) => Ok(Planner::new(cm, params)?.route(s, g)?),
+    // On the GPU backend a cost map's device copy is planned on; on the CPU the map itself.
+    let route_on = |cm: &CostMap, on_device: Option<&DeviceCosts>| -> Result<Route> {
+        match (compute.gpu(), on_device) {
+            (Some(gpu), Some(d)) => Ok(gpu.plan(d, params, s, g)?),
+            _ => Ok(Planner::new(cm, params)?.route(s, g)?),
         }
     };
-    let shortest = route_on(&geo, None)?;
+    let shortest = route_on(&geo, device_geo.as_ref())?;
     let mut rows = vec![("geometric only (shortest)".to_string(), shortest.clone())];
     for (i, (name, cm)) in fused.iter().enumerate() {
-        rows.push((name.to_string(), route_on(cm, Some(i))?));
+        rows.push((name.to_string(), route_on(cm, device_fused.get(i))?));
     }
     bar.inc(1);
 

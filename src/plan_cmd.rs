@@ -213,10 +213,7 @@ fn run_batch(
                 planner.check_cell(s, "start")?;
                 planner.check_cell(g, "goal")?;
                 Ok(match &device {
-                    Some((gpu, dc)) => {
-                        let field = gpu.field_on_device(dc, params, s)?;
-                        gpu.route_on_device(dc, &field, params, g)?
-                    }
+                    Some((gpu, dc)) => gpu.plan(dc, params, s, g)?,
                     None => planner.route(s, g)?,
                 })
             });

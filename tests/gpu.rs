@@ -255,35 +255,6 @@ fn cpu_fuse(geo: &CostMap, layer: &amg_engine::gp::GpLayer, weight: f64, risk: f
     .unwrap()
 }
 
-/// Checks a route: 8-connected, no blocked cell, no cut corner unless allowed.
-fn check_route(cells: &[Cell], planner_costs: &[u8], w: usize, params: &PlanParams, what: &str) {
-    let passable = |(r, c): Cell| params.weight(planner_costs[r * w + c]).is_some();
-    for &cell in cells {
-        assert!(
-            passable(cell),
-            "{what}: the route crosses blocked cell {cell:?}"
-        );
-    }
-    for pair in cells.windows(2) {
-        let ((r0, c0), (r1, c1)) = (pair[0], pair[1]);
-        let (dr, dc) = (r0.abs_diff(r1), c0.abs_diff(c1));
-        assert!(
-            dr <= 1 && dc <= 1 && dr + dc > 0,
-            "{what}: {:?} → {:?} is not a step",
-            pair[0],
-            pair[1]
-        );
-        if dr == 1 && dc == 1 && !params.corner_cutting {
-            assert!(
-                passable((r0, c1)) && passable((r1, c0)),
-                "{what}: {:?} → {:?} cuts a corner",
-                pair[0],
-                pair[1]
-            );
-        }
-    }
-}
-
 fn field_case(
     gpu: &amg_engine::gpu::Gpu,
     what: &str,
@@ -318,7 +289,7 @@ fn field_case(
             Ok(route) => {
                 assert_eq!(route.cells.first(), Some(&start));
                 assert_eq!(route.cells.last(), Some(&goal));
-                check_route(&route.cells, map.data(), w, &params, what);
+                common::check_route(&route.cells, map.data(), w, &params, what);
                 let rel = (route.cost - dj[gi]).abs() / dj[gi].max(1e-30);
                 assert!(
                     rel <= GPU_FIELD_TOL,
@@ -440,8 +411,7 @@ fn the_stages_chain_on_the_device() {
         .unwrap();
     let g = gpu.upload_costs(&geo).unwrap();
     let fused = gpu.fuse_on_device(&g, 1.0, &[(&layer, 2.0)], 0.5).unwrap();
-    let field = gpu.field_on_device(&fused, params, start).unwrap();
-    let route = gpu.route_on_device(&fused, &field, params, goal).unwrap();
+    let route = gpu.plan(&fused, params, start, goal).unwrap();
 
     let cpu_layer = model
         .predict_grid(&spec, PredictMode::default(), None)
@@ -460,7 +430,7 @@ fn the_stages_chain_on_the_device() {
         off as f64 <= 1e-3 * spec.cells() as f64,
         "{off} cells off by one"
     );
-    check_route(&route.cells, dev_fused.data(), 150, &params, "chain");
+    common::check_route(&route.cells, dev_fused.data(), 150, &params, "chain");
     let weights = common::traversal_weights(dev_fused.data(), &params);
     let grid = Grid {
         width: 150,

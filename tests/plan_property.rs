@@ -112,10 +112,10 @@ fn astar_dijkstra_and_bellman_ford_agree_on_every_cell() {
                             route.cost,
                             bf[i]
                         );
-                        check_route(&route.cells, &costs, w, corner_cutting, &what);
+                        common::check_route(&route.cells, &costs, w, &params, &what);
                         let via_field = planner.route_from_field(&field, (i / w, i % w)).unwrap();
                         assert!(close(via_field.cost, bf[i]));
-                        check_route(&via_field.cells, &costs, w, corner_cutting, &what);
+                        common::check_route(&via_field.cells, &costs, w, &params, &what);
                     }
                     Err(e) => {
                         assert!(
@@ -127,38 +127,6 @@ fn astar_dijkstra_and_bellman_ford_agree_on_every_cell() {
                     }
                 }
             }
-        }
-    }
-}
-
-/// 8-connected, no blocked cell, no cut corner unless allowed.
-fn check_route(cells: &[(usize, usize)], costs: &[u8], w: usize, cutting: bool, what: &str) {
-    for pair in cells.windows(2) {
-        let ((r0, c0), (r1, c1)) = (pair[0], pair[1]);
-        let (dr, dc) = (r1 as i64 - r0 as i64, c1 as i64 - c0 as i64);
-        assert!(
-            dr.abs() <= 1 && dc.abs() <= 1 && (dr, dc) != (0, 0),
-            "{what}: step {:?}",
-            pair
-        );
-        assert_ne!(
-            costs[r1 * w + c1],
-            LETHAL,
-            "{what}: route enters a blocked cell"
-        );
-        if dr != 0 && dc != 0 && !cutting {
-            assert_ne!(
-                costs[r0 * w + c1],
-                LETHAL,
-                "{what}: corner cut at {:?}",
-                pair
-            );
-            assert_ne!(
-                costs[r1 * w + c0],
-                LETHAL,
-                "{what}: corner cut at {:?}",
-                pair
-            );
         }
     }
 }

@@ -161,3 +161,38 @@ pub fn traversal_weights(costs: &[u8], params: &amg_engine::plan::PlanParams) ->
         .map(|c| params.weight(*c).unwrap_or(f64::INFINITY))
         .collect()
 }
+
+/// Checks a route: 8-connected, no blocked cell, no cut corner unless allowed.
+pub fn check_route(
+    cells: &[(usize, usize)],
+    planner_costs: &[u8],
+    w: usize,
+    params: &amg_engine::plan::PlanParams,
+    what: &str,
+) {
+    let passable = |(r, c): (usize, usize)| params.weight(planner_costs[r * w + c]).is_some();
+    for &cell in cells {
+        assert!(
+            passable(cell),
+            "{what}: the route crosses blocked cell {cell:?}"
+        );
+    }
+    for pair in cells.windows(2) {
+        let ((r0, c0), (r1, c1)) = (pair[0], pair[1]);
+        let (dr, dc) = (r0.abs_diff(r1), c0.abs_diff(c1));
+        assert!(
+            dr <= 1 && dc <= 1 && dr + dc > 0,
+            "{what}: {:?} → {:?} is not a step",
+            pair[0],
+            pair[1]
+        );
+        if dr == 1 && dc == 1 && !params.corner_cutting {
+            assert!(
+                passable((r0, c1)) && passable((r1, c0)),
+                "{what}: {:?} → {:?} cuts a corner",
+                pair[0],
+                pair[1]
+            );
+        }
+    }
+}

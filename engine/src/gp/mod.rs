@@ -504,17 +504,15 @@ impl GpModel {
         let w = grid.width();
         let hyper = &self.hyper;
         let k = hyper.kernel();
-        // The tile's bounding box of cell centres.
-        let (x0, x1) = (grid.col_x(cols.start), grid.col_x(cols.end - 1));
-        let (y0, y1) = (grid.row_y(rows.end - 1), grid.row_y(rows.start));
-        let r2 = radius * radius;
+        let tile = TileBox::new(grid, rows.clone(), cols.clone());
         s.near.clear();
-        s.near
-            .extend(self.data.points.iter().enumerate().filter_map(|(i, p)| {
-                let dx = (x0 - p[0]).max(p[0] - x1).max(0.0);
-                let dy = (y0 - p[1]).max(p[1] - y1).max(0.0);
-                (dx * dx + dy * dy <= r2).then_some(i)
-            }));
+        s.near.extend(
+            self.data
+                .points
+                .iter()
+                .enumerate()
+                .filter_map(|(i, p)| tile.within(*p, radius).then_some(i)),
+        );
         let ns = s.near.len();
         let (nr, nc) = (rows.len(), cols.len());
         let band_cell = |rr: usize, cc: usize| rr * w + cols.start + cc;
@@ -618,6 +616,38 @@ impl GpModel {
             }
         }
         ns
+    }
+}
+
+/// The bounding box of a tile's cell centres, metres: the compact path's neighbourhood
+/// rule (an observation enters a tile when it is within the radius of this box), shared by
+/// the CPU path and the GPU's neighbour lists.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct TileBox {
+    /// x of the first and last column's centres.
+    pub(crate) x: [f64; 2],
+    /// y of the last and first row's centres (bottom, top).
+    pub(crate) y: [f64; 2],
+}
+
+impl TileBox {
+    /// The box of grid rows `rows` × columns `cols`.
+    pub(crate) fn new(
+        grid: &GridSpec,
+        rows: std::ops::Range<usize>,
+        cols: std::ops::Range<usize>,
+    ) -> Self {
+        TileBox {
+            x: [grid.col_x(cols.start), grid.col_x(cols.end - 1)],
+            y: [grid.row_y(rows.end - 1), grid.row_y(rows.start)],
+        }
+    }
+
+    /// Whether `p` is within `radius` of the box.
+    pub(crate) fn within(&self, p: [f64; 2], radius: f64) -> bool {
+        let dx = (self.x[0] - p[0]).max(p[0] - self.x[1]).max(0.0);
+        let dy = (self.y[0] - p[1]).max(p[1] - self.y[1]).max(0.0);
+        dx * dx + dy * dy <= radius * radius
     }
 }
 

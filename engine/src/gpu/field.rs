@@ -28,6 +28,9 @@ use crate::{Error, Result};
 
 /// The kernel's tile side, cells.
 pub const TILE: usize = 16;
+/// Bytes a cell of the field takes in its largest binding (the 64-bit value; its check
+/// word is a second binding of 4).
+const FIELD_BYTES: u64 = 8;
 /// Words before the flags and worklists in the state buffer (`HEADER` in path_field.wgsl).
 const HEADER: usize = 8;
 
@@ -86,20 +89,33 @@ fn fx_check(v: [u32; 2]) -> u32 {
 /// The fixed-point unit, metres·weight: the smallest step gets ≥ 2²⁴ units (rounding ≤
 /// 3e-8 of it) unless the largest step would then pass 2³¹ units.
 fn fixed_point_unit(res: f64, params: PlanParams) -> Result<f64> {
+    params.validate()?;
     let lightest = params.neutral;
     let heaviest = params.neutral + params.factor * crate::costmap::MAX_NON_OBSTACLE as f64;
-    if !(lightest > 0.0 && params.factor >= 0.0 && heaviest.is_finite()) {
-        return Err(Error::InvalidArgument(format!(
-            "neutral must be positive and factor zero or positive, got {} and {}",
-            params.neutral, params.factor
-        )));
-    }
     let smallest = res * lightest;
     let largest = std::f64::consts::SQRT_2 * res * heaviest;
     Ok((smallest / (1u64 << 24) as f64).max(largest / (1u64 << 31) as f64))
 }
 
 impl Gpu {
+    /// Whether the field of `spec` fits the device's bindings.
+    pub fn fits_field(&self, spec: &crate::GridSpec) -> bool {
+        spec.cells() as u64 * FIELD_BYTES <= self.binding_limit
+    }
+
+    /// The least-cost route from `start` to `goal`: the field and the descent on the
+    /// device, only the route read back.
+    pub fn plan(
+        &self,
+        costs: &DeviceCosts,
+        params: PlanParams,
+        start: Cell,
+        goal: Cell,
+    ) -> Result<Route> {
+        let field = self.field_on_device(costs, params, start)?;
+        self.route_on_device(costs, &field, params, goal)
+    }
+
     /// The cost-to-go field from `start` over `costs`, left on the device.
     pub fn field_on_device(
         &self,
@@ -129,15 +145,15 @@ impl Gpu {
         };
         let dist = self.storage(
             "field",
-            spec.cells() as u64 * 8,
+            spec.cells() as u64 * FIELD_BYTES,
             wgpu::BufferUsages::empty(),
         )?;
-        // (0, 0) is unreached; the start holds the bias (1, 0).
         let check = self.storage(
             "field checks",
             spec.cells() as u64 * 4,
             wgpu::BufferUsages::empty(),
         )?;
+        // (0, 0) is unreached; the start holds the bias (1, 0).
         let mut enc = self.device.create_command_encoder(&Default::default());
         enc.clear_buffer(&dist, 0, None);
         self.queue.submit([enc.finish()]);

@@ -129,8 +129,8 @@ pub struct Gpu {
     binding_limit: u64,
     /// Whether outputs are filled with [`POISON`] before each kernel writes them.
     poison: bool,
-    /// Workgroups per path_field pass: enough to fill a hardware GPU, few on a software
-    /// adapter, where each idle workgroup costs ~10 µs.
+    /// Workgroups per path_field pass: enough to fill a hardware GPU; on a software adapter
+    /// the most a pass uses (see `field`), since each idle workgroup costs ~40 µs there.
     field_workgroups: u32,
     /// Chunk pairs per `rbf_predict` dispatch: the software adapter stops every loop after
     /// 65,535 iterations per invocation, so there a dense tile is split over dispatches.
@@ -366,7 +366,7 @@ impl Gpu {
         slice.map_async(wgpu::MapMode::Read, move |r| {
             let _ = tx.send(r);
         });
-        self.wait()?;
+        self.finish()?;
         rx.recv()
             .map_err(|e| gpu_error(format!("readback lost: {e}")))?
             .map_err(|e| gpu_error(format!("readback failed: {e}")))?;
@@ -381,11 +381,6 @@ impl Gpu {
 
     /// Waits until the device has finished everything submitted (benches time with it).
     pub fn finish(&self) -> Result<()> {
-        self.wait()
-    }
-
-    /// Waits for all submitted work.
-    fn wait(&self) -> Result<()> {
         self.device
             .poll(wgpu::PollType::wait_indefinitely())
             .map(|_| ())

@@ -8,7 +8,7 @@
 //! band's output its own buffer within the device's binding limit.
 
 use super::{Gpu, band_rows};
-use crate::gp::{GpLayer, GpModel, PredictMode};
+use crate::gp::{GpLayer, GpModel, PredictMode, TileBox};
 use crate::{Error, GridSpec, Result};
 
 /// The kernel's tile side, cells (`T` in `shaders/rbf_predict.wgsl`).
@@ -188,7 +188,6 @@ impl Gpu {
         let rows_per_band = band_rows(self, w, 8, h, TILE);
         let mut bands = Vec::new();
         let mut used_total = 0usize;
-        let mut enc = self.device.create_command_encoder(&Default::default());
         for row0 in (0..h).step_by(rows_per_band) {
             let rows = rows_per_band.min(h - row0);
             let tiles_y = rows.div_ceil(TILE);
@@ -205,20 +204,19 @@ impl Gpu {
                     let mut offsets = Vec::with_capacity(tiles_x * tiles_y + 1);
                     let mut lists = Vec::new();
                     offsets.push(0u32);
-                    let r2 = radius * radius;
                     let mut near = Vec::new();
                     for ty in 0..tiles_y {
-                        let (ra, rb) = (row0 + ty * TILE, (row0 + (ty + 1) * TILE).min(h) - 1);
-                        let (y0, y1) = (grid.row_y(rb), grid.row_y(ra));
+                        let tile_rows = row0 + ty * TILE..(row0 + (ty + 1) * TILE).min(h);
                         for tx in 0..tiles_x {
-                            let (ca, cb) = (tx * TILE, ((tx + 1) * TILE).min(w) - 1);
-                            let (x0, x1) = (grid.col_x(ca), grid.col_x(cb));
+                            let tile = TileBox::new(
+                                grid,
+                                tile_rows.clone(),
+                                tx * TILE..((tx + 1) * TILE).min(w),
+                            );
+                            let ([x0, x1], [y0, y1]) = (tile.x, tile.y);
                             near.clear();
                             b.query([x0 - radius, x1 + radius, y0 - radius, y1 + radius], |i| {
-                                let p = data.points()[i];
-                                let dx = (x0 - p[0]).max(p[0] - x1).max(0.0);
-                                let dy = (y0 - p[1]).max(p[1] - y1).max(0.0);
-                                if dx * dx + dy * dy <= r2 {
+                                if tile.within(data.points()[i], radius) {
                                     near.push(i as u32);
                                 }
                             });
@@ -246,6 +244,7 @@ impl Gpu {
                 self.fill(&out, super::POISON);
             }
             let per = self.rbf_pairs_per_dispatch;
+            let mut enc = self.device.create_command_encoder(&Default::default());
             for pair0 in (0..max_pairs.max(1)).step_by(per) {
                 let params = RbfParams {
                     width: w as u32,
@@ -276,14 +275,9 @@ impl Gpu {
                 rows,
                 buffer: out,
             });
-            // Submit band by band so the neighbour lists of one band are freed before the next.
-            let done = std::mem::replace(
-                &mut enc,
-                self.device.create_command_encoder(&Default::default()),
-            );
-            self.queue.submit([done.finish()]);
+            // Submitted band by band, so one band's neighbour lists are freed before the next.
+            self.queue.submit([enc.finish()]);
         }
-        self.queue.submit([enc.finish()]);
         let tiles = h.div_ceil(TILE) * tiles_x;
         Ok(DeviceLayer {
             spec: *grid,

@@ -44,6 +44,21 @@ impl Default for PlanParams {
 }
 
 impl PlanParams {
+    /// Checks that `neutral` is positive and `factor` zero or positive, both finite.
+    pub fn validate(&self) -> Result<()> {
+        if !(self.neutral.is_finite()
+            && self.factor.is_finite()
+            && self.neutral > 0.0
+            && self.factor >= 0.0)
+        {
+            return Err(Error::InvalidArgument(format!(
+                "neutral must be positive and factor zero or positive, got {} and {}",
+                self.neutral, self.factor
+            )));
+        }
+        Ok(())
+    }
+
     /// The traversal weight of a cost, `None` where the cell is blocked.
     pub fn weight(&self, cost: u8) -> Option<f64> {
         match cost {
@@ -116,16 +131,7 @@ pub struct Planner {
 impl Planner {
     /// A planner for `costs` under `params`.
     pub fn new(costs: &CostMap, params: PlanParams) -> Result<Self> {
-        if !(params.neutral.is_finite()
-            && params.factor.is_finite()
-            && params.neutral > 0.0
-            && params.factor >= 0.0)
-        {
-            return Err(Error::InvalidArgument(format!(
-                "neutral must be positive and factor zero or positive, got {} and {}",
-                params.neutral, params.factor
-            )));
-        }
+        params.validate()?;
         let weights: Vec<f64> = costs
             .data()
             .iter()
