@@ -12,8 +12,10 @@
 //!
 //! * `field/1024x1024_random`, `field/1024x1024_maze`, `field/2048x2048_random`: the field
 //!   from the centre (the maze: from a corner) on the CPU (`cpu_dijkstra`) and on the GPU
-//!   (`gpu`: tile relaxation over the worklist, costs already on the device, the field left
-//!   there; `gpu_readback`: reading that field back). The maze is a seeded depth-first
+//!   (tile relaxation over the worklist, costs already on the device, the field left
+//!   there, tiles swept in place in alternating orders, `gpu_ordered`, the software
+//!   adapter's default, or double-buffered, `gpu_sweeps`, the hardware default;
+//!   `gpu_readback`: reading that field back). The maze is a seeded depth-first
 //!   maze with 1-cell corridors, the worklist's worst case. The GPU's global pass count
 //!   is printed per case. Without an adapter the GPU rows are skipped with a message.
 //!
@@ -25,7 +27,7 @@ mod common;
 use amg_engine::GridSpec;
 use amg_engine::costmap::{CostMap, LETHAL};
 use amg_engine::formats::movingai;
-use amg_engine::gpu::Gpu;
+use amg_engine::gpu::{FieldSolver, Gpu};
 use amg_engine::plan::{PlanParams, Planner};
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use std::path::PathBuf;
@@ -108,33 +110,45 @@ fn field_rows(
         return;
     };
     let device = gpu.upload_costs(costs).expect("upload");
-    let field = gpu.field_on_device(&device, params, start).expect("field");
-    // The two must agree before their times mean anything.
     let cpu = planner.field(start).expect("field").cost;
-    let dev = gpu.read_field(&field).expect("readback");
-    let worst = cpu
-        .iter()
-        .zip(&dev)
-        .filter(|(a, _)| a.is_finite())
-        .map(|(a, b)| (a - b).abs() / a.max(1e-30))
-        .fold(0.0, f64::max);
-    assert!(
-        worst <= 1e-5,
-        "{name}: GPU field differs by {worst:e} relative"
-    );
-    println!(
-        "plan/field/{name}/gpu: {} global passes, {} tile visits ({} tiles), worst relative difference {worst:.1e}",
-        field.passes,
-        field.tile_visits,
-        costs.spec().width().div_ceil(16) * costs.spec().height().div_ceil(16)
-    );
-    g.bench_function(format!("field/{name}/gpu"), |b| {
-        b.iter(|| {
-            gpu.field_on_device(&device, params, start)
-                .expect("field")
-                .passes
-        })
-    });
+    let mut last = None;
+    for solver in [FieldSolver::Ordered, FieldSolver::Sweeps] {
+        let tag = match solver {
+            FieldSolver::Ordered => "gpu_ordered",
+            FieldSolver::Sweeps => "gpu_sweeps",
+        };
+        let field = gpu
+            .field_with(&device, params, start, solver)
+            .expect("field");
+        // The two must agree before their times mean anything.
+        let dev = gpu.read_field(&field).expect("readback");
+        let worst = cpu
+            .iter()
+            .zip(&dev)
+            .filter(|(a, _)| a.is_finite())
+            .map(|(a, b)| (a - b).abs() / a.max(1e-30))
+            .fold(0.0, f64::max);
+        assert!(
+            worst <= 1e-5,
+            "{name}: GPU field ({tag}) differs by {worst:e} relative"
+        );
+        println!(
+            "plan/field/{name}/{tag}: {} global passes, {} tile visits ({} tiles), {} sweeps, worst relative difference {worst:.1e}",
+            field.passes,
+            field.tile_visits,
+            costs.spec().width().div_ceil(16) * costs.spec().height().div_ceil(16),
+            field.sweeps
+        );
+        g.bench_function(format!("field/{name}/{tag}"), |b| {
+            b.iter(|| {
+                gpu.field_with(&device, params, start, solver)
+                    .expect("field")
+                    .passes
+            })
+        });
+        last = Some(field);
+    }
+    let field = last.expect("a field");
     g.bench_function(format!("field/{name}/gpu_readback"), |b| {
         b.iter(|| gpu.read_field(&field).expect("readback").len())
     });

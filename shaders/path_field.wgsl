@@ -83,10 +83,16 @@ fn activate(tx: i32, ty: i32, par: u32) {
     }
 }
 
-// Relaxes one tile to convergence, writes it back and activates its neighbours.
-fn visit(tile: u32, par: u32, lid: vec3<u32>, li: u32) {
-    let tx = tile % p.tiles_x;
-    let ty = tile / p.tiles_x;
+// The 8 neighbours of a cell in halo coordinates and the step costs to them (the same both
+// ways). A step that is not allowed points at the cell itself at no cost: harmless to a
+// sweep (`ec` is then 0; the serial solver skips it by `nb == me`).
+struct Steps {
+    nb: array<u32, 8>,
+    ec: array<u32, 8>,
+}
+
+// Loads a tile and its one-cell halo into workgroup memory (both copies of `sd`).
+fn load_tile(tx: u32, ty: u32, li: u32) {
     for (var e = li; e < H * H; e += T * T) {
         let r = i32(ty * T + e / H) - 1;
         let c = i32(tx * T + e % H) - 1;
@@ -104,56 +110,96 @@ fn visit(tile: u32, par: u32, lid: vec3<u32>, li: u32) {
         sd[1][e] = d;
         sw[e] = w;
     }
-    workgroupBarrier();
-    let me = (lid.y + 1u) * H + lid.x + 1u;
+}
+
+// Written out (no loop, each neighbour's weight loaded once): the software adapter runs
+// every branch of a loop body under a mask, and this runs once per cell per visit.
+fn steps_of(me: u32) -> Steps {
     let wme = sw[me];
-    let old = sd[0][me];
-    // The step costs between this cell and its 8 neighbours (the same both ways). A step
-    // that is not allowed points at the cell itself at no cost: harmless.
-    var nb: array<u32, 8>;
-    var ec: array<u32, 8>;
-    var k = 0u;
-    for (var dr = -1; dr <= 1; dr++) {
-        for (var dc = -1; dc <= 1; dc++) {
-            if dr == 0 && dc == 0 {
-                continue;
+    let wnw = sw[me - H - 1u];
+    let wn = sw[me - H];
+    let wne = sw[me - H + 1u];
+    let ww = sw[me - 1u];
+    let we = sw[me + 1u];
+    let wsw = sw[me + H - 1u];
+    let ws = sw[me + H];
+    let wse = sw[me + H + 1u];
+    let cut = p.corner_cutting == 1u;
+    var st: Steps;
+    set_step(&st, 0u, me, me - H - 1u, true, wme, wnw, cut || (wn >= 0.0 && ww >= 0.0));
+    set_step(&st, 1u, me, me - H, false, wme, wn, true);
+    set_step(&st, 2u, me, me - H + 1u, true, wme, wne, cut || (wn >= 0.0 && we >= 0.0));
+    set_step(&st, 3u, me, me - 1u, false, wme, ww, true);
+    set_step(&st, 4u, me, me + 1u, false, wme, we, true);
+    set_step(&st, 5u, me, me + H - 1u, true, wme, wsw, cut || (ws >= 0.0 && ww >= 0.0));
+    set_step(&st, 6u, me, me + H, false, wme, ws, true);
+    set_step(&st, 7u, me, me + H + 1u, true, wme, wse, cut || (ws >= 0.0 && we >= 0.0));
+    return st;
+}
+
+// Step j from `me` to `n` (diagonal or not); `corner_ok`: a diagonal's corner rule holds.
+fn set_step(st: ptr<function, Steps>, j: u32, me: u32, n: u32, diagonal: bool, wme: f32, wn: f32, corner_ok: bool) {
+    let ok = wme >= 0.0 && wn >= 0.0 && corner_ok;
+    let d = select(1.0, 1.41421356237309505, diagonal);
+    (*st).nb[j] = select(me, n, ok);
+    (*st).ec[j] = select(0u, step_units(d, wme, wn), ok);
+}
+
+// The best of a cell's value and its neighbours' (as held in copy `src`) plus the step.
+// Branch-free: FAR plus any step stays far above every real value.
+fn relaxed(v: vec2<u32>, st: Steps, src: u32) -> vec2<u32> {
+    var best = v;
+    for (var j = 0u; j < 8u; j++) {
+        best = fx_min(best, fx_add(sd[src][st.nb[j]], st.ec[j]));
+    }
+    return best;
+}
+
+// Writes an improved cell back and activates each neighbouring tile whose halo copy of
+// this cell's neighbour it would improve.
+fn write_back(tx: u32, ty: u32, lid: vec3<u32>, v: vec2<u32>, old: vec2<u32>, st: Steps, par: u32) {
+    let r = ty * T + lid.y;
+    let c = tx * T + lid.x;
+    if r < p.height && c < p.width && fx_below(v, old) {
+        dist[r * p.width + c] = v;
+        check[r * p.width + c] = fx_check(v);
+        let next = 1u - par;
+        for (var j = 0u; j < 8u; j++) {
+            let n = st.nb[j];
+            let hr = n / H;
+            let hc = n % H;
+            let halo = hr == 0u || hr == H - 1u || hc == 0u || hc == H - 1u;
+            if halo && fx_below(fx_add(v, st.ec[j]), sd[0][n]) {
+                let dx = select(select(0, 1, hc == H - 1u), -1, hc == 0u);
+                let dy = select(select(0, 1, hr == H - 1u), -1, hr == 0u);
+                activate(i32(tx) + dx, i32(ty) + dy, next);
             }
-            let n = u32(i32(me) + dr * i32(H) + dc);
-            let wn = sw[n];
-            var cost = 0u;
-            var src = me;
-            if wme >= 0.0 && wn >= 0.0 {
-                if dr == 0 || dc == 0 {
-                    cost = step_units(1.0, wme, wn);
-                    src = n;
-                } else if p.corner_cutting == 1u
-                    || (sw[u32(i32(me) + dr * i32(H))] >= 0.0 && sw[u32(i32(me) + dc)] >= 0.0) {
-                    cost = step_units(1.41421356237309505, wme, wn);
-                    src = n;
-                }
-            }
-            nb[k] = src;
-            ec[k] = cost;
-            k++;
         }
     }
+}
+
+// Relaxes one tile to convergence by parallel sweeps, writes it back and activates its
+// neighbours.
+fn visit(tile: u32, par: u32, lid: vec3<u32>, li: u32) {
+    let tx = tile % p.tiles_x;
+    let ty = tile / p.tiles_x;
+    load_tile(tx, ty, li);
+    workgroupBarrier();
+    let me = (lid.y + 1u) * H + lid.x + 1u;
+    let old = sd[0][me];
+    let st = steps_of(me);
     var it = 0u;
     var v = old;
     loop {
         if li == 0u {
             sh_changed[(it + 1u) % 3u] = 0u;
         }
-        // Branch-free: FAR plus any step stays far above every real value.
-        let src = it % 2u;
-        var best = v;
-        for (var j = 0u; j < 8u; j++) {
-            best = fx_min(best, fx_add(sd[src][nb[j]], ec[j]));
-        }
+        let best = relaxed(v, st, it % 2u);
         if fx_below(best, v) {
             v = best;
             sh_changed[it % 3u] = 1u;
         }
-        sd[1u - src][me] = v;
+        sd[1u - it % 2u][me] = v;
         it++;
         if workgroupUniformLoad(&sh_changed[(it - 1u) % 3u]) == 0u {
             break;
@@ -162,26 +208,100 @@ fn visit(tile: u32, par: u32, lid: vec3<u32>, li: u32) {
     if li == 0u {
         atomicAdd(&state[5], it);
     }
-    let r = ty * T + lid.y;
-    let c = tx * T + lid.x;
-    if r < p.height && c < p.width && fx_below(v, old) {
-        dist[r * p.width + c] = v;
-        check[r * p.width + c] = fx_check(v);
-        let next = 1u - par;
-        for (var j = 0u; j < 8u; j++) {
-            let n = nb[j];
-            let hr = n / H;
-            let hc = n % H;
-            let halo = hr == 0u || hr == H - 1u || hc == 0u || hc == H - 1u;
-            if halo && fx_below(fx_add(v, ec[j]), sd[0][n]) {
-                let dx = select(select(0, 1, hc == H - 1u), -1, hc == 0u);
-                let dy = select(select(0, 1, hr == H - 1u), -1, hr == 0u);
-                activate(i32(tx) + dx, i32(ty) + dy, next);
-            }
-        }
-    }
+    write_back(tx, ty, lid, v, old, st, par);
     // The next visit overwrites the workgroup arrays.
     workgroupBarrier();
+}
+
+// ---- Ordered in-place sweeps (software adapters) ----
+//
+// A software adapter runs a workgroup's invocations eight at a time, one group after
+// another, between barriers. Sweeping in place (one copy of the tile) then lets a cell
+// see the values its predecessors in that order wrote in the same sweep, so one sweep
+// carries the front along the order as far as it goes, not one cell. Four orders take
+// turns (rows down, rows up, columns right, columns left), so a corridor is crossed in a
+// few sweeps whichever way it runs. In place is safe there (no two invocations run at
+// once), and would still be correct anywhere 64-bit stores do not tear (every value is
+// the cost of a real path); hardware GPUs use the double-buffered sweeps above.
+override ordered_sweeps: bool = false;
+
+// The tile cell invocation `li` relaxes in sweep order `o`.
+fn cell_in_order(li: u32, o: u32) -> u32 {
+    let by_column = (li % T) * T + li / T;
+    let k = select(li, by_column, o >= 2u);
+    return select(k, T * T - 1u - k, o % 2u == 1u);
+}
+
+// One in-place sweep of the cell `me`; whether the sweep changed no cell of the tile.
+fn sweep_in_place(me: u32, st: Steps, it: u32, li: u32) -> bool {
+    if li == 0u {
+        sh_changed[(it + 1u) % 3u] = 0u;
+    }
+    let v = sd[0][me];
+    let best = relaxed(v, st, 0u);
+    if fx_below(best, v) {
+        sd[0][me] = best;
+        sh_changed[it % 3u] = 1u;
+    }
+    return workgroupUniformLoad(&sh_changed[it % 3u]) == 0u;
+}
+
+fn visit_ordered(tile: u32, par: u32, lid: vec3<u32>, li: u32) {
+    let tx = tile % p.tiles_x;
+    let ty = tile / p.tiles_x;
+    load_tile(tx, ty, li);
+    workgroupBarrier();
+    // The four orders' cells and steps, each in its own variables (an array indexed by
+    // the order would be a gather per access on the software adapter).
+    let me0 = halo_of(cell_in_order(li, 0u));
+    let me1 = halo_of(cell_in_order(li, 1u));
+    let me2 = halo_of(cell_in_order(li, 2u));
+    let me3 = halo_of(cell_in_order(li, 3u));
+    let st0 = steps_of(me0);
+    let st1 = steps_of(me1);
+    let st2 = steps_of(me2);
+    let st3 = steps_of(me3);
+    let old = sd[0][me0];
+    var it = 0u;
+    loop {
+        if sweep_in_place(me0, st0, it, li) {
+            break;
+        }
+        if sweep_in_place(me1, st1, it + 1u, li) {
+            it += 1u;
+            break;
+        }
+        if sweep_in_place(me2, st2, it + 2u, li) {
+            it += 2u;
+            break;
+        }
+        if sweep_in_place(me3, st3, it + 3u, li) {
+            it += 3u;
+            break;
+        }
+        it += 4u;
+    }
+    if li == 0u {
+        atomicAdd(&state[5], it + 1u);
+    }
+    write_back(tx, ty, lid, sd[0][me0], old, st0, par);
+    workgroupBarrier();
+}
+
+fn halo_of(k: u32) -> u32 {
+    return (k / T + 1u) * H + k % T + 1u;
+}
+
+// Retires the list just processed and makes the next current (by the last workgroup).
+fn finish_list(par: u32) {
+    atomicStore(&state[par], 0u);
+    let next = 1u - par;
+    atomicStore(&state[2], next);
+    let n = atomicLoad(&state[next]);
+    if n > 0u {
+        atomicAdd(&state[3], 1u);
+        atomicAdd(&state[4], n);
+    }
 }
 
 @compute @workgroup_size(16, 16, 1)
@@ -208,7 +328,12 @@ fn main(
             atomicStore(&state[flag_at(par, tile)], 0u);
             sh_tile = tile;
         }
-        visit(workgroupUniformLoad(&sh_tile), par, lid, li);
+        let tile = workgroupUniformLoad(&sh_tile);
+        if ordered_sweeps {
+            visit_ordered(tile, par, lid, li);
+        } else {
+            visit(tile, par, lid, li);
+        }
     }
     // Every activation of this workgroup is done before it counts itself finished; the
     // last workgroup to finish retires the list just processed and makes the next current.
@@ -216,13 +341,6 @@ fn main(
     workgroupBarrier();
     if li == 0u && atomicAdd(&state[6], 1u) == groups - 1u {
         atomicStore(&state[6], 0u);
-        atomicStore(&state[par], 0u);
-        let next = 1u - par;
-        atomicStore(&state[2], next);
-        let n = atomicLoad(&state[next]);
-        if n > 0u {
-            atomicAdd(&state[3], 1u);
-            atomicAdd(&state[4], n);
-        }
+        finish_list(par);
     }
 }

@@ -12,6 +12,7 @@ use amg_cpu_ref::rbf_predict as reference;
 use amg_engine::GridSpec;
 use amg_engine::costmap::{self, CostMap, FusionLayer, LETHAL};
 use amg_engine::gp::{GpHyper, GpModel, PredictMode, TrainingSet};
+use amg_engine::gpu::FieldSolver;
 use amg_engine::plan::{Cell, PlanParams, Planner};
 use common::{GPU_FIELD_TOL, GPU_GP_DENSE_TOL, GPU_GP_TOL, gpu, xorshift};
 
@@ -275,8 +276,30 @@ fn field_case(
     };
     let (dj, _) = g.dijkstra(start.0 * w + start.1);
     let costs = gpu.upload_costs(map).unwrap();
-    let field = gpu.field_on_device(&costs, params, start).unwrap();
-    let dev = gpu.read_field(&field).unwrap();
+    let mut passes = 0;
+    for solver in [FieldSolver::Sweeps, FieldSolver::Ordered] {
+        let what = format!("{what}, {solver:?}");
+        let field = gpu.field_with(&costs, params, start, solver).unwrap();
+        check_field(gpu, &what, map, &costs, &field, &dj, params, start, goals);
+        passes = field.passes;
+    }
+    passes
+}
+
+#[allow(clippy::too_many_arguments)]
+fn check_field(
+    gpu: &amg_engine::gpu::Gpu,
+    what: &str,
+    map: &CostMap,
+    costs: &amg_engine::gpu::fuse::DeviceCosts,
+    field: &amg_engine::gpu::field::DeviceField,
+    dj: &[f64],
+    params: PlanParams,
+    start: Cell,
+    goals: &[Cell],
+) {
+    let (w, h) = (map.spec().width(), map.spec().height());
+    let dev = gpu.read_field(field).unwrap();
     for i in 0..w * h {
         let (a, b) = (dev[i], dj[i]);
         let ok = (a.is_infinite() && b.is_infinite())
@@ -285,7 +308,7 @@ fn field_case(
     }
     for &goal in goals {
         let gi = goal.0 * w + goal.1;
-        match gpu.route_on_device(&costs, &field, params, goal) {
+        match gpu.route_on_device(costs, field, params, goal) {
             Ok(route) => {
                 assert_eq!(route.cells.first(), Some(&start));
                 assert_eq!(route.cells.last(), Some(&goal));
@@ -304,7 +327,6 @@ fn field_case(
             ),
         }
     }
-    field.passes
 }
 
 #[test]

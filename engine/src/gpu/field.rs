@@ -123,6 +123,17 @@ impl Gpu {
         params: PlanParams,
         start: Cell,
     ) -> Result<DeviceField> {
+        self.field_with(costs, params, start, self.field_solver)
+    }
+
+    /// [`Gpu::field_on_device`] with the tile solver chosen (tests and benches run both).
+    pub fn field_with(
+        &self,
+        costs: &DeviceCosts,
+        params: PlanParams,
+        start: Cell,
+        solver: super::FieldSolver,
+    ) -> Result<DeviceField> {
         let spec = costs.spec;
         let (w, h) = (spec.width(), spec.height());
         inside(&spec, start, "start")?;
@@ -174,10 +185,11 @@ impl Gpu {
         state[HEADER + 2 * tiles] = start_tile as u32;
         let state_buf = self.upload("field worklists", &state);
         let uni = self.uniform("field params", &fp);
-        let relax = self.bind(
-            &self.pipelines.path_field,
-            &[&uni, &costs.buffer, &dist, &state_buf, &check],
-        );
+        let pipeline = match solver {
+            super::FieldSolver::Sweeps => &self.pipelines.path_field,
+            super::FieldSolver::Ordered => &self.pipelines.path_field_ordered,
+        };
+        let relax = self.bind(pipeline, &[&uni, &costs.buffer, &dist, &state_buf, &check]);
         // On a software adapter each idle workgroup of a pass costs ~40 µs, but each
         // invocation may loop only 65,535 times a dispatch: few workgroups on small grids
         // (whose passes are many and light), more as the grid, and a pass's share, grows.
@@ -194,7 +206,7 @@ impl Gpu {
             let mut enc = self.device.create_command_encoder(&Default::default());
             {
                 let mut pass = enc.begin_compute_pass(&Default::default());
-                pass.set_pipeline(&self.pipelines.path_field);
+                pass.set_pipeline(pipeline);
                 pass.set_bind_group(0, &relax, &[]);
                 for _ in 0..batch {
                     pass.dispatch_workgroups(groups, 1, 1);

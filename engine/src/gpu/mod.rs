@@ -135,7 +135,21 @@ pub struct Gpu {
     /// Chunk pairs per `rbf_predict` dispatch: the software adapter stops every loop after
     /// 65,535 iterations per invocation, so there a dense tile is split over dispatches.
     rbf_pairs_per_dispatch: usize,
+    /// How path_field settles a tile.
+    field_solver: FieldSolver,
     pipelines: Pipelines,
+}
+
+/// How `path_field.wgsl` sweeps a tile to convergence.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FieldSolver {
+    /// Double-buffered sweeps, every cell from its neighbours' values of the last sweep:
+    /// race-free on any device; the hardware default.
+    Sweeps,
+    /// In-place sweeps in four alternating orders (`ordered_sweeps`): where a workgroup's
+    /// invocations run in groups one after another (software adapters), a sweep carries
+    /// the front along its order, so a tile converges in fewer sweeps.
+    Ordered,
 }
 
 /// The pattern outputs are poisoned with (a quiet f32 NaN; as u8 cells 0xC0 and 0x7F).
@@ -154,6 +168,7 @@ struct Pipelines {
     rbf_predict: wgpu::ComputePipeline,
     fuse: wgpu::ComputePipeline,
     path_field: wgpu::ComputePipeline,
+    path_field_ordered: wgpu::ComputePipeline,
     path_route: wgpu::ComputePipeline,
 }
 
@@ -202,6 +217,11 @@ impl Gpu {
         } else {
             (1024, usize::MAX / 2)
         };
+        let field_solver = if summary.is_software() {
+            FieldSolver::Ordered
+        } else {
+            FieldSolver::Sweeps
+        };
         let limits = adapter.limits();
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
             label: Some("amg"),
@@ -215,7 +235,10 @@ impl Gpu {
         let binding_limit = limits
             .max_storage_buffer_binding_size
             .min(limits.max_buffer_size);
-        let make = |name: &str| -> wgpu::ComputePipeline {
+        // Every kernel writes its workgroup memory before reading it, so wgpu's zeroing of
+        // it at each workgroup's start is left out (on the software adapter it is a loop
+        // and a barrier per workgroup, per pass of the field).
+        let make_with = |name: &str, constants: &[(&str, f64)]| -> wgpu::ComputePipeline {
             let src = SHADERS
                 .iter()
                 .find(|(n, _)| *n == name)
@@ -230,14 +253,19 @@ impl Gpu {
                 layout: None,
                 module: &module,
                 entry_point: Some("main"),
-                compilation_options: Default::default(),
+                compilation_options: wgpu::PipelineCompilationOptions {
+                    constants,
+                    zero_initialize_workgroup_memory: false,
+                },
                 cache: None,
             })
         };
+        let make = |name: &str| make_with(name, &[]);
         let pipelines = Pipelines {
             rbf_predict: make("rbf_predict"),
             fuse: make("fuse"),
             path_field: make("path_field"),
+            path_field_ordered: make_with("path_field", &[("ordered_sweeps", 1.0)]),
             path_route: make("path_route"),
         };
         Ok(Some(Gpu {
@@ -248,6 +276,7 @@ impl Gpu {
             poison: false,
             field_workgroups,
             rbf_pairs_per_dispatch,
+            field_solver,
             pipelines,
         }))
     }
@@ -265,6 +294,11 @@ impl Gpu {
     /// Lowers the binding limit amg plans its bands for (tests force banding with it).
     pub fn set_binding_limit(&mut self, bytes: u64) {
         self.binding_limit = bytes.clamp(1 << 12, self.binding_limit);
+    }
+
+    /// How the field settles a tile on this adapter (chosen by its type at open).
+    pub fn field_solver(&self) -> FieldSolver {
+        self.field_solver
     }
 
     /// Fills every output buffer with [`POISON`] before a kernel writes it, so that a cell
