@@ -93,6 +93,9 @@ struct Steps {
 
 // Loads a tile and its one-cell halo into workgroup memory (both copies of `sd`).
 fn load_tile(tx: u32, ty: u32, li: u32) {
+    if li == 0u {
+        atomicStore(&sh_dirs, 0u);
+    }
     for (var e = li; e < H * H; e += T * T) {
         let r = i32(ty * T + e / H) - 1;
         let c = i32(tx * T + e % H) - 1;
@@ -146,35 +149,54 @@ fn set_step(st: ptr<function, Steps>, j: u32, me: u32, n: u32, diagonal: bool, w
 }
 
 // The best of a cell's value and its neighbours' (as held in copy `src`) plus the step.
-// Branch-free: FAR plus any step stays far above every real value.
+// Branch-free: FAR plus any step stays far above every real value. Written out: a loop
+// would index the private arrays by a variable, a gather per access on the software
+// adapter.
 fn relaxed(v: vec2<u32>, st: Steps, src: u32) -> vec2<u32> {
-    var best = v;
-    for (var j = 0u; j < 8u; j++) {
-        best = fx_min(best, fx_add(sd[src][st.nb[j]], st.ec[j]));
-    }
-    return best;
+    var best = fx_min(v, fx_add(sd[src][st.nb[0]], st.ec[0]));
+    best = fx_min(best, fx_add(sd[src][st.nb[1]], st.ec[1]));
+    best = fx_min(best, fx_add(sd[src][st.nb[2]], st.ec[2]));
+    best = fx_min(best, fx_add(sd[src][st.nb[3]], st.ec[3]));
+    best = fx_min(best, fx_add(sd[src][st.nb[4]], st.ec[4]));
+    best = fx_min(best, fx_add(sd[src][st.nb[5]], st.ec[5]));
+    best = fx_min(best, fx_add(sd[src][st.nb[6]], st.ec[6]));
+    return fx_min(best, fx_add(sd[src][st.nb[7]], st.ec[7]));
 }
 
-// Writes an improved cell back and activates each neighbouring tile whose halo copy of
-// this cell's neighbour it would improve.
-fn write_back(tx: u32, ty: u32, lid: vec3<u32>, v: vec2<u32>, old: vec2<u32>, st: Steps, par: u32) {
+// The neighbouring tiles (bit (dy + 1)·3 + dx + 1) whose halo copies of this tile's
+// border cells were improved on, gathered over the visit's write-back.
+var<workgroup> sh_dirs: atomic<u32>;
+
+// The bit of the neighbouring tile that holds halo cell `n`, if `v` plus `ec` improves
+// on that tile's copy of it; 0 otherwise.
+fn dir_bit(n: u32, v: vec2<u32>, ec: u32) -> u32 {
+    let hr = n / H;
+    let hc = n % H;
+    let halo = hr == 0u || hr == H - 1u || hc == 0u || hc == H - 1u;
+    let dx = select(select(1u, 2u, hc == H - 1u), 0u, hc == 0u);
+    let dy = select(select(1u, 2u, hr == H - 1u), 0u, hr == 0u);
+    return select(0u, 1u << (dy * 3u + dx), halo && fx_below(fx_add(v, ec), sd[0][n]));
+}
+
+// Writes the improved cells back; then one invocation per neighbouring tile activates it
+// if a cell improved on its halo copy (one atomic per cell instead of three per step).
+fn write_back(tx: u32, ty: u32, lid: vec3<u32>, li: u32, v: vec2<u32>, old: vec2<u32>, st: Steps, par: u32) {
     let r = ty * T + lid.y;
     let c = tx * T + lid.x;
     if r < p.height && c < p.width && fx_below(v, old) {
         dist[r * p.width + c] = v;
         check[r * p.width + c] = fx_check(v);
-        let next = 1u - par;
-        for (var j = 0u; j < 8u; j++) {
-            let n = st.nb[j];
-            let hr = n / H;
-            let hc = n % H;
-            let halo = hr == 0u || hr == H - 1u || hc == 0u || hc == H - 1u;
-            if halo && fx_below(fx_add(v, st.ec[j]), sd[0][n]) {
-                let dx = select(select(0, 1, hc == H - 1u), -1, hc == 0u);
-                let dy = select(select(0, 1, hr == H - 1u), -1, hr == 0u);
-                activate(i32(tx) + dx, i32(ty) + dy, next);
-            }
+        let dirs = dir_bit(st.nb[0], v, st.ec[0]) | dir_bit(st.nb[1], v, st.ec[1])
+            | dir_bit(st.nb[2], v, st.ec[2]) | dir_bit(st.nb[3], v, st.ec[3])
+            | dir_bit(st.nb[4], v, st.ec[4]) | dir_bit(st.nb[5], v, st.ec[5])
+            | dir_bit(st.nb[6], v, st.ec[6]) | dir_bit(st.nb[7], v, st.ec[7]);
+        if dirs != 0u {
+            atomicOr(&sh_dirs, dirs);
         }
+    }
+    workgroupBarrier();
+    if li < 9u && li != 4u && ((atomicLoad(&sh_dirs) >> li) & 1u) == 1u {
+        activate(i32(tx) + i32(li % 3u) - 1, i32(ty) + i32(li / 3u) - 1, 1u - par);
     }
 }
 
@@ -208,7 +230,7 @@ fn visit(tile: u32, par: u32, lid: vec3<u32>, li: u32) {
     if li == 0u {
         atomicAdd(&state[5], it);
     }
-    write_back(tx, ty, lid, v, old, st, par);
+    write_back(tx, ty, lid, li, v, old, st, par);
     // The next visit overwrites the workgroup arrays.
     workgroupBarrier();
 }
@@ -284,7 +306,7 @@ fn visit_ordered(tile: u32, par: u32, lid: vec3<u32>, li: u32) {
     if li == 0u {
         atomicAdd(&state[5], it + 1u);
     }
-    write_back(tx, ty, lid, sd[0][me0], old, st0, par);
+    write_back(tx, ty, lid, li, sd[0][me0], old, st0, par);
     workgroupBarrier();
 }
 
@@ -323,24 +345,75 @@ fn main(
     let count = workgroupUniformLoad(&sh_count);
     let groups = nwg.x * nwg.y;
     for (var slot = wid.y * nwg.x + wid.x; slot < count; slot += groups) {
-        if li == 0u {
-            let tile = atomicLoad(&state[list_at(par, slot)]);
-            atomicStore(&state[flag_at(par, tile)], 0u);
-            sh_tile = tile;
-        }
-        let tile = workgroupUniformLoad(&sh_tile);
-        if ordered_sweeps {
-            visit_ordered(tile, par, lid, li);
-        } else {
-            visit(tile, par, lid, li);
-        }
+        take_and_visit(par, slot, lid, li);
     }
     // Every activation of this workgroup is done before it counts itself finished; the
     // last workgroup to finish retires the list just processed and makes the next current.
     storageBarrier();
     workgroupBarrier();
-    if li == 0u && atomicAdd(&state[6], 1u) == groups - 1u {
-        atomicStore(&state[6], 0u);
-        finish_list(par);
+    if li == 0u {
+        sh_last = 0u;
+        if atomicAdd(&state[6], 1u) == groups - 1u {
+            atomicStore(&state[6], 0u);
+            finish_list(par);
+            sh_last = 1u;
+        }
+    }
+    if persist_small_lists && workgroupUniformLoad(&sh_last) == 1u {
+        run_small_lists(lid, li);
+    }
+}
+
+fn take_and_visit(par: u32, slot: u32, lid: vec3<u32>, li: u32) {
+    if li == 0u {
+        let tile = atomicLoad(&state[list_at(par, slot)]);
+        atomicStore(&state[flag_at(par, tile)], 0u);
+        sh_tile = tile;
+    }
+    let tile = workgroupUniformLoad(&sh_tile);
+    if ordered_sweeps {
+        visit_ordered(tile, par, lid, li);
+    } else {
+        visit(tile, par, lid, li);
+    }
+}
+
+// ---- Small lists in one workgroup (software adapters) ----
+//
+// Where a front is narrow (a maze's corridors: ~4 tiles a pass over thousands of passes)
+// a dispatch costs the software adapter more than its tiles (~0.3 ms against ~0.1 ms a
+// tile). There the workgroup that retired a list goes on alone through the following
+// lists while they stay small, within the same dispatch, retiring each itself; a large
+// list is left for the next dispatch's workgroups. It relies on storage writes of the
+// other workgroups being visible once they have counted themselves finished, as they are
+// on a CPU; hardware GPUs do not use it. SMALL_VISITS bounds its visits a dispatch, under
+// gallivm's 65,535 loop iterations an invocation.
+override persist_small_lists: bool = false;
+const SMALL_LIST: u32 = 8u;
+const SMALL_VISITS: u32 = 1500u;
+var<workgroup> sh_last: u32;
+
+fn run_small_lists(lid: vec3<u32>, li: u32) {
+    var visits = 0u;
+    loop {
+        if li == 0u {
+            let par = atomicLoad(&state[2]);
+            sh_par = par;
+            sh_count = atomicLoad(&state[par]);
+        }
+        let par = workgroupUniformLoad(&sh_par);
+        let count = workgroupUniformLoad(&sh_count);
+        if count == 0u || count > SMALL_LIST || visits + count > SMALL_VISITS {
+            break;
+        }
+        for (var slot = 0u; slot < count; slot++) {
+            take_and_visit(par, slot, lid, li);
+        }
+        visits += count;
+        storageBarrier();
+        workgroupBarrier();
+        if li == 0u {
+            finish_list(par);
+        }
     }
 }

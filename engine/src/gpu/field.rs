@@ -232,7 +232,7 @@ impl Gpu {
                     "the device field did not converge after {queued} passes"
                 )));
             }
-            batch = (batch * 2).min(256);
+            batch = (batch * 2).min(64);
         }
     }
 

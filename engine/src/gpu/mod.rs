@@ -148,7 +148,9 @@ pub enum FieldSolver {
     Sweeps,
     /// In-place sweeps in four alternating orders (`ordered_sweeps`): where a workgroup's
     /// invocations run in groups one after another (software adapters), a sweep carries
-    /// the front along its order, so a tile converges in fewer sweeps.
+    /// the front along its order, so a tile converges in fewer sweeps. Small worklists
+    /// are run on by one workgroup within a dispatch (`persist_small_lists`), since a
+    /// dispatch costs a software adapter more than a few tiles.
     Ordered,
 }
 
@@ -265,7 +267,10 @@ impl Gpu {
             rbf_predict: make("rbf_predict"),
             fuse: make("fuse"),
             path_field: make("path_field"),
-            path_field_ordered: make_with("path_field", &[("ordered_sweeps", 1.0)]),
+            path_field_ordered: make_with(
+                "path_field",
+                &[("ordered_sweeps", 1.0), ("persist_small_lists", 1.0)],
+            ),
             path_route: make("path_route"),
         };
         Ok(Some(Gpu {
