@@ -8,10 +8,48 @@
 // Params, p, costs, cost_of, weight and the fixed-point helpers: shared/field_common.wgsl.
 
 @group(0) @binding(2) var<storage, read> dist: array<vec2<u32>>;
-// [0]: cells written; [1]: 0 reached the start, 1 unreachable goal, 2 stuck, 3 too long;
+// [0]: cells written; [1]: 0 reached the start, 1 unreachable goal, 2 stuck, 3 stopped
+// after max_route cells (the host goes on from the last);
 // then (cell, cost) pairs from the goal back to the start.
 @group(0) @binding(3) var<storage, read_write> route: array<u32>;
 
+// The best step so far of the current cell: its target and field + step there.
+struct Best {
+    next: u32,
+    v: vec2<u32>,
+}
+
+// Considers the step (dr, dc) from `cur` (row r, column c, weight wc).
+fn consider(b: ptr<function, Best>, cur: u32, r: i32, c: i32, wc: f32, dr: i32, dc: i32) {
+    let nr = r + dr;
+    let nc = c + dc;
+    if nr < 0 || nc < 0 || u32(nr) >= p.height || u32(nc) >= p.width {
+        return;
+    }
+    let nb = u32(nr) * p.width + u32(nc);
+    let wn = weight(nb);
+    if wn < 0.0 || !fx_less(dist[nb], dist[cur]) {
+        return;
+    }
+    var d = 1.0;
+    if dr != 0 && dc != 0 {
+        if p.corner_cutting == 0u
+            && (weight(u32(nr) * p.width + u32(c)) < 0.0 || weight(u32(r) * p.width + u32(nc)) < 0.0) {
+            return;
+        }
+        d = 1.41421356237309505;
+    }
+    let v = fx_add(dist[nb], step_units(d, wc, wn));
+    if fx_less(v, (*b).v) {
+        (*b).v = v;
+        (*b).next = nb;
+    }
+}
+
+// Walks from `p.goal` (the goal, or where the last dispatch stopped) for at most
+// `p.max_route` cells. The 8 steps are written out, not looped: the software adapter
+// allows an invocation 65,535 loop iterations a dispatch in all, so there one iteration a
+// cell lets a dispatch walk ~65,000 cells (the host asks for fewer and goes on).
 @compute @workgroup_size(1, 1, 1)
 fn main() {
     var cur = p.goal;
@@ -36,41 +74,20 @@ fn main() {
         let r = i32(cur / p.width);
         let c = i32(cur % p.width);
         let wc = weight(cur);
-        var best = vec2<u32>(0u, 0u);
-        var next = cur;
-        for (var dr = -1; dr <= 1; dr++) {
-            for (var dc = -1; dc <= 1; dc++) {
-                let nr = r + dr;
-                let nc = c + dc;
-                if (dr == 0 && dc == 0) || nr < 0 || nc < 0 || u32(nr) >= p.height || u32(nc) >= p.width {
-                    continue;
-                }
-                let nb = u32(nr) * p.width + u32(nc);
-                let wn = weight(nb);
-                if wn < 0.0 || !fx_less(dist[nb], dist[cur]) {
-                    continue;
-                }
-                var d = 1.0;
-                if dr != 0 && dc != 0 {
-                    if p.corner_cutting == 0u {
-                        if weight(u32(nr) * p.width + u32(c)) < 0.0 || weight(u32(r) * p.width + u32(nc)) < 0.0 {
-                            continue;
-                        }
-                    }
-                    d = 1.41421356237309505;
-                }
-                let v = fx_add(dist[nb], step_units(d, wc, wn));
-                if fx_less(v, best) {
-                    best = v;
-                    next = nb;
-                }
-            }
-        }
-        if next == cur {
+        var b = Best(cur, vec2<u32>(0u, 0u));
+        consider(&b, cur, r, c, wc, -1, -1);
+        consider(&b, cur, r, c, wc, -1, 0);
+        consider(&b, cur, r, c, wc, -1, 1);
+        consider(&b, cur, r, c, wc, 0, -1);
+        consider(&b, cur, r, c, wc, 0, 1);
+        consider(&b, cur, r, c, wc, 1, -1);
+        consider(&b, cur, r, c, wc, 1, 0);
+        consider(&b, cur, r, c, wc, 1, 1);
+        if b.next == cur {
             route[1] = 2u;
             break;
         }
-        cur = next;
+        cur = b.next;
     }
     route[0] = n;
 }

@@ -374,12 +374,9 @@ fn field_and_route_match_dijkstra() {
 
 /// A serpentine maze: walls across the grid with one gap, alternating sides, so the
 /// shortest path winds through every corridor (the tile worklist's worst case).
-#[test]
-fn field_on_a_maze_matches_dijkstra() {
-    let Some(gpu) = gpu() else { return };
-    let (w, h) = (97, 90);
+fn serpentine(w: usize, h: usize, period: usize) -> CostMap {
     let mut costs = vec![0u8; w * h];
-    for (k, r) in (3..h).step_by(4).enumerate() {
+    for (k, r) in (period - 1..h).step_by(period).enumerate() {
         for c in 0..w {
             let gap = if k % 2 == 0 { c == w - 1 } else { c == 0 };
             if !gap {
@@ -387,12 +384,22 @@ fn field_on_a_maze_matches_dijkstra() {
             }
         }
     }
-    let map = CostMap::new(GridSpec::new(w, h, 1.0, [0.0, 0.0]).unwrap(), costs).unwrap();
-    let params = PlanParams {
-        neutral: 1.0,
-        factor: 0.0,
-        ..PlanParams::default()
-    };
+    CostMap::new(GridSpec::new(w, h, 1.0, [0.0, 0.0]).unwrap(), costs).unwrap()
+}
+
+const UNIT_STEPS: PlanParams = PlanParams {
+    neutral: 1.0,
+    factor: 0.0,
+    corner_cutting: false,
+    allow_unknown: false,
+};
+
+#[test]
+fn field_on_a_maze_matches_dijkstra() {
+    let Some(gpu) = gpu() else { return };
+    let (w, h) = (97, 90);
+    let map = serpentine(w, h, 4);
+    let params = UNIT_STEPS;
     let passes = field_case(
         gpu,
         "maze",
@@ -406,6 +413,34 @@ fn field_on_a_maze_matches_dijkstra() {
     let planner = Planner::new(&map, params).unwrap();
     let route = planner.route((0, 0), (h - 1, w - 1)).unwrap();
     assert!(route.cost > 22.0 * w as f64);
+}
+
+/// A route of ~80,000 cells: longer than one invocation of the software adapter may walk
+/// in a dispatch (its loop limiter), so the descent must go on over dispatches.
+#[test]
+fn a_long_route_is_descended_whole() {
+    let Some(gpu) = gpu() else { return };
+    let (w, h) = (400, 401);
+    let map = serpentine(w, h, 2);
+    // 201 corridors; the last is entered from column 0.
+    let goal = (h - 1, w - 1);
+    let costs = gpu.upload_costs(&map).unwrap();
+    let field = gpu.field_on_device(&costs, UNIT_STEPS, (0, 0)).unwrap();
+    let route = gpu
+        .route_on_device(&costs, &field, UNIT_STEPS, goal)
+        .unwrap();
+    assert_eq!(route.cells.first(), Some(&(0, 0)));
+    assert_eq!(route.cells.last(), Some(&goal));
+    common::check_route(&route.cells, map.data(), w, &UNIT_STEPS, "serpentine");
+    let planner = Planner::new(&map, UNIT_STEPS).unwrap();
+    let cpu = planner.route((0, 0), goal).unwrap();
+    assert!(cpu.cells.len() > 80_000, "{} cells", cpu.cells.len());
+    assert!(
+        (route.cost - cpu.cost).abs() <= GPU_FIELD_TOL * cpu.cost,
+        "device route {} vs CPU {}",
+        route.cost,
+        cpu.cost
+    );
 }
 
 /// predict → fuse → field → route on the device, nothing read back but the route; the

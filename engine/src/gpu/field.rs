@@ -260,56 +260,77 @@ impl Gpu {
         let spec = costs.spec;
         let w = spec.width();
         inside(&spec, goal, "goal")?;
-        let max_route =
-            (spec.cells() as u64).min((self.binding_limit / 8).saturating_sub(1)) as u32;
+        // Cells one dispatch may walk: on a software adapter fewer than its loop limiter
+        // allows an invocation (path_route.wgsl), elsewhere the whole route.
+        let cap = (spec.cells() as u64).min((self.binding_limit / 8).saturating_sub(1)) as u32;
+        let per_dispatch = if self.summary.is_software() {
+            cap.min(60_000)
+        } else {
+            cap
+        };
         let mut fp = field.params;
         fp.goal = spec.index(goal.0, goal.1) as u32;
-        fp.max_route = max_route;
+        fp.max_route = per_dispatch;
         let uni = self.uniform("route params", &fp);
         let out = self.storage(
             "route",
-            8 + max_route as u64 * 8,
+            8 + per_dispatch as u64 * 8,
             wgpu::BufferUsages::empty(),
         )?;
-        if self.poison {
-            self.fill(&out, super::POISON);
-        }
         let bg = self.bind(
             &self.pipelines.path_route,
             &[&uni, &costs.buffer, &field.dist, &out],
         );
-        let mut enc = self.device.create_command_encoder(&Default::default());
-        {
-            let mut pass = enc.begin_compute_pass(&Default::default());
-            pass.set_pipeline(&self.pipelines.path_route);
-            pass.set_bind_group(0, &bg, &[]);
-            pass.dispatch_workgroups(1, 1, 1);
-        }
-        self.queue.submit([enc.finish()]);
-        let head: Vec<u32> = self.read(&out, 0, 8)?;
-        let (n, status) = (head[0] as usize, head[1]);
-        match status {
-            0 => {}
-            1 => {
+        let at = |cell: u32| (cell as usize / w, cell as usize % w);
+        let mut pairs: Vec<[u32; 2]> = Vec::new();
+        loop {
+            if self.poison {
+                self.fill(&out, super::POISON);
+            }
+            let mut enc = self.device.create_command_encoder(&Default::default());
+            {
+                let mut pass = enc.begin_compute_pass(&Default::default());
+                pass.set_pipeline(&self.pipelines.path_route);
+                pass.set_bind_group(0, &bg, &[]);
+                pass.dispatch_workgroups(1, 1, 1);
+            }
+            self.queue.submit([enc.finish()]);
+            let head: Vec<u32> = self.read(&out, 0, 8)?;
+            let (n, status) = (head[0] as usize, head[1]);
+            if status == 1 {
                 return Err(Error::InvalidArgument(format!(
                     "the goal cell (row {}, col {}) cannot be reached from the start cell (row {}, col {})",
                     goal.0, goal.1, field.start.0, field.start.1
                 )));
             }
-            _ => {
-                return Err(Error::Numerical(format!(
-                    "the descent from the goal (row {}, col {}) {} after {n} cells",
-                    goal.0,
-                    goal.1,
-                    if status == 2 {
-                        "found no lower neighbour"
-                    } else {
-                        "grew too long"
-                    }
-                )));
+            let walked: Vec<[u32; 2]> = self.read(&out, 8, n as u64 * 8)?;
+            // A dispatch after the first starts where the last stopped: that cell once.
+            let skip = usize::from(!pairs.is_empty());
+            pairs.extend_from_slice(walked.get(skip..).unwrap_or_default());
+            let last = pairs.last().map_or(fp.goal, |p| p[0]);
+            match status {
+                0 if last == fp.start => break,
+                3 if (pairs.len() as u64) < spec.cells() as u64 => {
+                    fp.goal = last;
+                    self.queue.write_buffer(&uni, 0, bytemuck::bytes_of(&fp));
+                }
+                _ => {
+                    let (r, c) = at(last);
+                    return Err(Error::Numerical(format!(
+                        "the descent from the goal (row {}, col {}) {} at (row {r}, col {c}) after {} cells",
+                        goal.0,
+                        goal.1,
+                        match status {
+                            2 => "found no lower neighbour",
+                            3 => "grew longer than the grid",
+                            _ => "stopped short of the start",
+                        },
+                        pairs.len()
+                    )));
+                }
             }
         }
-        let pairs: Vec<[u32; 2]> = self.read(&out, 8, n as u64 * 8)?;
+        let n = pairs.len();
         let mut cells = Vec::with_capacity(n);
         let mut cost = 0.0;
         let mut length = 0.0;
