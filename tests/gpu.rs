@@ -443,6 +443,37 @@ fn a_long_route_is_descended_whole() {
     );
 }
 
+/// A replan reuses the buffers of the last plan (the pool neither grows nor drains), and
+/// the stale contents of reused buffers do not leak into the result.
+#[test]
+fn a_replan_reuses_pooled_buffers() {
+    if gpu().is_none() {
+        return;
+    }
+    // A device of its own: the shared one's pool moves with the tests running beside.
+    let mut gpu = amg_engine::gpu::Gpu::open(true).unwrap().unwrap();
+    gpu.set_poison(true);
+    let gpu = &gpu;
+    let map = serpentine(70, 45, 4);
+    let plan = || {
+        let costs = gpu.upload_costs(&map).unwrap();
+        gpu.plan(&costs, UNIT_STEPS, (0, 0), (44, 69)).unwrap()
+    };
+    let first = plan();
+    let pooled = gpu.pooled_bytes();
+    assert!(pooled > 70 * 45 * 8, "{pooled} bytes pooled after a plan");
+    for _ in 0..3 {
+        let again = plan();
+        assert_eq!(again.cells, first.cells);
+        assert_eq!(again.cost, first.cost);
+    }
+    assert_eq!(
+        gpu.pooled_bytes(),
+        pooled,
+        "the pool changed across replans"
+    );
+}
+
 /// predict → fuse → field → route on the device, nothing read back but the route; the
 /// same stages on the CPU give the same cost map (within one level) and route cost.
 #[test]

@@ -58,7 +58,7 @@ pub struct DeviceField {
     params: FieldParams,
     /// Metres·weight per fixed-point unit.
     unit: f64,
-    dist: wgpu::Buffer,
+    dist: super::Pooled,
     start: Cell,
     /// Global passes that dispatched at least one tile.
     pub passes: u32,
@@ -183,7 +183,13 @@ impl Gpu {
         state[4] = 1;
         state[HEADER + start_tile] = 1;
         state[HEADER + 2 * tiles] = start_tile as u32;
-        let state_buf = self.upload("field worklists", &state);
+        let state_buf = self.storage(
+            "field worklists",
+            state.len() as u64 * 4,
+            wgpu::BufferUsages::empty(),
+        )?;
+        self.queue
+            .write_buffer(&state_buf, 0, bytemuck::cast_slice(&state));
         let uni = self.uniform("field params", &fp);
         let pipeline = match solver {
             super::FieldSolver::Sweeps => &self.pipelines.path_field,

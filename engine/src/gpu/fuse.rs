@@ -26,7 +26,7 @@ pub(crate) struct FuseParams {
 #[derive(Debug)]
 pub struct DeviceCosts {
     pub(crate) spec: GridSpec,
-    pub(crate) buffer: wgpu::Buffer,
+    pub(crate) buffer: super::Pooled,
 }
 
 impl DeviceCosts {
@@ -161,7 +161,7 @@ impl Gpu {
             // with no layers binds a placeholder.
             let any = layers
                 .first()
-                .map(|(l, _)| &l.bands[band_index].buffer)
+                .map(|(l, _)| &*l.bands[band_index].buffer)
                 .unwrap_or(&placeholder);
             let run =
                 |enc: &mut wgpu::CommandEncoder, mode: u32, weight: f64, layer: &wgpu::Buffer| {

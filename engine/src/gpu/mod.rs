@@ -18,7 +18,7 @@ pub mod fuse;
 pub mod rbf;
 
 use crate::{Error, Result};
-use std::sync::mpsc;
+use std::sync::{Arc, Mutex, mpsc};
 
 /// Which compute backend runs the heavy stages.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -138,6 +138,7 @@ pub struct Gpu {
     /// How path_field settles a tile.
     field_solver: FieldSolver,
     pipelines: Pipelines,
+    pool: Arc<Mutex<Pool>>,
 }
 
 /// How `path_field.wgsl` sweeps a tile to convergence.
@@ -152,6 +153,52 @@ pub enum FieldSolver {
     /// are run on by one workgroup within a dispatch (`persist_small_lists`), since a
     /// dispatch costs a software adapter more than a few tiles.
     Ordered,
+}
+
+/// Device buffers kept for reuse: a replan asks for the same sizes again and again, and
+/// on some devices (the software adapter among them) creating a large buffer costs more
+/// than the kernel that fills it.
+#[derive(Default)]
+struct Pool {
+    free: Vec<wgpu::Buffer>,
+    bytes: u64,
+}
+
+/// The most bytes the pool keeps idle.
+const POOL_BYTES: u64 = 1 << 30;
+
+/// A device buffer from the pool, given back when dropped. Its contents are whatever the
+/// last user left: every kernel's host side writes or clears what it reads.
+pub struct Pooled {
+    buffer: wgpu::Buffer,
+    pool: Arc<Mutex<Pool>>,
+}
+
+impl std::ops::Deref for Pooled {
+    type Target = wgpu::Buffer;
+    fn deref(&self) -> &wgpu::Buffer {
+        &self.buffer
+    }
+}
+
+impl std::fmt::Debug for Pooled {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Pooled")
+            .field("size", &self.buffer.size())
+            .finish()
+    }
+}
+
+impl Drop for Pooled {
+    fn drop(&mut self) {
+        // A poisoned lock only means another thread panicked mid-update: skip pooling.
+        if let Ok(mut pool) = self.pool.lock()
+            && pool.bytes + self.buffer.size() <= POOL_BYTES
+        {
+            pool.bytes += self.buffer.size();
+            pool.free.push(self.buffer.clone());
+        }
+    }
 }
 
 /// The pattern outputs are poisoned with (a quiet f32 NaN; as u8 cells 0xC0 and 0x7F).
@@ -283,6 +330,7 @@ impl Gpu {
             rbf_pairs_per_dispatch,
             field_solver,
             pipelines,
+            pool: Arc::default(),
         }))
     }
 
@@ -301,6 +349,11 @@ impl Gpu {
         self.binding_limit = bytes.clamp(1 << 12, self.binding_limit);
     }
 
+    /// Bytes of device buffers idle in the pool, kept for the next call.
+    pub fn pooled_bytes(&self) -> u64 {
+        self.pool.lock().map_or(0, |p| p.bytes)
+    }
+
     /// How the field settles a tile on this adapter (chosen by its type at open).
     pub fn field_solver(&self) -> FieldSolver {
         self.field_solver
@@ -312,20 +365,22 @@ impl Gpu {
         self.poison = on;
     }
 
-    /// A storage buffer holding `data`.
-    fn upload<T: bytemuck::Pod>(&self, label: &str, data: &[T]) -> wgpu::Buffer {
-        use wgpu::util::DeviceExt;
+    /// A storage buffer (from the pool) holding `data`; an empty `data` gets one padding
+    /// word, since a zero-sized binding is invalid.
+    fn upload<T: bytemuck::Pod>(&self, label: &str, data: &[T]) -> Pooled {
         let bytes: &[u8] = bytemuck::cast_slice(data);
-        // A zero-sized binding is invalid: give empty inputs one padding word.
-        let pad = [0u8; 4];
-        self.device
-            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                label: Some(label),
-                contents: if bytes.is_empty() { &pad } else { bytes },
-                usage: wgpu::BufferUsages::STORAGE
-                    | wgpu::BufferUsages::COPY_SRC
-                    | wgpu::BufferUsages::COPY_DST,
-            })
+        let size = (bytes.len() as u64).max(4).div_ceil(4) * 4;
+        let buffer = self.pooled(
+            label,
+            size,
+            wgpu::BufferUsages::STORAGE
+                | wgpu::BufferUsages::COPY_SRC
+                | wgpu::BufferUsages::COPY_DST,
+        );
+        let mut padded = bytes.to_vec();
+        padded.resize(size as usize, 0);
+        self.queue.write_buffer(&buffer, 0, &padded);
+        buffer
     }
 
     /// A uniform buffer holding `value`.
@@ -339,8 +394,33 @@ impl Gpu {
             })
     }
 
-    /// An uninitialised storage buffer of `bytes` (rounded up to 4).
-    fn storage(&self, label: &str, bytes: u64, extra: wgpu::BufferUsages) -> Result<wgpu::Buffer> {
+    /// A buffer of `size` bytes and `usage` from the pool, or a new one.
+    fn pooled(&self, label: &str, size: u64, usage: wgpu::BufferUsages) -> Pooled {
+        let reused = self.pool.lock().ok().and_then(|mut pool| {
+            let at = pool
+                .free
+                .iter()
+                .position(|b| b.size() == size && b.usage() == usage)?;
+            let b = pool.free.swap_remove(at);
+            pool.bytes -= size;
+            Some(b)
+        });
+        let buffer = reused.unwrap_or_else(|| {
+            self.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(label),
+                size,
+                usage,
+                mapped_at_creation: false,
+            })
+        });
+        Pooled {
+            buffer,
+            pool: Arc::clone(&self.pool),
+        }
+    }
+
+    /// A storage buffer of `bytes` (rounded up to 4) from the pool; its contents are stale.
+    fn storage(&self, label: &str, bytes: u64, extra: wgpu::BufferUsages) -> Result<Pooled> {
         let size = bytes.max(4).div_ceil(4) * 4;
         if size > self.binding_limit {
             return Err(gpu_error(format!(
@@ -348,15 +428,14 @@ impl Gpu {
                 self.binding_limit
             )));
         }
-        Ok(self.device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some(label),
+        Ok(self.pooled(
+            label,
             size,
-            usage: wgpu::BufferUsages::STORAGE
+            wgpu::BufferUsages::STORAGE
                 | wgpu::BufferUsages::COPY_SRC
                 | wgpu::BufferUsages::COPY_DST
                 | extra,
-            mapped_at_creation: false,
-        }))
+        ))
     }
 
     /// Fills `buffer` with the 32-bit pattern `word` (tests poison outputs with it).
@@ -391,12 +470,11 @@ impl Gpu {
         bytes: u64,
     ) -> Result<Vec<T>> {
         let size = bytes.div_ceil(4) * 4;
-        let staging = self.device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("readback"),
-            size: size.max(4),
-            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
+        let staging = self.pooled(
+            "readback",
+            size.max(4),
+            wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+        );
         let mut enc = self.device.create_command_encoder(&Default::default());
         enc.copy_buffer_to_buffer(buffer, offset, &staging, 0, size);
         self.queue.submit([enc.finish()]);

@@ -39,7 +39,7 @@ pub(crate) struct RbfParams {
 pub(crate) struct Band {
     pub(crate) row0: usize,
     pub(crate) rows: usize,
-    pub(crate) buffer: wgpu::Buffer,
+    pub(crate) buffer: super::Pooled,
 }
 
 /// A GP layer resident on the device, band by band.
