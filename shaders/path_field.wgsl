@@ -36,6 +36,46 @@
 // unreached, which is safe: if the new value could improve this tile, its writer
 // activates this tile for the next pass anyway.
 @group(0) @binding(4) var<storage, read_write> check: array<u32>;
+// A field larger than one binding is held in up to three bands of `p.band_cells` cells
+// (values in dist, dist1, dist2; checks in check, check1, check2).
+@group(0) @binding(5) var<storage, read_write> dist1: array<vec2<u32>>;
+@group(0) @binding(6) var<storage, read_write> dist2: array<vec2<u32>>;
+@group(0) @binding(7) var<storage, read_write> check1: array<u32>;
+@group(0) @binding(8) var<storage, read_write> check2: array<u32>;
+
+// The value of `cell`, or unreached (0, 0) where its check word does not match.
+fn field_load(cell: u32) -> vec2<u32> {
+    let band = cell / p.band_cells;
+    let i = cell - band * p.band_cells;
+    var v: vec2<u32>;
+    var k: u32;
+    if band == 0u {
+        v = dist[i];
+        k = check[i];
+    } else if band == 1u {
+        v = dist1[i];
+        k = check1[i];
+    } else {
+        v = dist2[i];
+        k = check2[i];
+    }
+    return select(vec2<u32>(0u, 0u), v, k == fx_check(v));
+}
+
+fn field_store(cell: u32, v: vec2<u32>) {
+    let band = cell / p.band_cells;
+    let i = cell - band * p.band_cells;
+    if band == 0u {
+        dist[i] = v;
+        check[i] = fx_check(v);
+    } else if band == 1u {
+        dist1[i] = v;
+        check1[i] = fx_check(v);
+    } else {
+        dist2[i] = v;
+        check2[i] = fx_check(v);
+    }
+}
 
 fn fx_check(v: vec2<u32>) -> u32 {
     return v.x * 0x9E3779B1u + v.y * 0x85EBCA77u + 0x27D4EB2Fu;
@@ -103,8 +143,8 @@ fn load_tile(tx: u32, ty: u32, li: u32) {
         var w = -1.0;
         if r >= 0 && c >= 0 && u32(r) < p.height && u32(c) < p.width {
             let cell = u32(r) * p.width + u32(c);
-            let stored = dist[cell];
-            if reached(stored) && check[cell] == fx_check(stored) {
+            let stored = field_load(cell);
+            if reached(stored) {
                 d = stored;
             }
             w = weight(cell);
@@ -184,8 +224,7 @@ fn write_back(tx: u32, ty: u32, lid: vec3<u32>, li: u32, v: vec2<u32>, old: vec2
     let r = ty * T + lid.y;
     let c = tx * T + lid.x;
     if r < p.height && c < p.width && fx_below(v, old) {
-        dist[r * p.width + c] = v;
-        check[r * p.width + c] = fx_check(v);
+        field_store(r * p.width + c, v);
         let dirs = dir_bit(st.nb[0], v, st.ec[0]) | dir_bit(st.nb[1], v, st.ec[1])
             | dir_bit(st.nb[2], v, st.ec[2]) | dir_bit(st.nb[3], v, st.ec[3])
             | dir_bit(st.nb[4], v, st.ec[4]) | dir_bit(st.nb[5], v, st.ec[5])

@@ -8,6 +8,21 @@
 // Params, p, costs, cost_of, weight and the fixed-point helpers: shared/field_common.wgsl.
 
 @group(0) @binding(2) var<storage, read> dist: array<vec2<u32>>;
+// The field's second and third bands, as in path_field.wgsl.
+@group(0) @binding(4) var<storage, read> dist1: array<vec2<u32>>;
+@group(0) @binding(5) var<storage, read> dist2: array<vec2<u32>>;
+
+fn field_at(cell: u32) -> vec2<u32> {
+    let band = cell / p.band_cells;
+    let i = cell - band * p.band_cells;
+    if band == 0u {
+        return dist[i];
+    }
+    if band == 1u {
+        return dist1[i];
+    }
+    return dist2[i];
+}
 // [0]: cells written; [1]: 0 reached the start, 1 unreachable goal, 2 stuck, 3 stopped
 // after max_route cells (the host goes on from the last);
 // then (cell, cost) pairs from the goal back to the start.
@@ -28,7 +43,7 @@ fn consider(b: ptr<function, Best>, cur: u32, r: i32, c: i32, wc: f32, dr: i32, 
     }
     let nb = u32(nr) * p.width + u32(nc);
     let wn = weight(nb);
-    if wn < 0.0 || !fx_less(dist[nb], dist[cur]) {
+    if wn < 0.0 || !fx_less(field_at(nb), field_at(cur)) {
         return;
     }
     var d = 1.0;
@@ -39,7 +54,7 @@ fn consider(b: ptr<function, Best>, cur: u32, r: i32, c: i32, wc: f32, dr: i32, 
         }
         d = 1.41421356237309505;
     }
-    let v = fx_add(dist[nb], step_units(d, wc, wn));
+    let v = fx_add(field_at(nb), step_units(d, wc, wn));
     if fx_less(v, (*b).v) {
         (*b).v = v;
         (*b).next = nb;
@@ -55,7 +70,7 @@ fn main() {
     var cur = p.goal;
     var n = 0u;
     route[1] = 0u;
-    if !reached(dist[cur]) {
+    if !reached(field_at(cur)) {
         route[0] = 0u;
         route[1] = 1u;
         return;

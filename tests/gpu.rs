@@ -118,8 +118,7 @@ fn rbf_predict_and_fuse_in_bands_match_one_band() {
     );
     let whole = gpu.predict(&model, &spec, PredictMode::default()).unwrap();
     // A binding limit of 32 rows of (μ, σ²) forces 5 bands.
-    let mut small = amg_engine::gpu::Gpu::open(true).unwrap().unwrap();
-    small.set_poison(true);
+    let mut small = common::own_gpu().unwrap();
     small.set_binding_limit(75 * 32 * 8);
     let device = small
         .predict_on_device(&model, &spec, PredictMode::default())
@@ -443,16 +442,66 @@ fn a_long_route_is_descended_whole() {
     );
 }
 
+/// A field larger than one binding is split into bands (here forced with a 4 KiB binding
+/// limit: 512 cells a band, routes of more than 511 cells walked over several dispatches),
+/// with the same values and routes; a field past three bands is refused with a message.
+#[test]
+fn a_field_larger_than_a_binding_is_banded() {
+    let Some(mut gpu) = common::own_gpu() else {
+        return;
+    };
+    gpu.set_binding_limit(4096);
+    let mut r = xorshift(77);
+    for (w, h, blocked) in [(31usize, 20usize, 20u64), (40, 35, 10), (64, 24, 0)] {
+        let spec = GridSpec::new(w, h, 0.5, [0.0, 0.0]).unwrap();
+        let map = CostMap::new(spec, random_costs(&mut r, w * h, blocked)).unwrap();
+        let free: Vec<usize> = (0..w * h).filter(|i| map.data()[*i] <= 252).collect();
+        let pick = |r: &mut dyn FnMut() -> u64| {
+            let i = free[(r() % free.len() as u64) as usize];
+            (i / w, i % w)
+        };
+        let start = pick(&mut r);
+        let goals: Vec<Cell> = (0..4).map(|_| pick(&mut r)).collect();
+        let params = PlanParams {
+            corner_cutting: true,
+            ..PlanParams::default()
+        };
+        field_case(
+            &gpu,
+            &format!("banded {w}×{h}"),
+            &map,
+            params,
+            start,
+            &goals,
+        );
+    }
+    let map = serpentine(40, 38, 2);
+    field_case(
+        &gpu,
+        "banded serpentine",
+        &map,
+        UNIT_STEPS,
+        (0, 0),
+        &[(37, 39), (20, 5)],
+    );
+    let big = CostMap::new(
+        GridSpec::new(50, 40, 1.0, [0.0, 0.0]).unwrap(),
+        vec![0; 2000],
+    )
+    .unwrap();
+    let costs = gpu.upload_costs(&big).unwrap();
+    let err = gpu.field_on_device(&costs, UNIT_STEPS, (0, 0)).unwrap_err();
+    assert!(err.to_string().contains("bands"), "{err}");
+}
+
 /// A replan reuses the buffers of the last plan (the pool neither grows nor drains), and
 /// the stale contents of reused buffers do not leak into the result.
 #[test]
 fn a_replan_reuses_pooled_buffers() {
-    if gpu().is_none() {
-        return;
-    }
     // A device of its own: the shared one's pool moves with the tests running beside.
-    let mut gpu = amg_engine::gpu::Gpu::open(true).unwrap().unwrap();
-    gpu.set_poison(true);
+    let Some(gpu) = common::own_gpu() else {
+        return;
+    };
     let gpu = &gpu;
     let map = serpentine(70, 45, 4);
     let plan = || {

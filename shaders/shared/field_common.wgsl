@@ -15,6 +15,10 @@ struct Params {
     factor: f32,
     step_scale: f32,   // metres per cell / the fixed-point unit
     max_route: u32,    // cells path_route may write
+    band_cells: u32,   // cells a band of the field holds
+    pad0: u32,
+    pad1: u32,
+    pad2: u32,
 }
 
 @group(0) @binding(0) var<uniform> p: Params;

@@ -118,6 +118,15 @@ pub const GPU_GP_DENSE_TOL: f64 = 5e-4;
 /// The device field against f64 Dijkstra, relative.
 pub const GPU_FIELD_TOL: f64 = 1e-5;
 
+/// A device of the test's own (poisoned outputs, as the shared one), for tests that change
+/// its limits or watch its buffer pool; `None` where the shared one is (reason printed).
+pub fn own_gpu() -> Option<amg_engine::gpu::Gpu> {
+    gpu()?;
+    let mut g = amg_engine::gpu::Gpu::open(true).ok()??;
+    g.set_poison(true);
+    Some(g)
+}
+
 /// The device the GPU tests share (opened once per test binary, software adapters
 /// included, outputs poisoned before every kernel), or `None` with the reason printed.
 /// With `AMG_REQUIRE_GPU=1` a missing adapter fails the test instead.

@@ -15,6 +15,9 @@
 //! the field already is, and only the route's cells come back, never the field. The host
 //! sums the route's cost in f64 from the cost bytes written beside each cell.
 //!
+//! A field larger than one storage binding is held in up to three bands of cells, each a
+//! binding of its own (values and check words alike), which the kernels address by cell.
+//!
 //! Field values are 64-bit fixed-point integers (see `shaders/shared/field_common.wgsl`):
 //! in plain f32 the rounding of a running sum grows with the route, and on a 1024² maze
 //! (routes of ~500,000 steps) it reached 2e-4 relative; a double-float's two-sum was
@@ -31,6 +34,10 @@ pub const TILE: usize = 16;
 /// Bytes a cell of the field takes in its largest binding (the 64-bit value; its check
 /// word is a second binding of 4).
 const FIELD_BYTES: u64 = 8;
+/// Bands a field may be split into where it exceeds one binding (`path_field.wgsl` binds
+/// three value and three check buffers: with the cost map and the worklists, eight storage
+/// buffers, WebGPU's default per stage).
+const FIELD_BANDS: u64 = 3;
 /// Words before the flags and worklists in the state buffer (`HEADER` in path_field.wgsl).
 const HEADER: usize = 8;
 
@@ -50,6 +57,8 @@ pub(crate) struct FieldParams {
     factor: f32,
     step_scale: f32,
     max_route: u32,
+    band_cells: u32,
+    pad: [u32; 3],
 }
 
 /// A field on the device.
@@ -58,7 +67,8 @@ pub struct DeviceField {
     params: FieldParams,
     /// Metres·weight per fixed-point unit.
     unit: f64,
-    dist: super::Pooled,
+    /// The values, in bands of `params.band_cells` cells (one band where they fit a binding).
+    dist: Vec<super::Pooled>,
     start: Cell,
     /// Global passes that dispatched at least one tile.
     pub passes: u32,
@@ -98,9 +108,14 @@ fn fixed_point_unit(res: f64, params: PlanParams) -> Result<f64> {
 }
 
 impl Gpu {
-    /// Whether the field of `spec` fits the device's bindings.
+    /// Cells one band of a field holds on this device.
+    fn field_band_cells(&self) -> u64 {
+        (self.binding_limit / FIELD_BYTES).min(u32::MAX as u64)
+    }
+
+    /// Whether the field of `spec` fits the device's bindings (in up to three bands).
     pub fn fits_field(&self, spec: &crate::GridSpec) -> bool {
-        spec.cells() as u64 * FIELD_BYTES <= self.binding_limit
+        spec.cells() as u64 <= FIELD_BANDS * self.field_band_cells()
     }
 
     /// The least-cost route from `start` to `goal`: the field and the descent on the
@@ -153,28 +168,40 @@ impl Gpu {
             factor: params.factor as f32,
             step_scale: (spec.resolution() / unit) as f32,
             max_route: 0,
+            band_cells: self.field_band_cells() as u32,
+            pad: [0; 3],
         };
-        let dist = self.storage(
-            "field",
-            spec.cells() as u64 * FIELD_BYTES,
-            wgpu::BufferUsages::empty(),
-        )?;
-        let check = self.storage(
-            "field checks",
-            spec.cells() as u64 * 4,
-            wgpu::BufferUsages::empty(),
-        )?;
+        if !self.fits_field(&spec) {
+            return Err(Error::Gpu(format!(
+                "a {w}×{h} field needs {} bytes in bands of at most {} bytes, more than {FIELD_BANDS} bands",
+                spec.cells() as u64 * FIELD_BYTES,
+                self.binding_limit
+            )));
+        }
+        let band_cells = fp.band_cells as u64;
+        let cells = spec.cells() as u64;
+        let mut dist = Vec::new();
+        let mut check = Vec::new();
+        for b in 0..FIELD_BANDS {
+            // Bands past the field's end are bound as one-word placeholders.
+            let n = cells.saturating_sub(b * band_cells).min(band_cells).max(1);
+            dist.push(self.storage("field", n * FIELD_BYTES, wgpu::BufferUsages::empty())?);
+            check.push(self.storage("field checks", n * 4, wgpu::BufferUsages::empty())?);
+        }
         // (0, 0) is unreached; the start holds the bias (1, 0).
         let mut enc = self.device.create_command_encoder(&Default::default());
-        enc.clear_buffer(&dist, 0, None);
+        for d in &dist {
+            enc.clear_buffer(d, 0, None);
+        }
         self.queue.submit([enc.finish()]);
-        self.queue
-            .write_buffer(&dist, fp.start as u64 * 8, bytemuck::cast_slice(&[1u32, 0]));
-        self.queue.write_buffer(
-            &check,
-            fp.start as u64 * 4,
-            bytemuck::bytes_of(&fx_check([1, 0])),
+        let (sb, si) = (
+            (fp.start as u64 / band_cells) as usize,
+            fp.start as u64 % band_cells,
         );
+        self.queue
+            .write_buffer(&dist[sb], si * 8, bytemuck::cast_slice(&[1u32, 0]));
+        self.queue
+            .write_buffer(&check[sb], si * 4, bytemuck::bytes_of(&fx_check([1, 0])));
         let mut state = vec![0u32; HEADER + 4 * tiles];
         let start_tile = (start.0 / TILE) * tiles_x + start.1 / TILE;
         // List 0, current, holds the start tile: one pass and one visit so far.
@@ -195,7 +222,20 @@ impl Gpu {
             super::FieldSolver::Sweeps => &self.pipelines.path_field,
             super::FieldSolver::Ordered => &self.pipelines.path_field_ordered,
         };
-        let relax = self.bind(pipeline, &[&uni, &costs.buffer, &dist, &state_buf, &check]);
+        let relax = self.bind(
+            pipeline,
+            &[
+                &uni,
+                &costs.buffer,
+                &dist[0],
+                &state_buf,
+                &check[0],
+                &dist[1],
+                &dist[2],
+                &check[1],
+                &check[2],
+            ],
+        );
         // On a software adapter each idle workgroup of a pass costs ~40 µs, but each
         // invocation may loop only 65,535 times a dispatch: few workgroups on small grids
         // (whose passes are many and light), more as the grid, and a pass's share, grows.
@@ -244,8 +284,15 @@ impl Gpu {
 
     /// Reads a device field back: cost from the start at every cell, infinite where unreachable.
     pub fn read_field(&self, field: &DeviceField) -> Result<Vec<f64>> {
-        let cells = (field.params.width * field.params.height) as u64;
-        let v: Vec<[u32; 2]> = self.read(&field.dist, 0, cells * 8)?;
+        let cells = field.params.width as u64 * field.params.height as u64;
+        let band_cells = field.params.band_cells as u64;
+        let mut v: Vec<[u32; 2]> = Vec::with_capacity(cells as usize);
+        for (b, band) in field.dist.iter().enumerate() {
+            let n = cells.saturating_sub(b as u64 * band_cells).min(band_cells);
+            if n > 0 {
+                v.extend(self.read::<[u32; 2]>(band, 0, n * 8)?);
+            }
+        }
         Ok(v.iter()
             .map(|[lo, hi]| match ((*hi as u64) << 32) | *lo as u64 {
                 0 => f64::INFINITY,
@@ -285,7 +332,14 @@ impl Gpu {
         )?;
         let bg = self.bind(
             &self.pipelines.path_route,
-            &[&uni, &costs.buffer, &field.dist, &out],
+            &[
+                &uni,
+                &costs.buffer,
+                &field.dist[0],
+                &out,
+                &field.dist[1],
+                &field.dist[2],
+            ],
         );
         let at = |cell: u32| (cell as usize / w, cell as usize % w);
         let mut pairs: Vec<[u32; 2]> = Vec::new();
@@ -378,6 +432,6 @@ mod tests {
 
     #[test]
     fn params_match_the_shader_layout() {
-        assert_eq!(std::mem::size_of::<FieldParams>(), 48);
+        assert_eq!(std::mem::size_of::<FieldParams>(), 64);
     }
 }
