@@ -18,6 +18,8 @@
 //!   `gpu_readback`: reading that field back). The maze is a seeded depth-first
 //!   maze with 1-cell corridors, the worklist's worst case. The GPU's global pass count
 //!   is printed per case. Without an adapter the GPU rows are skipped with a message.
+//! * `field/maze512-1-9`, `field/maze512-32-9`: the same on Moving AI's mazes (1-cell and
+//!   32-cell corridors) from their first free cell; skipped when `../shared` is absent.
 //!
 //! The planner and the inputs are built outside the timed loop.
 //! Run: `cargo bench --bench plan` (`-- field` for the field rows alone).
@@ -265,6 +267,20 @@ fn bench(c: &mut Criterion) {
         &random_costs(2048),
         (1024, 1024),
     );
+    // Moving AI's mazes: 1-cell and 32-cell corridors, from the first free cell.
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data/movingai");
+    for name in ["maze512-1-9", "maze512-32-9"] {
+        let path = dir.join(format!("{name}.map"));
+        if !path.exists() {
+            println!("plan/field/{name}: skipped, {} is absent", path.display());
+            continue;
+        }
+        let occ = movingai::read(&path, 1.0).expect("map reads");
+        let costs = CostMap::from_occupancy(&occ);
+        let w = costs.spec().width();
+        let first = costs.data().iter().position(|&c| c == 0).expect("a free cell");
+        field_rows(&mut g, gpu.as_ref(), name, &costs, (first / w, first % w));
+    }
 
     let costs = random_costs(2048);
     let planner = Planner::new(
