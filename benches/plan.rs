@@ -278,7 +278,11 @@ fn bench(c: &mut Criterion) {
         let occ = movingai::read(&path, 1.0).expect("map reads");
         let costs = CostMap::from_occupancy(&occ);
         let w = costs.spec().width();
-        let first = costs.data().iter().position(|&c| c == 0).expect("a free cell");
+        let first = costs
+            .data()
+            .iter()
+            .position(|&c| c == 0)
+            .expect("a free cell");
         field_rows(&mut g, gpu.as_ref(), name, &costs, (first / w, first % w));
     }
 

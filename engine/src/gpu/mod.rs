@@ -164,14 +164,15 @@ struct Pool {
     bytes: u64,
 }
 
-/// The most bytes the pool keeps idle.
-const POOL_BYTES: u64 = 1 << 30;
+/// The most bytes the pool keeps idle (the oldest go first).
+const POOL_BYTES: u64 = 512 << 20;
 
 /// A device buffer from the pool, given back when dropped. Its contents are whatever the
 /// last user left: every kernel's host side writes or clears what it reads.
 pub struct Pooled {
     buffer: wgpu::Buffer,
-    pool: Arc<Mutex<Pool>>,
+    /// The pool it goes back to; `None` for uploads, which are made anew each time.
+    pool: Option<Arc<Mutex<Pool>>>,
 }
 
 impl std::ops::Deref for Pooled {
@@ -192,11 +193,18 @@ impl std::fmt::Debug for Pooled {
 impl Drop for Pooled {
     fn drop(&mut self) {
         // A poisoned lock only means another thread panicked mid-update: skip pooling.
-        if let Ok(mut pool) = self.pool.lock()
-            && pool.bytes + self.buffer.size() <= POOL_BYTES
-        {
-            pool.bytes += self.buffer.size();
-            pool.free.push(self.buffer.clone());
+        let Some(Ok(mut pool)) = self.pool.as_ref().map(|p| p.lock()) else {
+            return;
+        };
+        if self.buffer.size() > POOL_BYTES {
+            return;
+        }
+        pool.bytes += self.buffer.size();
+        pool.free.push(self.buffer.clone());
+        // Over the cap, the buffers idle longest go first.
+        while pool.bytes > POOL_BYTES {
+            let old = pool.free.remove(0);
+            pool.bytes -= old.size();
         }
     }
 }
@@ -365,22 +373,24 @@ impl Gpu {
         self.poison = on;
     }
 
-    /// A storage buffer (from the pool) holding `data`; an empty `data` gets one padding
-    /// word, since a zero-sized binding is invalid.
+    /// A storage buffer holding `data`; an empty `data` gets one padding word, since a
+    /// zero-sized binding is invalid. Made anew and written at creation, not pooled:
+    /// writing a pooled buffer goes through a staging copy, which measured 3× slower for
+    /// a 4096² map and two layers on the software adapter.
     fn upload<T: bytemuck::Pod>(&self, label: &str, data: &[T]) -> Pooled {
+        use wgpu::util::DeviceExt;
         let bytes: &[u8] = bytemuck::cast_slice(data);
-        let size = (bytes.len() as u64).max(4).div_ceil(4) * 4;
-        let buffer = self.pooled(
-            label,
-            size,
-            wgpu::BufferUsages::STORAGE
-                | wgpu::BufferUsages::COPY_SRC
-                | wgpu::BufferUsages::COPY_DST,
-        );
-        let mut padded = bytes.to_vec();
-        padded.resize(size as usize, 0);
-        self.queue.write_buffer(&buffer, 0, &padded);
-        buffer
+        let pad = [0u8; 4];
+        let buffer = self
+            .device
+            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some(label),
+                contents: if bytes.is_empty() { &pad } else { bytes },
+                usage: wgpu::BufferUsages::STORAGE
+                    | wgpu::BufferUsages::COPY_SRC
+                    | wgpu::BufferUsages::COPY_DST,
+            });
+        Pooled { buffer, pool: None }
     }
 
     /// A uniform buffer holding `value`.
@@ -415,7 +425,7 @@ impl Gpu {
         });
         Pooled {
             buffer,
-            pool: Arc::clone(&self.pool),
+            pool: Some(Arc::clone(&self.pool)),
         }
     }
 
