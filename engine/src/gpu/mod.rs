@@ -139,6 +139,9 @@ pub struct Gpu {
     field_solver: FieldSolver,
     pipelines: Pipelines,
     pool: Arc<Mutex<Pool>>,
+    /// The first error the device reported since the last wait (wgpu's default is to
+    /// panic); returned by the next [`Gpu::finish`] or readback.
+    errors: Arc<Mutex<Option<String>>>,
 }
 
 /// How `path_field.wgsl` sweeps a tile to convergence.
@@ -289,6 +292,13 @@ impl Gpu {
             trace: wgpu::Trace::Off,
         }))
         .map_err(|e| gpu_error(format!("cannot open {}: {e}", summary.name)))?;
+        let errors: Arc<Mutex<Option<String>>> = Arc::default();
+        let sink = Arc::clone(&errors);
+        device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
+            if let Ok(mut first) = sink.lock() {
+                first.get_or_insert_with(|| e.to_string());
+            }
+        }));
         let binding_limit = limits
             .max_storage_buffer_binding_size
             .min(limits.max_buffer_size);
@@ -339,6 +349,7 @@ impl Gpu {
             field_solver,
             pipelines,
             pool: Arc::default(),
+            errors,
         }))
     }
 
@@ -503,15 +514,27 @@ impl Gpu {
         let out = bytemuck::cast_slice::<u8, T>(&view[..bytes as usize]).to_vec();
         drop(view);
         staging.unmap();
+        self.reported()?;
         Ok(out)
+    }
+
+    /// The error the device reported since the last call, if any.
+    fn reported(&self) -> Result<()> {
+        let first = self.errors.lock().ok().and_then(|mut e| e.take());
+        match first {
+            Some(message) => Err(gpu_error(format!(
+                "the device reported an error: {message}"
+            ))),
+            None => Ok(()),
+        }
     }
 
     /// Waits until the device has finished everything submitted (benches time with it).
     pub fn finish(&self) -> Result<()> {
         self.device
             .poll(wgpu::PollType::wait_indefinitely())
-            .map(|_| ())
-            .map_err(|e| gpu_error(format!("the device did not finish: {e}")))
+            .map_err(|e| gpu_error(format!("the device did not finish: {e}")))?;
+        self.reported()
     }
 }
 
@@ -619,6 +642,32 @@ mod tests {
                 "{name}.wgsl has no entry point main"
             );
         }
+    }
+
+    /// A device error comes back as an `Err` at the next wait, not as a panic.
+    #[test]
+    fn device_errors_are_returned() {
+        let gpu = match Gpu::open(true) {
+            Ok(Some(g)) => g,
+            _ => {
+                let required = std::env::var("AMG_REQUIRE_GPU").is_ok_and(|v| v == "1");
+                assert!(!required, "AMG_REQUIRE_GPU=1 but wgpu finds no adapter");
+                eprintln!("device_errors_are_returned: skipped, wgpu finds no adapter");
+                return;
+            }
+        };
+        let a = gpu.storage("a", 16, wgpu::BufferUsages::empty()).unwrap();
+        let b = gpu.storage("b", 16, wgpu::BufferUsages::empty()).unwrap();
+        // A copy past the buffers' end is a validation error.
+        let mut enc = gpu.device.create_command_encoder(&Default::default());
+        enc.copy_buffer_to_buffer(&a, 0, &b, 0, 64);
+        gpu.queue.submit([enc.finish()]);
+        let err = gpu.finish().unwrap_err();
+        assert!(err.to_string().contains("reported"), "{err}");
+        // Reported once; the device goes on.
+        gpu.finish().unwrap();
+        let v: Vec<u32> = gpu.read(&gpu.upload("c", &[7u32, 9]), 0, 8).unwrap();
+        assert_eq!(v, [7, 9]);
     }
 
     #[test]
