@@ -412,7 +412,7 @@ impl Gpu {
                         here.0, here.1
                     )));
                 };
-                cost += d * res * 0.5 * (wa + wb);
+                cost += crate::plan::step_cost(d, res, wa, wb);
                 length += d * res;
             }
             cells.push(here);

@@ -72,6 +72,13 @@ impl PlanParams {
     }
 }
 
+/// The cost of a step of `d` cells (1 or √2) between cells of weights `wa` and `wb`, at
+/// `res` metres a cell: the mean weight times the length (one rule for every planner and
+/// for the device route's cost).
+pub(crate) fn step_cost(d: f64, res: f64, wa: f64, wb: f64) -> f64 {
+    d * res * 0.5 * (wa + wb)
+}
+
 /// A cell, (row, col), row 0 at the top.
 pub type Cell = (usize, usize);
 
@@ -241,7 +248,7 @@ impl Planner {
             } else {
                 1.0
             };
-            visit(j, d * res * 0.5 * (wi + wj), d);
+            visit(j, step_cost(d, res, wi, wj), d);
         }
     }
 
