@@ -8,12 +8,18 @@
 //! sized to the list needs a second kernel or bind group per pass to write its
 //! arguments, and on the software adapter each switch costs ~3 ms, more than the pass).
 //! The host queues passes in batches and reads back six words between batches to see
-//! whether the worklist ran dry.
+//! whether the worklist ran dry. On software adapters the pipeline is built with two
+//! constants ([`super::FieldSolver::Ordered`]): tiles are swept in place in four
+//! alternating orders, and the workgroup that retires a small list runs on through the
+//! following small lists within the same dispatch (1024² random: 8.1× CPU Dijkstra's time
+//! against 11.9× for the hardware path on the same adapter; see BENCHMARKS.md).
 //!
 //! The route is read off the field on the device (`path_route.wgsl`, steepest descent
 //! from the goal): a descent is one short sequential walk, so one invocation does it where
 //! the field already is, and only the route's cells come back, never the field. The host
-//! sums the route's cost in f64 from the cost bytes written beside each cell.
+//! sums the route's cost in f64 from the cost bytes written beside each cell. On software
+//! adapters a dispatch walks at most 60,000 cells (their loop limiter) and the host goes
+//! on from the last.
 //!
 //! A field larger than one storage binding is held in up to three bands of cells, each a
 //! binding of its own (values and check words alike), which the kernels address by cell.
