@@ -19,6 +19,12 @@
 // fixed-point additions and a minimum, with no branch, reading one copy of the tile and
 // writing the other, so one barrier (the convergence check's) separates sweeps.
 //
+// Two pipeline constants, both set only for software adapters (see their sections below):
+// `ordered_sweeps` sweeps one copy in place in four alternating orders, and
+// `persist_small_lists` lets the workgroup that retires a small list go on through the
+// next small lists within the dispatch. A field larger than one binding is held in up to
+// three bands (`field_load`, `field_store`).
+//
 // Weights: κ(c) = neutral + factor·c for c ≤ 252, blocked for 253 and 254, and for 255
 // unless unknown is allowed (then κ(252)). A step a→b costs d·res·(κa + κb)/2, d = 1 or √2;
 // without corner cutting a diagonal step needs both orthogonal neighbours passable.
