@@ -113,6 +113,11 @@ fn fixed_point_unit(res: f64, params: PlanParams) -> Result<f64> {
     Ok((smallest / (1u64 << 24) as f64).max(largest / (1u64 << 31) as f64))
 }
 
+/// Cells of band `b` of a field of `cells` cells in bands of `band_cells` (0 past its end).
+fn band_len(cells: u64, band_cells: u64, b: u64) -> u64 {
+    cells.saturating_sub(b * band_cells).min(band_cells)
+}
+
 impl Gpu {
     /// Cells one band of a field holds on this device.
     fn field_band_cells(&self) -> u64 {
@@ -190,7 +195,7 @@ impl Gpu {
         let mut check = Vec::new();
         for b in 0..FIELD_BANDS {
             // Bands past the field's end are bound as one-word placeholders.
-            let n = cells.saturating_sub(b * band_cells).min(band_cells).max(1);
+            let n = band_len(cells, band_cells, b).max(1);
             dist.push(self.storage("field", n * FIELD_BYTES, wgpu::BufferUsages::empty())?);
             check.push(self.storage("field checks", n * 4, wgpu::BufferUsages::empty())?);
         }
@@ -294,7 +299,7 @@ impl Gpu {
         let band_cells = field.params.band_cells as u64;
         let mut v: Vec<[u32; 2]> = Vec::with_capacity(cells as usize);
         for (b, band) in field.dist.iter().enumerate() {
-            let n = cells.saturating_sub(b as u64 * band_cells).min(band_cells);
+            let n = band_len(cells, band_cells, b as u64);
             if n > 0 {
                 v.extend(self.read::<[u32; 2]>(band, 0, n * 8)?);
             }
