@@ -87,12 +87,16 @@ fn bench(c: &mut Criterion) {
         let spec = *geo.spec();
         let label = format!("{n}x{n}/{}obs", pts.len());
         g.throughput(Throughput::Elements((n * n) as u64));
-        let cpu = || {
-            let model = GpModel::fit(
+        // Both paths refit from the answers each iteration, as a replan does.
+        let fit = || {
+            GpModel::fit(
                 &TrainingSet::new(pts.clone(), y.clone()).expect("data"),
                 hyper,
             )
-            .expect("fit");
+            .expect("fit")
+        };
+        let cpu = || {
+            let model = fit();
             let layer = model
                 .predict_grid(&spec, PredictMode::default(), None)
                 .expect("predict");
@@ -121,11 +125,7 @@ fn bench(c: &mut Criterion) {
         let Some(gpu) = &gpu else { continue };
         let d_geo = gpu.upload_costs(&geo).expect("upload");
         let on_gpu = || {
-            let model = GpModel::fit(
-                &TrainingSet::new(pts.clone(), y.clone()).expect("data"),
-                hyper,
-            )
-            .expect("fit");
+            let model = fit();
             let layer = gpu
                 .predict_on_device(&model, &spec, PredictMode::default())
                 .expect("predict");

@@ -6,7 +6,6 @@
 
 mod common;
 
-use amg_cpu_ref::path_field::Grid;
 use amg_engine::GridSpec;
 use amg_engine::costmap::CostMap;
 use amg_engine::formats::npy;
@@ -90,14 +89,8 @@ fn cost_then_plan_round_trip_and_field_matches_reference() {
     let (h, w, field) = npy::read(&d.join("field.npy")).unwrap();
     assert_eq!((h, w), (20, 30));
     let params = PlanParams::default();
-    let weights = common::traversal_weights(costs.data(), &params);
-    let g = Grid {
-        width: 30,
-        height: 20,
-        resolution: 0.5,
-        weights: &weights,
-        corner_cutting: false,
-    };
+    let reference = common::Reference::new(&costs, &params);
+    let g = reference.grid();
     let start = costs.spec().world_to_cell(1.0, 1.0).unwrap();
     let (reference, _) = g.dijkstra(start.0 * 30 + start.1);
     for i in 0..600 {

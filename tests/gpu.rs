@@ -7,7 +7,6 @@
 
 mod common;
 
-use amg_cpu_ref::path_field::Grid;
 use amg_cpu_ref::rbf_predict as reference;
 use amg_engine::GridSpec;
 use amg_engine::costmap::{self, CostMap, FusionLayer, LETHAL};
@@ -263,17 +262,10 @@ fn field_case(
     start: Cell,
     goals: &[Cell],
 ) -> u32 {
-    let spec = *map.spec();
-    let (w, h) = (spec.width(), spec.height());
-    let weights = common::traversal_weights(map.data(), &params);
-    let g = Grid {
-        width: w,
-        height: h,
-        resolution: spec.resolution(),
-        weights: &weights,
-        corner_cutting: params.corner_cutting,
-    };
-    let (dj, _) = g.dijkstra(start.0 * w + start.1);
+    let w = map.spec().width();
+    let (dj, _) = common::Reference::new(map, &params)
+        .grid()
+        .dijkstra(start.0 * w + start.1);
     let costs = gpu.upload_costs(map).unwrap();
     let mut passes = 0;
     for solver in [FieldSolver::Sweeps, FieldSolver::Ordered] {
@@ -568,14 +560,8 @@ fn the_stages_chain_on_the_device() {
         "{off} cells off by one"
     );
     common::check_route(&route.cells, dev_fused.data(), 150, &params, "chain");
-    let weights = common::traversal_weights(dev_fused.data(), &params);
-    let grid = Grid {
-        width: 150,
-        height: 97,
-        resolution: 0.2,
-        weights: &weights,
-        corner_cutting: false,
-    };
+    let reference = common::Reference::new(&dev_fused, &params);
+    let grid = reference.grid();
     let optimum = grid.cost_to(start.0 * 150 + start.1, goal.0 * 150 + goal.1);
     assert!(
         (route.cost - optimum).abs() <= GPU_FIELD_TOL * optimum,

@@ -10,7 +10,6 @@
 
 mod common;
 
-use amg_cpu_ref::path_field::Grid;
 use amg_engine::costmap::CostMap;
 use amg_engine::formats::movingai;
 use amg_engine::plan::{PlanParams, Planner};
@@ -69,15 +68,9 @@ fn check_map(dir: &Path, name: &str) {
         ..PlanParams::default()
     };
     let planner = Planner::new(&costs, params).unwrap();
-    let weights = common::traversal_weights(costs.data(), &params);
     let w = occ.spec().width();
-    let reference = Grid {
-        width: w,
-        height: occ.spec().height(),
-        resolution: 1.0,
-        weights: &weights,
-        corner_cutting: false,
-    };
+    let reference = common::Reference::new(&costs, &params);
+    let reference = reference.grid();
     let scen = scenarios(&dir.join(format!("{name}.map.scen")));
     let worst = scen
         .par_iter()

@@ -71,14 +71,8 @@ fn astar_dijkstra_and_bellman_ford_agree_on_every_cell() {
                 ..PlanParams::default()
             };
             let planner = Planner::new(&map, params).unwrap();
-            let weights = common::traversal_weights(&costs, &params);
-            let g = Grid {
-                width: w,
-                height: h,
-                resolution: res,
-                weights: &weights,
-                corner_cutting,
-            };
+            let reference = common::Reference::new(&map, &params);
+            let g = reference.grid();
             let bf = bellman_ford(&g, start);
             let (dj, _) = g.dijkstra(start);
             let field = planner.field((start / w, start % w)).unwrap();

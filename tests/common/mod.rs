@@ -171,6 +171,34 @@ pub fn traversal_weights(costs: &[u8], params: &amg_engine::plan::PlanParams) ->
         .collect()
 }
 
+/// The reference planner's view of a cost map under `params` (it owns the weights that
+/// [`Reference::grid`] lends).
+pub struct Reference {
+    weights: Vec<f64>,
+    spec: amg_engine::GridSpec,
+    corner_cutting: bool,
+}
+
+impl Reference {
+    pub fn new(map: &amg_engine::costmap::CostMap, params: &amg_engine::plan::PlanParams) -> Self {
+        Reference {
+            weights: traversal_weights(map.data(), params),
+            spec: *map.spec(),
+            corner_cutting: params.corner_cutting,
+        }
+    }
+
+    pub fn grid(&self) -> amg_cpu_ref::path_field::Grid<'_> {
+        amg_cpu_ref::path_field::Grid {
+            width: self.spec.width(),
+            height: self.spec.height(),
+            resolution: self.spec.resolution(),
+            weights: &self.weights,
+            corner_cutting: self.corner_cutting,
+        }
+    }
+}
+
 /// Checks a route: 8-connected, no blocked cell, no cut corner unless allowed.
 pub fn check_route(
     cells: &[(usize, usize)],
