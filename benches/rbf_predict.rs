@@ -96,7 +96,7 @@ fn bench(c: &mut Criterion) {
                     .map(|(a, b)| (a - b).abs())
                     .fold(0.0, f64::max);
                 assert!(
-                    worst <= 5e-4, // f32 rounding in the quadratic form grows past 1e-4 where a tile sees > 1 observation per m²
+                    worst <= 1e-4, // the tests' f32 tolerance (GPU_GP_TOL)
                     "rbf_predict/gpu/{label}: differs by {worst:e}"
                 );
                 if once > 20.0 {

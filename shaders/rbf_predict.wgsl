@@ -8,6 +8,7 @@
 //   μ  = m + Σᵢ αᵢ kᵢ,   σ² = max(σf² − Σᵢ Σⱼ kᵢ Bᵢⱼ kⱼ, 0)
 // costs a few multiplies per entry of the block, with kᵢ = σf²·gxᵢ·gyᵢ formed in place. B is symmetric:
 // only chunk pairs j ≥ i are visited, off-diagonal pairs counted twice.
+// The sums over observations and pairs are compensated (`kahan`).
 //
 // A dispatch does the chunk pairs pair0..pair1 of every tile, so the host can split a
 // dense neighbourhood over several dispatches: the software adapter stops any loop after
@@ -68,6 +69,20 @@ fn obs_index(k: u32, start: u32, count: u32) -> u32 {
     return nbr[start + k];
 }
 
+// Compensated (Kahan) summation: acc = (sum, compensation), the value is sum − compensation.
+// The quadratic form sums terms kᵢBᵢⱼkⱼ far larger than its result where observations
+// crowd (|Bᵢⱼ| ~ 20 at one per m²): plain f32 sums lost 2.5e-4 of σ² there, compensated
+// ones 3.3e-5, near what the rounding of k and B to f32 leaves (the three sums: μ, the
+// pair's Σ kᵢ tᵢ and σ²'s Σ over pairs).
+// The sum passes through a select the compiler cannot decide (there is always an
+// observation), or it folds (t − sum) − y to zero as Mesa's NIR does.
+fn kahan(acc: vec2<f32>, x: f32) -> vec2<f32> {
+    let y = x - acc.y;
+    let t = acc.x + y;
+    let kept = select(t, 0.0, p.n == 0u);
+    return vec2<f32>(t, (kept - acc.x) - y);
+}
+
 fn axis(d: f32) -> f32 {
     return exp(-d * d * p.inv_two_l2);
 }
@@ -115,12 +130,12 @@ fn main(
     let row = wid.y * T + lid.y;
     let valid = col < p.width && row < p.rows;
     let cell = row * p.width + col;
-    var mu = 0.0;
-    var quad = 0.0;
+    var mu = vec2<f32>(0.0, 0.0);
+    var quad = vec2<f32>(0.0, 0.0);
     if p.pair0 > 0u && valid {
         let partial = out[cell];
-        mu = partial.x;
-        quad = partial.y;
+        mu.x = partial.x;
+        quad.x = partial.y;
     }
     // The pair pair0 is (ci, cj): walk the rows of the triangle.
     var ci = 0u;
@@ -151,7 +166,7 @@ fn main(
             ni = min(C, count - ci * C);
             if cj == ci {
                 for (var a = 0u; a < ni; a++) {
-                    mu += alpha_i[a] * p.sf2 * gx_i[a * T + lid.x] * gy_i[a * T + lid.y];
+                    mu = kahan(mu, alpha_i[a] * p.sf2 * gx_i[a * T + lid.x] * gy_i[a * T + lid.y]);
                 }
             }
         }
@@ -182,7 +197,7 @@ fn main(
         for (var b = 0u; b < C; b++) {
             kj[b] = gx_j[b * T + lid.x] * gy_j[b * T + lid.y];
         }
-        var s = 0.0;
+        var s = vec2<f32>(0.0, 0.0);
         for (var a = 0u; a < ni; a++) {
             let ka = gx_i[a * T + lid.x] * gy_i[a * T + lid.y];
             let row = a * C;
@@ -193,9 +208,9 @@ fn main(
                     + blk[row + b + 4u] * kj[b + 4u] + blk[row + b + 5u] * kj[b + 5u]
                     + blk[row + b + 6u] * kj[b + 6u] + blk[row + b + 7u] * kj[b + 7u];
             }
-            s += ka * t;
+            s = kahan(s, ka * t);
         }
-        quad += select(2.0, 1.0, cj == ci) * p.sf2 * p.sf2 * s;
+        quad = kahan(quad, select(2.0, 1.0, cj == ci) * p.sf2 * p.sf2 * (s.x - s.y));
         cj++;
         if cj == chunks {
             ci++;
@@ -204,9 +219,9 @@ fn main(
     }
     if valid {
         if end == pairs {
-            out[cell] = vec2<f32>(p.prior_mean + mu, max(p.sf2 - quad, 0.0));
+            out[cell] = vec2<f32>(p.prior_mean + (mu.x - mu.y), max((p.sf2 - quad.x) + quad.y, 0.0));
         } else {
-            out[cell] = vec2<f32>(mu, quad);
+            out[cell] = vec2<f32>(mu.x - mu.y, quad.x - quad.y);
         }
     }
 }

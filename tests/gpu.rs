@@ -13,7 +13,7 @@ use amg_engine::costmap::{self, CostMap, FusionLayer, LETHAL};
 use amg_engine::gp::{GpHyper, GpModel, PredictMode, TrainingSet};
 use amg_engine::gpu::FieldSolver;
 use amg_engine::plan::{Cell, PlanParams, Planner};
-use common::{GPU_FIELD_TOL, GPU_GP_DENSE_TOL, GPU_GP_TOL, gpu, xorshift};
+use common::{GPU_FIELD_TOL, GPU_GP_TOL, gpu, xorshift};
 
 fn uniform(r: &mut impl FnMut() -> u64) -> f64 {
     (r() % 1_000_000) as f64 / 1_000_000.0
@@ -52,6 +52,8 @@ fn rbf_predict_matches_the_reference() {
         // Dense: 1000 observations, 1.1 per m² (a tile sees all of them, 32 chunks of 32).
         (64, 64, 0.4, 1000, 3.0),
         (48, 80, 0.5, 700, 1.5),
+        // Denser: 1.9 per m² (cond(K + σn²I) ~ 1800).
+        (64, 64, 0.3, 1000, 3.0),
     ];
     let mut worst = (0.0f64, 0.0f64);
     for (k, &(w, h, res, n, ell)) in cases.iter().enumerate() {
@@ -75,23 +77,18 @@ fn rbf_predict_matches_the_reference() {
         for mode in [PredictMode::Exact, PredictMode::Compact { tolerance: 1e-6 }] {
             let layer = gpu.predict(&model, &spec, mode).unwrap();
             let what = format!("case {k} ({w}×{h}, {n} obs, {mode:?})");
-            // Beyond ~1 observation per m² at ℓ = 3 m, f32 rounding in kᵀ(K + σn²I)⁻¹k
-            // grows past 1e-4 (2.4e-4 at 1.1 per m²): such tiles are held to the dense bound.
-            let tol = if n as f64 / ((w as f64 * res + 4.0) * (h as f64 * res + 4.0)) > 1.0 {
-                GPU_GP_DENSE_TOL
-            } else {
-                GPU_GP_TOL
-            };
-            common::assert_all_close(&format!("{what} mean"), &layer.mean, &rm, tol);
-            common::assert_all_close(&format!("{what} variance"), &layer.variance, &rv, tol);
+            common::assert_all_close(&format!("{what} mean"), &layer.mean, &rm, GPU_GP_TOL);
+            common::assert_all_close(
+                &format!("{what} variance"),
+                &layer.variance,
+                &rv,
+                GPU_GP_TOL,
+            );
             eprintln!(
-                "{what}: |Δμ| {:.2e} |Δσ²| {:.2e} (limit {tol:e})",
+                "{what}: |Δμ| {:.2e} |Δσ²| {:.2e}",
                 common::max_abs_diff(&layer.mean, &rm),
                 common::max_abs_diff(&layer.variance, &rv)
             );
-            if tol > GPU_GP_TOL {
-                continue;
-            }
             worst.0 = worst.0.max(common::max_abs_diff(&layer.mean, &rm));
             worst.1 = worst.1.max(common::max_abs_diff(&layer.variance, &rv));
         }

@@ -112,9 +112,6 @@ pub fn fails_with(args: &[&str], fragments: &[&str]) {
 
 /// f32 on the device against the f64 reference: mean and variance, absolute, σf² = 1.
 pub const GPU_GP_TOL: f64 = 1e-4;
-/// The same where a tile sees more than one observation per m² (ℓ = 3 m): f32 rounding in
-/// the quadratic form kᵀ(K + σn²I)⁻¹k grows with the neighbourhood's density.
-pub const GPU_GP_DENSE_TOL: f64 = 5e-4;
 /// The device field against f64 Dijkstra, relative.
 pub const GPU_FIELD_TOL: f64 = 1e-5;
 
