@@ -4,6 +4,7 @@
 mod backend;
 mod cost_cmd;
 mod demo_cmd;
+mod label_cmd;
 mod map_cmd;
 mod plan_cmd;
 
@@ -23,6 +24,8 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
+    /// Label a recorded run (camera frames + poses) into crowd/free observations with a VLM.
+    Label(Box<label_cmd::LabelArgs>),
     /// Build a crowd layer (GP mean and variance at every cell) from crowd/free answers.
     Map(Box<map_cmd::MapArgs>),
     /// Fuse the geometric map and crowd layers, by weights, into a 0–255 cost map.
@@ -38,6 +41,7 @@ enum Command {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Label(args) => label_cmd::run(&args),
         Command::Map(args) => map_cmd::run(&args),
         Command::Cost(args) => cost_cmd::run(&args),
         Command::Plan(args) => plan_cmd::run(&args),

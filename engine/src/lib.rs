@@ -32,6 +32,7 @@ pub mod gp;
 pub mod gpu;
 pub mod grid;
 pub mod kernel;
+pub mod label;
 pub mod memory;
 pub mod plan;
 pub mod render;
