@@ -224,7 +224,15 @@ pub(crate) fn run(args: &LabelArgs) -> Result<()> {
             } else {
                 (Wire::Ollama, "http://localhost:11434")
             };
-            let key = std::env::var(&args.api_key_env).ok();
+            let key = std::env::var(&args.api_key_env)
+                .ok()
+                .filter(|k| !k.is_empty());
+            if key.is_none() && args.endpoint.is_none() && wire == Wire::OpenAi {
+                eprintln!(
+                    "note: ${} is not set; no API key is sent to {default}",
+                    args.api_key_env
+                );
+            }
             Box::new(HttpClassifier::new(
                 wire,
                 args.endpoint.as_deref().unwrap_or(default),

@@ -660,3 +660,80 @@ fn bad_input_is_named_and_nothing_answered_is_lost() {
     }
     assert_eq!(server.seen().len(), before, "no bad input sent a request");
 }
+
+#[test]
+fn a_folder_of_timestamped_images_is_a_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let imgs = dir.path().join("cam");
+    std::fs::create_dir_all(&imgs).unwrap();
+    let mut replay = String::from("image,label,raw\n");
+    // 2 Hz for 20 s at 1 m/s from t = 100: one frame every 0.5 m, listed out of order.
+    for i in (0..=40u32).rev() {
+        let name = format!("cam_{}.png", 100.0 + f64::from(i) * 0.5);
+        image::RgbImage::from_pixel(4, 4, image::Rgb([i as u8, 0, 0]))
+            .save(imgs.join(&name))
+            .unwrap();
+        replay += &format!(
+            "{name},{},answer {i}\n",
+            if i < 20 { "free" } else { "crowd" }
+        );
+    }
+    std::fs::write(imgs.join("notes.txt"), "not an image").unwrap();
+    let poses = dir.path().join("poses.csv");
+    let mut p = String::from("t,x,y,yaw\n");
+    for k in 0..=20 {
+        p += &format!("{},{k},0,0\n", 100 + k);
+    }
+    std::fs::write(&poses, p).unwrap();
+    std::fs::write(dir.path().join("replay.csv"), replay).unwrap();
+    let out = dir.path().join("obs.csv");
+    let s = |p: &Path| p.display().to_string();
+    let run = |frames: &Path| {
+        common::amg(&[
+            "label",
+            "--vlm",
+            "replay",
+            "--no-cache",
+            "--look-ahead",
+            "0",
+            "--frames",
+            &s(frames),
+            "--poses",
+            &s(&poses),
+            "--replay",
+            &s(&dir.path().join("replay.csv")),
+            "--out",
+            &s(&out),
+        ])
+    };
+    let o = run(&imgs);
+    assert!(o.status.success(), "{}", common::stderr(&o));
+    let obs = amg_engine::formats::observations::read(&out).unwrap();
+    let names: Vec<&str> = obs.iter().map(|o| o.image.as_deref().unwrap()).collect();
+    assert_eq!(
+        names,
+        [
+            "cam_100.png",
+            "cam_103.png",
+            "cam_106.png",
+            "cam_109.png",
+            "cam_112.png",
+            "cam_115.png",
+            "cam_118.png"
+        ]
+    );
+    assert_eq!(
+        obs.iter().map(|o| o.x).collect::<Vec<_>>(),
+        [0.0, 3.0, 6.0, 9.0, 12.0, 15.0, 18.0]
+    );
+    assert_eq!(obs[4].raw.as_deref(), Some("answer 24"));
+    assert_eq!(obs[4].label.as_str(), "crowd");
+    // An image whose name carries no time is named.
+    image::RgbImage::new(4, 4)
+        .save(imgs.join("cover.png"))
+        .unwrap();
+    let o = run(&imgs);
+    assert_eq!(o.status.code(), Some(1));
+    let e = common::stderr(&o);
+    assert!(e.contains("cover.png") && e.contains("no timestamp"), "{e}");
+}

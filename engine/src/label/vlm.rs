@@ -1,10 +1,10 @@
 //! The classifier interface and its backends: OpenAI-compatible chat completions,
 //! Ollama's native `/api/chat`, and `replay` (labels already known, from a CSV).
 //!
-//! Every request has connect and read timeouts; 429, 5xx, timeouts and broken connections
-//! are retried with exponential backoff and jitter (honouring `Retry-After`); 400, 401,
-//! 403 and `insufficient_quota` are not, and stop the run. The API key goes only into the
-//! `Authorization` header: it is never part of a message this module returns.
+//! Every request has connect and read timeouts; 408, 429, 5xx, timeouts and broken
+//! connections are retried with exponential backoff and jitter (honouring `Retry-After`);
+//! 400, 401, 403 and `insufficient_quota` are not, and stop the run. The API key goes only
+//! into the `Authorization` header: it is never part of a message this module returns.
 
 use super::answer::parse_answer;
 use crate::formats::observations::Label;
@@ -309,7 +309,9 @@ impl HttpClassifier {
                 "429 insufficient_quota: {} (not retried: the account has no quota)",
                 error_text(&text)
             )),
-            429 | 500..=599 => Outcome::Retry(format!("{status}: {}", error_text(&text)), after),
+            408 | 429 | 500..=599 => {
+                Outcome::Retry(format!("{status}: {}", error_text(&text)), after)
+            }
             401 | 403 => Outcome::Stop(format!(
                 "{status}: {} (check the API key and its permissions)",
                 error_text(&text)
