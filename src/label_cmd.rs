@@ -289,8 +289,17 @@ pub(crate) fn run(args: &LabelArgs) -> Result<()> {
     let summary = run::label_run(&chosen, classifier.as_ref(), &opts, &on_progress)?;
     bar.finish_and_clear();
     let p = summary.progress;
+    let asked = p.done - p.resumed - p.cached;
+    let latency = if asked > 0 {
+        format!(
+            ", {:.2} s an answer",
+            p.latency.as_secs_f64() / asked as f64
+        )
+    } else {
+        String::new()
+    };
     eprintln!(
-        "{}: {} of {} frames answered ({} crowd, {} free, {} unknown; {} resumed, {} from the cache, {} requests), {} failed",
+        "{}: {} of {} frames answered ({} crowd, {} free, {} unknown; {} resumed, {} from the cache, {} requests{latency}), {} failed",
         args.out.display(),
         p.done,
         p.total,

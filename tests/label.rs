@@ -279,19 +279,38 @@ fn unauthorized_stops_keeps_the_answers_and_the_key_is_never_written() {
 }
 
 #[test]
-fn insufficient_quota_is_not_retried() {
-    let run = Run::straight(4.0, |_| false);
-    let server = Server::start(
-        Wire::OpenAi,
-        vec![Reply::Status(429, r#"{"error":{"message":"You exceeded your current quota","type":"insufficient_quota","code":"insufficient_quota"}}"#.into(), Some("1".into()))],
-    );
-    let mut a = openai(&server);
-    a.extend(["--concurrency", "1"].map(str::to_string));
-    let o = run.label("obs.csv", &args(&a));
-    assert_eq!(o.status.code(), Some(1));
-    assert!(err(&o).contains("insufficient_quota"), "{}", err(&o));
-    assert_eq!(server.seen().len(), 1);
-    assert_eq!(run.rows("obs.csv").len(), 0);
+fn refusals_are_not_retried() {
+    let quota = r#"{"error":{"message":"You exceeded your current quota","type":"insufficient_quota","code":"insufficient_quota"}}"#;
+    for (status, body, want) in [
+        (
+            429,
+            quota,
+            "429 insufficient_quota: You exceeded your current quota",
+        ),
+        (
+            400,
+            r#"{"error":{"message":"Invalid image"}}"#,
+            "400: Invalid image",
+        ),
+        (
+            403,
+            r#"{"error":{"message":"model not allowed"}}"#,
+            "403: model not allowed",
+        ),
+    ] {
+        let run = Run::straight(4.0, |_| false);
+        let server = Server::start(
+            Wire::OpenAi,
+            vec![Reply::Status(status, body.into(), Some("1".into()))],
+        );
+        let mut a = openai(&server);
+        a.extend(["--concurrency", "1"].map(str::to_string));
+        let o = run.label("obs.csv", &args(&a));
+        assert_eq!(o.status.code(), Some(1));
+        assert!(err(&o).contains(want), "{status}: {}", err(&o));
+        assert_eq!(server.seen().len(), 1, "{status} was retried");
+        assert_eq!(run.rows("obs.csv").len(), 0);
+    }
 }
 
 #[test]

@@ -33,7 +33,7 @@ pub struct RunOptions {
 }
 
 /// Counts so far, for a progress bar.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Progress {
     /// Frames chosen.
     pub total: usize,
@@ -53,6 +53,8 @@ pub struct Progress {
     pub failed: usize,
     /// Requests sent (retries included).
     pub requests: usize,
+    /// The sum of the latencies of the answers asked this run (retries and waits included).
+    pub latency: Duration,
 }
 
 /// How a run ended.
@@ -396,6 +398,8 @@ pub fn label_run(
                     progress.done += 1;
                     if from_cache {
                         progress.cached += 1;
+                    } else {
+                        progress.latency += a.latency;
                     }
                 }
                 Done::Failed(m) => {
