@@ -11,6 +11,15 @@ use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
 use std::time::Duration;
 
+/// What to do with a frame outside the poses' time range.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub(crate) enum Outside {
+    /// Stop with an error naming the frame and its line, before anything is sent.
+    Error,
+    /// Leave such frames out, saying how many and which on stderr.
+    Warn,
+}
+
 /// Which model answers.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub(crate) enum Vlm {
@@ -112,6 +121,11 @@ pub(crate) struct LabelArgs {
         allow_negative_numbers = true
     )]
     look_ahead: f64,
+
+    /// A frame outside the poses' time range (a camera started before the localisation,
+    /// say): `error` stops naming it, `warn` leaves it out.
+    #[arg(long, value_enum, default_value_t = Outside::Error)]
+    outside: Outside,
 
     /// Resize images so their longer side is at most this many pixels before JPEG
     /// encoding and sending.
@@ -250,6 +264,22 @@ pub(crate) fn run(args: &LabelArgs) -> Result<()> {
         trajectory::read_frames(&args.frames)?
     };
     let traj = Trajectory::new(trajectory::read_poses(&args.poses)?)?;
+    let (t0, t1) = traj.span();
+    let frames = if args.outside == Outside::Warn {
+        let (inside, out): (Vec<_>, Vec<_>) =
+            frames.into_iter().partition(|f| f.t >= t0 && f.t <= t1);
+        if let (Some(first), Some(last)) = (out.first(), out.last()) {
+            eprintln!(
+                "warning: {} frame(s) outside the poses' time range [{t0}, {t1}] left out ({} … {})",
+                out.len(),
+                first.source,
+                last.source
+            );
+        }
+        inside
+    } else {
+        frames
+    };
     let chosen = trajectory::choose(&frames, &traj, args.spacing, args.look_ahead)?;
     // Every chosen image must exist before anything is sent.
     if let Some(c) = chosen.iter().find(|c| !c.frame.path.is_file()) {

@@ -620,7 +620,7 @@ fn bad_input_is_named_and_nothing_answered_is_lost() {
 
     // A missing image, found before anything is sent.
     std::fs::remove_file(run.path("img/frame_030.png")).unwrap();
-    let before = server.seen().len();
+    let mut before = server.seen().len();
     let o = run.label("obs.csv", &args(&with(&[])));
     assert_eq!(o.status.code(), Some(1));
     assert!(
@@ -676,8 +676,27 @@ fn bad_input_is_named_and_nothing_answered_is_lost() {
         assert_eq!(o.status.code(), Some(1), "{want}");
         assert!(err(&o).contains(want), "wanted {want:?} in {}", err(&o));
         assert_eq!(run.rows("obs.csv").len(), 3);
+        assert_eq!(
+            server.seen().len(),
+            before,
+            "bad input sent a request: {want}"
+        );
+        if want.contains("outside") {
+            // --outside warn leaves the frame out instead, saying so.
+            let o = run.label(
+                "kept.csv",
+                &args(&with(&["--frames", &f, "--poses", &p, "--outside", "warn"])),
+            );
+            assert!(o.status.success(), "{}", err(&o));
+            assert!(
+                err(&o).contains("1 frame(s) outside the poses' time range [0, 10] left out"),
+                "{}",
+                err(&o)
+            );
+            assert_eq!(run.rows("kept.csv").len(), 1);
+            before = server.seen().len();
+        }
     }
-    assert_eq!(server.seen().len(), before, "no bad input sent a request");
 }
 
 #[test]
