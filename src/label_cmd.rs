@@ -45,10 +45,10 @@ pub(crate) enum Vlm {
 #[command(after_help = "\
 The paper (Saito et al., RCAR 2025) asked gpt-4o-mini every 3 m and placed each answer at
 the robot's own position: --look-ahead 0 reproduces that. A front camera sees the crowd
-ahead of the robot, so the paper's crowd peaks landed behind the real crowds; on replayed
-real pedestrian recordings, placing the answer 2.5 m ahead (the default, the middle of a
-front webcam's useful range) cut the planned routes' crowd exposure from 0.83x to 0.63x of
-the shortest route's.
+ahead of the robot, so the paper's crowd peaks landed behind the real crowds. Placing the
+answer 2.5 m ahead (the default, the middle of a front webcam's useful range) was found,
+on replayed real pedestrian recordings when this command was specified, to cut the
+planned routes' crowd exposure from 0.83x to 0.63x of the shortest route's.
 
 Examples:
   OPENAI_API_KEY=... amg label --frames run/frames.csv --poses run/poses.csv \\

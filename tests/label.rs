@@ -124,12 +124,14 @@ fn args(v: &[String]) -> Vec<&str> {
     v.iter().map(String::as_str).collect()
 }
 
-#[test]
-fn openai_requests_and_every_reply_end_as_specified() {
+/// One run through every reply in turn, on a server of `wire`: 429 with Retry-After, 503,
+/// a stall past the timeout, a body cut short, an answer, malformed JSON, prose, fenced
+/// JSON; the request shapes checked.
+fn every_reply_in_turn(wire: Wire) {
     // 10 m of travel: frames at 0, 3, 6, 9 m are chosen.
     let run = Run::straight(10.0, |i| i == 15 || i == 45);
     let server = Server::start(
-        Wire::OpenAi,
+        wire,
         vec![
             Reply::Status(
                 429,
@@ -145,7 +147,19 @@ fn openai_requests_and_every_reply_end_as_specified() {
             Reply::Text("```json\n{\"label\": \"free\"}\n```".into()),
         ],
     );
-    let mut a = openai(&server);
+    let mut a = match wire {
+        Wire::OpenAi => openai(&server),
+        Wire::Ollama => [
+            "--vlm",
+            "ollama",
+            "--endpoint",
+            &server.url,
+            "--model",
+            "gpt-4o-mini",
+        ]
+        .map(str::to_string)
+        .to_vec(),
+    };
     a.extend(["--structured", "--concurrency", "1", "--look-ahead", "0"].map(str::to_string));
     let t0 = Instant::now();
     let o = run.label("obs.csv", &args(&a));
@@ -184,25 +198,35 @@ fn openai_requests_and_every_reply_end_as_specified() {
         "Retry-After and the timeout were waited"
     );
     for s in &seen {
-        assert_eq!(s.path, "/v1/chat/completions");
         assert_eq!(s.authorization, None, "no key set, none sent");
         let b = &s.body;
         assert_eq!(b["model"], "gpt-4o-mini");
         assert_eq!(b["messages"][0]["role"], "user");
-        assert_eq!(b["messages"][0]["content"][0]["type"], "text");
-        assert_eq!(b["messages"][0]["content"][0]["text"], PROMPT);
-        assert_eq!(b["messages"][0]["content"][1]["type"], "image_url");
-        let img = vlm_server::image_of(Wire::OpenAi, b);
+        let schema = match wire {
+            Wire::OpenAi => {
+                assert_eq!(s.path, "/v1/chat/completions");
+                assert_eq!(b["messages"][0]["content"][0]["type"], "text");
+                assert_eq!(b["messages"][0]["content"][0]["text"], PROMPT);
+                assert_eq!(b["messages"][0]["content"][1]["type"], "image_url");
+                assert_eq!(b["response_format"]["type"], "json_schema");
+                &b["response_format"]["json_schema"]["schema"]
+            }
+            Wire::Ollama => {
+                assert_eq!(s.path, "/api/chat");
+                assert_eq!(b["messages"][0]["content"], PROMPT);
+                assert_eq!(b["stream"], false);
+                &b["format"]
+            }
+        };
+        assert_eq!(
+            schema["properties"]["label"]["enum"],
+            serde_json::json!(["crowd", "free"])
+        );
+        let img = vlm_server::image_of(wire, b);
         assert_eq!(
             (img.width(), img.height()),
             (512, 384),
             "--max-side 512 of 800×600"
-        );
-        let schema = &b["response_format"]["json_schema"]["schema"];
-        assert_eq!(b["response_format"]["type"], "json_schema");
-        assert_eq!(
-            schema["properties"]["label"]["enum"],
-            serde_json::json!(["crowd", "free"])
         );
     }
     // The poses: x = 5 + t, y = −2, yaw 0, the answer at the robot (--look-ahead 0).
@@ -214,6 +238,16 @@ fn openai_requests_and_every_reply_end_as_specified() {
     // `amg map` reads what `amg label` wrote.
     let obs = amg_engine::formats::observations::read(&run.path("obs.csv")).unwrap();
     assert_eq!(obs.len(), 4);
+}
+
+#[test]
+fn openai_every_reply_ends_as_specified() {
+    every_reply_in_turn(Wire::OpenAi);
+}
+
+#[test]
+fn ollama_every_reply_ends_as_specified() {
+    every_reply_in_turn(Wire::Ollama);
 }
 
 #[test]
