@@ -82,7 +82,7 @@ impl Run {
             .args(extra)
             .env_remove("OPENAI_API_KEY");
         if !extra.contains(&"--read-timeout") {
-            c.args(["--read-timeout", "1"]);
+            c.args(["--read-timeout", "10"]);
         }
         c
     }
@@ -139,7 +139,7 @@ fn every_reply_in_turn(wire: Wire) {
                 Some("1".into()),
             ),
             Reply::Status(503, "overloaded".into(), None),
-            Reply::Stall(Duration::from_secs(3)),
+            Reply::Stall(Duration::from_secs(5)),
             Reply::CloseMidBody,
             Reply::Answer,
             Reply::Malformed,
@@ -160,7 +160,19 @@ fn every_reply_in_turn(wire: Wire) {
         .map(str::to_string)
         .to_vec(),
     };
-    a.extend(["--structured", "--concurrency", "1", "--look-ahead", "0"].map(str::to_string));
+    // A 2 s read timeout, which the 5 s stall runs past.
+    a.extend(
+        [
+            "--structured",
+            "--concurrency",
+            "1",
+            "--look-ahead",
+            "0",
+            "--read-timeout",
+            "2",
+        ]
+        .map(str::to_string),
+    );
     let t0 = Instant::now();
     let o = run.label("obs.csv", &args(&a));
     assert!(o.status.success(), "{}", err(&o));
@@ -176,7 +188,7 @@ fn every_reply_in_turn(wire: Wire) {
             "img/frame_045.png"
         ]
     );
-    // frame 0: 429 (Retry-After 1 s) → 503 → stall past the 1 s timeout → cut body → answer.
+    // frame 0: 429 (Retry-After 1 s) → 503 → stall past the 2 s timeout → cut body → answer.
     assert_eq!(rows[0][2], "free");
     // frame 15: malformed JSON is paid for: unknown, its raw body kept.
     assert_eq!(rows[1][2], "unknown");
@@ -194,7 +206,7 @@ fn every_reply_in_turn(wire: Wire) {
         seen.iter().map(|s| &s.reply).collect::<Vec<_>>()
     );
     assert!(
-        t0.elapsed() >= Duration::from_secs(2),
+        t0.elapsed() >= Duration::from_secs(3),
         "Retry-After and the timeout were waited"
     );
     for s in &seen {

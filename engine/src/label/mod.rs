@@ -11,6 +11,37 @@
 //!   and backoff.
 //! - [`run`]: the run itself: resumable, cached, concurrent, answer by answer into the
 //!   observations CSV that `amg map` reads.
+//!
+//! # Example
+//!
+//! ```
+//! use amg_engine::formats::observations::Label;
+//! use amg_engine::label::answer::parse_answer;
+//! use amg_engine::label::trajectory::{Frame, Pose, Trajectory, choose};
+//!
+//! // A robot driving east at 1 m/s for 10 s, a frame every 0.5 s.
+//! let traj = Trajectory::new(vec![
+//!     Pose { t: 0.0, x: 0.0, y: 0.0, yaw: 0.0 },
+//!     Pose { t: 10.0, x: 10.0, y: 0.0, yaw: 0.0 },
+//! ])
+//! .unwrap();
+//! let frames: Vec<Frame> = (0..=20)
+//!     .map(|i| Frame {
+//!         t: i as f64 * 0.5,
+//!         path: format!("img/{i}.jpg").into(),
+//!         name: format!("img/{i}.jpg"),
+//!         source: format!("frames.csv:{}", i + 2),
+//!     })
+//!     .collect();
+//! // Every 3 m, each answer placed 2.5 m ahead of the robot.
+//! let chosen = choose(&frames, &traj, 3.0, 2.5).unwrap();
+//! let xs: Vec<f64> = chosen.iter().map(|c| c.at[0]).collect();
+//! assert_eq!(xs, [2.5, 5.5, 8.5, 11.5]);
+//! // Answers are read leniently as to form, strictly as to meaning.
+//! assert_eq!(parse_answer("Crowd."), Label::Crowd);
+//! assert_eq!(parse_answer("{\"label\": \"free\"}"), Label::Free);
+//! assert_eq!(parse_answer("There is no crowd."), Label::Unknown);
+//! ```
 
 pub mod answer;
 pub mod run;

@@ -40,6 +40,7 @@ pub struct Answer {
 
 /// Why a frame has no answer.
 #[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
 pub enum ClassifyError {
     /// The endpoint refused in a way a retry does not mend (400, 401, 403,
     /// `insufficient_quota`), or it failed every retry: the run stops, keeping what it
