@@ -4,7 +4,7 @@
 use amg_engine::label::answer::DEFAULT_PROMPT;
 use amg_engine::label::run::{self, Progress, RunOptions};
 use amg_engine::label::trajectory::{self, Trajectory};
-use amg_engine::label::vlm::{Classifier, HttpClassifier, HttpPolicy, Replay, Wire};
+use amg_engine::label::vlm::{Classifier, HttpClassifier, HttpPolicy, ModelSpec, Replay, Wire};
 use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -98,6 +98,11 @@ pub(crate) struct LabelArgs {
     /// from plain text.
     #[arg(long)]
     structured: bool,
+
+    /// The sampling temperature (0 for the most repeatable answers); not sent unless
+    /// given, as some models refuse any. Part of the cache key.
+    #[arg(long, value_name = "T")]
+    temperature: Option<f64>,
 
     /// A file whose text replaces the paper's prompt.
     #[arg(long, value_name = "FILE")]
@@ -247,15 +252,15 @@ pub(crate) fn run(args: &LabelArgs) -> Result<()> {
                     args.api_key_env
                 );
             }
-            Box::new(HttpClassifier::new(
+            let spec = ModelSpec {
                 wire,
-                args.endpoint.as_deref().unwrap_or(default),
-                &args.model,
-                &prompt,
-                args.structured,
-                key,
-                policy,
-            )?)
+                endpoint: args.endpoint.clone().unwrap_or_else(|| default.to_string()),
+                model: args.model.clone(),
+                prompt: prompt.clone(),
+                structured: args.structured,
+                temperature: args.temperature,
+            };
+            Box::new(HttpClassifier::new(spec, key, policy)?)
         }
     };
     let frames = if args.frames.is_dir() {

@@ -214,6 +214,7 @@ fn every_reply_in_turn(wire: Wire) {
         let b = &s.body;
         assert_eq!(b["model"], "gpt-4o-mini");
         assert_eq!(b["messages"][0]["role"], "user");
+        assert!(b.get("temperature").is_none() && b.get("options").is_none());
         let schema = match wire {
             Wire::OpenAi => {
                 assert_eq!(s.path, "/v1/chat/completions");
@@ -378,11 +379,14 @@ fn ollama_native_requests() {
             "--structured",
             "--max-side",
             "256",
+            "--temperature",
+            "0",
         ],
     );
     assert!(o.status.success(), "{}", err(&o));
     let seen = server.seen();
     assert_eq!(seen.len(), 4, "three frames, one retried");
+    assert!(seen.iter().all(|s| s.body["options"]["temperature"] == 0.0));
     for s in &seen {
         assert_eq!(s.path, "/api/chat");
         let b = &s.body;

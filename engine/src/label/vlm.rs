@@ -104,14 +104,29 @@ impl Default for HttpPolicy {
     }
 }
 
+/// What is asked of which model, where.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ModelSpec {
+    /// The wire format.
+    pub wire: Wire,
+    /// A base URL such as `https://api.openai.com/v1` or `http://localhost:11434`, or the
+    /// full `/chat/completions` or `/api/chat` URL.
+    pub endpoint: String,
+    /// The model's name, as the server knows it.
+    pub model: String,
+    /// The prompt sent with every image.
+    pub prompt: String,
+    /// Ask for `{"label": "crowd" | "free"}` by JSON schema.
+    pub structured: bool,
+    /// The sampling temperature, sent only where given (some models refuse any).
+    pub temperature: Option<f64>,
+}
+
 /// A vision-language model behind an HTTP endpoint.
 pub struct HttpClassifier {
     agent: ureq::Agent,
-    wire: Wire,
+    spec: ModelSpec,
     url: String,
-    model: String,
-    prompt: String,
-    structured: bool,
     api_key: Option<String>,
     policy: HttpPolicy,
 }
@@ -127,24 +142,22 @@ pub fn label_schema() -> serde_json::Value {
 }
 
 impl HttpClassifier {
-    /// A client of `endpoint` (a base URL such as `https://api.openai.com/v1` or
-    /// `http://localhost:11434`, or the full `/chat/completions` or `/api/chat` URL).
-    pub fn new(
-        wire: Wire,
-        endpoint: &str,
-        model: &str,
-        prompt: &str,
-        structured: bool,
-        api_key: Option<String>,
-        policy: HttpPolicy,
-    ) -> Result<Self> {
-        let endpoint = endpoint.trim_end_matches('/');
+    /// A client of the model `spec` names, sending `api_key` (if any) as a Bearer token.
+    pub fn new(spec: ModelSpec, api_key: Option<String>, policy: HttpPolicy) -> Result<Self> {
+        let endpoint = spec.endpoint.trim_end_matches('/');
         if !(endpoint.starts_with("http://") || endpoint.starts_with("https://")) {
             return Err(Error::InvalidArgument(format!(
                 "--endpoint must be an http:// or https:// URL, not {endpoint:?}"
             )));
         }
-        let suffix = match wire {
+        if let Some(t) = spec.temperature
+            && !(0.0..=2.0).contains(&t)
+        {
+            return Err(Error::InvalidArgument(format!(
+                "--temperature must be within 0..=2, not {t}"
+            )));
+        }
+        let suffix = match spec.wire {
             Wire::OpenAi => "/chat/completions",
             Wire::Ollama => "/api/chat",
         };
@@ -162,11 +175,8 @@ impl HttpClassifier {
             .build();
         Ok(HttpClassifier {
             agent: config.into(),
-            wire,
+            spec,
             url,
-            model: model.to_string(),
-            prompt: prompt.to_string(),
-            structured,
             api_key: api_key.filter(|k| !k.is_empty()),
             policy,
         })
@@ -180,35 +190,42 @@ impl HttpClassifier {
     /// The request body for one image.
     pub fn body(&self, jpeg: &[u8]) -> serde_json::Value {
         let b64 = base64::engine::general_purpose::STANDARD.encode(jpeg);
-        match self.wire {
+        let spec = &self.spec;
+        match spec.wire {
             Wire::OpenAi => {
                 let mut body = serde_json::json!({
-                    "model": self.model,
+                    "model": spec.model,
                     "messages": [{
                         "role": "user",
                         "content": [
-                            { "type": "text", "text": self.prompt },
+                            { "type": "text", "text": spec.prompt },
                             { "type": "image_url",
                               "image_url": { "url": format!("data:image/jpeg;base64,{b64}") } }
                         ]
                     }]
                 });
-                if self.structured {
+                if spec.structured {
                     body["response_format"] = serde_json::json!({
                         "type": "json_schema",
                         "json_schema": { "name": "crowd_label", "strict": true, "schema": label_schema() }
                     });
                 }
+                if let Some(t) = spec.temperature {
+                    body["temperature"] = serde_json::json!(t);
+                }
                 body
             }
             Wire::Ollama => {
                 let mut body = serde_json::json!({
-                    "model": self.model,
-                    "messages": [{ "role": "user", "content": self.prompt, "images": [b64] }],
+                    "model": spec.model,
+                    "messages": [{ "role": "user", "content": spec.prompt, "images": [b64] }],
                     "stream": false
                 });
-                if self.structured {
+                if spec.structured {
                     body["format"] = label_schema();
+                }
+                if let Some(t) = spec.temperature {
+                    body["options"] = serde_json::json!({ "temperature": t });
                 }
                 body
             }
@@ -219,7 +236,7 @@ impl HttpClassifier {
     /// format's (malformed JSON, no message).
     fn content(&self, body: &str) -> Option<String> {
         let v: serde_json::Value = serde_json::from_str(body).ok()?;
-        let content = match self.wire {
+        let content = match self.spec.wire {
             Wire::OpenAi => &v["choices"][0]["message"]["content"],
             Wire::Ollama => &v["message"]["content"],
         };
@@ -375,9 +392,10 @@ impl Classifier for HttpClassifier {
     }
 
     fn cache_identity(&self) -> Option<String> {
+        let s = &self.spec;
         Some(format!(
-            "{:?}\u{1f}{}\u{1f}{}\u{1f}{}\u{1f}{}",
-            self.wire, self.url, self.model, self.prompt, self.structured
+            "{:?}\u{1f}{}\u{1f}{}\u{1f}{}\u{1f}{}\u{1f}{:?}",
+            s.wire, self.url, s.model, s.prompt, s.structured, s.temperature
         ))
     }
 }
@@ -498,34 +516,26 @@ mod tests {
         );
     }
 
+    fn client(wire: Wire, endpoint: &str, policy: HttpPolicy) -> Result<HttpClassifier> {
+        let spec = ModelSpec {
+            wire,
+            endpoint: endpoint.into(),
+            model: "m".into(),
+            prompt: "p".into(),
+            structured: false,
+            temperature: None,
+        };
+        HttpClassifier::new(spec, None, policy)
+    }
+
     #[test]
     fn endpoints_get_the_wire_formats_path() {
         let p = HttpPolicy::default();
-        let c = HttpClassifier::new(
-            Wire::OpenAi,
-            "https://api.openai.com/v1/",
-            "m",
-            "p",
-            false,
-            None,
-            p,
-        )
-        .unwrap();
+        let c = client(Wire::OpenAi, "https://api.openai.com/v1/", p).unwrap();
         assert_eq!(c.url(), "https://api.openai.com/v1/chat/completions");
-        let c = HttpClassifier::new(
-            Wire::Ollama,
-            "http://localhost:11434/api/chat",
-            "m",
-            "p",
-            false,
-            None,
-            p,
-        )
-        .unwrap();
+        let c = client(Wire::Ollama, "http://localhost:11434/api/chat", p).unwrap();
         assert_eq!(c.url(), "http://localhost:11434/api/chat");
-        assert!(
-            HttpClassifier::new(Wire::Ollama, "localhost:11434", "m", "p", false, None, p).is_err()
-        );
+        assert!(client(Wire::Ollama, "localhost:11434", p).is_err());
     }
 
     #[test]
@@ -535,8 +545,7 @@ mod tests {
             max_delay: Duration::from_secs(1),
             ..HttpPolicy::default()
         };
-        let c = HttpClassifier::new(Wire::OpenAi, "http://127.0.0.1:1", "m", "p", false, None, p)
-            .unwrap();
+        let c = client(Wire::OpenAi, "http://127.0.0.1:1", p).unwrap();
         for attempt in 0..3u32 {
             let want = 0.1 * 2f64.powi(attempt as i32);
             let d = c.backoff(attempt, None).as_secs_f64();
