@@ -314,7 +314,12 @@ pub fn label_run(
     }
     let work = |i: usize| -> Done {
         let c = &chosen[i];
-        let jpeg = match prepare_image(&c.frame.path, opts.max_side, opts.jpeg_quality) {
+        let prepared = if classifier.needs_image() {
+            prepare_image(&c.frame.path, opts.max_side, opts.jpeg_quality)
+        } else {
+            Ok(Vec::new())
+        };
+        let jpeg = match prepared {
             Ok(j) => j,
             Err(e) => {
                 return Done::Failed(format!("{}: frame {}: {e}", c.frame.source, c.frame.name));

@@ -66,6 +66,12 @@ pub trait Classifier: Send + Sync {
     /// What identifies this classifier's answers in the answer cache (endpoint, model,
     /// prompt, wire format), or `None` where answers cost nothing and are not cached.
     fn cache_identity(&self) -> Option<String>;
+
+    /// Whether `classify` looks at the image (a replay does not, so the run does not
+    /// decode and encode it).
+    fn needs_image(&self) -> bool {
+        true
+    }
 }
 
 /// The wire format of an HTTP backend.
@@ -494,6 +500,10 @@ impl Classifier for Replay {
 
     fn cache_identity(&self) -> Option<String> {
         None
+    }
+
+    fn needs_image(&self) -> bool {
+        false
     }
 }
 
