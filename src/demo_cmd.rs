@@ -22,7 +22,6 @@ use amg_engine::plan::{Cell, PlanParams, Planner, Route};
 use amg_engine::render;
 use anyhow::{Context, Result};
 use clap::Args;
-use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
 
 /// Run the paper's experiment on a built-in campus and print what the crowd layers change.
@@ -137,15 +136,7 @@ fn exposure(trial: usize, spec: &GridSpec, route: &Route) -> f64 {
 pub(crate) fn run(args: &DemoArgs) -> Result<()> {
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
-    let bar = if args.quiet {
-        ProgressBar::hidden()
-    } else {
-        ProgressBar::new(6)
-    };
-    bar.set_style(
-        ProgressStyle::with_template("{bar:30} {pos}/{len} {msg}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
+    let bar = crate::progress_bar(6, args.quiet, "{bar:30} {pos}/{len} {msg}");
     let compute = args.backend.select()?;
     bar.set_message("campus and geometric layer");
     let occ = campus()?;

@@ -7,7 +7,6 @@ use amg_engine::label::trajectory::{self, Trajectory};
 use amg_engine::label::vlm::{Classifier, HttpClassifier, HttpPolicy, ModelSpec, Replay, Wire};
 use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
-use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -256,7 +255,7 @@ pub(crate) fn run(args: &LabelArgs) -> Result<()> {
                 wire,
                 endpoint: args.endpoint.clone().unwrap_or_else(|| default.to_string()),
                 model: args.model.clone(),
-                prompt: prompt.clone(),
+                prompt,
                 structured: args.structured,
                 temperature: args.temperature,
             };
@@ -269,10 +268,9 @@ pub(crate) fn run(args: &LabelArgs) -> Result<()> {
         trajectory::read_frames(&args.frames)?
     };
     let traj = Trajectory::new(trajectory::read_poses(&args.poses)?)?;
-    let (t0, t1) = traj.span();
     let frames = if args.outside == Outside::Warn {
-        let (inside, out): (Vec<_>, Vec<_>) =
-            frames.into_iter().partition(|f| f.t >= t0 && f.t <= t1);
+        let (t0, t1) = traj.span();
+        let (inside, out): (Vec<_>, Vec<_>) = frames.into_iter().partition(|f| traj.covers(f.t));
         if let (Some(first), Some(last)) = (out.first(), out.last()) {
             eprintln!(
                 "warning: {} frame(s) outside the poses' time range [{t0}, {t1}] left out ({} … {})",
@@ -306,16 +304,10 @@ pub(crate) fn run(args: &LabelArgs) -> Result<()> {
             args.cache.clone().or_else(default_cache)
         },
     };
-    let bar = if args.quiet {
-        ProgressBar::hidden()
-    } else {
-        ProgressBar::new(chosen.len() as u64)
-    };
-    bar.set_style(
-        ProgressStyle::with_template(
-            "labelling {bar:30} {pos}/{len} frames, {per_sec}, eta {eta} · {msg}",
-        )
-        .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    let bar = crate::progress_bar(
+        chosen.len() as u64,
+        args.quiet,
+        "labelling {bar:30} {pos}/{len} frames, {per_sec}, eta {eta} · {msg}",
     );
     let on_progress = |p: &Progress| {
         bar.set_position(p.done as u64);

@@ -38,6 +38,20 @@ enum Command {
     Adapters(backend::AdaptersArgs),
 }
 
+/// A progress bar of `len` steps drawn with `template` (indicatif's syntax), or a hidden
+/// one when `quiet`.
+pub(crate) fn progress_bar(len: u64, quiet: bool, template: &str) -> indicatif::ProgressBar {
+    if quiet {
+        return indicatif::ProgressBar::hidden();
+    }
+    let bar = indicatif::ProgressBar::new(len);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(template)
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    bar
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {

@@ -7,7 +7,6 @@ use amg_engine::gp::{self, GpHyper, GpModel, HyperBounds, PredictMode, TrainingS
 use amg_engine::render;
 use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
-use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -198,16 +197,10 @@ pub(crate) fn run(args: &MapArgs) -> Result<()> {
     let fit_ms = t_fit.elapsed().as_secs_f64() * 1e3;
 
     let spec = *occ.spec();
-    let bar = if args.quiet {
-        ProgressBar::hidden()
-    } else {
-        ProgressBar::new(spec.cells() as u64)
-    };
-    bar.set_style(
-        ProgressStyle::with_template(
-            "predicting {bar:40} {percent:>3}% {human_pos}/{human_len} cells, eta {eta}",
-        )
-        .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    let bar = crate::progress_bar(
+        spec.cells() as u64,
+        args.quiet,
+        "predicting {bar:40} {percent:>3}% {human_pos}/{human_len} cells, eta {eta}",
     );
     let mode = if args.exact {
         PredictMode::Exact

@@ -124,6 +124,61 @@ pub(crate) fn read_text(path: &Path) -> Result<String> {
     })
 }
 
+/// Opens a CSV with a header row: fields trimmed, lines starting with `#` skipped.
+pub(crate) fn csv_reader(path: &Path) -> Result<csv::Reader<std::io::BufReader<std::fs::File>>> {
+    let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    Ok(csv::ReaderBuilder::new()
+        .trim(csv::Trim::All)
+        .comment(Some(b'#'))
+        .from_reader(std::io::BufReader::new(file)))
+}
+
+/// A CSV reader's error as the engine's, naming the file and line.
+pub(crate) fn csv_error(path: &Path, e: csv::Error) -> Error {
+    let line = e.position().map(|p| p.line() as usize);
+    match e.into_kind() {
+        csv::ErrorKind::Io(io) => Error::io(path, io),
+        csv::ErrorKind::Utf8 { err, .. } => {
+            Error::format(path, line, format!("not UTF-8 text: {err}"))
+        }
+        csv::ErrorKind::UnequalLengths {
+            expected_len, len, ..
+        } => Error::format(
+            path,
+            line,
+            format!("{len} fields, the header has {expected_len}"),
+        ),
+        other => Error::format(path, line, format!("{other:?}")),
+    }
+}
+
+/// The header's index of each required column (case-insensitive), or an error naming the
+/// first missing one, the required set and the header as found.
+pub(crate) fn required_columns(
+    path: &Path,
+    headers: &csv::StringRecord,
+    want: &[&str],
+) -> Result<Vec<usize>> {
+    want.iter()
+        .map(|c| {
+            headers
+                .iter()
+                .position(|h| h.eq_ignore_ascii_case(c))
+                .ok_or_else(|| {
+                    Error::format(
+                        path,
+                        Some(1),
+                        format!(
+                            "the header has no `{c}` column (required: {}; found: {})",
+                            want.join(","),
+                            headers.iter().collect::<Vec<_>>().join(",")
+                        ),
+                    )
+                })
+        })
+        .collect()
+}
+
 /// Creates a file for writing, naming it on failure.
 pub(crate) fn create(path: &Path) -> Result<std::io::BufWriter<std::fs::File>> {
     std::fs::File::create(path)

@@ -4,7 +4,7 @@
 //! answers are kept (and written back) but never fitted. `weight` (default 1, > 0) divides
 //! the noise variance of that answer.
 
-use super::create;
+use super::{create, csv_error, csv_reader, required_columns};
 use crate::{Error, Result};
 use std::path::Path;
 
@@ -102,43 +102,12 @@ const COLUMNS: [&str; 9] = [
 
 /// Reads an observations CSV. Every malformed row is an error naming its line.
 pub fn read(path: &Path) -> Result<Vec<Observation>> {
-    let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
-    let mut rdr = csv::ReaderBuilder::new()
-        .trim(csv::Trim::All)
-        .comment(Some(b'#'))
-        .from_reader(std::io::BufReader::new(file));
-    let csv_err = |e: csv::Error| {
-        let line = e.position().map(|p| p.line() as usize);
-        match e.into_kind() {
-            csv::ErrorKind::Io(io) => Error::io(path, io),
-            csv::ErrorKind::Utf8 { err, .. } => {
-                Error::format(path, line, format!("not UTF-8 text: {err}"))
-            }
-            csv::ErrorKind::UnequalLengths {
-                expected_len, len, ..
-            } => Error::format(
-                path,
-                line,
-                format!("{len} fields, the header has {expected_len}"),
-            ),
-            other => Error::format(path, line, format!("{other:?}")),
-        }
-    };
+    let mut rdr = csv_reader(path)?;
+    let csv_err = |e: csv::Error| csv_error(path, e);
     let headers = rdr.headers().map_err(csv_err)?.clone();
+    required_columns(path, &headers, &COLUMNS[..3])?;
     let col = |name: &str| headers.iter().position(|h| h.eq_ignore_ascii_case(name));
     let idx: Vec<Option<usize>> = COLUMNS.iter().map(|c| col(c)).collect();
-    for (c, i) in COLUMNS.iter().zip(&idx).take(3) {
-        if i.is_none() {
-            return Err(Error::format(
-                path,
-                Some(1),
-                format!(
-                    "the header has no `{c}` column (required: x,y,label; found: {})",
-                    headers.iter().collect::<Vec<_>>().join(",")
-                ),
-            ));
-        }
-    }
     let mut out = Vec::new();
     for rec in rdr.records() {
         let rec = rec.map_err(csv_err)?;

@@ -162,7 +162,7 @@ impl Cache {
 type Row = Vec<String>;
 
 /// The observations CSV row of a chosen frame's answer.
-fn row(c: &Chosen, label: Label, raw: &str) -> Vec<String> {
+fn row(c: &Chosen, label: Label, raw: &str) -> Row {
     vec![
         c.at[0].to_string(),
         c.at[1].to_string(),
@@ -220,7 +220,7 @@ fn read_existing(path: &Path) -> Result<(HashMap<String, Row>, Vec<Row>)> {
         if rec.len() != HEADER.len() || Label::parse(&rec[2]).is_none() {
             continue;
         }
-        let fields: Vec<String> = rec.iter().map(str::to_string).collect();
+        let fields: Row = rec.iter().map(str::to_string).collect();
         let image = fields[5].clone();
         if by_image.contains_key(&image) || image.is_empty() {
             other.push(fields);
@@ -232,7 +232,7 @@ fn read_existing(path: &Path) -> Result<(HashMap<String, Row>, Vec<Row>)> {
 }
 
 /// Writes the header and `rows` to `path` through a temporary file and a rename.
-fn rewrite(path: &Path, rows: &[Vec<String>]) -> Result<()> {
+fn rewrite(path: &Path, rows: &[Row]) -> Result<()> {
     let tmp = path.with_extension("csv.partial");
     let mut bytes = record_bytes(&HEADER.map(str::to_string));
     for r in rows {
@@ -269,7 +269,7 @@ pub fn label_run(
         Label::Unknown => p.unknown += 1,
     };
     // The rows of this run's frames, in frame order; foreign rows after them.
-    let mut rows: Vec<Option<Vec<String>>> = vec![None; chosen.len()];
+    let mut rows: Vec<Option<Row>> = vec![None; chosen.len()];
     for (i, c) in chosen.iter().enumerate() {
         if let Some(r) = existing.remove(&c.frame.name) {
             count(&mut progress, Label::parse(&r[2]).unwrap_or(Label::Unknown));
@@ -277,10 +277,10 @@ pub fn label_run(
             progress.resumed += 1;
         }
     }
-    let mut kept: Vec<Vec<String>> = existing.into_values().collect();
+    let mut kept: Vec<Row> = existing.into_values().collect();
     kept.sort();
     kept.extend(other);
-    let snapshot = |rows: &[Option<Vec<String>>]| -> Vec<Vec<String>> {
+    let snapshot = |rows: &[Option<Row>]| -> Vec<Row> {
         rows.iter()
             .flatten()
             .cloned()
@@ -297,11 +297,11 @@ pub fn label_run(
         (Some(p), Some(_)) => Some(Mutex::new(Cache::open(p)?)),
         _ => None,
     };
-    let out_file = std::fs::OpenOptions::new()
+    // Written by this thread alone, as answers arrive from the workers.
+    let mut out_file = std::fs::OpenOptions::new()
         .append(true)
         .open(&opts.out)
         .map_err(|e| Error::io(&opts.out, e))?;
-    let out_file = Mutex::new(out_file);
 
     let next = AtomicUsize::new(0);
     let stop = AtomicBool::new(false);
@@ -389,11 +389,7 @@ pub fn label_run(
                 Done::Answer(a, from_cache) => {
                     let r = row(&chosen[i], a.label, &a.raw);
                     let bytes = record_bytes(&r);
-                    let written = out_file
-                        .lock()
-                        .map_err(|_| std::io::Error::other("poisoned"))
-                        .and_then(|mut f| f.write_all(&bytes).and_then(|()| f.flush()));
-                    if let Err(e) = written {
+                    if let Err(e) = out_file.write_all(&bytes).and_then(|()| out_file.flush()) {
                         write_error = Some(Error::io(&opts.out, e));
                         stop.store(true, Ordering::SeqCst);
                         continue;
@@ -412,8 +408,8 @@ pub fn label_run(
                     summary.failures.push(m);
                 }
                 Done::Stop(m) => {
+                    // The worker that met it has already set `stop`.
                     progress.failed += 1;
-                    stop.store(true, Ordering::SeqCst);
                     if summary.stopped.is_none() {
                         summary.stopped = Some(m);
                     }

@@ -1,6 +1,7 @@
 //! The recorded run: camera frames and the robot's poses, the pose at each frame's time,
 //! and the frames chosen every so many metres of travel.
 
+use crate::formats::{csv_error, csv_reader, required_columns};
 use crate::{Error, Result};
 use std::path::{Path, PathBuf};
 
@@ -42,44 +43,6 @@ pub struct Chosen {
     pub at: [f64; 2],
     /// Metres travelled since the first pose.
     pub travelled: f64,
-}
-
-fn csv_reader(path: &Path) -> Result<csv::Reader<std::io::BufReader<std::fs::File>>> {
-    let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
-    Ok(csv::ReaderBuilder::new()
-        .trim(csv::Trim::All)
-        .comment(Some(b'#'))
-        .from_reader(std::io::BufReader::new(file)))
-}
-
-/// The header's index of each required column, or an error naming the missing one.
-fn columns(path: &Path, headers: &csv::StringRecord, want: &[&str]) -> Result<Vec<usize>> {
-    want.iter()
-        .map(|c| {
-            headers
-                .iter()
-                .position(|h| h.eq_ignore_ascii_case(c))
-                .ok_or_else(|| {
-                    Error::format(
-                        path,
-                        Some(1),
-                        format!(
-                            "the header has no `{c}` column (required: {}; found: {})",
-                            want.join(","),
-                            headers.iter().collect::<Vec<_>>().join(",")
-                        ),
-                    )
-                })
-        })
-        .collect()
-}
-
-fn csv_error(path: &Path, e: csv::Error) -> Error {
-    let line = e.position().map(|p| p.line() as usize);
-    match e.into_kind() {
-        csv::ErrorKind::Io(io) => Error::io(path, io),
-        other => Error::format(path, line, format!("{other:?}")),
-    }
 }
 
 fn number(path: &Path, line: usize, name: &str, s: Option<&str>) -> Result<f64> {
@@ -125,7 +88,7 @@ fn check_order(path: &Path, what: &str, times: &[(f64, usize)]) -> Result<()> {
 pub fn read_poses(path: &Path) -> Result<Vec<Pose>> {
     let mut rdr = csv_reader(path)?;
     let headers = rdr.headers().map_err(|e| csv_error(path, e))?.clone();
-    let idx = columns(path, &headers, &["t", "x", "y", "yaw"])?;
+    let idx = required_columns(path, &headers, &["t", "x", "y", "yaw"])?;
     let mut poses = Vec::new();
     let mut lines = Vec::new();
     for rec in rdr.records() {
@@ -157,7 +120,7 @@ pub fn read_poses(path: &Path) -> Result<Vec<Pose>> {
 pub fn read_frames(path: &Path) -> Result<Vec<Frame>> {
     let mut rdr = csv_reader(path)?;
     let headers = rdr.headers().map_err(|e| csv_error(path, e))?.clone();
-    let idx = columns(path, &headers, &["t", "image"])?;
+    let idx = required_columns(path, &headers, &["t", "image"])?;
     let dir = path.parent().unwrap_or(Path::new(""));
     let mut frames = Vec::new();
     let mut lines = Vec::new();
@@ -302,11 +265,16 @@ impl Trajectory {
         (self.poses[0].t, self.poses[self.poses.len() - 1].t)
     }
 
+    /// Whether `t` lies within the poses' time range (ends included).
+    pub fn covers(&self, t: f64) -> bool {
+        let (t0, t1) = self.span();
+        t >= t0 && t <= t1
+    }
+
     /// The pose at time `t` (linear in position, along the shorter arc in heading) and the
     /// distance travelled by then; `None` outside the poses' time range.
     pub fn at(&self, t: f64) -> Option<(Pose, f64)> {
-        let (t0, t1) = self.span();
-        if !(t >= t0 && t <= t1) {
+        if !self.covers(t) {
             return None;
         }
         let i = self

@@ -8,6 +8,7 @@
 
 use super::answer::parse_answer;
 use crate::formats::observations::Label;
+use crate::formats::{csv_error, csv_reader, required_columns};
 use crate::{Error, Result};
 use base64::Engine as _;
 use std::collections::HashMap;
@@ -417,23 +418,11 @@ impl Replay {
     /// Reads the replay CSV. A label that is not `crowd|free|1|0|unknown` is an error
     /// naming its line.
     pub fn read(path: &Path) -> Result<Self> {
-        let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
-        let mut rdr = csv::ReaderBuilder::new()
-            .trim(csv::Trim::All)
-            .comment(Some(b'#'))
-            .from_reader(std::io::BufReader::new(file));
-        let headers = rdr
-            .headers()
-            .map_err(|e| Error::format(path, Some(1), e.to_string()))?
-            .clone();
+        let mut rdr = csv_reader(path)?;
+        let headers = rdr.headers().map_err(|e| csv_error(path, e))?.clone();
+        let label_col = required_columns(path, &headers, &["label"])?[0];
         let col = |n: &str| headers.iter().position(|h| h.eq_ignore_ascii_case(n));
-        let (Some(label_col), image_col, t_col) = (col("label"), col("image"), col("t")) else {
-            return Err(Error::format(
-                path,
-                Some(1),
-                "the header has no `label` column",
-            ));
-        };
+        let (image_col, t_col) = (col("image"), col("t"));
         if image_col.is_none() && t_col.is_none() {
             return Err(Error::format(
                 path,
@@ -445,10 +434,7 @@ impl Replay {
         let mut by_image = HashMap::new();
         let mut by_time = HashMap::new();
         for rec in rdr.records() {
-            let rec = rec.map_err(|e| {
-                let line = e.position().map(|p| p.line() as usize);
-                Error::format(path, line, e.to_string())
-            })?;
+            let rec = rec.map_err(|e| csv_error(path, e))?;
             let line = rec.position().map_or(0, |p| p.line() as usize);
             let text = rec.get(label_col).unwrap_or("");
             let label = Label::parse(text).ok_or_else(|| {
