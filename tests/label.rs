@@ -825,3 +825,41 @@ fn a_folder_of_timestamped_images_is_a_run() {
     let e = common::stderr(&o);
     assert!(e.contains("cover.png") && e.contains("no timestamp"), "{e}");
 }
+
+#[test]
+fn a_bad_replay_file_is_named() {
+    let run = Run::straight(4.0, |_| false);
+    for (text, want) in [
+        (
+            "image,answer\nimg/frame_000.png,crowd\n",
+            "replay.csv:1: the header has no `label` column",
+        ),
+        ("label\ncrowd\n", "needs an `image` or a `t` column"),
+        (
+            "image,label\nimg/frame_000.png,crowd\nimg/frame_015.png,busy\n",
+            "replay.csv:3: label \"busy\" is not crowd, free, 1, 0 or unknown",
+        ),
+    ] {
+        std::fs::write(run.path("replay.csv"), text).unwrap();
+        let replay = run.path("replay.csv").display().to_string();
+        let o = run.label("obs.csv", &["--vlm", "replay", "--replay", &replay]);
+        assert_eq!(o.status.code(), Some(1), "{want}");
+        assert!(err(&o).contains(want), "wanted {want:?} in {}", err(&o));
+        assert!(!err(&o).contains("panicked"));
+    }
+    // A replay without a frame's label fails that frame by name; the others are written.
+    std::fs::write(
+        run.path("replay.csv"),
+        "image,label\nimg/frame_000.png,crowd\n",
+    )
+    .unwrap();
+    let replay = run.path("replay.csv").display().to_string();
+    let o = run.label("obs.csv", &["--vlm", "replay", "--replay", &replay]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        err(&o).contains("the replay has no label for img/frame_015.png"),
+        "{}",
+        err(&o)
+    );
+    assert_eq!(run.rows("obs.csv").len(), 1);
+}
