@@ -132,6 +132,7 @@ fn bench(c: &mut Criterion) {
                 length_scale: hyper.length_scale,
                 noise_var: hyper.noise_var,
                 prior_mean: hyper.prior_mean,
+                time: reference::Time::Static,
             };
             let fitted = reference::fit(&pts, &y, &vec![1.0; n], h).expect("fits");
             g.bench_function(BenchmarkId::new("reference", &label), |b| {

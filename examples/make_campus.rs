@@ -9,7 +9,8 @@
 use amg_engine::GridSpec;
 use amg_engine::formats::OccupancyGrid;
 use amg_engine::formats::map_server::{self, MapYaml};
-use amg_engine::formats::observations::{self, Label, Observation};
+use amg_engine::formats::observations;
+use amg_engine::observation::{Label, Observation};
 use std::path::Path;
 
 const RES: f64 = 0.2;

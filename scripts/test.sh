@@ -2,7 +2,7 @@
 # The project's test command (the README names it): installs what the tests need, then
 # checks formatting, runs clippy with -D warnings on every target, and runs the whole test
 # suite in release mode (one profile, one target dir, shared with the benches) with GPU
-# tests required.
+# tests, the shared data and the Python readers required.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -21,7 +21,19 @@ if ! have_vulkan_icd; then
   fi
 fi
 
+# Outside readers (Pillow, NumPy) for the files amg writes, in a venv of the tests' own.
+venv=target/oracle-venv
+if ! "$venv/bin/python" -c "import PIL, numpy" >/dev/null 2>&1; then
+  echo "test.sh: installing the tests' Python readers into $venv (tests/oracles/requirements.txt)"
+  python3 -m venv "$venv"
+  "$venv/bin/pip" install --quiet --disable-pip-version-check -r tests/oracles/requirements.txt
+fi
+export AMG_PYTHON="$PWD/$venv/bin/python"
+
+# GPU tests, the shared data (../shared/data) and the outside readers are required: a test
+# that lacks one fails instead of skipping.
 export AMG_REQUIRE_GPU=1
+export AMG_REQUIRE_DATA=1
 cargo fmt --all -- --check
 cargo clippy --release --workspace --all-targets --locked -- -D warnings
 cargo test --release --workspace --locked

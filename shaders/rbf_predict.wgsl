@@ -35,7 +35,9 @@ struct Params {
 }
 
 @group(0) @binding(0) var<uniform> p: Params;
-// Per observation: x, y (metres from the centre of cell (0, 0), y downwards), αᵢ, unused.
+// Per observation: x, y (metres from the centre of cell (0, 0), y downwards), αᵢ, and its
+// time weight wᵢ = kt(T − tᵢ) at the prediction time (1 under the static kernel), which
+// scales its x factor and so its k*ᵢ everywhere.
 @group(0) @binding(1) var<storage, read> obs: array<vec4<f32>>;
 // (K + diag)⁻¹, row-major n×n.
 @group(0) @binding(2) var<storage, read> inv: array<f32>;
@@ -87,14 +89,14 @@ fn axis(d: f32) -> f32 {
     return exp(-d * d * p.inv_two_l2);
 }
 
-// The kernel factors of observation `id` for tile column k (x) and tile row k (y); zero
-// for the padding of a short chunk.
+// The kernel factors of observation `id` for tile column k (x, times its time weight) and
+// tile row k (y); zero for the padding of a short chunk.
 fn factors(id: u32, k: u32, c0: f32, r0: f32) -> vec2<f32> {
     if id == NONE {
         return vec2<f32>(0.0, 0.0);
     }
     let o = obs[id];
-    return vec2<f32>(axis((c0 + f32(k)) * p.res - o.x), axis((r0 + f32(k)) * p.res - o.y));
+    return vec2<f32>(o.w * axis((c0 + f32(k)) * p.res - o.x), axis((r0 + f32(k)) * p.res - o.y));
 }
 
 @compute @workgroup_size(16, 16, 1)

@@ -1,6 +1,7 @@
 //! `--backend` for every command that computes, and `amg adapters`.
 
-use amg_engine::gpu::{self, BackendChoice, Compute};
+use amg_engine::backend::Backend;
+use amg_engine::gpu::{self, BackendChoice};
 use anyhow::Result;
 use clap::Args;
 
@@ -21,37 +22,13 @@ fn parse_backend(s: &str) -> Result<BackendChoice, String> {
 }
 
 impl BackendArgs {
-    /// Opens the backend, printing the notice on stderr.
-    pub(crate) fn select(&self) -> Result<Compute> {
-        let (compute, note) = Compute::select(self.backend)?;
+    /// Opens the backend, printing the engine's notice (which one, and why) on stderr.
+    pub(crate) fn open(&self) -> Result<Box<dyn Backend>> {
+        let (backend, note) = amg_engine::backend::open(self.backend)?;
         if let Some(n) = note {
             eprintln!("{n}");
         }
-        Ok(compute)
-    }
-
-    /// [`BackendArgs::select`] for planning: where the grid's field is larger than the
-    /// device binds (`Gpu::fits_field`), `auto` plans on the CPU (saying so) and `gpu` is
-    /// an error.
-    pub(crate) fn select_for_field(&self, spec: &amg_engine::GridSpec) -> Result<Compute> {
-        let compute = self.select()?;
-        if let Some(gpu) = compute.gpu()
-            && !gpu.fits_field(spec)
-        {
-            let msg = format!(
-                "the field of a {}×{} grid is larger than {} binds ({} bytes)",
-                spec.width(),
-                spec.height(),
-                gpu.adapter().name,
-                gpu.binding_limit()
-            );
-            if self.backend == BackendChoice::Gpu {
-                anyhow::bail!("{msg}: use --backend cpu");
-            }
-            eprintln!("backend auto: {msg}; planning on the CPU");
-            return Ok(Compute::Cpu);
-        }
-        Ok(compute)
+        Ok(backend)
     }
 }
 

@@ -1,8 +1,8 @@
 //! `amg cost`: geometric map (inflated) + abstraction layers, fused by weights, → cost map.
 
-use amg_engine::costmap::{self, CostMap, FusionLayer, Inflation};
+use amg_engine::costmap::{self, Inflation};
 use amg_engine::formats::{self as fmt, layer};
-use amg_engine::render;
+use amg_engine::session::{Session, SessionParams};
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use std::path::PathBuf;
@@ -44,30 +44,8 @@ pub(crate) struct CostArgs {
     #[arg(long, value_name = "G:W1:...")]
     weights: Option<String>,
 
-    /// κ, the risk: a crowd layer enters as clamp(μ + κ·σ, 0, 1). 0 is the paper's
-    /// setting (the mean alone). A positive κ makes uncertain ground costly: far from every
-    /// answer σ is largest, so unexplored ground costs up to κ·σf and the planner prefers
-    /// routes it has seen to be free.
-    #[arg(
-        long,
-        value_name = "K",
-        default_value_t = 0.0,
-        allow_negative_numbers = true
-    )]
-    risk: f64,
-
-    /// nav2's inflation_radius, metres: beyond it from an obstacle a cell is free.
-    #[arg(long, value_name = "M", allow_negative_numbers = true, default_value_t = Inflation::default().inflation_radius)]
-    inflation_radius: f64,
-
-    /// The robot's inscribed radius, metres (nav2 derives it from the footprint): closer to
-    /// an obstacle is 253. Default: half the paper's robot's 0.58 m width.
-    #[arg(long, value_name = "M", allow_negative_numbers = true, default_value_t = Inflation::default().inscribed_radius)]
-    inscribed_radius: f64,
-
-    /// nav2's cost_scaling_factor a, 1/metres, in 252·exp(−a·(d − r_inscribed)).
-    #[arg(long, value_name = "A", allow_negative_numbers = true, default_value_t = Inflation::default().cost_scaling)]
-    cost_scaling: f64,
+    #[command(flatten)]
+    fusion: FusionArgs,
 
     /// Output prefix: PREFIX.yaml, PREFIX.pgm, PREFIX.png.
     #[arg(long, value_name = "PREFIX")]
@@ -79,6 +57,46 @@ pub(crate) struct CostArgs {
 
     #[command(flatten)]
     backend: crate::backend::BackendArgs,
+}
+
+/// The geometric layer's inflation and the risk κ, shared by `amg cost` and `amg live`.
+#[derive(Args, Debug, Clone)]
+pub(crate) struct FusionArgs {
+    /// κ, the risk: a crowd layer enters as clamp(μ + κ·σ, 0, 1). 0 is the paper's
+    /// setting (the mean alone). A positive κ makes uncertain ground costly: far from every
+    /// answer σ is largest, so unexplored ground costs up to κ·σf and the planner prefers
+    /// routes it has seen to be free.
+    #[arg(
+        long,
+        value_name = "K",
+        default_value_t = 0.0,
+        allow_negative_numbers = true
+    )]
+    pub(crate) risk: f64,
+
+    /// nav2's inflation_radius, metres: beyond it from an obstacle a cell is free.
+    #[arg(long, value_name = "M", allow_negative_numbers = true, default_value_t = Inflation::default().inflation_radius)]
+    pub(crate) inflation_radius: f64,
+
+    /// The robot's inscribed radius, metres (nav2 derives it from the footprint): closer to
+    /// an obstacle is 253. Default: half the paper's robot's 0.58 m width.
+    #[arg(long, value_name = "M", allow_negative_numbers = true, default_value_t = Inflation::default().inscribed_radius)]
+    pub(crate) inscribed_radius: f64,
+
+    /// nav2's cost_scaling_factor a, 1/metres, in 252·exp(−a·(d − r_inscribed)).
+    #[arg(long, value_name = "A", allow_negative_numbers = true, default_value_t = Inflation::default().cost_scaling)]
+    pub(crate) cost_scaling: f64,
+}
+
+impl FusionArgs {
+    /// The inflation these flags give.
+    pub(crate) fn inflation(&self) -> Inflation {
+        Inflation {
+            inflation_radius: self.inflation_radius,
+            inscribed_radius: self.inscribed_radius,
+            cost_scaling: self.cost_scaling,
+        }
+    }
 }
 
 fn parse_layer(arg: &str) -> Result<(PathBuf, f64)> {
@@ -119,12 +137,6 @@ pub(crate) fn parse_ratio(text: &str, n: usize) -> Result<Vec<f64>> {
 
 pub(crate) fn run(args: &CostArgs) -> Result<()> {
     let occ = fmt::read_geometric_map(&args.map)?;
-    let inflation = Inflation {
-        inflation_radius: args.inflation_radius,
-        inscribed_radius: args.inscribed_radius,
-        cost_scaling: args.cost_scaling,
-    };
-    let geo = CostMap::geometric(&occ, &inflation)?;
     let mut paths = Vec::new();
     let mut weights = Vec::new();
     for l in &args.layers {
@@ -138,8 +150,14 @@ pub(crate) fn run(args: &CostArgs) -> Result<()> {
         geometric_weight = r[0];
         weights = r[1..].to_vec();
     }
-    let mut values = Vec::new();
-    for p in &paths {
+    let params = SessionParams {
+        inflation: Some(args.fusion.inflation()),
+        geometric_weight,
+        risk: args.fusion.risk,
+        ..Default::default()
+    };
+    let mut session = Session::new(&occ, params, args.backend.open()?)?;
+    for (p, w) in paths.iter().zip(&weights) {
         let l = layer::read(p)?;
         if l.grid != *occ.spec() {
             bail!(
@@ -155,54 +173,32 @@ pub(crate) fn run(args: &CostArgs) -> Result<()> {
                 occ.spec().origin()
             );
         }
-        let v: Vec<f64> = match &l.variance {
-            Some(var) => l
-                .mean
-                .iter()
-                .zip(var)
-                .map(|(m, v)| costmap::gp_value(*m, *v, args.risk))
-                .collect(),
-            None => l.mean.iter().map(|m| m.clamp(0.0, 1.0)).collect(),
+        // A layer without a variance enters as its mean clamped to [0, 1].
+        let zeros;
+        let variance = match &l.variance {
+            Some(v) => v,
+            None => {
+                zeros = vec![0.0; l.mean.len()];
+                &zeros
+            }
         };
-        values.push(v);
+        session.add_fixed_layer(&l.info.name, *w, &l.mean, variance)?;
     }
-    let fl: Vec<FusionLayer> = values
-        .iter()
-        .zip(&weights)
-        .map(|(v, w)| FusionLayer {
-            values: v,
-            weight: *w,
-        })
-        .collect();
-    let compute = args.backend.select()?;
-    let fused = match compute.gpu() {
-        Some(gpu) => gpu.fuse(&geo, geometric_weight, &fl)?,
-        None => costmap::fuse(&geo, geometric_weight, &fl)?,
-    };
-    if let Some(dir) = args.out.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    }
-    let with = |suffix: &str| {
-        let mut s = args.out.as_os_str().to_owned();
-        s.push(suffix);
-        PathBuf::from(s)
-    };
-    let (yaml, pgm, png) = (with(".yaml"), with(".pgm"), with(".png"));
-    fused.write(&yaml, &pgm)?;
-    render::save_png(&render::costmap_image(&fused, &[]), &png)?;
+    session.set_weights(geometric_weight, &weights)?;
+    let ([yaml, pgm, png], fused) = session.write_cost_map(&args.out)?;
     if args.json {
         let count = |f: &dyn Fn(u8) -> bool| fused.data().iter().filter(|c| f(**c)).count();
         println!(
             "{}",
             serde_json::to_string_pretty(&serde_json::json!({
-                "backend": compute.name(),
+                "backend": session.backend().0,
                 "cells": fused.data().len(),
                 "lethal": count(&|c| c == costmap::LETHAL),
                 "inscribed": count(&|c| c == costmap::INSCRIBED),
                 "unknown": count(&|c| c == costmap::NO_INFORMATION),
                 "geometric_weight": geometric_weight,
                 "layers": paths.iter().zip(&weights).map(|(p, w)| serde_json::json!({"layer": p, "weight": w})).collect::<Vec<_>>(),
-                "risk": args.risk,
+                "risk": args.fusion.risk,
                 "outputs": { "yaml": yaml, "pgm": pgm, "png": png },
             }))?
         );

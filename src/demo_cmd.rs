@@ -13,13 +13,13 @@
 //! its east end is planned on each cost map and on the geometric map alone.
 
 use amg_engine::GridSpec;
-use amg_engine::costmap::{self, CostMap, FusionLayer, Inflation};
+use amg_engine::costmap::Inflation;
 use amg_engine::formats::OccupancyGrid;
-use amg_engine::formats::observations::Observation;
-use amg_engine::gp::{GpHyper, GpLayer, GpModel, PredictMode, TrainingSet};
-use amg_engine::gpu::fuse::DeviceCosts;
-use amg_engine::plan::{Cell, PlanParams, Planner, Route};
+use amg_engine::gp::GpHyper;
+use amg_engine::observation::Observation;
+use amg_engine::plan::{Cell, Route};
 use amg_engine::render;
+use amg_engine::session::{LayerSpec, Session, SessionParams};
 use anyhow::{Context, Result};
 use clap::Args;
 use std::path::PathBuf;
@@ -65,8 +65,8 @@ const SEE_RANGE: f64 = 12.0;
 const SEE_HALF_ANGLE: f64 = 0.6;
 const FLIP: f64 = 0.05;
 
-/// A fusion to plan on: its name, the geometric weight, and (trial, weight) per layer.
-type Weighting = (&'static str, f64, &'static [(usize, f64)]);
+/// A fusion to plan on: its name, the geometric weight, and the two trials' weights.
+type Weighting = (&'static str, f64, [f64; 2]);
 
 /// True crowd density (0..1) of a trial at a point.
 fn density(trial: usize, p: [f64; 2]) -> f64 {
@@ -137,11 +137,15 @@ pub(crate) fn run(args: &DemoArgs) -> Result<()> {
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let bar = crate::progress_bar(6, args.quiet, "{bar:30} {pos}/{len} {msg}");
-    let compute = args.backend.select()?;
+    let backend = args.backend.open()?;
     bar.set_message("campus and geometric layer");
     let occ = campus()?;
     let spec = *occ.spec();
-    let geo = CostMap::geometric(&occ, &Inflation::default())?;
+    let params = SessionParams {
+        inflation: Some(Inflation::default()),
+        ..Default::default()
+    };
+    let mut session = Session::new(&occ, params, backend)?;
     let cell = |p: [f64; 2]| -> Result<Cell> {
         spec.world_to_cell(p[0], p[1])
             .context("demo point outside the campus")
@@ -150,104 +154,37 @@ pub(crate) fn run(args: &DemoArgs) -> Result<()> {
     bar.inc(1);
 
     bar.set_message("crowd layers (GP)");
+    // The paper's kernel: static in time, as its trials were mapped one at a time.
     let hyper = GpHyper::default();
-    let mut layers: Vec<(Vec<Observation>, GpLayer)> = Vec::new();
-    // On the GPU backend the layers, the fused cost maps and the fields stay on the
-    // device; the layers and cost maps come back only for the pictures.
-    let mut device_layers = Vec::new();
     for trial in 0..2 {
-        let obs = answers(trial, 7 + trial as u64);
-        let model = GpModel::fit(&TrainingSet::from_observations(&obs)?, hyper)?;
-        let layer = match compute.gpu() {
-            Some(gpu) => {
-                let d = gpu.predict_on_device(&model, &spec, PredictMode::default())?;
-                let layer = gpu.read_layer(&d)?;
-                device_layers.push(d);
-                layer
-            }
-            None => model.predict_grid(&spec, PredictMode::default(), None)?,
-        };
-        let img = render::gp_layer_image(
-            &spec,
-            &layer.mean,
-            &layer.variance,
-            hyper.signal_var,
-            Some(&occ),
-            &obs,
-        );
-        render::save_png(
-            &img,
-            &args.out.join(format!("crowd_trial{}.png", trial + 1)),
-        )?;
-        layers.push((obs, layer));
+        let name = format!("trial{}", trial + 1);
+        let layer = session.add_gp_layer(LayerSpec::new(&name, hyper));
+        session.observe(layer, answers(trial, 7 + trial as u64))?;
+        session.write_layer(layer, &args.out.join(format!("crowd_{name}")))?;
     }
     bar.inc(1);
 
-    bar.set_message("fusion at the paper's weightings");
-    let values: Vec<Vec<f64>> = layers
-        .iter()
-        .map(|(_, l)| {
-            l.mean
-                .iter()
-                .zip(&l.variance)
-                .map(|(m, v)| costmap::gp_value(*m, *v, 0.0))
-                .collect()
-        })
-        .collect();
+    bar.set_message("fusion at the paper's weightings, and routes");
     let weightings: [Weighting; 6] = [
-        ("trial1 1:1", 1.0, &[(0, 1.0)]),
-        ("trial2 1:1", 1.0, &[(1, 1.0)]),
-        ("trial1 9:1", 9.0, &[(0, 1.0)]),
-        ("both 1:1:1", 1.0, &[(0, 1.0), (1, 1.0)]),
-        ("both 2:2:1", 2.0, &[(0, 2.0), (1, 1.0)]),
-        ("both 4:4:1", 4.0, &[(0, 4.0), (1, 1.0)]),
+        ("trial1 1:1", 1.0, [1.0, 0.0]),
+        ("trial2 1:1", 1.0, [0.0, 1.0]),
+        ("trial1 9:1", 9.0, [1.0, 0.0]),
+        ("both 1:1:1", 1.0, [1.0, 1.0]),
+        ("both 2:2:1", 2.0, [2.0, 1.0]),
+        ("both 4:4:1", 4.0, [4.0, 1.0]),
     ];
-    let mut fused = Vec::new();
-    let mut device_fused = Vec::new();
-    let device_geo = match compute.gpu() {
-        Some(gpu) => Some(gpu.upload_costs(&geo)?),
-        None => None,
-    };
-    for (name, gw, ls) in weightings {
-        let fl: Vec<FusionLayer> = ls
-            .iter()
-            .map(|(t, w)| FusionLayer {
-                values: &values[*t],
-                weight: *w,
-            })
-            .collect();
-        match compute.gpu() {
-            Some(gpu) => {
-                let on: Vec<_> = ls.iter().map(|(t, w)| (&device_layers[*t], *w)).collect();
-                let d = gpu.fuse_on_device(
-                    device_geo.as_ref().context("no device map")?,
-                    gw,
-                    &on,
-                    0.0,
-                )?;
-                fused.push((name, gpu.read_costs(&d)?));
-                device_fused.push(d);
-            }
-            None => fused.push((name, costmap::fuse(&geo, gw, &fl)?)),
-        }
-    }
-    bar.inc(1);
-
-    bar.set_message("routes");
-    let params = PlanParams::default();
-    // On the GPU backend a cost map's device copy is planned on; on the CPU the map itself.
-    let route_on = |cm: &CostMap, on_device: Option<&DeviceCosts>| -> Result<Route> {
-        match (compute.gpu(), on_device) {
-            (Some(gpu), Some(d)) => Ok(gpu.plan(d, params, s, g)?),
-            _ => Ok(Planner::new(cm, params)?.route(s, g)?),
-        }
-    };
-    let shortest = route_on(&geo, device_geo.as_ref())?;
+    // The geometric layer alone: every crowd layer at weight 0.
+    session.set_weights(1.0, &[0.0, 0.0])?;
+    let shortest = session.plan_cells(s, g)?;
     let mut rows = vec![("geometric only (shortest)".to_string(), shortest.clone())];
-    for (i, (name, cm)) in fused.iter().enumerate() {
-        rows.push((name.to_string(), route_on(cm, device_fused.get(i))?));
+    let mut fused = Vec::new();
+    for (name, gw, ls) in weightings {
+        session.set_weights(gw, &ls)?;
+        rows.push((name.to_string(), session.plan_cells(s, g)?));
+        fused.push((name, session.cost_map()?));
     }
-    bar.inc(1);
+    let geo = session.geometric().clone();
+    bar.inc(2);
 
     bar.set_message("pictures");
     let blue = image::Rgb([30, 90, 255]);

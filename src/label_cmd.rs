@@ -35,7 +35,7 @@ pub(crate) enum Vlm {
 /// paper's prompt go to a vision-language model, and its crowd/free answer is stamped
 /// with the robot's interpolated pose.
 ///
-/// Writes OBS.csv with columns x,y,label,t,yaw,image,raw (what `amg map --observations`
+/// Writes OBS.csv with columns x,y,label,t,yaw,layer,weight,image,raw (what `amg map --observations`
 /// reads), appending and flushing each answer as it arrives. Rerunning with the same
 /// --out resumes: frames already answered are skipped, and answers are cached by
 /// (endpoint, model, prompt, image) so no image is paid for twice. An answer that is

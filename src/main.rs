@@ -4,7 +4,9 @@
 mod backend;
 mod cost_cmd;
 mod demo_cmd;
+mod gp_args;
 mod label_cmd;
+mod live_cmd;
 mod map_cmd;
 mod plan_cmd;
 
@@ -32,6 +34,8 @@ enum Command {
     Cost(Box<cost_cmd::CostArgs>),
     /// Plan least-cost routes on a cost map (A* point to point, Dijkstra fields, batches).
     Plan(Box<plan_cmd::PlanArgs>),
+    /// Keep a live crowd map and replan on it answer by answer (JSON-RPC 2.0 over stdio).
+    Live(Box<live_cmd::LiveArgs>),
     /// The paper's experiment end to end on a built-in campus: crowd layers, fusion, routes.
     Demo(Box<demo_cmd::DemoArgs>),
     /// List the GPU adapters wgpu sees (name, API, type, the limits that matter here).
@@ -52,7 +56,26 @@ pub(crate) fn progress_bar(len: u64, quiet: bool, template: &str) -> indicatif::
     bar
 }
 
+/// Mesa's implicit Vulkan layer `VK_LAYER_MESA_device_select` connects to a Wayland
+/// display to choose a default GPU; where there is none, libwayland prints "error:
+/// XDG_RUNTIME_DIR is invalid or not set in the environment." twice, which reads as amg
+/// failing. amg ranks the adapters itself, so the layer adds nothing: it is switched off
+/// by its own switch, `NODEVICE_SELECT=1`, unless the user set that or chose a device with
+/// `MESA_VK_DEVICE_SELECT`.
+fn quiet_device_select() {
+    use std::env::var_os;
+    if var_os("NODEVICE_SELECT").is_none() && var_os("MESA_VK_DEVICE_SELECT").is_none() {
+        // SAFETY: the first thing `main` does, before any other thread exists, so nothing
+        // reads the environment while it changes.
+        #[allow(unsafe_code)]
+        unsafe {
+            std::env::set_var("NODEVICE_SELECT", "1")
+        };
+    }
+}
+
 fn main() -> ExitCode {
+    quiet_device_select();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Label(args) => label_cmd::run(&args),
@@ -60,6 +83,7 @@ fn main() -> ExitCode {
         Command::Cost(args) => cost_cmd::run(&args),
         Command::Plan(args) => plan_cmd::run(&args),
         Command::Demo(args) => demo_cmd::run(&args),
+        Command::Live(args) => live_cmd::run(&args),
         Command::Adapters(args) => backend::run_adapters(&args),
     };
     match result {

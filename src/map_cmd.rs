@@ -1,14 +1,11 @@
 //! `amg map`: observations CSV + geometric map → crowd layer files and a picture.
 
-use amg_engine::formats::layer::{self, LayerInfo, LayerPaths};
-use amg_engine::formats::observations::{self, Label, Observation};
-use amg_engine::formats::{self as fmt, OccupancyGrid};
-use amg_engine::gp::{self, GpHyper, GpModel, HyperBounds, PredictMode, TrainingSet};
-use amg_engine::render;
+use amg_engine::formats::{self as fmt, observations};
+use amg_engine::observation::{Label, Observation};
+use amg_engine::session::{LayerSpec, Rejection, Session, SessionParams};
 use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
 use std::path::PathBuf;
-use std::time::Instant;
 
 /// What to do with an observation that lies outside the map.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -43,33 +40,14 @@ pub(crate) struct MapArgs {
     #[arg(long, value_name = "PREFIX")]
     out: PathBuf,
 
-    /// ℓ, the RBF length scale in metres. 3 m because answers come every 3 m: neighbouring
-    /// answers then reinforce each other (kernel 0.61 at 3 m) while one 10 m away carries
-    /// almost nothing (0.004).
-    #[arg(long, value_name = "L", allow_negative_numbers = true, default_value_t = GpHyper::default().length_scale)]
-    length_scale: f64,
+    #[command(flatten)]
+    gp: crate::gp_args::GpArgs,
 
-    /// σf², the prior variance of the crowd field. 0.25 is the largest variance a 0/1
-    /// label can have (p = ½), so σ tops out at 0.5 far from every answer.
-    #[arg(long, value_name = "S", allow_negative_numbers = true, default_value_t = GpHyper::default().signal_var)]
-    signal_var: f64,
-
-    /// σn², the noise variance of one answer. The VLM's answer flips near a crowd's edge
-    /// (the paper's Discussion); 0.05 lets one lone crowd answer lift the mean to 0.83,
-    /// not 1, and one contrary neighbour pull it down rather than flip it.
-    #[arg(long, value_name = "N", allow_negative_numbers = true, default_value_t = GpHyper::default().noise_var)]
-    noise_var: f64,
-
-    /// m, the crowd value assumed where nothing was seen. 0, as in the paper: unexplored
-    /// ground is free and cost appears only where a crowd was seen; 0.5 makes it uncertain.
-    #[arg(long, value_name = "M", allow_negative_numbers = true, default_value_t = GpHyper::default().prior_mean)]
-    prior_mean: f64,
-
-    /// Fit S, L and N by maximising the log marginal likelihood, starting from the values
-    /// given: projected L-BFGS in log space with scikit-learn's bounds (1e-5 … 1e5 each),
-    /// from that start and four others (L/4, 4L, N/10, 10N), keeping the best.
-    #[arg(long)]
-    fit_hyper: bool,
+    /// T, the time (seconds, on the answers' clock) to predict the crowd map at. Default:
+    /// the newest answer's time. Answers whose time weight at T is below 1e-6 are left
+    /// out (21 minutes from T at ℓt = 240 s, Gaussian).
+    #[arg(long, value_name = "T", allow_negative_numbers = true)]
+    at: Option<f64>,
 
     /// Use only the rows whose `layer` column is NAME, and name the layer NAME (default:
     /// every row, layer `crowd`; a CSV holding several layers needs this flag).
@@ -80,16 +58,6 @@ pub(crate) struct MapArgs {
     /// `error` stops.
     #[arg(long, value_enum, default_value_t = Outside::Warn)]
     outside: Outside,
-
-    /// Predict with every observation at every cell. By default observations that
-    /// provably change no cell's mean or standard deviation by more than --tolerance are
-    /// skipped, tile by tile, which is exact to that bound and much faster.
-    #[arg(long)]
-    exact: bool,
-
-    /// τ, the largest difference from the exact posterior allowed in μ and σ at any cell.
-    #[arg(long, value_name = "TAU", allow_negative_numbers = true, default_value_t = gp::DEFAULT_TOLERANCE)]
-    tolerance: f64,
 
     /// Print a JSON summary on stdout: cells, observations used, hyperparameters, fit and
     /// predict times.
@@ -104,14 +72,9 @@ pub(crate) struct MapArgs {
     backend: crate::backend::BackendArgs,
 }
 
-/// Keeps the observations that belong to the layer and lie on the map; warns or fails on
-/// the others.
-fn select(
-    obs: Vec<Observation>,
-    args: &MapArgs,
-    occ: &OccupancyGrid,
-) -> Result<(Vec<Observation>, usize)> {
-    let obs: Vec<Observation> = match &args.layer {
+/// The rows that belong to the layer (`--layer`, or every row when the file holds one).
+fn select_layer(obs: Vec<Observation>, args: &MapArgs) -> Result<Vec<Observation>> {
+    Ok(match &args.layer {
         Some(name) => obs
             .into_iter()
             .filter(|o| o.layer.as_deref() == Some(name))
@@ -129,144 +92,121 @@ fn select(
             }
             obs
         }
-    };
-    let spec = occ.spec();
-    let mut kept = Vec::with_capacity(obs.len());
-    let mut outside = 0;
-    for o in obs {
-        if spec.contains(o.x, o.y) {
-            kept.push(o);
-            continue;
-        }
-        let msg = format!(
-            "{}:{}: observation ({}, {}) lies outside the map ({} … {} m, {} … {} m)",
-            args.observations.display(),
-            o.line,
-            o.x,
-            o.y,
-            spec.origin()[0],
-            spec.origin()[0] + spec.width() as f64 * spec.resolution(),
-            spec.origin()[1],
-            spec.origin()[1] + spec.height() as f64 * spec.resolution()
-        );
-        match args.outside {
-            Outside::Error => bail!("{msg}"),
-            Outside::Warn => {
-                eprintln!("warning: {msg}; skipped");
-                outside += 1;
-            }
-        }
-    }
-    Ok((kept, outside))
+    })
 }
 
 pub(crate) fn run(args: &MapArgs) -> Result<()> {
-    let start = GpHyper {
-        signal_var: args.signal_var,
-        length_scale: args.length_scale,
-        noise_var: args.noise_var,
-        prior_mean: args.prior_mean,
-    };
+    let start = args.gp.hyper();
     start.validate()?;
     let occ = fmt::read_geometric_map(&args.map)?;
     let read = observations::read(&args.observations)?;
     let n_read = read.len();
-    let (obs, outside) = select(read, args, &occ)?;
-    let unknown = obs.iter().filter(|o| o.label == Label::Unknown).count();
-    let data = TrainingSet::from_observations(&obs)?;
-    if data.is_empty() {
-        bail!(
-            "{}: no crowd/free observation to fit ({n_read} rows read, {outside} outside the map, {unknown} unknown{})",
-            args.observations.display(),
+    let obs = select_layer(read, args)?;
+    // The layer alone: no fusion, so no inflation either.
+    let params = SessionParams {
+        inflation: None,
+        ..Default::default()
+    };
+    let mut session = Session::new(&occ, params, args.backend.open()?)?;
+    if let Some(t) = args.at {
+        session.set_time(Some(t))?;
+    }
+    let name = args.layer.clone().unwrap_or_else(|| "crowd".to_string());
+    let layer = session.add_gp_layer(LayerSpec {
+        name: name.clone(),
+        weight: 1.0,
+        hyper: start,
+        fit_hyper: args.gp.fit_hyper,
+        mode: args.gp.mode(),
+    });
+    let file = args.observations.display();
+    let mut kept = Vec::with_capacity(obs.len());
+    let mut outside = 0;
+    for o in obs {
+        match session.check_answer(layer, &o)? {
+            None => kept.push(o),
+            Some(r @ Rejection::Outside { .. }) => {
+                let msg = format!("{file}:{}: observation {r}", o.line);
+                match args.outside {
+                    Outside::Error => bail!("{msg}"),
+                    Outside::Warn => {
+                        eprintln!("warning: {msg}; skipped");
+                        outside += 1;
+                    }
+                }
+            }
+            Some(r) => bail!(
+                "{file}: the answer on line {} {r}; {}",
+                o.line,
+                crate::gp_args::MISSING_TIME_HINT
+            ),
+        }
+    }
+    let unknown = kept.iter().filter(|o| o.label == Label::Unknown).count();
+    let at = session_at(args, &kept);
+    let no_fit = |retired: usize| {
+        anyhow::anyhow!(
+            "{file}: no crowd/free observation to fit ({n_read} rows read, {outside} outside the map, {unknown} unknown{}{})",
+            if retired > 0 {
+                format!(", {retired} older than the time window at t = {at}")
+            } else {
+                String::new()
+            },
             args.layer
                 .as_ref()
                 .map(|l| format!(", layer {l}"))
                 .unwrap_or_default()
-        );
-    }
-
-    let t_fit = Instant::now();
-    let (hyper, evaluations) = if args.fit_hyper {
-        let r = gp::fit_hyper(&data, start, HyperBounds::default())
-            .context("fitting hyperparameters")?;
-        (r.hyper, Some(r.evaluations))
-    } else {
-        (start, None)
+        )
     };
-    let model = GpModel::fit(&data, hyper)?;
-    let fit_ms = t_fit.elapsed().as_secs_f64() * 1e3;
+    if kept.len() == unknown {
+        return Err(no_fit(0));
+    }
+    session.observe(layer, kept)?;
 
-    let spec = *occ.spec();
     let bar = crate::progress_bar(
-        spec.cells() as u64,
+        session.spec().cells() as u64,
         args.quiet,
         "predicting {bar:40} {percent:>3}% {human_pos}/{human_len} cells, eta {eta}",
     );
-    let mode = if args.exact {
-        PredictMode::Exact
-    } else {
-        PredictMode::Compact {
-            tolerance: args.tolerance,
-        }
-    };
-    let compute = args.backend.select()?;
-    let t_pred = Instant::now();
     let progress = |n: u64| bar.inc(n);
-    let layer_out = match compute.gpu() {
-        Some(gpu) => gpu.predict(&model, &spec, mode)?,
-        None => model.predict_grid(&spec, mode, Some(&progress))?,
-    };
-    let predict_ms = t_pred.elapsed().as_secs_f64() * 1e3;
+    let report = session
+        .update(Some(&progress))
+        .context("fitting the crowd layer")?
+        .layers[0]
+        .clone();
     bar.finish_and_clear();
-
-    let paths = LayerPaths::new(&args.out);
-    if let Some(dir) = args.out.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    if report.used == 0 {
+        return Err(no_fit(report.retired));
     }
-    let name = args.layer.clone().unwrap_or_else(|| "crowd".to_string());
-    let info = LayerInfo {
-        name: name.clone(),
-        width: spec.width(),
-        height: spec.height(),
-        mean: String::new(),
-        variance: None,
-        hyper: Some(hyper),
-        observations: data.len(),
-    };
-    layer::write_gp_layer(&paths, &spec, &layer_out.mean, &layer_out.variance, info)?;
-    let img = render::gp_layer_image(
-        &spec,
-        &layer_out.mean,
-        &layer_out.variance,
-        hyper.signal_var,
-        Some(&occ),
-        &obs,
-    );
-    render::save_png(&img, &paths.png)?;
+    let paths = session.write_layer(layer, &args.out)?;
+    let spec = *session.spec();
+    let hyper = report.hyper;
 
     if args.json {
         let summary = serde_json::json!({
-            "backend": compute.name(),
+            "backend": session.backend().0,
             "layer": name,
             "cells": spec.cells(),
             "width": spec.width(),
             "height": spec.height(),
             "resolution": spec.resolution(),
             "observations_read": n_read,
-            "observations_used": data.len(),
+            "observations_used": report.used,
             "observations_outside": outside,
             "observations_unknown": unknown,
+            "observations_retired": report.retired,
             "hyper": hyper,
-            "fitted": args.fit_hyper,
-            "lml_evaluations": evaluations,
-            "log_marginal_likelihood": model.log_marginal_likelihood(),
-            "jitter": model.jitter(),
-            "mode": if args.exact { "exact" } else { "compact" },
-            "tolerance": (!args.exact).then_some(args.tolerance),
-            "radius_m": layer_out.radius,
-            "mean_neighbours": layer_out.mean_neighbours,
-            "fit_ms": fit_ms,
-            "predict_ms": predict_ms,
+            "fitted": args.gp.fit_hyper,
+            "at": report.at,
+            "lml_evaluations": report.lml_evaluations,
+            "log_marginal_likelihood": report.log_marginal_likelihood,
+            "jitter": report.jitter,
+            "mode": if args.gp.exact { "exact" } else { "compact" },
+            "tolerance": (!args.gp.exact).then_some(args.gp.tolerance),
+            "radius_m": report.radius_m,
+            "mean_neighbours": report.mean_neighbours,
+            "fit_ms": report.fit_ms,
+            "predict_ms": report.predict_ms,
             "outputs": {
                 "mean": paths.mean, "variance": paths.variance, "yaml": paths.yaml,
                 "pgm": paths.pgm, "png": paths.png,
@@ -279,13 +219,20 @@ pub(crate) fn run(args: &MapArgs) -> Result<()> {
             paths.yaml.display(),
             spec.width(),
             spec.height(),
-            data.len(),
+            report.used,
             hyper.length_scale,
             hyper.signal_var,
             hyper.noise_var,
-            fit_ms,
-            predict_ms
+            report.fit_ms,
+            report.predict_ms
         );
     }
     Ok(())
+}
+
+/// The prediction time a run uses: --at, or the newest answer's.
+fn session_at(args: &MapArgs, obs: &[Observation]) -> f64 {
+    args.at
+        .or(obs.iter().filter_map(|o| o.t).reduce(f64::max))
+        .unwrap_or(0.0)
 }

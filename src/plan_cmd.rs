@@ -1,11 +1,11 @@
 //! `amg plan`: least-cost routes on a cost map (or on an occupancy map's lethal cells).
 
-use amg_engine::GridSpec;
 use amg_engine::costmap::CostMap;
 use amg_engine::formats::{self as fmt, npy};
-use amg_engine::gpu::Compute;
-use amg_engine::plan::{Cell, NAVFN_FACTOR, NAVFN_NEUTRAL, PlanParams, Planner, Route};
+use amg_engine::plan::{self, Cell, NAVFN_FACTOR, NAVFN_NEUTRAL, PlanParams, Route};
 use amg_engine::render;
+use amg_engine::session::{Session, SessionParams};
+use amg_engine::{Endpoint, Error, GridSpec};
 use anyhow::{Context, Result, bail};
 use clap::{ArgGroup, Args};
 use std::io::Write;
@@ -83,8 +83,10 @@ pub(crate) struct PlanArgs {
     #[arg(long, value_name = "PATH.png")]
     png: Option<PathBuf>,
 
-    /// Print a JSON summary on stdout: cost, length in metres, cells, nodes expanded,
-    /// backend and milliseconds.
+    /// Print a JSON summary on stdout: cost, length in metres, cells, the planner's work
+    /// (`work.expanded`: nodes expanded on the CPU; `work.passes` and `work.tile_visits`:
+    /// the device field's relaxation passes and tiles dispatched on the GPU), backend and
+    /// milliseconds.
     #[arg(long)]
     json: bool,
 
@@ -116,7 +118,7 @@ fn pair(text: &str, what: &str) -> Result<(f64, f64)> {
 }
 
 /// The cell of a point given in metres or (with `cells`) as col,row.
-fn to_cell(spec: &GridSpec, (a, b): (f64, f64), cells: bool, what: &str) -> Result<Cell> {
+fn to_cell(spec: &GridSpec, (a, b): (f64, f64), cells: bool, endpoint: Endpoint) -> Result<Cell> {
     if cells {
         if a < 0.0
             || b < 0.0
@@ -126,23 +128,14 @@ fn to_cell(spec: &GridSpec, (a, b): (f64, f64), cells: bool, what: &str) -> Resu
             || b as usize >= spec.height()
         {
             bail!(
-                "{what} cell (col {a}, row {b}) is outside the {}×{} map",
+                "{endpoint} cell (col {a}, row {b}) is outside the {}×{} map",
                 spec.width(),
                 spec.height()
             );
         }
         return Ok((b as usize, a as usize));
     }
-    spec.world_to_cell(a, b).with_context(|| {
-        let o = spec.origin();
-        format!(
-            "{what} ({a}, {b}) m is outside the map ({} … {} m, {} … {} m)",
-            o[0],
-            o[0] + spec.width() as f64 * spec.resolution(),
-            o[1],
-            o[1] + spec.height() as f64 * spec.resolution()
-        )
-    })
+    Ok(plan::cell_of(spec, [a, b], endpoint)?)
 }
 
 fn write_route(path: &PathBuf, spec: &GridSpec, route: &Route) -> Result<()> {
@@ -158,20 +151,8 @@ fn write_route(path: &PathBuf, spec: &GridSpec, route: &Route) -> Result<()> {
         .with_context(|| format!("writing {}", path.display()))
 }
 
-fn run_batch(
-    args: &PlanArgs,
-    planner: &Planner,
-    costs: &CostMap,
-    compute: &Compute,
-    batch: &PathBuf,
-    out: &PathBuf,
-) -> Result<()> {
-    let spec = *planner.spec();
-    let params = args.params();
-    let device = match compute.gpu() {
-        Some(gpu) => Some((gpu, gpu.upload_costs(costs)?)),
-        None => None,
-    };
+fn run_batch(args: &PlanArgs, session: &mut Session, batch: &PathBuf, out: &PathBuf) -> Result<()> {
+    let spec = *session.spec();
     let mut rdr = csv::ReaderBuilder::new()
         .trim(csv::Trim::All)
         .from_path(batch)
@@ -207,50 +188,32 @@ fn run_batch(
             .collect::<Option<_>>()
             .with_context(|| format!("{}:{line}: sx,sy,gx,gy must be numbers", batch.display()))?;
         total += 1;
-        let result = to_cell(&spec, (v[0], v[1]), args.cells, "start")
-            .and_then(|s| Ok((s, to_cell(&spec, (v[2], v[3]), args.cells, "goal")?)))
-            .and_then(|(s, g)| {
-                planner.check_cell(s, "start")?;
-                planner.check_cell(g, "goal")?;
-                Ok(match &device {
-                    Some((gpu, dc)) => gpu.plan(dc, params, s, g)?,
-                    None => planner.route(s, g)?,
-                })
-            });
-        let fields = |status: &str, cost: String, length: String| {
-            [
-                v[0].to_string(),
-                v[1].to_string(),
-                v[2].to_string(),
-                v[3].to_string(),
-                status.to_string(),
-                cost,
-                length,
-            ]
+        let cells = to_cell(&spec, (v[0], v[1]), args.cells, Endpoint::Start)
+            .and_then(|s| Ok((s, to_cell(&spec, (v[2], v[3]), args.cells, Endpoint::Goal)?)));
+        let status = match cells {
+            // A --cells pair off the grid.
+            Err(_) => Err("outside"),
+            Ok((s, g)) => match session.plan_cells(s, g) {
+                Ok(r) => Ok(r),
+                Err(Error::Plan(f)) => Err(f.kind()),
+                Err(e) => return Err(e.into()),
+            },
         };
-        match result {
+        let mut fields: Vec<String> = v.iter().map(|x| x.to_string()).collect();
+        match status {
             Ok(r) => {
                 solved += 1;
-                w.write_record(fields("ok", r.cost.to_string(), r.length.to_string()))?;
+                fields.extend(["ok".into(), r.cost.to_string(), r.length.to_string()]);
             }
-            Err(e) => {
-                let msg = e.to_string();
-                let status = if msg.contains("outside") {
-                    "outside"
-                } else if msg.contains("blocked") {
-                    "blocked"
-                } else {
-                    "unreachable"
-                };
-                w.write_record(fields(status, String::new(), String::new()))?;
-            }
+            Err(kind) => fields.extend([kind.to_string(), String::new(), String::new()]),
         }
+        w.write_record(&fields)?;
     }
     w.flush()?;
     if args.json {
         println!(
             "{}",
-            serde_json::json!({ "queries": total, "solved": solved, "backend": compute.name(), "ms": t.elapsed().as_secs_f64() * 1e3 })
+            serde_json::json!({ "queries": total, "solved": solved, "backend": session.backend().0, "ms": t.elapsed().as_secs_f64() * 1e3 })
         );
     }
     Ok(())
@@ -262,45 +225,31 @@ pub(crate) fn run(args: &PlanArgs) -> Result<()> {
         (None, Some(c)) => CostMap::read(c)?,
         (None, None) => bail!("give --map or --cost"),
     };
-    let params = args.params();
-    let planner = Planner::new(&costs, params)?;
+    let params = SessionParams {
+        inflation: None,
+        plan: args.params(),
+        ..Default::default()
+    };
+    params.plan.validate()?;
     let spec = *costs.spec();
     if let Some(batch) = &args.batch {
         let out = args.out.as_ref().context("--batch needs --out")?;
-        let compute = args.backend.select_for_field(&spec)?;
-        return run_batch(args, &planner, &costs, &compute, batch, out);
+        let mut session = Session::from_costs(costs, params, args.backend.open()?)?;
+        return run_batch(args, &mut session, batch, out);
     }
     let (Some(start), Some(goal)) = (&args.start, &args.goal) else {
         bail!("give --start and --goal, or --batch")
     };
-    let s = to_cell(&spec, pair(start, "--start")?, args.cells, "start")?;
-    let g = to_cell(&spec, pair(goal, "--goal")?, args.cells, "goal")?;
-    planner.check_cell(s, "start")?;
-    planner.check_cell(g, "goal")?;
-    let compute = args.backend.select_for_field(&spec)?;
+    let s = to_cell(&spec, pair(start, "--start")?, args.cells, Endpoint::Start)?;
+    let g = to_cell(&spec, pair(goal, "--goal")?, args.cells, Endpoint::Goal)?;
+    let mut session = Session::from_costs(costs, params, args.backend.open()?)?;
+    session.check_cell(s, Endpoint::Start)?;
+    session.check_cell(g, Endpoint::Goal)?;
     let t = Instant::now();
-    let (route, field) = match compute.gpu() {
-        Some(gpu) => {
-            // The field and the descent run on the device; the field comes back only
-            // when asked for.
-            let device_costs = gpu.upload_costs(&costs)?;
-            let field = gpu.field_on_device(&device_costs, params, s)?;
-            let route = gpu.route_on_device(&device_costs, &field, params, g)?;
-            let cost = match &args.field_out {
-                Some(_) => Some(gpu.read_field(&field)?),
-                None => None,
-            };
-            (route, cost)
-        }
-        None if args.field_out.is_some() => {
-            let field = planner.field(s)?;
-            (planner.route_from_field(&field, g)?, Some(field.cost))
-        }
-        None => (planner.route(s, g)?, None),
-    };
+    let route = session.plan_cells(s, g)?;
     let ms = t.elapsed().as_secs_f64() * 1e3;
-    if let (Some(path), Some(field)) = (&args.field_out, &field) {
-        npy::write(path, spec.height(), spec.width(), field)?;
+    if let Some(path) = &args.field_out {
+        npy::write(path, spec.height(), spec.width(), &session.field(s)?)?;
     }
     if let Some(out) = &args.out {
         write_route(out, &spec, &route)?;
@@ -308,7 +257,7 @@ pub(crate) fn run(args: &PlanArgs) -> Result<()> {
     if let Some(png) = &args.png {
         render::save_png(
             &render::costmap_image(
-                &costs,
+                session.geometric(),
                 &[(&route.cells, image::Rgb([20, 90, 255]), "ROUTE")],
             ),
             png,
@@ -321,8 +270,8 @@ pub(crate) fn run(args: &PlanArgs) -> Result<()> {
                 "cost": route.cost,
                 "length_m": route.length,
                 "cells": route.cells.len(),
-                "expanded": route.expanded,
-                "backend": compute.name(),
+                "work": route.work,
+                "backend": session.backend().0,
                 "ms": ms,
                 "start": { "row": s.0, "col": s.1 },
                 "goal": { "row": g.0, "col": g.1 },
@@ -330,11 +279,11 @@ pub(crate) fn run(args: &PlanArgs) -> Result<()> {
         );
     } else {
         eprintln!(
-            "route: {} cells, {:.3} m, cost {:.3}, {} nodes expanded in {ms:.1} ms",
+            "route: {} cells, {:.3} m, cost {:.3} in {ms:.1} ms ({})",
             route.cells.len(),
             route.length,
             route.cost,
-            route.expanded
+            route.work
         );
     }
     Ok(())

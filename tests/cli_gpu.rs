@@ -35,17 +35,18 @@ fn write_map(dir: &Path, w: u32, h: u32, res: f64) -> PathBuf {
 /// `n` seeded answers over a `size_m` square.
 fn write_obs(dir: &Path, n: usize, size_m: f64) -> PathBuf {
     let mut r = common::xorshift(42);
-    let mut text = String::from("x,y,label\n");
-    for _ in 0..n {
+    let mut text = String::from("x,y,label,t\n");
+    for i in 0..n {
         let x = (r() % 1_000_000) as f64 / 1e6 * size_m;
         let y = (r() % 1_000_000) as f64 / 1e6 * size_m;
         text.push_str(&format!(
-            "{x:.3},{y:.3},{}\n",
+            "{x:.3},{y:.3},{},{}\n",
             if r().is_multiple_of(3) {
                 "crowd"
             } else {
                 "free"
-            }
+            },
+            3 * i
         ));
     }
     let p = dir.join("obs.csv");
@@ -176,6 +177,15 @@ fn map_cost_and_plan_agree_across_backends() {
         ]);
         let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
         assert_eq!(v["backend"], b);
+        // The work done is the backend's own: nodes expanded, or the field's passes.
+        let work = &v["work"];
+        if b == "gpu" {
+            assert!(work["passes"].as_u64().unwrap() > 0, "{v}");
+            assert!(work["tile_visits"].as_u64().unwrap() > 0, "{v}");
+            assert!(work.get("expanded").is_none(), "{v}");
+        } else {
+            assert!(work["expanded"].as_u64().unwrap() > 0, "{v}");
+        }
         costs.push(v["cost"].as_f64().unwrap());
     }
     let rel = (costs[0] - costs[1]).abs() / costs[0];
@@ -239,4 +249,42 @@ fn no_adapter_fails_gpu_and_falls_back_for_auto() {
     let err = common::stderr(&o);
     assert!(o.status.success(), "{err}");
     assert!(err.contains("computing on the CPU"), "{err}");
+}
+
+/// On a machine without a display, Mesa's device-select layer made libwayland print
+/// "XDG_RUNTIME_DIR is invalid or not set" twice on every command; amg prints nothing
+/// that is not its own.
+#[test]
+fn no_foreign_messages_without_a_display() {
+    let dir = tempfile::tempdir().unwrap();
+    let map = write_map(dir.path(), 40, 30, 0.5);
+    for (args, quiet) in [
+        (vec!["adapters"], true),
+        (
+            vec!["cost", "--map", s(&map), "--out", s(&dir.path().join("c"))],
+            false,
+        ),
+    ] {
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_amg"))
+            .args(&args)
+            .env_remove("XDG_RUNTIME_DIR")
+            .env_remove("WAYLAND_DISPLAY")
+            .env_remove("DISPLAY")
+            .env_remove("NODEVICE_SELECT")
+            .output()
+            .unwrap();
+        let err = common::stderr(&o);
+        assert!(o.status.success(), "{args:?}: {err}");
+        assert!(!err.contains("XDG_RUNTIME_DIR"), "{args:?}: {err}");
+        if quiet {
+            assert_eq!(err, "", "{args:?}");
+        }
+        // Whatever else is printed is amg's own: its backend notice.
+        for line in err.lines() {
+            assert!(
+                line.starts_with("backend "),
+                "{args:?}: a foreign line: {line}"
+            );
+        }
+    }
 }

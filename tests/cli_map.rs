@@ -30,7 +30,22 @@ fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
     p
 }
 
-const OBS: &str = "x,y,label\n0,5,crowd\n1.5,6,crowd\n3,8,free\n8,12,free\n10,15,0\n-2,14,1\n";
+/// Six answers, 3 s apart.
+const OBS: &str =
+    "x,y,label,t\n0,5,crowd,0\n1.5,6,crowd,3\n3,8,free,6\n8,12,free,9\n10,15,0,12\n-2,14,1,15\n";
+
+/// The points and targets of [`OBS`].
+fn obs_points_and_targets() -> (Vec<[f64; 2]>, Vec<f64>) {
+    let pts = vec![
+        [0.0, 5.0],
+        [1.5, 6.0],
+        [3.0, 8.0],
+        [8.0, 12.0],
+        [10.0, 15.0],
+        [-2.0, 14.0],
+    ];
+    (pts, vec![1.0, 1.0, 0.0, 0.0, 0.0, 1.0])
+}
 
 #[test]
 fn map_writes_every_file_and_matches_the_engine() {
@@ -46,6 +61,8 @@ fn map_writes_every_file_and_matches_the_engine() {
         obs.to_str().unwrap(),
         "--out",
         out.to_str().unwrap(),
+        "--time-kernel",
+        "static",
         "--json",
         "-q",
     ]);
@@ -66,15 +83,7 @@ fn map_writes_every_file_and_matches_the_engine() {
     let (_, _, var) = npy::read(&dir.path().join("out/crowd_var.npy")).unwrap();
     assert_eq!((h, w), (30, 40));
     // The same layer computed in-process, exactly.
-    let pts = vec![
-        [0.0, 5.0],
-        [1.5, 6.0],
-        [3.0, 8.0],
-        [8.0, 12.0],
-        [10.0, 15.0],
-        [-2.0, 14.0],
-    ];
-    let y = vec![1.0, 1.0, 0.0, 0.0, 0.0, 1.0];
+    let (pts, y) = obs_points_and_targets();
     let model = GpModel::fit(&TrainingSet::new(pts, y).unwrap(), GpHyper::default()).unwrap();
     let grid = GridSpec::new(40, 30, 0.5, [-5.0, 2.0]).unwrap();
     let layer = model
@@ -310,7 +319,7 @@ fn outside_observations_warn_or_fail_as_asked() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let map = write_map(d);
-    let obs = write(d, "obs.csv", &format!("{OBS}100,5,crowd\n"));
+    let obs = write(d, "obs.csv", &format!("{OBS}100,5,crowd,18\n"));
     let out = d.join("o");
     let args = [
         "map",
@@ -367,4 +376,109 @@ fn memory_limit_is_checked_before_allocating() {
         "{}",
         stderr(&o)
     );
+}
+
+/// The default time kernel (Gaussian, ℓt 240 s) at the newest answer's time and at
+/// `--at`, against the engine in-process; answers too old for the time window are left
+/// out; an answer without `t` is an error naming its line.
+#[test]
+fn map_in_space_time_matches_the_engine_and_needs_times() {
+    use amg_engine::gp::RETIRE_WEIGHT;
+    use amg_engine::kernel::TimeKernel;
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let map = write_map(d);
+    // The six answers, and one 2 h older that the window leaves out at T = 15 s.
+    let obs = write(d, "obs.csv", &format!("{OBS}4,9,crowd,-7200\n"));
+    let out = d.join("st");
+    let run = |extra: &[&str]| {
+        let mut args = vec![
+            "map",
+            "--map",
+            map.to_str().unwrap(),
+            "--observations",
+            obs.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--json",
+        ];
+        args.extend_from_slice(extra);
+        let o = amg(&args);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let s: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        let (_, _, mean) = npy::read(&d.join("st_mean.npy")).unwrap();
+        let (_, _, var) = npy::read(&d.join("st_var.npy")).unwrap();
+        (s, mean, var)
+    };
+    let (pts, y) = obs_points_and_targets();
+    let times: Vec<f64> = (0..6).map(|i| 3.0 * i as f64).collect();
+    let data = TrainingSet::with_times(pts, y, vec![1.0; 6], times).unwrap();
+    let hyper = GpHyper {
+        time_kernel: TimeKernel::Gaussian,
+        time_scale: 240.0,
+        ..GpHyper::default()
+    };
+    assert!(hyper.time_factor(7215.0) < RETIRE_WEIGHT);
+    let grid = GridSpec::new(40, 30, 0.5, [-5.0, 2.0]).unwrap();
+    for (at, extra) in [(15.0, vec![]), (200.0, vec!["--at", "200"])] {
+        let (s, mean, var) = run(&extra);
+        assert_eq!(s["hyper"]["time_kernel"], "gaussian");
+        assert_eq!(s["at"], at);
+        assert_eq!(s["observations_used"], 6);
+        assert_eq!(s["observations_retired"], 1);
+        let mut model = GpModel::fit(&data, hyper).unwrap();
+        model.set_at(at).unwrap();
+        let layer = model
+            .predict_grid(&grid, PredictMode::default(), None)
+            .unwrap();
+        assert_eq!(mean, layer.mean, "at {at}");
+        assert_eq!(var, layer.variance, "at {at}");
+    }
+    // 200 s later the crowd at (0, 5) has faded: exp(−(200−0)²/2·240²) = 0.71 of its weight.
+    let (_, m15, _) = run(&[]);
+    let (_, m200, _) = run(&["--at", "200"]);
+    let (r, c) = grid.world_to_cell(0.0, 5.0).unwrap();
+    assert!(m200[r * 40 + c] < m15[r * 40 + c]);
+    // The layer's YAML records the time.
+    let yaml = std::fs::read_to_string(d.join("st.yaml")).unwrap();
+    assert!(yaml.contains("at: 200"), "{yaml}");
+
+    // An answer without t: an error naming the file and line, and the way out.
+    let untimed = write(d, "untimed.csv", "x,y,label,t\n0,5,crowd,0\n1,5,free,\n");
+    let base = [
+        "map",
+        "--map",
+        map.to_str().unwrap(),
+        "--observations",
+        untimed.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    fails_with(
+        &base,
+        &[
+            "untimed.csv",
+            "line 3 has no time t",
+            "gaussian",
+            "--time-kernel static",
+        ],
+    );
+    let mut exp = base.to_vec();
+    exp.extend(["--time-kernel", "exponential"]);
+    fails_with(&exp, &["line 3 has no time t", "exponential"]);
+    let mut stat = base.to_vec();
+    stat.extend(["--time-kernel", "static"]);
+    assert!(amg(&stat).status.success());
+    let mut bad = base.to_vec();
+    bad.extend(["--time-kernel", "linear"]);
+    let o = amg(&bad);
+    assert_eq!(o.status.code(), Some(2), "a usage error");
+    assert!(
+        stderr(&o).contains("time kernel `linear` is not one of static, gaussian, exponential"),
+        "{}",
+        stderr(&o)
+    );
+    let mut bad = base.to_vec();
+    bad.extend(["--time-kernel", "gaussian", "--time-scale", "0"]);
+    fails_with(&bad, &["time scale must be a positive number"]);
 }

@@ -33,7 +33,7 @@ fn cost_then_plan_round_trip_and_field_matches_reference() {
     let d = dir.path();
     let map = write_map(d);
     let obs = d.join("o.csv");
-    std::fs::write(&obs, "x,y,label\n8,3,crowd\n9,4,crowd\n3,3,free\n").unwrap();
+    std::fs::write(&obs, "x,y,label,t\n8,3,crowd,0\n9,4,crowd,3\n3,3,free,6\n").unwrap();
     let s = |p: &str| d.join(p).to_str().unwrap().to_string();
     ok(&[
         "map",
@@ -246,7 +246,7 @@ fn bad_inputs_fail_clearly() {
         &["the weight `heavy` is not a number"],
     );
     let obs = d.join("o.csv");
-    std::fs::write(&obs, "x,y,label\n1,1,crowd\n").unwrap();
+    std::fs::write(&obs, "x,y,label,t\n1,1,crowd,0\n").unwrap();
     let movingai = d.join("t.map");
     std::fs::write(&movingai, "type octile\nheight 2\nwidth 3\nmap\n...\n...\n").unwrap();
     ok(&[

@@ -9,9 +9,10 @@ mod common;
 use amg_engine::GridSpec;
 use amg_engine::formats::layer::{self, LayerInfo, LayerPaths};
 use amg_engine::formats::map_server::{self, MapMode, MapYaml};
-use amg_engine::formats::observations::{self, Label, Observation};
+use amg_engine::formats::observations;
 use amg_engine::formats::{OccupancyGrid, UNKNOWN, movingai, npy, read_geometric_map};
 use amg_engine::gp::GpHyper;
+use amg_engine::observation::{Label, Observation};
 
 fn lcg(seed: u64) -> impl FnMut() -> u64 {
     let mut s = seed;
@@ -318,6 +319,7 @@ fn gp_layer_round_trip() {
         variance: None,
         hyper: Some(GpHyper::default()),
         observations: 9,
+        at: Some(12.5),
     };
     layer::write_gp_layer(&paths, &grid, &mean, &var, info).unwrap();
     let back = layer::read(&paths.yaml).unwrap();

@@ -44,6 +44,7 @@ fn case(seed: u64, n: usize) -> Case {
         length_scale: 0.5 + r() * 2.0,
         noise_var: 0.01 + r() * 0.1,
         prior_mean: r() * 0.3,
+        ..GpHyper::default()
     };
     Case {
         grid,
@@ -55,12 +56,7 @@ fn case(seed: u64, n: usize) -> Case {
 }
 
 fn reference_layer(c: &Case) -> (Vec<f64>, Vec<f64>) {
-    let h = reference::Hyper {
-        signal_var: c.hyper.signal_var,
-        length_scale: c.hyper.length_scale,
-        noise_var: c.hyper.noise_var,
-        prior_mean: c.hyper.prior_mean,
-    };
+    let h = common::ref_hyper(&c.hyper);
     let f = reference::fit(&c.points, &c.targets, &c.weights, h).unwrap();
     let g = &c.grid;
     f.predict_grid(g.width(), g.height(), g.resolution(), g.origin())
@@ -128,6 +124,7 @@ fn compact_path_stays_within_its_tolerance() {
         length_scale: 1.2,
         noise_var: 0.02,
         prior_mean: 0.0,
+        ..GpHyper::default()
     };
     let m = GpModel::fit(&TrainingSet::new(points, targets).unwrap(), hyper).unwrap();
     let exact = m.predict_grid(&grid, PredictMode::Exact, None).unwrap();

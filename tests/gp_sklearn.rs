@@ -1,6 +1,8 @@
 //! The crowd layer against scikit-learn's `GaussianProcessRegressor` (fixtures made by
 //! `tests/fixtures/gen_gp.py`): the reference to 1e-9 and the engine (compact and exact) to
-//! 1e-6 on mean and standard deviation; fitted hyperparameters reach an LML no worse than
+//! 1e-6 on mean and standard deviation, with the static kernel and with the space-time
+//! kernel (Gaussian in time: scikit-learn's RBF over (x, y, t); exponential in time: the
+//! closed form in NumPy); fitted hyperparameters reach an LML no worse than
 //! scikit-learn's optimiser from the same start.
 
 #![allow(clippy::unwrap_used)] // a test that cannot unwrap has failed
@@ -10,7 +12,7 @@ mod common;
 use amg_cpu_ref::rbf_predict as reference;
 use amg_engine::GridSpec;
 use amg_engine::gp::{self, GpHyper, GpModel, HyperBounds, PredictMode, TrainingSet};
-use common::{ENGINE_TOL, REFERENCE_TOL, assert_all_close, fixture};
+use common::{ENGINE_TOL, REFERENCE_TOL, assert_all_close, fixture, ref_hyper};
 use serde::Deserialize;
 
 #[derive(Deserialize)]
@@ -27,6 +29,20 @@ struct PredictCase {
     grid: Grid,
     hyper: GpHyper,
     points: Vec<[f64; 2]>,
+    targets: Vec<f64>,
+    mean: Vec<f64>,
+    std: Vec<f64>,
+}
+
+/// A space-time case: answers with times, the posterior at time `at`.
+#[derive(Deserialize)]
+struct SpaceTimeCase {
+    seed: u64,
+    grid: Grid,
+    hyper: GpHyper,
+    at: f64,
+    points: Vec<[f64; 2]>,
+    times: Vec<f64>,
     targets: Vec<f64>,
     mean: Vec<f64>,
     std: Vec<f64>,
@@ -68,15 +84,7 @@ fn with_mean(h: Hyper3, prior_mean: f64) -> GpHyper {
         length_scale: h.length_scale,
         noise_var: h.noise_var,
         prior_mean,
-    }
-}
-
-fn ref_hyper(h: &GpHyper) -> reference::Hyper {
-    reference::Hyper {
-        signal_var: h.signal_var,
-        length_scale: h.length_scale,
-        noise_var: h.noise_var,
-        prior_mean: h.prior_mean,
+        ..GpHyper::default()
     }
 }
 
@@ -214,5 +222,104 @@ fn fitted_lml_is_no_worse_than_sklearn() {
             r.lml,
             c.sklearn_lml
         );
+    }
+}
+
+/// The space-time fixture: both time kernels, 1 to 500 answers.
+fn spacetime_cases() -> Vec<SpaceTimeCase> {
+    let cases: Vec<SpaceTimeCase> = load("gp_spacetime.json");
+    use amg_engine::kernel::TimeKernel;
+    for tk in [TimeKernel::Gaussian, TimeKernel::Exponential] {
+        let sizes: Vec<usize> = cases
+            .iter()
+            .filter(|c| c.hyper.time_kernel == tk)
+            .map(|c| c.points.len())
+            .collect();
+        assert!(
+            sizes.contains(&1) && sizes.contains(&500),
+            "{tk}: {sizes:?}"
+        );
+    }
+    cases
+}
+
+#[test]
+fn reference_matches_sklearn_in_space_time() {
+    for c in &spacetime_cases() {
+        let n = c.points.len();
+        let f = reference::fit_timed(
+            &c.points,
+            &c.times,
+            &c.targets,
+            &vec![1.0; n],
+            ref_hyper(&c.hyper),
+        )
+        .expect("fits");
+        let g = &c.grid;
+        let (mean, var) = f.predict_grid_at(g.width, g.height, g.resolution, g.origin, c.at);
+        let what = format!("seed {} ({n} answers, {})", c.seed, c.hyper.time_kernel);
+        println!(
+            "{what}: reference max |Δμ| {:.2e}, max |Δσ| {:.2e}",
+            common::max_abs_diff(&mean, &c.mean),
+            common::max_abs_diff(&sqrt_all(&var), &c.std)
+        );
+        assert_all_close(&format!("{what} mean"), &mean, &c.mean, REFERENCE_TOL);
+        assert_all_close(
+            &format!("{what} std"),
+            &sqrt_all(&var),
+            &c.std,
+            REFERENCE_TOL,
+        );
+    }
+}
+
+#[test]
+fn engine_matches_sklearn_in_space_time() {
+    for c in &spacetime_cases() {
+        let n = c.points.len();
+        let data = TrainingSet::with_times(
+            c.points.clone(),
+            c.targets.clone(),
+            vec![1.0; n],
+            c.times.clone(),
+        )
+        .expect("finite");
+        let mut model = GpModel::fit(&data, c.hyper).expect("fits");
+        model.set_at(c.at).expect("finite time");
+        let g = &c.grid;
+        let grid = GridSpec::new(g.width, g.height, g.resolution, g.origin).expect("grid");
+        for mode in [PredictMode::default(), PredictMode::Exact] {
+            let layer = model.predict_grid(&grid, mode, None).expect("predicts");
+            let what = format!(
+                "seed {} ({n} answers, {}, {mode:?})",
+                c.seed, c.hyper.time_kernel
+            );
+            println!(
+                "{what}: engine max |Δμ| {:.2e}, max |Δσ| {:.2e}, {:.1} answers a tile",
+                common::max_abs_diff(&layer.mean, &c.mean),
+                common::max_abs_diff(&sqrt_all(&layer.variance), &c.std),
+                layer.mean_neighbours
+            );
+            assert_all_close(&format!("{what} mean"), &layer.mean, &c.mean, ENGINE_TOL);
+            assert_all_close(
+                &format!("{what} std"),
+                &sqrt_all(&layer.variance),
+                &c.std,
+                ENGINE_TOL,
+            );
+        }
+        // One point at a time agrees with the grid (the exact posterior).
+        let q = [
+            g.origin[0] + 0.5 * g.resolution,
+            g.origin[1] + 0.5 * g.resolution,
+        ];
+        let (mu, var) = model.predict_point(q);
+        let last = (g.height - 1) * g.width;
+        assert!(
+            (mu - c.mean[last]).abs() < ENGINE_TOL,
+            "point mean {mu} vs {}",
+            c.mean[last]
+        );
+        assert!((var.sqrt() - c.std[last]).abs() < ENGINE_TOL);
     }
 }

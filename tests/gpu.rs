@@ -10,7 +10,7 @@ mod common;
 use amg_cpu_ref::rbf_predict as reference;
 use amg_engine::GridSpec;
 use amg_engine::costmap::{self, CostMap, FusionLayer, LETHAL};
-use amg_engine::gp::{GpHyper, GpModel, PredictMode, TrainingSet};
+use amg_engine::gp::{GpHyper, GpLayer, GpModel, PredictMode, TrainingSet};
 use amg_engine::gpu::FieldSolver;
 use amg_engine::plan::{Cell, PlanParams, Planner};
 use common::{GPU_FIELD_TOL, GPU_GP_TOL, gpu, xorshift};
@@ -39,6 +39,22 @@ fn random_model(seed: u64, n: usize, spec: &GridSpec, hyper: GpHyper) -> GpModel
     GpModel::fit(&TrainingSet::new(points, targets).unwrap(), hyper).unwrap()
 }
 
+/// Fails unless the device layer's mean and variance are within [`GPU_GP_TOL`] of the
+/// reference's; prints and returns the largest differences.
+fn check_layer(what: &str, layer: &GpLayer, rm: &[f64], rv: &[f64]) -> (f64, f64) {
+    common::assert_all_close(&format!("{what} mean"), &layer.mean, rm, GPU_GP_TOL);
+    common::assert_all_close(&format!("{what} variance"), &layer.variance, rv, GPU_GP_TOL);
+    let d = (
+        common::max_abs_diff(&layer.mean, rm),
+        common::max_abs_diff(&layer.variance, rv),
+    );
+    eprintln!(
+        "{what}: |Δμ| {:.2e} |Δσ²| {:.2e}, {:.1} answers a tile",
+        d.0, d.1, layer.mean_neighbours
+    );
+    d
+}
+
 #[test]
 fn rbf_predict_matches_the_reference() {
     let Some(gpu) = gpu() else { return };
@@ -63,38 +79,81 @@ fn rbf_predict_matches_the_reference() {
             length_scale: ell,
             noise_var: 0.05,
             prior_mean: 0.1,
+            ..GpHyper::default()
         };
         let model = random_model(k as u64 + 7, n, &spec, hyper);
-        let refh = reference::Hyper {
-            signal_var: hyper.signal_var,
-            length_scale: hyper.length_scale,
-            noise_var: hyper.noise_var,
-            prior_mean: hyper.prior_mean,
-        };
+        let refh = common::ref_hyper(&hyper);
         let data = model.data();
         let fitted = reference::fit(data.points(), data.targets(), data.weights(), refh).unwrap();
         let (rm, rv) = fitted.predict_grid(w, h, res, spec.origin());
         for mode in [PredictMode::Exact, PredictMode::Compact { tolerance: 1e-6 }] {
             let layer = gpu.predict(&model, &spec, mode).unwrap();
             let what = format!("case {k} ({w}×{h}, {n} obs, {mode:?})");
-            common::assert_all_close(&format!("{what} mean"), &layer.mean, &rm, GPU_GP_TOL);
-            common::assert_all_close(
-                &format!("{what} variance"),
-                &layer.variance,
-                &rv,
-                GPU_GP_TOL,
-            );
-            eprintln!(
-                "{what}: |Δμ| {:.2e} |Δσ²| {:.2e}",
-                common::max_abs_diff(&layer.mean, &rm),
-                common::max_abs_diff(&layer.variance, &rv)
-            );
-            worst.0 = worst.0.max(common::max_abs_diff(&layer.mean, &rm));
-            worst.1 = worst.1.max(common::max_abs_diff(&layer.variance, &rv));
+            let d = check_layer(&what, &layer, &rm, &rv);
+            worst = (worst.0.max(d.0), worst.1.max(d.1));
         }
     }
     eprintln!(
         "rbf_predict: worst |Δμ| {:.2e}, |Δσ²| {:.2e} (limit {GPU_GP_TOL:e})",
+        worst.0, worst.1
+    );
+}
+
+/// The space-time kernel on the device: every answer's time weight at T scales its k*.
+#[test]
+fn rbf_predict_in_space_time_matches_the_reference() {
+    use amg_engine::kernel::TimeKernel;
+    let Some(gpu) = gpu() else { return };
+    let mut worst = (0.0f64, 0.0f64);
+    // (time kernel, width, height, resolution, answers, T past the newest answer)
+    let cases = [
+        (TimeKernel::Gaussian, 40, 31, 0.25, 120, 0.0),
+        (TimeKernel::Gaussian, 64, 48, 0.2, 400, 90.0),
+        (TimeKernel::Exponential, 37, 50, 0.3, 200, 0.0),
+        (TimeKernel::Exponential, 64, 64, 0.4, 700, 300.0),
+    ];
+    for (k, &(tk, w, h, res, n, past)) in cases.iter().enumerate() {
+        let spec = GridSpec::new(w, h, res, [2.0, -7.5]).unwrap();
+        let hyper = GpHyper {
+            signal_var: 0.5,
+            length_scale: 1.5,
+            noise_var: 0.05,
+            prior_mean: 0.05,
+            time_kernel: tk,
+            time_scale: 120.0,
+        };
+        let plain = random_model(k as u64 + 31, n, &spec, GpHyper::default());
+        let data = plain.data();
+        // Answers every 3 s along the run, so the oldest have time weights far below ε.
+        let times: Vec<f64> = (0..n).map(|i| 3.0 * i as f64).collect();
+        let timed = TrainingSet::with_times(
+            data.points().to_vec(),
+            data.targets().to_vec(),
+            data.weights().to_vec(),
+            times.clone(),
+        )
+        .unwrap();
+        let mut model = GpModel::fit(&timed, hyper).unwrap();
+        let at = model.at() + past;
+        model.set_at(at).unwrap();
+        let fitted = reference::fit_timed(
+            data.points(),
+            &times,
+            data.targets(),
+            data.weights(),
+            common::ref_hyper(&hyper),
+        )
+        .unwrap();
+        let (rm, rv) = fitted.predict_grid_at(w, h, res, spec.origin(), at);
+        for mode in [PredictMode::Exact, PredictMode::default()] {
+            let layer = gpu.predict(&model, &spec, mode).unwrap();
+            let what = format!("case {k} ({tk}, {w}×{h}, {n} answers, T + {past} s, {mode:?})");
+            let d = check_layer(&what, &layer, &rm, &rv);
+            worst = (worst.0.max(d.0), worst.1.max(d.1));
+        }
+    }
+    eprintln!(
+        "rbf_predict in space-time: worst |Δμ| {:.2e}, |Δσ²| {:.2e} (limit {GPU_GP_TOL:e})",
         worst.0, worst.1
     );
 }

@@ -95,13 +95,17 @@ impl Run {
         let mut r = csv::Reader::from_path(self.path(out)).unwrap();
         assert_eq!(
             r.headers().unwrap().iter().collect::<Vec<_>>(),
-            ["x", "y", "label", "t", "yaw", "image", "raw"]
+            amg_engine::formats::observations::COLUMNS
         );
         r.records()
             .map(|r| r.unwrap().iter().map(str::to_string).collect())
             .collect()
     }
 }
+
+/// The columns of the frame's image and of the model's raw answer.
+const IMAGE: usize = 7;
+const RAW: usize = 8;
 
 fn err(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
@@ -178,7 +182,7 @@ fn every_reply_in_turn(wire: Wire) {
     assert!(o.status.success(), "{}", err(&o));
     let rows = run.rows("obs.csv");
     assert_eq!(rows.len(), 4, "one row per chosen frame: {rows:?}");
-    let images: Vec<&str> = rows.iter().map(|r| r[5].as_str()).collect();
+    let images: Vec<&str> = rows.iter().map(|r| r[IMAGE].as_str()).collect();
     assert_eq!(
         images,
         [
@@ -192,9 +196,13 @@ fn every_reply_in_turn(wire: Wire) {
     assert_eq!(rows[0][2], "free");
     // frame 15: malformed JSON is paid for: unknown, its raw body kept.
     assert_eq!(rows[1][2], "unknown");
-    assert!(rows[1][6].contains("this is not json"), "{:?}", rows[1][6]);
+    assert!(
+        rows[1][RAW].contains("this is not json"),
+        "{:?}",
+        rows[1][RAW]
+    );
     assert_eq!(
-        (rows[2][2].as_str(), rows[2][6].as_str()),
+        (rows[2][2].as_str(), rows[2][RAW].as_str()),
         ("crowd", "Crowd.")
     );
     assert_eq!(rows[3][2], "free");

@@ -1,8 +1,9 @@
-//! Reference Gaussian-process regression with an RBF kernel: the fit by Cholesky
-//! (nalgebra), the exact posterior mean and variance at every cell centre, and the log
-//! marginal likelihood.
+//! Reference Gaussian-process regression with an RBF kernel in space and a time factor:
+//! the fit by Cholesky (nalgebra), the exact posterior mean and variance at every cell
+//! centre at one time, and the log marginal likelihood.
 //!
-//! `k(a,b) = σf²·exp(−|a−b|²/(2ℓ²))`; fit `K + diag(σn²/wᵢ) = LLᵀ`, `α = (K + diag)⁻¹(y − m)`;
+//! `k((a,s),(b,t)) = σf²·exp(−|a−b|²/(2ℓ²))·kt(s−t)` with `kt = 1` (static),
+//! `exp(−Δt²/(2ℓt²))` (Gaussian) or `exp(−|Δt|/ℓt)` (exponential); fit `K + diag(σn²/wᵢ) = LLᵀ`, `α = (K + diag)⁻¹(y − m)`;
 //! predict `μ = m + k*ᵀα`, `σ² = σf² − |L⁻¹k*|²`, clamped at 0.
 //!
 //! Jitter policy (the same as the engine's): each diagonal noise term is at least
@@ -15,8 +16,31 @@ use rayon::prelude::*;
 /// duplicate observation point makes `K` singular to working precision.
 pub const MIN_RELATIVE_NOISE: f64 = 1e-8;
 
-/// Hyperparameters: σf² (`signal_var`), ℓ (`length_scale`, metres), σn² (`noise_var`) and
-/// the prior mean m.
+/// The time factor of the kernel, with its time scale ℓt in seconds.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub enum Time {
+    /// `kt = 1`.
+    #[default]
+    Static,
+    /// `kt = exp(−Δt²/(2ℓt²))`.
+    Gaussian(f64),
+    /// `kt = exp(−|Δt|/ℓt)`.
+    Exponential(f64),
+}
+
+impl Time {
+    /// `kt(dt)`.
+    pub fn factor(&self, dt: f64) -> f64 {
+        match *self {
+            Time::Static => 1.0,
+            Time::Gaussian(l) => (-(dt * dt) / (2.0 * l * l)).exp(),
+            Time::Exponential(l) => (-dt.abs() / l).exp(),
+        }
+    }
+}
+
+/// Hyperparameters: σf² (`signal_var`), ℓ (`length_scale`, metres), σn² (`noise_var`), the
+/// prior mean m and the time factor.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Hyper {
     /// σf², the prior variance of the latent field.
@@ -27,19 +51,24 @@ pub struct Hyper {
     pub noise_var: f64,
     /// m, the prior mean.
     pub prior_mean: f64,
+    /// The time factor.
+    pub time: Time,
 }
 
-/// The kernel value for two points.
-pub fn kernel(h: &Hyper, a: [f64; 2], b: [f64; 2]) -> f64 {
+/// The kernel value for two points at times `ta` and `tb`.
+pub fn kernel(h: &Hyper, a: [f64; 2], ta: f64, b: [f64; 2], tb: f64) -> f64 {
     let dx = a[0] - b[0];
     let dy = a[1] - b[1];
-    h.signal_var * (-(dx * dx + dy * dy) / (2.0 * h.length_scale * h.length_scale)).exp()
+    h.signal_var
+        * (-(dx * dx + dy * dy) / (2.0 * h.length_scale * h.length_scale)).exp()
+        * h.time.factor(ta - tb)
 }
 
 /// A fitted model.
 #[derive(Debug, Clone)]
 pub struct Fitted {
     points: Vec<[f64; 2]>,
+    times: Vec<f64>,
     alpha: DVector<f64>,
     chol: Cholesky<f64, Dyn>,
     hyper: Hyper,
@@ -52,30 +81,44 @@ fn noise_terms(h: &Hyper, weights: &[f64]) -> Vec<f64> {
         .collect()
 }
 
-fn covariance(points: &[[f64; 2]], weights: &[f64], h: &Hyper) -> DMatrix<f64> {
+fn covariance(points: &[[f64; 2]], times: &[f64], weights: &[f64], h: &Hyper) -> DMatrix<f64> {
     let n = points.len();
     let noise = noise_terms(h, weights);
     DMatrix::from_fn(n, n, |i, j| {
-        kernel(h, points[i], points[j]) + if i == j { noise[i] } else { 0.0 }
+        kernel(h, points[i], times[i], points[j], times[j]) + if i == j { noise[i] } else { 0.0 }
     })
 }
 
 /// Fits the model to `targets` at `points`, each with a `weight` (the noise variance of
-/// point i is σn²/wᵢ). Fails with a message if the covariance does not factor.
+/// point i is σn²/wᵢ), every point at time 0. Fails with a message if the covariance does
+/// not factor.
 pub fn fit(
     points: &[[f64; 2]],
     targets: &[f64],
     weights: &[f64],
     hyper: Hyper,
 ) -> Result<Fitted, String> {
+    fit_timed(points, &vec![0.0; points.len()], targets, weights, hyper)
+}
+
+/// [`fit`] with a time (seconds) for every point.
+pub fn fit_timed(
+    points: &[[f64; 2]],
+    times: &[f64],
+    targets: &[f64],
+    weights: &[f64],
+    hyper: Hyper,
+) -> Result<Fitted, String> {
     assert_eq!(points.len(), targets.len());
     assert_eq!(points.len(), weights.len());
-    let a = covariance(points, weights, &hyper);
+    assert_eq!(points.len(), times.len());
+    let a = covariance(points, times, weights, &hyper);
     let chol = Cholesky::new(a).ok_or("covariance is not positive definite")?;
     let resid = DVector::from_iterator(targets.len(), targets.iter().map(|y| y - hyper.prior_mean));
     let alpha = chol.solve(&resid);
     Ok(Fitted {
         points: points.to_vec(),
+        times: times.to_vec(),
         alpha,
         chol,
         hyper,
@@ -88,10 +131,21 @@ impl Fitted {
         self.alpha.as_slice()
     }
 
-    /// Posterior mean and variance at one point.
+    /// Posterior mean and variance at one point, at time 0.
     pub fn predict(&self, q: [f64; 2]) -> (f64, f64) {
+        self.predict_at(q, 0.0)
+    }
+
+    /// Posterior mean and variance at one point at time `t`.
+    pub fn predict_at(&self, q: [f64; 2], t: f64) -> (f64, f64) {
         let n = self.points.len();
-        let ks = DVector::from_iterator(n, self.points.iter().map(|p| kernel(&self.hyper, q, *p)));
+        let ks = DVector::from_iterator(
+            n,
+            self.points
+                .iter()
+                .zip(&self.times)
+                .map(|(p, tp)| kernel(&self.hyper, q, t, *p, *tp)),
+        );
         let mean = self.hyper.prior_mean + ks.dot(&self.alpha);
         let v = self
             .chol
@@ -103,7 +157,8 @@ impl Fitted {
     }
 
     /// Posterior mean and variance at every cell centre of a `width × height` grid of
-    /// `res`-metre cells with lower-left corner `origin`, row 0 at the top; row-major.
+    /// `res`-metre cells with lower-left corner `origin`, row 0 at the top; row-major; at
+    /// time 0.
     pub fn predict_grid(
         &self,
         width: usize,
@@ -111,12 +166,24 @@ impl Fitted {
         res: f64,
         origin: [f64; 2],
     ) -> (Vec<f64>, Vec<f64>) {
+        self.predict_grid_at(width, height, res, origin, 0.0)
+    }
+
+    /// [`Fitted::predict_grid`] at time `t`.
+    pub fn predict_grid_at(
+        &self,
+        width: usize,
+        height: usize,
+        res: f64,
+        origin: [f64; 2],
+        t: f64,
+    ) -> (Vec<f64>, Vec<f64>) {
         let rows: Vec<Vec<(f64, f64)>> = (0..height)
             .into_par_iter()
             .map(|r| {
                 let y = origin[1] + ((height - 1 - r) as f64 + 0.5) * res;
                 (0..width)
-                    .map(|c| self.predict([origin[0] + (c as f64 + 0.5) * res, y]))
+                    .map(|c| self.predict_at([origin[0] + (c as f64 + 0.5) * res, y], t))
                     .collect()
             })
             .collect();
@@ -124,14 +191,25 @@ impl Fitted {
     }
 }
 
-/// The log marginal likelihood `−½(y−m)ᵀα − Σ log Lᵢᵢ − n/2·log 2π`.
+/// The log marginal likelihood `−½(y−m)ᵀα − Σ log Lᵢᵢ − n/2·log 2π`, every point at time 0.
 pub fn log_marginal_likelihood(
     points: &[[f64; 2]],
     targets: &[f64],
     weights: &[f64],
     hyper: Hyper,
 ) -> Result<f64, String> {
-    let f = fit(points, targets, weights, hyper)?;
+    log_marginal_likelihood_timed(points, &vec![0.0; points.len()], targets, weights, hyper)
+}
+
+/// [`log_marginal_likelihood`] with a time for every point.
+pub fn log_marginal_likelihood_timed(
+    points: &[[f64; 2]],
+    times: &[f64],
+    targets: &[f64],
+    weights: &[f64],
+    hyper: Hyper,
+) -> Result<f64, String> {
+    let f = fit_timed(points, times, targets, weights, hyper)?;
     let n = targets.len() as f64;
     let fit_term: f64 = targets
         .iter()
@@ -151,6 +229,7 @@ mod tests {
         length_scale: 1.5,
         noise_var: 0.1,
         prior_mean: 0.0,
+        time: Time::Static,
     };
 
     #[test]

@@ -319,10 +319,7 @@ impl CostMap {
     pub fn write(&self, yaml: &std::path::Path, image: &std::path::Path) -> Result<()> {
         let (w, h) = (self.spec.width() as u32, self.spec.height() as u32);
         let grey: Vec<u8> = self.data.iter().map(|c| 255 - c).collect();
-        image::GrayImage::from_raw(w, h, grey)
-            .ok_or_else(|| Error::InvalidArgument("cost buffer does not match the grid".into()))?
-            .save(image)
-            .map_err(|e| Error::format(image, None, format!("cannot write: {e}")))?;
+        crate::formats::write_grey(image, w, h, &grey)?;
         let mut meta = crate::formats::map_server::MapYaml::new(
             image.to_path_buf(),
             self.spec.resolution(),

@@ -9,7 +9,7 @@
 //!
 //! ```
 //! use amg_engine::{GridSpec, gp::{GpHyper, GpModel, PredictMode, TrainingSet}};
-//! use amg_engine::formats::observations::Observation;
+//! use amg_engine::observation::Observation;
 //!
 //! // A 10 m × 5 m map of 0.5 m cells; one crowd answer and one free answer.
 //! let grid = GridSpec::new(20, 10, 0.5, [0.0, 0.0]).unwrap();
@@ -24,6 +24,7 @@
 //! assert!(layer.mean[grid.index(r, c)] > 0.7);
 //! ```
 
+pub mod backend;
 pub mod costmap;
 pub mod error;
 mod font;
@@ -34,9 +35,11 @@ pub mod grid;
 pub mod kernel;
 pub mod label;
 pub mod memory;
+pub mod observation;
 pub mod plan;
 pub mod render;
+pub mod session;
 mod simd;
 
-pub use error::{Error, Result};
+pub use error::{Endpoint, Error, PlanFailure, Result};
 pub use grid::GridSpec;

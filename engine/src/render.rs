@@ -6,7 +6,7 @@
 //! [`MIN_PANEL`] magnified.
 
 use crate::formats::OccupancyGrid;
-use crate::formats::observations::{Label, Observation};
+use crate::observation::{Label, Observation};
 use crate::{Error, GridSpec, Result};
 use image::{Rgb, RgbImage};
 use std::path::Path;

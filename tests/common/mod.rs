@@ -30,6 +30,23 @@ pub fn assert_all_close(what: &str, actual: &[f64], expected: &[f64], tol: f64) 
     );
 }
 
+/// The reference's hyperparameters for the engine's, time factor included.
+pub fn ref_hyper(h: &amg_engine::gp::GpHyper) -> amg_cpu_ref::rbf_predict::Hyper {
+    use amg_cpu_ref::rbf_predict::{Hyper, Time};
+    use amg_engine::kernel::TimeKernel;
+    Hyper {
+        signal_var: h.signal_var,
+        length_scale: h.length_scale,
+        noise_var: h.noise_var,
+        prior_mean: h.prior_mean,
+        time: match h.time_kernel {
+            TimeKernel::Static => Time::Static,
+            TimeKernel::Gaussian => Time::Gaussian(h.time_scale),
+            TimeKernel::Exponential => Time::Exponential(h.time_scale),
+        },
+    }
+}
+
 /// The largest absolute difference (NaN counts as infinite).
 pub fn max_abs_diff(a: &[f64], b: &[f64]) -> f64 {
     a.iter()
@@ -41,7 +58,20 @@ pub fn max_abs_diff(a: &[f64], b: &[f64]) -> f64 {
         .fold(0.0, f64::max)
 }
 
-/// `../shared/data/<sub>` beside the project, or `None` (with a printed reason) when absent.
+/// Whether external data and oracles are required (`AMG_REQUIRE_DATA=1`, which the
+/// test command sets): a test that lacks them then fails instead of skipping.
+pub fn data_required() -> bool {
+    std::env::var("AMG_REQUIRE_DATA").is_ok_and(|v| v == "1")
+}
+
+/// Skips (printing `reason`) or, when external data are required, fails.
+fn skip_or_fail(reason: String) {
+    assert!(!data_required(), "AMG_REQUIRE_DATA=1 but {reason}");
+    println!("skipped: {reason}");
+}
+
+/// `../shared/data/<sub>` beside the project, or `None` (with a printed reason) when
+/// absent; a failure when absent under `AMG_REQUIRE_DATA=1`.
 pub fn shared_data(sub: &str) -> Option<PathBuf> {
     let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join("../shared/data")
@@ -49,11 +79,24 @@ pub fn shared_data(sub: &str) -> Option<PathBuf> {
     if p.exists() {
         Some(p)
     } else {
-        println!(
-            "skipped: {} is absent (the shared data folder is not beside the project)",
+        skip_or_fail(format!(
+            "{} is absent (the shared data folder is not beside the project)",
             p.display()
-        );
+        ));
         None
+    }
+}
+
+/// The Python with the outside readers (Pillow, NumPy) that the test command installs in
+/// a venv of its own and names in `AMG_PYTHON`; `None` (printed) when it is not set, a
+/// failure then under `AMG_REQUIRE_DATA=1`.
+pub fn oracle_python() -> Option<PathBuf> {
+    match std::env::var_os("AMG_PYTHON") {
+        Some(p) => Some(PathBuf::from(p)),
+        None => {
+            skip_or_fail("AMG_PYTHON (a Python with Pillow and NumPy) is not set".into());
+            None
+        }
     }
 }
 

@@ -30,6 +30,9 @@ pub struct LayerInfo {
     /// Observations fitted.
     #[serde(default)]
     pub observations: usize,
+    /// The time the layer was predicted at, seconds (under a time kernel).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub at: Option<f64>,
 }
 
 #[derive(serde::Deserialize)]

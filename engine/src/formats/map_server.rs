@@ -380,7 +380,7 @@ pub fn write(yaml_path: &Path, meta: &MapYaml, grid: &OccupancyGrid, extra: &str
     }
     let (w, h) = (grid.spec().width() as u32, grid.spec().height() as u32);
     let px = |v: i8| table[(v + 1) as usize];
-    let result = if need_alpha {
+    if need_alpha {
         let buf: Vec<u8> = grid
             .data()
             .iter()
@@ -389,14 +389,14 @@ pub fn write(yaml_path: &Path, meta: &MapYaml, grid: &OccupancyGrid, extra: &str
                 [g, a]
             })
             .collect();
-        image::GrayAlphaImage::from_raw(w, h, buf).map(|i| i.save(&meta.image))
+        image::GrayAlphaImage::from_raw(w, h, buf)
+            .ok_or_else(|| Error::InvalidArgument("image buffer does not match the grid".into()))?
+            .save(&meta.image)
+            .map_err(|e| image_error(&meta.image, e))?;
     } else {
         let buf: Vec<u8> = grid.data().iter().map(|v| px(*v).0).collect();
-        image::GrayImage::from_raw(w, h, buf).map(|i| i.save(&meta.image))
-    };
-    result
-        .ok_or_else(|| Error::InvalidArgument("image buffer does not match the grid".into()))?
-        .map_err(|e| image_error(&meta.image, e))?;
+        super::write_grey(&meta.image, w, h, &buf)?;
+    }
     write_yaml(yaml_path, meta, extra)
 }
 

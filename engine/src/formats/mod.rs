@@ -185,3 +185,42 @@ pub(crate) fn create(path: &Path) -> Result<std::io::BufWriter<std::fs::File>> {
         .map(std::io::BufWriter::new)
         .map_err(|e| Error::io(path, e))
 }
+
+/// Writes an 8-bit grey image: binary PGM (`P5`) when `path` ends in `.pgm`, as nav2's
+/// map_saver writes and as every PGM reader opens (Pillow, ROS 1's map_server through
+/// SDL_image, which read P1–P6 and not the `image` crate's default PAM `P7`); PNG
+/// otherwise.
+pub fn write_grey(path: &Path, width: u32, height: u32, data: &[u8]) -> Result<()> {
+    use image::codecs::pnm::{PnmEncoder, PnmSubtype, SampleEncoding};
+    use image::{ExtendedColorType, ImageEncoder};
+    if data.len() != width as usize * height as usize {
+        return Err(Error::InvalidArgument(format!(
+            "{}: {} bytes for a {width}×{height} image",
+            path.display(),
+            data.len()
+        )));
+    }
+    let is_pgm = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| e.eq_ignore_ascii_case("pgm"));
+    let err = |e: image::ImageError| Error::format(path, None, format!("cannot write: {e}"));
+    if is_pgm {
+        let mut out = create(path)?;
+        PnmEncoder::new(&mut out)
+            .with_subtype(PnmSubtype::Graymap(SampleEncoding::Binary))
+            .write_image(data, width, height, ExtendedColorType::L8)
+            .map_err(err)?;
+        std::io::Write::flush(&mut out).map_err(|e| Error::io(path, e))
+    } else {
+        image::save_buffer_with_format(
+            path,
+            data,
+            width,
+            height,
+            ExtendedColorType::L8,
+            image::ImageFormat::Png,
+        )
+        .map_err(err)
+    }
+}

@@ -5,100 +5,40 @@
 //! the noise variance of that answer.
 
 use super::{create, csv_error, csv_reader, required_columns};
+use crate::observation::{Label, Observation};
 use crate::{Error, Result};
 use std::path::Path;
 
-/// What the VLM answered.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Label {
-    /// A crowd: 1.
-    Crowd,
-    /// No crowd: 0.
-    Free,
-    /// No usable answer: not fitted.
-    Unknown,
-}
-
-impl Label {
-    /// Parses `crowd|free|1|0|unknown`, case-insensitive.
-    pub fn parse(s: &str) -> Option<Label> {
-        match s.trim().to_ascii_lowercase().as_str() {
-            "crowd" | "1" => Some(Label::Crowd),
-            "free" | "0" => Some(Label::Free),
-            "unknown" => Some(Label::Unknown),
-            _ => None,
-        }
-    }
-
-    /// The regression target: 1, 0, or `None` for unknown.
-    pub fn value(&self) -> Option<f64> {
-        match self {
-            Label::Crowd => Some(1.0),
-            Label::Free => Some(0.0),
-            Label::Unknown => None,
-        }
-    }
-
-    /// The name written to the CSV.
-    pub fn as_str(&self) -> &'static str {
-        match self {
-            Label::Crowd => "crowd",
-            Label::Free => "free",
-            Label::Unknown => "unknown",
-        }
-    }
-}
-
-/// One pose-stamped answer.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Observation {
-    /// Metres.
-    pub x: f64,
-    /// Metres.
-    pub y: f64,
-    /// The answer.
-    pub label: Label,
-    /// Time, seconds.
-    pub t: Option<f64>,
-    /// Heading, radians.
-    pub yaw: Option<f64>,
-    /// The layer it belongs to.
-    pub layer: Option<String>,
-    /// Divides the noise variance; 1 by default.
-    pub weight: f64,
-    /// The camera frame it came from.
-    pub image: Option<String>,
-    /// The model's raw answer.
-    pub raw: Option<String>,
-    /// The 1-based line of the CSV it was read from (0 when made in code).
-    pub line: usize,
-}
-
-impl Observation {
-    /// An observation at (x, y) with a label value of 1 (crowd) or otherwise 0 (free).
-    pub fn new(x: f64, y: f64, value: f64) -> Self {
-        Observation {
-            x,
-            y,
-            label: if value >= 0.5 {
-                Label::Crowd
-            } else {
-                Label::Free
-            },
-            t: None,
-            yaw: None,
-            layer: None,
-            weight: 1.0,
-            image: None,
-            raw: None,
-            line: 0,
-        }
-    }
-}
-
-const COLUMNS: [&str; 9] = [
+/// The columns, in the order amg writes them (the one schema of every observations file
+/// amg writes: `amg label`'s output, `amg live`'s journal, [`write`]).
+pub const COLUMNS: [&str; 9] = [
     "x", "y", "label", "t", "yaw", "layer", "weight", "image", "raw",
 ];
+
+/// An observation's fields in [`COLUMNS`] order, empty where a value is absent.
+pub fn record(o: &Observation) -> [String; 9] {
+    let opt = |v: Option<f64>| v.map(|x| x.to_string()).unwrap_or_default();
+    [
+        o.x.to_string(),
+        o.y.to_string(),
+        o.label.as_str().to_string(),
+        opt(o.t),
+        opt(o.yaw),
+        o.layer.clone().unwrap_or_default(),
+        o.weight.to_string(),
+        o.image.clone().unwrap_or_default(),
+        o.raw.clone().unwrap_or_default(),
+    ]
+}
+
+/// CSV text of one row of fields (quoted as needed), ending in a newline: what a writer
+/// that appends row by row (and flushes each) writes.
+pub fn line_bytes<S: AsRef<[u8]>>(fields: &[S]) -> Vec<u8> {
+    let mut w = csv::WriterBuilder::new().from_writer(Vec::new());
+    // Writing to memory cannot fail.
+    let _ = w.write_record(fields);
+    w.into_inner().unwrap_or_default()
+}
 
 /// Reads an observations CSV. Every malformed row is an error naming its line.
 pub fn read(path: &Path) -> Result<Vec<Observation>> {
@@ -174,20 +114,8 @@ pub fn write(path: &Path, obs: &[Observation]) -> Result<()> {
     let mut w = csv::Writer::from_writer(create(path)?);
     let err = |e: csv::Error| Error::format(path, None, format!("cannot write: {e}"));
     w.write_record(COLUMNS).map_err(err)?;
-    let opt = |v: Option<f64>| v.map(|x| x.to_string()).unwrap_or_default();
     for o in obs {
-        w.write_record([
-            o.x.to_string(),
-            o.y.to_string(),
-            o.label.as_str().to_string(),
-            opt(o.t),
-            opt(o.yaw),
-            o.layer.clone().unwrap_or_default(),
-            o.weight.to_string(),
-            o.image.clone().unwrap_or_default(),
-            o.raw.clone().unwrap_or_default(),
-        ])
-        .map_err(err)?;
+        w.write_record(record(o)).map_err(err)?;
     }
     w.flush().map_err(|e| Error::io(path, e))
 }

@@ -1,13 +1,14 @@
 //! Hyperparameters fitted by maximising the log marginal likelihood (LML).
 //!
-//! The optimiser works on `θ = (ln σf², ln ℓ, ln σn²)` (the prior mean stays as given),
+//! The optimiser works on `θ = (ln σf², ln ℓ, ln σn²)`, and `ln ℓt` under a time kernel
+//! (the prior mean and the kind of time kernel stay as given),
 //! with the analytic gradient `∂LML/∂θⱼ = ½ tr((ααᵀ − A⁻¹) ∂A/∂θⱼ)`, `A = K + diag`.
 //! It is a projected L-BFGS (memory 10) with an Armijo backtracking line search inside
 //! box bounds, the same bounds scikit-learn puts on its kernels by default (1e-5 … 1e5
-//! for each of σf², ℓ and σn²). It stops when the projected gradient is below 1e-9 in
+//! for each of σf², ℓ, σn² and ℓt). It stops when the projected gradient is below 1e-9 in
 //! every coordinate, or when ten steps in a row change the LML by less than 1e-13
 //! relative, or after 300 iterations. It runs from the given start and from four more
-//! (ℓ/4, 4ℓ, σn²/10, 10σn²), and keeps the best, since the LML of a GP can have several
+//! (ℓ/4, 4ℓ, σn²/10, 10σn², and ℓt/4, 4ℓt under a time kernel), and keeps the best, since the LML of a GP can have several
 //! local maxima.
 
 use super::{GpHyper, GpModel, TrainingSet, factor};
@@ -22,6 +23,8 @@ pub struct HyperBounds {
     pub length_scale: (f64, f64),
     /// Bounds on σn².
     pub noise_var: (f64, f64),
+    /// Bounds on ℓt, seconds (fitted under a time kernel only).
+    pub time_scale: (f64, f64),
 }
 
 impl Default for HyperBounds {
@@ -32,7 +35,20 @@ impl Default for HyperBounds {
             signal_var: (1e-5, 1e5),
             length_scale: (1e-5, 1e5),
             noise_var: (1e-5, 1e5),
+            time_scale: (1e-5, 1e5),
         }
+    }
+}
+
+impl HyperBounds {
+    /// The bounds of `(σf², ℓ, σn², ℓt)`, θ's order.
+    fn pairs(&self) -> [(f64, f64); 4] {
+        [
+            self.signal_var,
+            self.length_scale,
+            self.noise_var,
+            self.time_scale,
+        ]
     }
 }
 
@@ -47,22 +63,34 @@ pub struct FitReport {
     pub evaluations: usize,
 }
 
-fn to_theta(h: &GpHyper) -> [f64; 3] {
-    [h.signal_var.ln(), h.length_scale.ln(), h.noise_var.ln()]
+/// θ of the first `N` coordinates `(ln σf², ln ℓ, ln σn², ln ℓt)`.
+fn to_theta<const N: usize>(h: &GpHyper) -> [f64; N] {
+    let all = [
+        h.signal_var.ln(),
+        h.length_scale.ln(),
+        h.noise_var.ln(),
+        h.time_scale.ln(),
+    ];
+    std::array::from_fn(|i| all[i])
 }
 
-fn from_theta(t: &[f64; 3], prior_mean: f64) -> GpHyper {
+/// The hyperparameters at θ, the others (prior mean, time kernel, and ℓt when N = 3) from
+/// `base`.
+fn from_theta<const N: usize>(t: &[f64; N], base: &GpHyper) -> GpHyper {
     GpHyper {
         signal_var: t[0].exp(),
         length_scale: t[1].exp(),
         noise_var: t[2].exp(),
-        prior_mean,
+        time_scale: if N > 3 { t[3].exp() } else { base.time_scale },
+        ..*base
     }
 }
 
-/// The LML and its gradient with respect to `(ln σf², ln ℓ, ln σn²)`.
-pub fn lml_and_gradient(data: &TrainingSet, hyper: GpHyper) -> Result<(f64, [f64; 3])> {
+/// The LML and its gradient with respect to `(ln σf², ln ℓ, ln σn², ln ℓt)` (the last 0
+/// under the static kernel).
+pub fn lml_and_gradient(data: &TrainingSet, hyper: GpHyper) -> Result<(f64, [f64; 4])> {
     hyper.validate()?;
+    data.check_times(hyper.time_kernel)?;
     let (llt, jitter) = factor(data, &hyper)?;
     let n = data.len();
     let mut rhs = faer::Mat::from_fn(n, 1, |i, _| data.targets[i] - hyper.prior_mean);
@@ -84,54 +112,61 @@ pub fn lml_and_gradient(data: &TrainingSet, hyper: GpHyper) -> Result<(f64, [f64
     let k = hyper.kernel();
     let inv_l2 = 1.0 / (hyper.length_scale * hyper.length_scale);
     let floor = super::MIN_RELATIVE_NOISE * hyper.signal_var;
-    let (mut gs, mut gl, mut gn) = (0.0, 0.0, 0.0);
+    let (mut gs, mut gl, mut gn, mut gt) = (0.0, 0.0, 0.0, 0.0);
     let p = &data.points;
+    let times = data.times();
+    let (tk, ts) = (hyper.time_kernel, hyper.time_scale);
     for j in 0..n {
         for i in 0..n {
             let w = alpha[i] * alpha[j] - 0.5 * (inv[(i, j)] + inv[(j, i)]);
             let dx = p[i][0] - p[j][0];
             let dy = p[i][1] - p[j][1];
             let d2 = dx * dx + dy * dy;
-            let kf = k.at_sq_dist(d2);
+            let ks = k.at_sq_dist(d2);
+            let dt = times[i] - times[j];
+            let kf = ks * tk.factor(dt, ts);
             gs += w * kf;
             gl += w * kf * d2 * inv_l2;
+            if tk.is_timed() {
+                gt += w * ks * tk.dfactor_dlog_scale(dt, ts);
+            }
         }
         let noise = hyper.noise_var / data.weights[j];
         if noise > floor && jitter == 0.0 {
             gn += (alpha[j] * alpha[j] - inv[(j, j)]) * noise;
         }
     }
-    Ok((lml, [0.5 * gs, 0.5 * gl, 0.5 * gn]))
+    Ok((lml, [0.5 * gs, 0.5 * gl, 0.5 * gn, 0.5 * gt]))
 }
 
 /// An objective: value and gradient at a point.
-type Objective<'a> = dyn FnMut(&[f64; 3]) -> Result<(f64, [f64; 3])> + 'a;
+type Objective<'a, const N: usize> = dyn FnMut(&[f64; N]) -> Result<(f64, [f64; N])> + 'a;
 
 /// One projected L-BFGS run maximising `f` from `x0` inside `[lo, hi]`.
-fn maximise(
-    f: &mut Objective<'_>,
-    x0: [f64; 3],
-    lo: [f64; 3],
-    hi: [f64; 3],
-) -> Result<([f64; 3], f64)> {
+fn maximise<const N: usize>(
+    f: &mut Objective<'_, N>,
+    x0: [f64; N],
+    lo: [f64; N],
+    hi: [f64; N],
+) -> Result<([f64; N], f64)> {
     const MEMORY: usize = 10;
     const MAX_ITER: usize = 300;
-    let clamp = |x: [f64; 3]| std::array::from_fn::<f64, 3, _>(|i| x[i].clamp(lo[i], hi[i]));
-    let dot = |a: &[f64; 3], b: &[f64; 3]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+    let clamp = |x: [f64; N]| std::array::from_fn::<f64, N, _>(|i| x[i].clamp(lo[i], hi[i]));
+    let dot = |a: &[f64; N], b: &[f64; N]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
     // Minimise φ = −LML.
-    let mut eval = |x: &[f64; 3]| -> Result<(f64, [f64; 3])> {
+    let mut eval = |x: &[f64; N]| -> Result<(f64, [f64; N])> {
         let (v, g) = f(x)?;
-        Ok((-v, [-g[0], -g[1], -g[2]]))
+        Ok((-v, g.map(|x| -x)))
     };
     let mut x = clamp(x0);
     let (mut fx, mut g) = eval(&x)?;
-    let mut hist: Vec<([f64; 3], [f64; 3])> = Vec::new();
+    let mut hist: Vec<([f64; N], [f64; N])> = Vec::new();
     let mut flat_steps = 0;
     for _ in 0..MAX_ITER {
-        let active = |i: usize, g: &[f64; 3], x: &[f64; 3]| {
+        let active = |i: usize, g: &[f64; N], x: &[f64; N]| {
             (x[i] <= lo[i] && g[i] > 0.0) || (x[i] >= hi[i] && g[i] < 0.0)
         };
-        let pg: [f64; 3] = std::array::from_fn(|i| if active(i, &g, &x) { 0.0 } else { g[i] });
+        let pg: [f64; N] = std::array::from_fn(|i| if active(i, &g, &x) { 0.0 } else { g[i] });
         if pg.iter().all(|v| v.abs() < 1e-9) {
             break;
         }
@@ -141,7 +176,7 @@ fn maximise(
         for (s, y) in hist.iter().rev() {
             let rho = 1.0 / dot(s, y);
             let ai = rho * dot(s, &q);
-            for i in 0..3 {
+            for i in 0..N {
                 q[i] -= ai * y[i];
             }
             a.push((ai, rho));
@@ -152,11 +187,11 @@ fn maximise(
         }
         for ((s, y), (ai, rho)) in hist.iter().zip(a.iter().rev()) {
             let b = rho * dot(y, &q);
-            for i in 0..3 {
+            for i in 0..N {
                 q[i] += s[i] * (ai - b);
             }
         }
-        let mut d: [f64; 3] = std::array::from_fn(|i| if pg[i] == 0.0 { 0.0 } else { -q[i] });
+        let mut d: [f64; N] = std::array::from_fn(|i| if pg[i] == 0.0 { 0.0 } else { -q[i] });
         if dot(&d, &pg) >= 0.0 {
             d = pg.map(|v| -v);
             hist.clear();
@@ -171,7 +206,7 @@ fn maximise(
         let mut accepted = None;
         for _ in 0..50 {
             let xn = clamp(std::array::from_fn(|i| x[i] + t * d[i]));
-            let step: [f64; 3] = std::array::from_fn(|i| xn[i] - x[i]);
+            let step: [f64; N] = std::array::from_fn(|i| xn[i] - x[i]);
             if step.iter().all(|v| *v == 0.0) {
                 break;
             }
@@ -192,7 +227,7 @@ fn maximise(
             hist.clear();
             continue;
         };
-        let y: [f64; 3] = std::array::from_fn(|i| gnew[i] - g[i]);
+        let y: [f64; N] = std::array::from_fn(|i| gnew[i] - g[i]);
         if dot(&s, &y) > 1e-12 * dot(&y, &y).sqrt() * dot(&s, &s).sqrt() {
             hist.push((s, y));
             if hist.len() > MEMORY {
@@ -214,18 +249,37 @@ fn maximise(
     Ok((x, -fx))
 }
 
-/// Fits σf², ℓ and σn² by maximising the LML from `start` (see the module docs for the
-/// optimiser); the prior mean is kept as given.
+/// Fits σf², ℓ and σn² (and ℓt under a time kernel) by maximising the LML from `start`
+/// (see the module docs for the optimiser); the prior mean and the kind of time kernel
+/// are kept as given.
 pub fn fit_hyper(data: &TrainingSet, start: GpHyper, bounds: HyperBounds) -> Result<FitReport> {
     start.validate()?;
     if data.is_empty() {
         return Err(Error::NoObservations("the training set is empty".into()));
     }
-    let bound_pairs = [bounds.signal_var, bounds.length_scale, bounds.noise_var];
-    for (name, (a, b)) in ["signal variance", "length scale", "noise variance"]
-        .iter()
-        .zip(bound_pairs)
-    {
+    data.check_times(start.time_kernel)?;
+    if start.time_kernel.is_timed() {
+        fit_n::<4>(data, start, bounds)
+    } else {
+        fit_n::<3>(data, start, bounds)
+    }
+}
+
+/// [`fit_hyper`] over the first `N` coordinates of θ.
+fn fit_n<const N: usize>(
+    data: &TrainingSet,
+    start: GpHyper,
+    bounds: HyperBounds,
+) -> Result<FitReport> {
+    let all_bounds = bounds.pairs();
+    let bound_pairs: [(f64, f64); N] = std::array::from_fn(|i| all_bounds[i]);
+    let names = [
+        "signal variance",
+        "length scale",
+        "noise variance",
+        "time scale",
+    ];
+    for (name, (a, b)) in names.iter().zip(bound_pairs) {
         if !(a > 0.0 && b >= a && b.is_finite()) {
             return Err(Error::InvalidArgument(format!(
                 "bounds on the {name} must be 0 < low ≤ high, got ({a}, {b})"
@@ -235,24 +289,36 @@ pub fn fit_hyper(data: &TrainingSet, start: GpHyper, bounds: HyperBounds) -> Res
     let lo = bound_pairs.map(|(a, _)| a.ln());
     let hi = bound_pairs.map(|(_, b)| b.ln());
     let mut evaluations = 0;
-    let m = start.prior_mean;
-    let mut f = |t: &[f64; 3]| {
+    let mut f = |t: &[f64; N]| {
         evaluations += 1;
-        lml_and_gradient(data, from_theta(t, m))
+        let (v, g) = lml_and_gradient(data, from_theta(t, &start))?;
+        Ok((v, std::array::from_fn(|i| g[i])))
     };
     let noise0 = start.noise_var.max(bounds.noise_var.0);
     let s0 = GpHyper {
         noise_var: noise0,
         ..start
     };
-    // (length-scale factor, noise factor) of each start.
-    let starts =
-        [(1.0, 1.0), (0.25, 1.0), (4.0, 1.0), (1.0, 0.1), (1.0, 10.0)].map(|(l, n)| GpHyper {
+    // (length-scale factor, noise factor, time-scale factor) of each start.
+    let factors = [
+        (1.0, 1.0, 1.0),
+        (0.25, 1.0, 1.0),
+        (4.0, 1.0, 1.0),
+        (1.0, 0.1, 1.0),
+        (1.0, 10.0, 1.0),
+        (1.0, 1.0, 0.25),
+        (1.0, 1.0, 4.0),
+    ];
+    let starts = factors
+        .iter()
+        .take(if N > 3 { 7 } else { 5 })
+        .map(|&(l, n, t)| GpHyper {
             length_scale: s0.length_scale * l,
             noise_var: s0.noise_var * n,
+            time_scale: s0.time_scale * t,
             ..s0
         });
-    let mut best: Option<([f64; 3], f64)> = None;
+    let mut best: Option<([f64; N], f64)> = None;
     for s in starts {
         let (x, v) = maximise(&mut f, to_theta(&s), lo, hi)?;
         if best.is_none_or(|(_, bv)| v > bv) {
@@ -260,7 +326,7 @@ pub fn fit_hyper(data: &TrainingSet, start: GpHyper, bounds: HyperBounds) -> Res
         }
     }
     let (x, _) = best.ok_or_else(|| Error::Numerical("no start could be evaluated".into()))?;
-    let hyper = from_theta(&x, m);
+    let hyper = from_theta(&x, &start);
     // Report the LML of the model the caller will get.
     let lml = GpModel::fit(data, hyper)?.log_marginal_likelihood();
     Ok(FitReport {
@@ -273,6 +339,7 @@ pub fn fit_hyper(data: &TrainingSet, start: GpHyper, bounds: HyperBounds) -> Res
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::kernel::TimeKernel;
 
     fn data() -> TrainingSet {
         let pts: Vec<[f64; 2]> = (0..25)
@@ -298,21 +365,50 @@ mod tests {
             length_scale: 1.9,
             noise_var: 0.03,
             prior_mean: 0.1,
+            ..GpHyper::default()
         };
-        let (_, g) = lml_and_gradient(&d, h).unwrap();
-        let t = to_theta(&h);
-        for i in 0..3 {
+        check_gradient(&d, h);
+        let timed = timed(&d);
+        for tk in [TimeKernel::Gaussian, TimeKernel::Exponential] {
+            check_gradient(
+                &timed,
+                GpHyper {
+                    time_kernel: tk,
+                    time_scale: 7.0,
+                    ..h
+                },
+            );
+        }
+    }
+
+    /// The training set with times 0, 1.5, 3, … (seconds).
+    fn timed(d: &TrainingSet) -> TrainingSet {
+        let times = (0..d.len()).map(|i| 1.5 * i as f64).collect();
+        TrainingSet::with_times(
+            d.points().to_vec(),
+            d.targets().to_vec(),
+            d.weights().to_vec(),
+            times,
+        )
+        .unwrap()
+    }
+
+    fn check_gradient(d: &TrainingSet, h: GpHyper) {
+        let (_, g) = lml_and_gradient(d, h).unwrap();
+        let t = to_theta::<4>(&h);
+        for i in 0..4 {
             let step = 1e-5;
             let mut tp = t;
             tp[i] += step;
             let mut tm = t;
             tm[i] -= step;
-            let fp = lml_and_gradient(&d, from_theta(&tp, 0.1)).unwrap().0;
-            let fm = lml_and_gradient(&d, from_theta(&tm, 0.1)).unwrap().0;
+            let fp = lml_and_gradient(d, from_theta(&tp, &h)).unwrap().0;
+            let fm = lml_and_gradient(d, from_theta(&tm, &h)).unwrap().0;
             let fd = (fp - fm) / (2.0 * step);
             assert!(
                 (fd - g[i]).abs() < 1e-6 * (1.0 + g[i].abs()),
-                "coordinate {i}: fd {fd}, analytic {}",
+                "{}: coordinate {i}: fd {fd}, analytic {}",
+                h.time_kernel,
                 g[i]
             );
         }
@@ -321,15 +417,27 @@ mod tests {
     #[test]
     fn fit_finds_a_stationary_point() {
         let d = data();
-        let r = fit_hyper(&d, GpHyper::default(), HyperBounds::default()).unwrap();
-        let (v, g) = lml_and_gradient(&d, r.hyper).unwrap();
+        check_stationary(&d, GpHyper::default());
+        check_stationary(
+            &timed(&d),
+            GpHyper {
+                time_kernel: TimeKernel::Gaussian,
+                time_scale: 10.0,
+                ..GpHyper::default()
+            },
+        );
+    }
+
+    fn check_stationary(d: &TrainingSet, start: GpHyper) {
+        let r = fit_hyper(d, start, HyperBounds::default()).unwrap();
+        let (v, g) = lml_and_gradient(d, r.hyper).unwrap();
         assert!((v - r.lml).abs() < 1e-9);
         // A coordinate at a bound may still have its gradient pointing out of the box.
-        let t = to_theta(&r.hyper);
-        let b = HyperBounds::default();
-        let lo = [b.signal_var.0, b.length_scale.0, b.noise_var.0].map(f64::ln);
-        let hi = [b.signal_var.1, b.length_scale.1, b.noise_var.1].map(f64::ln);
-        for i in 0..3 {
+        let t = to_theta::<4>(&r.hyper);
+        let b = HyperBounds::default().pairs();
+        let (lo, hi) = (b.map(|p| p.0.ln()), b.map(|p| p.1.ln()));
+        let n = if start.time_kernel.is_timed() { 4 } else { 3 };
+        for i in 0..n {
             let at_lo = (t[i] - lo[i]).abs() < 1e-9 && g[i] < 0.0;
             let at_hi = (t[i] - hi[i]).abs() < 1e-9 && g[i] > 0.0;
             assert!(

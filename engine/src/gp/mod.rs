@@ -27,13 +27,34 @@
 //! hold. So the mean and the standard deviation of the fast path are within τ of the
 //! exact posterior at every cell, whatever the data (rounding aside); in practice the
 //! difference is many orders of magnitude below τ.
+//!
+//! # Time
+//!
+//! Under a space-time kernel (`GpHyper::time_kernel`, see [`crate::kernel`]) the
+//! covariance of two answers carries the time factor `kt(tᵢ − tⱼ)`, and the model
+//! predicts at one time T ([`GpModel::at`], by default the newest answer's): answer i's
+//! cross-covariance with a cell is its spatial kernel times `wᵢ = kt(T − tᵢ)`. The
+//! compact path skips answer i at a tile when its spatial factor times wᵢ is below ε, so
+//! each answer has its own radius `ℓ·√(2 ln(wᵢ/ε))` (none when wᵢ ≤ ε) and the bound
+//! above holds as it is: every skipped term is still below `ε·σf²`.
+//!
+//! # Answers retired by age
+//!
+//! [`TrainingSet::window`] keeps only the answers whose time weight at T is at least
+//! [`RETIRE_WEIGHT`]: a retired answer's prior covariance with any cell at T is below
+//! `RETIRE_WEIGHT·σf²`. Its effect on the posterior is its kriging weight times its
+//! leave-one-out residual, `Δμ = λᵢ·αᵢ/Bᵢᵢ` with `λ = (K+diag)⁻¹k*` and `B = (K+diag)⁻¹`,
+//! and `Δσ² = λᵢ²/Bᵢᵢ`; [`GpModel::retire_bound`] bounds `|λᵢ|` by
+//! `σf²·Σⱼ|Bᵢⱼ|wⱼ`, which amg reports, since screening by newer answers (not the prior)
+//! is what makes it small. Batch and live sessions apply the same window, so they agree
+//! to rounding whatever the bound.
 
 mod hyperfit;
 
 pub use hyperfit::{FitReport, HyperBounds, fit_hyper, lml_and_gradient};
 
-use crate::formats::observations::Observation;
-use crate::kernel::Rbf;
+use crate::kernel::{Rbf, TimeKernel};
+use crate::observation::Observation;
 use crate::{Error, GridSpec, Result, memory};
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt::factor as llt_factor;
@@ -44,6 +65,16 @@ use rayon::prelude::*;
 
 /// The smallest diagonal noise term, relative to σf² (see the jitter policy above).
 pub const MIN_RELATIVE_NOISE: f64 = 1e-8;
+
+/// The smallest time weight `kt(T − tᵢ)` an answer may have at the prediction time and
+/// stay in the training set (see "Answers retired by age" above). 1e-6 keeps an answer
+/// 5.3 ℓt under the Gaussian kernel (21 minutes at ℓt = 240 s) and 13.8 ℓt under the
+/// exponential one: a retired answer's prior covariance with any cell is below 1e-6·σf²,
+/// the compact path's own order of tolerance.
+pub const RETIRE_WEIGHT: f64 = 1e-6;
+
+/// The default time scale ℓt, seconds (see `GpHyper::time_scale`).
+pub const DEFAULT_TIME_SCALE: f64 = 240.0;
 
 /// The first jitter tried, relative to σf², when the factorisation fails.
 const FIRST_JITTER: f64 = 1e-6;
@@ -66,16 +97,33 @@ pub struct GpHyper {
     pub noise_var: f64,
     /// m, the crowd value assumed where nothing was seen.
     pub prior_mean: f64,
+    /// The time factor of the kernel (static: time does not matter).
+    #[serde(default = "static_kernel")]
+    pub time_kernel: TimeKernel,
+    /// ℓt, seconds: the time scale of a Gaussian or exponential time factor.
+    #[serde(default = "default_time_scale")]
+    pub time_scale: f64,
+}
+
+fn static_kernel() -> TimeKernel {
+    TimeKernel::Static
+}
+
+fn default_time_scale() -> f64 {
+    DEFAULT_TIME_SCALE
 }
 
 impl Default for GpHyper {
-    /// The defaults of `amg map`; the CLI's `--help` says why each is what it is.
+    /// The defaults of `amg map`'s spatial kernel (its `--help` says why each is what it
+    /// is), with the paper's static time factor: answers need no time.
     fn default() -> Self {
         GpHyper {
             signal_var: 0.25,
             length_scale: 3.0,
             noise_var: 0.05,
             prior_mean: 0.0,
+            time_kernel: TimeKernel::Static,
+            time_scale: DEFAULT_TIME_SCALE,
         }
     }
 }
@@ -106,21 +154,39 @@ impl GpHyper {
                 self.prior_mean
             )));
         }
+        if self.time_kernel.is_timed() {
+            pos("time scale", self.time_scale)?;
+        }
         Ok(())
     }
 
-    /// The kernel these hyperparameters define.
+    /// The spatial kernel these hyperparameters define.
     pub fn kernel(&self) -> Rbf {
         Rbf::new(self.signal_var, self.length_scale)
     }
+
+    /// The time factor `kt(dt)` (1 for the static kernel).
+    #[inline]
+    pub fn time_factor(&self, dt: f64) -> f64 {
+        self.time_kernel.factor(dt, self.time_scale)
+    }
 }
 
-/// Points, targets and weights to fit.
+/// An answer's time as the training set keeps it: NaN for none.
+fn finite_or_nan(t: Option<f64>) -> f64 {
+    t.unwrap_or(f64::NAN)
+}
+
+/// Points, targets, weights and times to fit.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct TrainingSet {
     points: Vec<[f64; 2]>,
     targets: Vec<f64>,
     weights: Vec<f64>,
+    /// Seconds; NaN where an answer has no time (allowed under the static kernel only).
+    times: Vec<f64>,
+    /// The 1-based line each point was read from (0 when made in code), for errors.
+    lines: Vec<usize>,
 }
 
 impl TrainingSet {
@@ -157,21 +223,104 @@ impl TrainingSet {
                 )));
             }
         }
+        let n = points.len();
         Ok(TrainingSet {
             points,
             targets,
             weights,
+            times: vec![f64::NAN; n],
+            lines: vec![0; n],
         })
+    }
+
+    /// Points with targets, weights and times (seconds; NaN for none).
+    pub fn with_times(
+        points: Vec<[f64; 2]>,
+        targets: Vec<f64>,
+        weights: Vec<f64>,
+        times: Vec<f64>,
+    ) -> Result<Self> {
+        let mut set = Self::with_weights(points, targets, weights)?;
+        if times.len() != set.len() {
+            return Err(Error::InvalidArgument(format!(
+                "{} points and {} times: they must be as many",
+                set.len(),
+                times.len()
+            )));
+        }
+        if let Some(i) = times.iter().position(|t| t.is_infinite()) {
+            return Err(Error::InvalidArgument(format!(
+                "training point {i} has time {}; times must be finite",
+                times[i]
+            )));
+        }
+        set.times = times;
+        Ok(set)
     }
 
     /// The observations that carry a label (crowd = 1, free = 0); `unknown` ones are left out.
     pub fn from_observations(obs: &[Observation]) -> Result<Self> {
         let known: Vec<&Observation> = obs.iter().filter(|o| o.label.value().is_some()).collect();
-        Self::with_weights(
+        let mut set = Self::with_times(
             known.iter().map(|o| [o.x, o.y]).collect(),
             known.iter().filter_map(|o| o.label.value()).collect(),
             known.iter().map(|o| o.weight).collect(),
-        )
+            known.iter().map(|o| finite_or_nan(o.t)).collect(),
+        )?;
+        set.lines = known.iter().map(|o| o.line).collect();
+        Ok(set)
+    }
+
+    /// The times, seconds (NaN where an answer has none).
+    pub fn times(&self) -> &[f64] {
+        &self.times
+    }
+
+    /// The newest time, or `None` when no point has one.
+    pub fn newest(&self) -> Option<f64> {
+        self.times
+            .iter()
+            .copied()
+            .filter(|t| t.is_finite())
+            .reduce(f64::max)
+    }
+
+    /// Fails unless every point has a time when `kernel` needs one, naming the first
+    /// that has none (its line where it was read from a file).
+    pub fn check_times(&self, kernel: TimeKernel) -> Result<()> {
+        if !kernel.is_timed() {
+            return Ok(());
+        }
+        match self.times.iter().position(|t| !t.is_finite()) {
+            None => Ok(()),
+            Some(i) => Err(Error::MissingTime {
+                index: i,
+                line: self.lines[i],
+                kernel,
+            }),
+        }
+    }
+
+    /// The points whose time weight at `at` is at least [`RETIRE_WEIGHT`] (all of them
+    /// under the static kernel), and how many were retired. See the module docs for what
+    /// the retirement allows.
+    pub fn window(&self, hyper: &GpHyper, at: f64) -> Result<(TrainingSet, usize)> {
+        self.check_times(hyper.time_kernel)?;
+        if !hyper.time_kernel.is_timed() {
+            return Ok((self.clone(), 0));
+        }
+        let keep: Vec<usize> = (0..self.len())
+            .filter(|&i| hyper.time_factor(at - self.times[i]) >= RETIRE_WEIGHT)
+            .collect();
+        let pick = |v: &[f64]| keep.iter().map(|&i| v[i]).collect::<Vec<f64>>();
+        let set = TrainingSet {
+            points: keep.iter().map(|&i| self.points[i]).collect(),
+            targets: pick(&self.targets),
+            weights: pick(&self.weights),
+            times: pick(&self.times),
+            lines: keep.iter().map(|&i| self.lines[i]).collect(),
+        };
+        Ok((set, self.len() - keep.len()))
     }
 
     /// Number of points.
@@ -208,13 +357,18 @@ impl TrainingSet {
             .collect()
     }
 
+    /// The space-time kernel between points i and j.
+    #[inline]
+    fn kernel_between(&self, k: &Rbf, hyper: &GpHyper, i: usize, j: usize) -> f64 {
+        k.eval(self.points[i], self.points[j]) * hyper.time_factor(self.times[i] - self.times[j])
+    }
+
     /// `K + diag(noise) + jitter·I`.
     fn covariance(&self, hyper: &GpHyper, jitter: f64) -> Mat<f64> {
         let k = hyper.kernel();
         let noise = self.noise_terms(hyper);
-        let p = &self.points;
         Mat::from_fn(self.len(), self.len(), |i, j| {
-            k.eval(p[i], p[j]) + if i == j { noise[i] + jitter } else { 0.0 }
+            self.kernel_between(&k, hyper, i, j) + if i == j { noise[i] + jitter } else { 0.0 }
         })
     }
 
@@ -265,6 +419,10 @@ pub struct GpModel {
     log_det_half: f64,
     jitter: f64,
     min_noise: f64,
+    /// T, the prediction time.
+    at: f64,
+    /// `wᵢ = kt(T − tᵢ)` for every point.
+    time_weights: Vec<f64>,
 }
 
 /// How to predict on a grid.
@@ -306,7 +464,7 @@ pub struct GpLayer {
 }
 
 impl GpModel {
-    /// Fits the model.
+    /// Fits the model, to predict at the newest answer's time (see [`GpModel::at`]).
     pub fn fit(data: &TrainingSet, hyper: GpHyper) -> Result<Self> {
         hyper.validate()?;
         if data.is_empty() {
@@ -314,6 +472,7 @@ impl GpModel {
                 "the training set is empty".to_string(),
             ));
         }
+        data.check_times(hyper.time_kernel)?;
         data.check_memory()?;
         let (llt, jitter) = factor(data, &hyper)?;
         let n = data.len();
@@ -337,6 +496,7 @@ impl GpModel {
             .into_iter()
             .fold(f64::INFINITY, f64::min)
             + jitter;
+        let at = data.newest().unwrap_or(0.0);
         Ok(GpModel {
             hyper,
             data: data.clone(),
@@ -345,7 +505,44 @@ impl GpModel {
             log_det_half,
             jitter,
             min_noise,
+            at,
+            time_weights: time_weights(&hyper, data.times(), at),
         })
+    }
+
+    /// The prediction time T, seconds: the newest answer's time unless set by
+    /// [`GpModel::set_at`] (0, and of no effect, under the static kernel without times).
+    pub fn at(&self) -> f64 {
+        self.at
+    }
+
+    /// Predicts at time `t` from now on. Fails on a time that is not finite.
+    pub fn set_at(&mut self, t: f64) -> Result<()> {
+        if !t.is_finite() {
+            return Err(Error::InvalidArgument(format!(
+                "the prediction time must be finite, got {t}"
+            )));
+        }
+        self.at = t;
+        self.time_weights = time_weights(&self.hyper, self.data.times(), t);
+        Ok(())
+    }
+
+    /// `wᵢ = kt(T − tᵢ)` for every training point, at the prediction time.
+    pub fn time_weights(&self) -> &[f64] {
+        &self.time_weights
+    }
+
+    /// A bound on how far retiring training point `i` moves the posterior at the
+    /// prediction time, anywhere: `(|Δμ|, Δσ²) ≤ (b·|αᵢ|/Bᵢᵢ, b²/Bᵢᵢ)` with
+    /// `b = σf²·Σⱼ|Bᵢⱼ|wⱼ` (see "Answers retired by age" in the module docs).
+    pub fn retire_bound(&self, i: usize) -> (f64, f64) {
+        let b: f64 = self.hyper.signal_var
+            * (0..self.data.len())
+                .map(|j| self.inverse[(i, j)].abs() * self.time_weights[j])
+                .sum::<f64>();
+        let bii = self.inverse[(i, i)];
+        (b * self.alpha[i].abs() / bii, b * b / bii)
     }
 
     /// The hyperparameters.
@@ -386,10 +583,16 @@ impl GpModel {
         -0.5 * fit - self.log_det_half - 0.5 * n * (2.0 * std::f64::consts::PI).ln()
     }
 
-    /// Exact posterior mean and variance at one point.
+    /// Exact posterior mean and variance at one point, at the prediction time.
     pub fn predict_point(&self, q: [f64; 2]) -> (f64, f64) {
         let k = self.hyper.kernel();
-        let ks: Vec<f64> = self.data.points.iter().map(|p| k.eval(q, *p)).collect();
+        let ks: Vec<f64> = self
+            .data
+            .points
+            .iter()
+            .zip(&self.time_weights)
+            .map(|(p, w)| k.eval(q, *p) * w)
+            .collect();
         let mean =
             self.hyper.prior_mean + ks.iter().zip(&self.alpha).map(|(a, b)| a * b).sum::<f64>();
         let n = ks.len();
@@ -405,8 +608,15 @@ impl GpModel {
         (mean, (self.hyper.signal_var - quad).max(0.0))
     }
 
-    /// The neighbourhood radius, metres, that guarantees `tolerance` (see the module docs).
+    /// The neighbourhood radius, metres, that guarantees `tolerance` (see the module docs)
+    /// for an answer of time weight 1: the largest of [`GpModel::answer_radii`].
     pub fn compact_radius(&self, tolerance: f64) -> f64 {
+        self.hyper.kernel().radius_for(self.compact_eps(tolerance))
+    }
+
+    /// ε of the compact path for `tolerance`: a skipped answer's kernel at a cell is
+    /// below `ε·σf²`.
+    fn compact_eps(&self, tolerance: f64) -> f64 {
         let sf2 = self.hyper.signal_var;
         let sf = sf2.sqrt();
         let n = self.data.len() as f64;
@@ -420,21 +630,40 @@ impl GpModel {
         // Deviation: e(2σf + e) ≤ τ², e = √n·ε·σf²/σn,min.
         let e_max = -sf + (sf2 + tolerance * tolerance).sqrt();
         let eps_sd = e_max * self.min_noise.sqrt() / (n.sqrt() * sf2);
-        let eps = eps_mean.min(eps_sd);
-        self.hyper.kernel().radius_for(eps)
+        eps_mean.min(eps_sd)
     }
 
-    /// The neighbourhood radius of a prediction mode, metres: infinite for the exact mode.
-    pub fn mode_radius(&self, mode: PredictMode) -> Result<f64> {
+    /// Each answer's radius for `tolerance`, metres: `ℓ·√(2 ln(wᵢ/ε))`, or −1 (it enters
+    /// no cell) when its time weight wᵢ is at most ε.
+    pub fn answer_radii(&self, tolerance: f64) -> Vec<f64> {
+        let eps = self.compact_eps(tolerance);
+        let k = self.hyper.kernel();
+        self.time_weights
+            .iter()
+            .map(|w| {
+                if *w > eps {
+                    k.radius_for(eps / w)
+                } else {
+                    -1.0
+                }
+            })
+            .collect()
+    }
+
+    /// The answers' radii of a prediction mode, metres (infinite for the exact mode), and
+    /// the largest of them.
+    pub fn mode_radii(&self, mode: PredictMode) -> Result<(Vec<f64>, f64)> {
         match mode {
-            PredictMode::Exact => Ok(f64::INFINITY),
+            PredictMode::Exact => Ok((vec![f64::INFINITY; self.data.len()], f64::INFINITY)),
             PredictMode::Compact { tolerance } => {
                 if !(tolerance.is_finite() && tolerance > 0.0) {
                     return Err(Error::InvalidArgument(format!(
                         "tolerance must be a positive number, got {tolerance}"
                     )));
                 }
-                Ok(self.compact_radius(tolerance))
+                let radii = self.answer_radii(tolerance);
+                let max = radii.iter().copied().fold(0.0, f64::max);
+                Ok((radii, max))
             }
         }
     }
@@ -455,7 +684,7 @@ impl GpModel {
             ),
             grid.cells() as u128 * 16,
         )?;
-        let radius = self.mode_radius(mode)?;
+        let (radii, radius) = self.mode_radii(mode)?;
         let (w, h) = (grid.width(), grid.height());
         let mut mean = vec![0.0; grid.cells()];
         let mut variance = vec![0.0; grid.cells()];
@@ -471,7 +700,7 @@ impl GpModel {
                 for c0 in (0..w).step_by(TILE) {
                     let c1 = (c0 + TILE).min(w);
                     used +=
-                        self.predict_tile(grid, r0..r1, c0..c1, radius, mband, vband, &mut scratch);
+                        self.predict_tile(grid, r0..r1, c0..c1, &radii, mband, vband, &mut scratch);
                     if let Some(p) = progress {
                         p(((r1 - r0) * (c1 - c0)) as u64);
                     }
@@ -496,7 +725,7 @@ impl GpModel {
         grid: &GridSpec,
         rows: std::ops::Range<usize>,
         cols: std::ops::Range<usize>,
-        radius: f64,
+        radii: &[f64],
         mband: &mut [f64],
         vband: &mut [f64],
         s: &mut TileScratch,
@@ -511,7 +740,7 @@ impl GpModel {
                 .points
                 .iter()
                 .enumerate()
-                .filter_map(|(i, p)| tile.within(*p, radius).then_some(i)),
+                .filter_map(|(i, p)| tile.within(*p, radii[i]).then_some(i)),
         );
         let ns = s.near.len();
         let (nr, nc) = (rows.len(), cols.len());
@@ -532,11 +761,12 @@ impl GpModel {
         let mut kt = Mat::<f64>::zeros(nt, ns);
         for (j, &i) in s.near.iter().enumerate() {
             let p = pts[i];
+            let sw = hyper.signal_var * self.time_weights[i];
             s.gx.clear();
             s.gx.extend((0..nc).map(|cc| k.axis_factor(grid.col_x(cols.start + cc) - p[0])));
             let col = kt.col_as_slice_mut(j);
             for rr in 0..nr {
-                let gy = hyper.signal_var * k.axis_factor(grid.row_y(rows.start + rr) - p[1]);
+                let gy = sw * k.axis_factor(grid.row_y(rows.start + rr) - p[1]);
                 for (d, gx) in col[rr * nc..(rr + 1) * nc].iter_mut().zip(&s.gx) {
                     *d = gy * gx;
                 }
@@ -619,6 +849,11 @@ impl GpModel {
     }
 }
 
+/// `kt(at − tᵢ)` for every time.
+fn time_weights(hyper: &GpHyper, times: &[f64], at: f64) -> Vec<f64> {
+    times.iter().map(|t| hyper.time_factor(at - t)).collect()
+}
+
 /// The bounding box of a tile's cell centres, metres: the compact path's neighbourhood
 /// rule (an observation enters a tile when it is within the radius of this box), shared by
 /// the CPU path and the GPU's neighbour lists.
@@ -643,8 +878,11 @@ impl TileBox {
         }
     }
 
-    /// Whether `p` is within `radius` of the box.
+    /// Whether `p` is within `radius` of the box (never for a negative radius).
     pub(crate) fn within(&self, p: [f64; 2], radius: f64) -> bool {
+        if radius < 0.0 {
+            return false;
+        }
         let dx = (self.x[0] - p[0]).max(p[0] - self.x[1]).max(0.0);
         let dy = (self.y[0] - p[1]).max(p[1] - self.y[1]).max(0.0);
         dx * dx + dy * dy <= radius * radius

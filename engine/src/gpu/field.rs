@@ -84,17 +84,6 @@ pub struct DeviceField {
     pub sweeps: u64,
 }
 
-fn inside(spec: &crate::GridSpec, cell: Cell, what: &str) -> Result<()> {
-    let (w, h) = (spec.width(), spec.height());
-    if cell.0 >= h || cell.1 >= w {
-        return Err(Error::InvalidArgument(format!(
-            "the {what} cell (row {}, col {}) is outside the {w}×{h} grid",
-            cell.0, cell.1
-        )));
-    }
-    Ok(())
-}
-
 /// `fx_check` of `shaders/path_field.wgsl` (keep in sync).
 fn fx_check(v: [u32; 2]) -> u32 {
     v[0].wrapping_mul(0x9E37_79B1)
@@ -162,7 +151,7 @@ impl Gpu {
     ) -> Result<DeviceField> {
         let spec = costs.spec;
         let (w, h) = (spec.width(), spec.height());
-        inside(&spec, start, "start")?;
+        crate::plan::check_on_grid(&spec, start, crate::Endpoint::Start)?;
         let tiles_x = w.div_ceil(TILE);
         let tiles = tiles_x * h.div_ceil(TILE);
         let unit = fixed_point_unit(spec.resolution(), params)?;
@@ -323,7 +312,7 @@ impl Gpu {
     ) -> Result<Route> {
         let spec = costs.spec;
         let w = spec.width();
-        inside(&spec, goal, "goal")?;
+        crate::plan::check_on_grid(&spec, goal, crate::Endpoint::Goal)?;
         // Cells one dispatch may walk: on a software adapter fewer than its loop limiter
         // allows an invocation (path_route.wgsl), elsewhere the whole route.
         let cap = (spec.cells() as u64).min((self.binding_limit / 8).saturating_sub(1)) as u32;
@@ -369,10 +358,7 @@ impl Gpu {
             let head: Vec<u32> = self.read(&out, 0, 8)?;
             let (n, status) = (head[0] as usize, head[1]);
             if status == 1 {
-                return Err(Error::InvalidArgument(format!(
-                    "the goal cell (row {}, col {}) cannot be reached from the start cell (row {}, col {})",
-                    goal.0, goal.1, field.start.0, field.start.1
-                )));
+                return Err(crate::plan::unreachable(field.start, goal));
             }
             let walked: Vec<[u32; 2]> = self.read(&out, 8, n as u64 * 8)?;
             // A dispatch after the first starts where the last stopped: that cell once.
@@ -432,7 +418,11 @@ impl Gpu {
             cells,
             cost,
             length,
-            expanded: 0,
+            work: crate::plan::PlanWork {
+                passes: Some(field.passes),
+                tile_visits: Some(field.tile_visits),
+                ..Default::default()
+            },
         })
     }
 }

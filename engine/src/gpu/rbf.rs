@@ -1,8 +1,9 @@
 //! `rbf_predict` on the device: the GP layer's mean and variance at every cell.
 //!
 //! The model is fitted on the host (faer); its α and `(K + diag)⁻¹` go to the device in
-//! f32. In the compact mode the host lists, per 16×16 tile, the observations within the
-//! radius of [`GpModel::compact_radius`] (a bucket grid keeps that linear in the tiles and
+//! f32, each observation with its time weight `wᵢ = kt(T − tᵢ)` at the prediction time.
+//! In the compact mode the host lists, per 16×16 tile, the observations within their own
+//! radius of [`GpModel::answer_radii`] (a bucket grid keeps that linear in the tiles and
 //! their neighbours), exactly the CPU path's rule; the kernel stages each tile's
 //! neighbours through workgroup memory. The grid is processed in bands of rows, each
 //! band's output its own buffer within the device's binding limit.
@@ -48,7 +49,7 @@ pub struct DeviceLayer {
     pub(crate) spec: GridSpec,
     pub(crate) bands: Vec<Band>,
     radius: Option<f64>,
-    mean_neighbours: f64,
+    pub(crate) mean_neighbours: f64,
 }
 
 impl DeviceLayer {
@@ -153,7 +154,7 @@ impl Gpu {
         grid: &GridSpec,
         mode: PredictMode,
     ) -> Result<DeviceLayer> {
-        let radius = model.mode_radius(mode)?;
+        let (radii, radius) = model.mode_radii(mode)?;
         let data = model.data();
         let n = data.len();
         let inv_bytes = (n * n * 4) as u64;
@@ -173,7 +174,15 @@ impl Gpu {
             .points()
             .iter()
             .zip(model.alpha())
-            .map(|(p, a)| [(p[0] - cx0) as f32, (cy0 - p[1]) as f32, *a as f32, 0.0])
+            .zip(model.time_weights())
+            .map(|((p, a), w)| {
+                [
+                    (p[0] - cx0) as f32,
+                    (cy0 - p[1]) as f32,
+                    *a as f32,
+                    *w as f32,
+                ]
+            })
             .collect();
         let inverse = model.inverse();
         let inv: Vec<f32> = (0..n)
@@ -216,7 +225,7 @@ impl Gpu {
                             let ([x0, x1], [y0, y1]) = (tile.x, tile.y);
                             near.clear();
                             b.query([x0 - radius, x1 + radius, y0 - radius, y1 + radius], |i| {
-                                if tile.within(data.points()[i], radius) {
+                                if tile.within(data.points()[i], radii[i]) {
                                     near.push(i as u32);
                                 }
                             });

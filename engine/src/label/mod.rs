@@ -15,7 +15,7 @@
 //! # Example
 //!
 //! ```
-//! use amg_engine::formats::observations::Label;
+//! use amg_engine::observation::Label;
 //! use amg_engine::label::answer::parse_answer;
 //! use amg_engine::label::trajectory::{Frame, Pose, Trajectory, choose};
 //!

@@ -4,7 +4,8 @@
 
 use super::trajectory::Chosen;
 use super::vlm::{Answer, Classifier, ClassifyError, Query};
-use crate::formats::observations::Label;
+use crate::formats::observations;
+use crate::observation::{Label, Observation};
 use crate::{Error, Result};
 use sha2::{Digest, Sha256};
 use std::collections::HashMap;
@@ -14,8 +15,11 @@ use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::Duration;
 
-/// The observations CSV's columns, as `amg map` reads them.
-pub const HEADER: [&str; 7] = ["x", "y", "label", "t", "yaw", "image", "raw"];
+/// The observations CSV's columns (the one schema, [`observations::COLUMNS`]).
+pub const HEADER: [&str; 9] = observations::COLUMNS;
+
+/// The column of the frame's image name, by which a resumed run finds its rows.
+const IMAGE_COLUMN: usize = 7;
 
 /// How a run treats images, the network and its files.
 #[derive(Debug, Clone)]
@@ -163,23 +167,13 @@ type Row = Vec<String>;
 
 /// The observations CSV row of a chosen frame's answer.
 fn row(c: &Chosen, label: Label, raw: &str) -> Row {
-    vec![
-        c.at[0].to_string(),
-        c.at[1].to_string(),
-        label.as_str().to_string(),
-        c.frame.t.to_string(),
-        c.pose.yaw.to_string(),
-        c.frame.name.clone(),
-        raw.to_string(),
-    ]
-}
-
-/// CSV text of one record, ending in a newline.
-fn record_bytes(fields: &[String]) -> Vec<u8> {
-    let mut w = csv::WriterBuilder::new().from_writer(Vec::new());
-    // Writing to memory cannot fail.
-    let _ = w.write_record(fields);
-    w.into_inner().unwrap_or_default()
+    let o = Observation {
+        yaw: Some(c.pose.yaw),
+        image: Some(c.frame.name.clone()),
+        raw: Some(raw.to_string()),
+        ..Observation::labelled(c.at[0], c.at[1], label, Some(c.frame.t))
+    };
+    observations::record(&o).to_vec()
 }
 
 /// The rows of an existing observations CSV written by a run (by `image`), and the rows
@@ -221,7 +215,7 @@ fn read_existing(path: &Path) -> Result<(HashMap<String, Row>, Vec<Row>)> {
             continue;
         }
         let fields: Row = rec.iter().map(str::to_string).collect();
-        let image = fields[5].clone();
+        let image = fields[IMAGE_COLUMN].clone();
         if by_image.contains_key(&image) || image.is_empty() {
             other.push(fields);
         } else {
@@ -234,9 +228,9 @@ fn read_existing(path: &Path) -> Result<(HashMap<String, Row>, Vec<Row>)> {
 /// Writes the header and `rows` to `path` through a temporary file and a rename.
 fn rewrite(path: &Path, rows: &[Row]) -> Result<()> {
     let tmp = path.with_extension("csv.partial");
-    let mut bytes = record_bytes(&HEADER.map(str::to_string));
+    let mut bytes = observations::line_bytes(&HEADER.map(str::to_string));
     for r in rows {
-        bytes.extend(record_bytes(r));
+        bytes.extend(observations::line_bytes(r));
     }
     std::fs::write(&tmp, &bytes).map_err(|e| Error::io(&tmp, e))?;
     std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
@@ -388,7 +382,7 @@ pub fn label_run(
             match done {
                 Done::Answer(a, from_cache) => {
                     let r = row(&chosen[i], a.label, &a.raw);
-                    let bytes = record_bytes(&r);
+                    let bytes = observations::line_bytes(&r);
                     if let Err(e) = out_file.write_all(&bytes).and_then(|()| out_file.flush()) {
                         write_error = Some(Error::io(&opts.out, e));
                         stop.store(true, Ordering::SeqCst);

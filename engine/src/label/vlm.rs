@@ -7,8 +7,8 @@
 //! into the `Authorization` header: it is never part of a message this module returns.
 
 use super::answer::parse_answer;
-use crate::formats::observations::Label;
 use crate::formats::{csv_error, csv_reader, required_columns};
+use crate::observation::Label;
 use crate::{Error, Result};
 use base64::Engine as _;
 use std::collections::HashMap;

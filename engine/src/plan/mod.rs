@@ -9,7 +9,7 @@
 //! heuristic, which never overestimates, so the route is optimal.
 
 use crate::costmap::{CostMap, INSCRIBED, LETHAL, MAX_NON_OBSTACLE, NO_INFORMATION};
-use crate::{Error, GridSpec, Result};
+use crate::{Endpoint, Error, GridSpec, PlanFailure, Result};
 mod radix;
 use radix::RadixHeap;
 
@@ -91,8 +91,43 @@ pub struct Route {
     pub cost: f64,
     /// The length, metres.
     pub length: f64,
-    /// Cells taken off the queue.
-    pub expanded: usize,
+    /// What the planner did to find it.
+    pub work: PlanWork,
+}
+
+/// What a planner did for a query: nodes expanded on the CPU, or the device field's
+/// relaxation passes and tiles dispatched on the GPU (the other fields absent).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+pub struct PlanWork {
+    /// Cells taken off the queue (A*, Dijkstra).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub expanded: Option<usize>,
+    /// Global relaxation passes of the device field.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub passes: Option<u32>,
+    /// Tiles dispatched over those passes.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tile_visits: Option<u64>,
+}
+
+impl PlanWork {
+    /// Nodes expanded.
+    pub fn expanded(n: usize) -> Self {
+        PlanWork {
+            expanded: Some(n),
+            ..Default::default()
+        }
+    }
+}
+
+impl std::fmt::Display for PlanWork {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match (self.expanded, self.passes, self.tile_visits) {
+            (Some(n), _, _) => write!(f, "{n} nodes expanded"),
+            (None, Some(p), t) => write!(f, "{p} device passes, {} tile visits", t.unwrap_or(0)),
+            _ => Ok(()),
+        }
+    }
 }
 
 /// A cost-to-go field from one start.
@@ -206,20 +241,12 @@ impl Planner {
         (i / self.pw - 1, i % self.pw - 1)
     }
 
-    /// Checks that `cell` is on the grid and passable; `what` names it in the error.
-    pub fn check_cell(&self, cell: Cell, what: &str) -> Result<()> {
-        let (r, c) = cell;
-        if r >= self.spec.height() || c >= self.spec.width() {
-            return Err(Error::InvalidArgument(format!(
-                "{what} cell (row {r}, col {c}) is outside the {}×{} map",
-                self.spec.width(),
-                self.spec.height()
-            )));
-        }
+    /// Checks that `cell` is on the grid and passable, failing with
+    /// [`PlanFailure::OutsideCell`] or [`PlanFailure::Blocked`] for `endpoint`.
+    pub fn check_cell(&self, cell: Cell, endpoint: Endpoint) -> Result<()> {
+        check_on_grid(&self.spec, cell, endpoint)?;
         if !self.weights[self.pad(cell)].is_finite() {
-            return Err(Error::InvalidArgument(format!(
-                "{what} cell (row {r}, col {c}) is blocked"
-            )));
+            return Err(Error::Plan(PlanFailure::Blocked { endpoint, cell }));
         }
         Ok(())
     }
@@ -254,7 +281,7 @@ impl Planner {
 
     /// Dijkstra from `start` to every cell.
     pub fn field(&self, start: Cell) -> Result<Field> {
-        self.check_cell(start, "start")?;
+        self.check_cell(start, Endpoint::Start)?;
         let n = self.weights.len();
         let mut dist = vec![f64::INFINITY; n];
         let s = self.pad(start);
@@ -293,7 +320,7 @@ impl Planner {
 
     /// The route to `goal` along a field's predecessors.
     pub fn route_from_field(&self, field: &Field, goal: Cell) -> Result<Route> {
-        self.check_cell(goal, "goal")?;
+        self.check_cell(goal, Endpoint::Goal)?;
         let cost = field.cost[self.spec.index(goal.0, goal.1)];
         if !cost.is_finite() {
             return Err(unreachable(field.start, goal));
@@ -342,14 +369,14 @@ impl Planner {
             cells,
             cost,
             length: length * self.spec.resolution(),
-            expanded,
+            work: PlanWork::expanded(expanded),
         }
     }
 
     /// A* from `start` to `goal`.
     pub fn route(&self, start: Cell, goal: Cell) -> Result<Route> {
-        self.check_cell(start, "start")?;
-        self.check_cell(goal, "goal")?;
+        self.check_cell(start, Endpoint::Start)?;
+        self.check_cell(goal, Endpoint::Goal)?;
         let (s, g) = (self.pad(start), self.pad(goal));
         let mut sc = self
             .scratch
@@ -461,9 +488,36 @@ impl Search {
     }
 }
 
-fn unreachable(start: Cell, goal: Cell) -> Error {
-    Error::InvalidArgument(format!(
-        "goal cell (row {}, col {}) cannot be reached from start cell (row {}, col {})",
-        goal.0, goal.1, start.0, start.1
-    ))
+pub(crate) fn unreachable(start: Cell, goal: Cell) -> Error {
+    Error::Plan(PlanFailure::Unreachable { start, goal })
+}
+
+/// Fails with [`PlanFailure::OutsideCell`] unless `cell` is on the grid.
+pub(crate) fn check_on_grid(spec: &GridSpec, cell: Cell, endpoint: Endpoint) -> Result<()> {
+    if cell.0 >= spec.height() || cell.1 >= spec.width() {
+        return Err(Error::Plan(PlanFailure::OutsideCell {
+            endpoint,
+            cell,
+            width: spec.width(),
+            height: spec.height(),
+        }));
+    }
+    Ok(())
+}
+
+/// The cell of a point in metres, or [`PlanFailure::OutsidePoint`].
+pub fn cell_of(spec: &GridSpec, point: [f64; 2], endpoint: Endpoint) -> Result<Cell> {
+    spec.world_to_cell(point[0], point[1]).ok_or_else(|| {
+        let o = spec.origin();
+        Error::Plan(PlanFailure::OutsidePoint {
+            endpoint,
+            point,
+            extent: [
+                o[0],
+                o[0] + spec.width() as f64 * spec.resolution(),
+                o[1],
+                o[1] + spec.height() as f64 * spec.resolution(),
+            ],
+        })
+    })
 }

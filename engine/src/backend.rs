@@ -1,0 +1,380 @@
+//! One `Backend` trait for the heavy stages — `rbf_predict` (a crowd layer's mean and
+//! variance), `fuse` (the cost map), `path_field` + `path_route` (the route) — with two
+//! implementations: [`CpuBackend`] (the engine's CPU paths) and the GPU ([`Gpu`], WGSL
+//! through wgpu). A [`crate::session::Session`] holds one as `Box<dyn Backend>`, so no
+//! front end branches on the backend.
+//!
+//! Results stay where their backend made them: a [`LayerData`] or [`CostsData`] is a host
+//! value on the CPU and a device buffer on the GPU, read back only when asked
+//! ([`Backend::read_layer`], [`Backend::read_costs`]).
+
+use crate::costmap::{self, CostMap, FusionLayer};
+use crate::gp::{GpLayer, GpModel, PredictMode};
+use crate::gpu::fuse::DeviceCosts;
+use crate::gpu::rbf::DeviceLayer;
+use crate::gpu::{BackendChoice, Gpu};
+use crate::plan::{Cell, PlanParams, PlanWork, Planner, Route};
+use crate::{Error, GridSpec, Result};
+use std::sync::{Arc, Mutex};
+
+/// A crowd layer's mean and variance where the backend keeps them.
+#[derive(Debug)]
+pub struct LayerData(LayerRepr);
+
+#[derive(Debug)]
+enum LayerRepr {
+    Host(GpLayer),
+    Device(DeviceLayer),
+}
+
+impl LayerData {
+    /// Answers that entered a tile of the prediction, on average.
+    pub fn mean_neighbours(&self) -> f64 {
+        match &self.0 {
+            LayerRepr::Host(l) => l.mean_neighbours,
+            LayerRepr::Device(d) => d.mean_neighbours,
+        }
+    }
+}
+
+/// A cost map where the backend keeps it.
+#[derive(Debug)]
+pub struct CostsData(CostsRepr);
+
+/// The planner made from a host cost map, for the parameters it was made with.
+type PlannerCache = Mutex<Option<(PlanParams, Arc<Planner>)>>;
+
+#[derive(Debug)]
+enum CostsRepr {
+    /// The map, and the planner made from it.
+    Host(CostMap, PlannerCache),
+    Device(DeviceCosts),
+}
+
+impl CostsData {
+    fn host(map: CostMap) -> Self {
+        CostsData(CostsRepr::Host(map, Mutex::new(None)))
+    }
+}
+
+/// Where the heavy stages run.
+pub trait Backend: std::fmt::Debug {
+    /// `cpu` or `gpu`.
+    fn name(&self) -> &'static str;
+
+    /// The device's name, for status reports (`cpu` on the CPU).
+    fn device(&self) -> String;
+
+    /// `rbf_predict`: `model`'s mean and variance at every cell of `grid`, at the model's
+    /// prediction time. `progress` (CPU only) is called with cells finished.
+    fn predict(
+        &self,
+        model: &GpModel,
+        grid: &GridSpec,
+        mode: PredictMode,
+        progress: Option<&(dyn Fn(u64) + Sync)>,
+    ) -> Result<LayerData>;
+
+    /// A layer given as mean and variance (a layer file), where the backend keeps layers.
+    fn upload_layer(&self, grid: &GridSpec, mean: &[f64], variance: &[f64]) -> Result<LayerData>;
+
+    /// A layer's mean and variance, read back.
+    fn read_layer(&self, layer: &LayerData) -> Result<GpLayer>;
+
+    /// A cost map, where the backend keeps cost maps.
+    fn upload_costs(&self, costs: &CostMap) -> Result<CostsData>;
+
+    /// A cost map, read back.
+    fn read_costs(&self, costs: &CostsData) -> Result<CostMap>;
+
+    /// `fuse`: `C = round(252·(w_g·G + Σ wₖ·Lₖ)/(w_g + Σ wₖ))`, a layer entering as
+    /// `clamp(μ + risk·σ, 0, 1)`; inscribed, lethal and unknown cells keep their cost.
+    fn fuse(
+        &self,
+        geometric: &CostsData,
+        geometric_weight: f64,
+        layers: &[(&LayerData, f64)],
+        risk: f64,
+    ) -> Result<CostsData>;
+
+    /// `path_field` + `path_route`: the least-cost route from `start` to `goal`.
+    fn route(
+        &self,
+        costs: &CostsData,
+        params: PlanParams,
+        start: Cell,
+        goal: Cell,
+    ) -> Result<Route>;
+
+    /// The cost-to-go from `start` to every cell (infinite where unreachable).
+    fn field(&self, costs: &CostsData, params: PlanParams, start: Cell) -> Result<Vec<f64>>;
+}
+
+/// Opens the backend `choice` names: the CPU, a GPU adapter (`gpu`: any, software ones
+/// included), or for `auto` a hardware adapter when there is one and the CPU otherwise.
+/// Returns it with a one-line notice for the user where a choice was made for them.
+pub fn open(choice: BackendChoice) -> Result<(Box<dyn Backend>, Option<String>)> {
+    let (compute, note) = crate::gpu::Compute::select(choice)?;
+    let backend: Box<dyn Backend> = match compute {
+        crate::gpu::Compute::Cpu => Box::new(CpuBackend),
+        crate::gpu::Compute::Gpu(g) => g,
+    };
+    Ok((backend, note))
+}
+
+/// The engine's CPU paths.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct CpuBackend;
+
+/// The planner for `costs` and `params`, made once per cost map and parameters.
+fn host_planner(map: &CostMap, cache: &PlannerCache, params: PlanParams) -> Result<Arc<Planner>> {
+    let mut slot = cache
+        .lock()
+        .map_err(|_| Error::Numerical("a planner cache was poisoned".into()))?;
+    if let Some((p, planner)) = slot.as_ref()
+        && *p == params
+    {
+        return Ok(planner.clone());
+    }
+    let planner = Arc::new(Planner::new(map, params)?);
+    *slot = Some((params, planner.clone()));
+    Ok(planner)
+}
+
+fn host_layer(layer: &LayerData) -> Result<&GpLayer> {
+    match &layer.0 {
+        LayerRepr::Host(l) => Ok(l),
+        LayerRepr::Device(_) => Err(Error::InvalidArgument(
+            "a device layer was handed to the CPU backend".into(),
+        )),
+    }
+}
+
+fn host_costs(costs: &CostsData) -> Result<(&CostMap, &PlannerCache)> {
+    match &costs.0 {
+        CostsRepr::Host(m, c) => Ok((m, c)),
+        CostsRepr::Device(_) => Err(Error::InvalidArgument(
+            "a device cost map was handed to the CPU backend".into(),
+        )),
+    }
+}
+
+fn check_layer_size(grid: &GridSpec, mean: &[f64], variance: &[f64]) -> Result<()> {
+    if mean.len() != grid.cells() || variance.len() != grid.cells() {
+        return Err(Error::InvalidArgument(format!(
+            "a layer has {} means and {} variances, the grid {} cells",
+            mean.len(),
+            variance.len(),
+            grid.cells()
+        )));
+    }
+    Ok(())
+}
+
+impl Backend for CpuBackend {
+    fn name(&self) -> &'static str {
+        "cpu"
+    }
+
+    fn device(&self) -> String {
+        "cpu".into()
+    }
+
+    fn predict(
+        &self,
+        model: &GpModel,
+        grid: &GridSpec,
+        mode: PredictMode,
+        progress: Option<&(dyn Fn(u64) + Sync)>,
+    ) -> Result<LayerData> {
+        Ok(LayerData(LayerRepr::Host(
+            model.predict_grid(grid, mode, progress)?,
+        )))
+    }
+
+    fn upload_layer(&self, grid: &GridSpec, mean: &[f64], variance: &[f64]) -> Result<LayerData> {
+        check_layer_size(grid, mean, variance)?;
+        Ok(LayerData(LayerRepr::Host(GpLayer {
+            mean: mean.to_vec(),
+            variance: variance.to_vec(),
+            radius: None,
+            mean_neighbours: 0.0,
+        })))
+    }
+
+    fn read_layer(&self, layer: &LayerData) -> Result<GpLayer> {
+        host_layer(layer).cloned()
+    }
+
+    fn upload_costs(&self, costs: &CostMap) -> Result<CostsData> {
+        Ok(CostsData::host(costs.clone()))
+    }
+
+    fn read_costs(&self, costs: &CostsData) -> Result<CostMap> {
+        Ok(host_costs(costs)?.0.clone())
+    }
+
+    fn fuse(
+        &self,
+        geometric: &CostsData,
+        geometric_weight: f64,
+        layers: &[(&LayerData, f64)],
+        risk: f64,
+    ) -> Result<CostsData> {
+        let (geo, _) = host_costs(geometric)?;
+        let values: Vec<Vec<f64>> = layers
+            .iter()
+            .map(|(l, _)| {
+                let l = host_layer(l)?;
+                Ok(l.mean
+                    .iter()
+                    .zip(&l.variance)
+                    .map(|(m, v)| costmap::gp_value(*m, *v, risk))
+                    .collect())
+            })
+            .collect::<Result<_>>()?;
+        let fl: Vec<FusionLayer> = values
+            .iter()
+            .zip(layers)
+            .map(|(v, (_, w))| FusionLayer {
+                values: v,
+                weight: *w,
+            })
+            .collect();
+        Ok(CostsData::host(costmap::fuse(geo, geometric_weight, &fl)?))
+    }
+
+    fn route(
+        &self,
+        costs: &CostsData,
+        params: PlanParams,
+        start: Cell,
+        goal: Cell,
+    ) -> Result<Route> {
+        let (map, cache) = host_costs(costs)?;
+        host_planner(map, cache, params)?.route(start, goal)
+    }
+
+    fn field(&self, costs: &CostsData, params: PlanParams, start: Cell) -> Result<Vec<f64>> {
+        let (map, cache) = host_costs(costs)?;
+        Ok(host_planner(map, cache, params)?.field(start)?.cost)
+    }
+}
+
+impl Gpu {
+    fn device_layer<'a>(&self, layer: &'a LayerData) -> Result<&'a DeviceLayer> {
+        match &layer.0 {
+            LayerRepr::Device(d) => Ok(d),
+            LayerRepr::Host(_) => Err(Error::InvalidArgument(
+                "a host layer was handed to the GPU backend".into(),
+            )),
+        }
+    }
+
+    fn device_costs<'a>(&self, costs: &'a CostsData) -> Result<&'a DeviceCosts> {
+        match &costs.0 {
+            CostsRepr::Device(d) => Ok(d),
+            CostsRepr::Host(..) => Err(Error::InvalidArgument(
+                "a host cost map was handed to the GPU backend".into(),
+            )),
+        }
+    }
+}
+
+impl Backend for Gpu {
+    fn name(&self) -> &'static str {
+        "gpu"
+    }
+
+    fn device(&self) -> String {
+        self.adapter().name.clone()
+    }
+
+    fn predict(
+        &self,
+        model: &GpModel,
+        grid: &GridSpec,
+        mode: PredictMode,
+        _progress: Option<&(dyn Fn(u64) + Sync)>,
+    ) -> Result<LayerData> {
+        Ok(LayerData(LayerRepr::Device(
+            self.predict_on_device(model, grid, mode)?,
+        )))
+    }
+
+    fn upload_layer(&self, grid: &GridSpec, mean: &[f64], variance: &[f64]) -> Result<LayerData> {
+        check_layer_size(grid, mean, variance)?;
+        Ok(LayerData(LayerRepr::Device(Gpu::upload_layer(
+            self, grid, mean, variance,
+        )?)))
+    }
+
+    fn read_layer(&self, layer: &LayerData) -> Result<GpLayer> {
+        Gpu::read_layer(self, self.device_layer(layer)?)
+    }
+
+    fn upload_costs(&self, costs: &CostMap) -> Result<CostsData> {
+        Ok(CostsData(CostsRepr::Device(Gpu::upload_costs(
+            self, costs,
+        )?)))
+    }
+
+    fn read_costs(&self, costs: &CostsData) -> Result<CostMap> {
+        Gpu::read_costs(self, self.device_costs(costs)?)
+    }
+
+    fn fuse(
+        &self,
+        geometric: &CostsData,
+        geometric_weight: f64,
+        layers: &[(&LayerData, f64)],
+        risk: f64,
+    ) -> Result<CostsData> {
+        let refs: Vec<(&DeviceLayer, f64)> = layers
+            .iter()
+            .map(|(l, w)| Ok((self.device_layer(l)?, *w)))
+            .collect::<Result<_>>()?;
+        Ok(CostsData(CostsRepr::Device(self.fuse_on_device(
+            self.device_costs(geometric)?,
+            geometric_weight,
+            &refs,
+            risk,
+        )?)))
+    }
+
+    /// On the device; where the grid's field is larger than the device binds
+    /// ([`Gpu::fits_field`]) the cost map is read back and planned on the CPU (the route's
+    /// [`PlanWork`] then counts nodes expanded).
+    fn route(
+        &self,
+        costs: &CostsData,
+        params: PlanParams,
+        start: Cell,
+        goal: Cell,
+    ) -> Result<Route> {
+        let dc = self.device_costs(costs)?;
+        if !self.fits_field(dc.spec()) {
+            let map = Gpu::read_costs(self, dc)?;
+            let route = Planner::new(&map, params)?.route(start, goal)?;
+            debug_assert!(matches!(
+                route.work,
+                PlanWork {
+                    expanded: Some(_),
+                    ..
+                }
+            ));
+            return Ok(route);
+        }
+        self.plan(dc, params, start, goal)
+    }
+
+    fn field(&self, costs: &CostsData, params: PlanParams, start: Cell) -> Result<Vec<f64>> {
+        let dc = self.device_costs(costs)?;
+        if !self.fits_field(dc.spec()) {
+            let map = Gpu::read_costs(self, dc)?;
+            return Ok(Planner::new(&map, params)?.field(start)?.cost);
+        }
+        let field = self.field_on_device(dc, params, start)?;
+        self.read_field(&field)
+    }
+}

@@ -1,0 +1,792 @@
+//! The engine's one pipeline: a [`Session`] holds the geometric map and its inflation,
+//! the crowd layers (their answers, GP fit, mean and variance), the fusion weights, the
+//! fused cost map and the planner's parameters, on one [`Backend`]. Data flow one way —
+//! answers → layers → fuse → plan — and on the GPU stay on the device between stages.
+//! `amg map`, `cost`, `plan`, `demo` and `live` are thin clients of it.
+//!
+//! A session recomputes lazily: [`Session::observe`], [`Session::set_time`] and
+//! [`Session::set_weights`] mark what they change as stale, and the next
+//! [`Session::update`] (which [`Session::plan`] and the readers call) refits and
+//! re-predicts the stale layers and re-fuses.
+//!
+//! # Example
+//!
+//! ```
+//! use amg_engine::backend::CpuBackend;
+//! use amg_engine::costmap::Inflation;
+//! use amg_engine::formats::OccupancyGrid;
+//! use amg_engine::gp::GpHyper;
+//! use amg_engine::observation::Observation;
+//! use amg_engine::session::{LayerSpec, Session, SessionParams};
+//! use amg_engine::GridSpec;
+//!
+//! // A 20 m × 10 m yard of 0.25 m cells with a wall across its middle, gap at the top.
+//! let grid = GridSpec::new(80, 40, 0.25, [0.0, 0.0]).unwrap();
+//! let occ = OccupancyGrid::from_blocks(grid, 0.0, &[[9.5, 10.5, 0.0, 7.0]]);
+//! let params = SessionParams { inflation: Some(Inflation::default()), ..Default::default() };
+//! let mut session = Session::new(&occ, params, Box::new(CpuBackend)).unwrap();
+//! let crowd = session.add_gp_layer(LayerSpec::new("crowd", GpHyper::default()));
+//!
+//! let before = session.plan([2.0, 5.0], [18.0, 5.0]).unwrap();
+//! // A crowd seen at the gap: the route still has to pass it, but it costs more now.
+//! let answers = vec![Observation::new(10.0, 8.5, 1.0), Observation::new(10.0, 9.0, 1.0)];
+//! assert_eq!(session.observe(crowd, answers).unwrap().accepted, 2);
+//! let after = session.plan([2.0, 5.0], [18.0, 5.0]).unwrap();
+//! assert!(after.cost > before.cost);
+//! assert_eq!(session.report().layers[0].used, 2);
+//! ```
+
+use crate::backend::{Backend, CostsData, LayerData};
+use crate::costmap::{CostMap, Inflation};
+use crate::formats::OccupancyGrid;
+use crate::formats::layer::{self, LayerInfo, LayerPaths};
+use crate::gp::{
+    self, FitReport, GpHyper, GpLayer, GpModel, HyperBounds, PredictMode, TrainingSet,
+};
+use crate::kernel::TimeKernel;
+use crate::observation::Observation;
+use crate::plan::{self, Cell, PlanParams, Route};
+use crate::{Endpoint, Error, GridSpec, PlanFailure, Result, render};
+use std::path::Path;
+use std::time::Instant;
+
+/// How the session builds and fuses its cost map, and plans on it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SessionParams {
+    /// The geometric layer's inflation; `None` plans on the occupancy map as it is
+    /// (occupied = lethal, no inflation), as the Moving AI benchmark does.
+    pub inflation: Option<Inflation>,
+    /// The geometric layer's fusion weight.
+    pub geometric_weight: f64,
+    /// κ: a GP layer enters the fusion as `clamp(μ + κ·σ, 0, 1)`.
+    pub risk: f64,
+    /// How costs become traversal weights.
+    pub plan: PlanParams,
+}
+
+impl Default for SessionParams {
+    fn default() -> Self {
+        SessionParams {
+            inflation: Some(Inflation::default()),
+            geometric_weight: 1.0,
+            risk: 0.0,
+            plan: PlanParams::default(),
+        }
+    }
+}
+
+/// A crowd layer fitted by the GP from its answers.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LayerSpec {
+    /// Its name (files, reports).
+    pub name: String,
+    /// Its fusion weight.
+    pub weight: f64,
+    /// The hyperparameters (the start of the fit when `fit_hyper`).
+    pub hyper: GpHyper,
+    /// Fit the hyperparameters by the log marginal likelihood at each refit.
+    pub fit_hyper: bool,
+    /// Exact or compact prediction.
+    pub mode: PredictMode,
+}
+
+impl LayerSpec {
+    /// A layer of weight 1 with `hyper`, not fitted, compact prediction.
+    pub fn new(name: &str, hyper: GpHyper) -> Self {
+        LayerSpec {
+            name: name.to_string(),
+            weight: 1.0,
+            hyper,
+            fit_hyper: false,
+            mode: PredictMode::default(),
+        }
+    }
+}
+
+/// Why an answer cannot enter a layer.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum Rejection {
+    /// Its position or time is NaN or infinite.
+    #[error("its position or time is not finite")]
+    NotFinite,
+    /// It lies outside the map, whose extent is `[x0, x1, y0, y1]`; `cell` is where it
+    /// would be, `(row, col)`, row 0 at the top.
+    #[error("({}, {}) lies outside the map ({} … {} m, {} … {} m), at cell (row {}, col {})", point[0], point[1], extent[0], extent[1], extent[2], extent[3], cell.0, cell.1)]
+    Outside {
+        /// The answer's position, metres.
+        point: [f64; 2],
+        /// The cell it would fall in.
+        cell: (i64, i64),
+        /// The map's extent, metres.
+        extent: [f64; 4],
+    },
+    /// It has no time, and the layer's time kernel needs one.
+    #[error("has no time t, and the {0} time kernel needs one (the static kernel does not)")]
+    NoTime(TimeKernel),
+}
+
+/// What [`Session::observe`] did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub struct Observed {
+    /// Answers accepted.
+    pub accepted: usize,
+    /// Answers the layer holds now.
+    pub held: usize,
+}
+
+/// One layer's part of the last update.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct LayerReport {
+    /// The layer's name.
+    pub name: String,
+    /// Answers it holds.
+    pub answers: usize,
+    /// Answers fitted (crowd/free within the time window).
+    pub used: usize,
+    /// Answers left out as older than the time window at the prediction time.
+    pub retired: usize,
+    /// `unknown` answers (held, never fitted).
+    pub unknown: usize,
+    /// The hyperparameters predicted with (fitted when asked).
+    pub hyper: GpHyper,
+    /// Log marginal likelihood of the fit (`None` with no answer to fit).
+    pub log_marginal_likelihood: Option<f64>,
+    /// LML evaluations of the hyperparameter fit (`None` when not fitted).
+    pub lml_evaluations: Option<usize>,
+    /// The jitter the factorisation needed.
+    pub jitter: f64,
+    /// The prediction time, seconds.
+    pub at: f64,
+    /// The compact path's largest radius, metres (`None`: exact).
+    pub radius_m: Option<f64>,
+    /// Answers that entered a tile, on average.
+    pub mean_neighbours: f64,
+    /// Milliseconds to fit (hyperparameters included).
+    pub fit_ms: f64,
+    /// Milliseconds to predict.
+    pub predict_ms: f64,
+    /// Whether the last update recomputed this layer.
+    pub recomputed: bool,
+}
+
+/// What the last [`Session::update`] did.
+#[derive(Debug, Clone, PartialEq, Default, serde::Serialize)]
+pub struct UpdateReport {
+    /// Per crowd layer.
+    pub layers: Vec<LayerReport>,
+    /// Whether the cost map was re-fused.
+    pub fused: bool,
+    /// Milliseconds to fuse.
+    pub fuse_ms: f64,
+    /// The rows and columns recomputed, `[row0, row1, col0, col1]` (end exclusive); the
+    /// whole grid after a full recomputation, `None` when nothing was.
+    pub dirty: Option<[usize; 4]>,
+}
+
+/// Where a layer's values come from.
+#[derive(Debug)]
+#[allow(
+    clippy::large_enum_variant,
+    reason = "a session holds a handful of layers, each once"
+)]
+enum Source {
+    /// Fitted from answers.
+    Gp {
+        spec: LayerSpec,
+        answers: Vec<Observation>,
+        model: Option<GpModel>,
+        report: Option<LayerReport>,
+    },
+    /// Given (a layer file's mean and variance).
+    Fixed { name: String, weight: f64 },
+}
+
+#[derive(Debug)]
+struct Layer {
+    source: Source,
+    /// `None`: stale.
+    data: Option<LayerData>,
+}
+
+impl Layer {
+    fn weight(&self) -> f64 {
+        match &self.source {
+            Source::Gp { spec, .. } => spec.weight,
+            Source::Fixed { weight, .. } => *weight,
+        }
+    }
+
+    fn set_weight(&mut self, w: f64) {
+        match &mut self.source {
+            Source::Gp { spec, .. } => spec.weight = w,
+            Source::Fixed { weight, .. } => *weight = w,
+        }
+    }
+
+    fn name(&self) -> &str {
+        match &self.source {
+            Source::Gp { spec, .. } => &spec.name,
+            Source::Fixed { name, .. } => name,
+        }
+    }
+}
+
+/// The pipeline: see the module documentation.
+#[derive(Debug)]
+pub struct Session {
+    backend: Box<dyn Backend>,
+    occupancy: Option<OccupancyGrid>,
+    geometric: CostMap,
+    geometric_data: CostsData,
+    params: SessionParams,
+    at: Option<f64>,
+    layers: Vec<Layer>,
+    /// `None`: stale (or no layer: the geometric map is planned on).
+    fused: Option<CostsData>,
+    report: UpdateReport,
+}
+
+impl Session {
+    /// A session on an occupancy map: its geometric layer is the map inflated by
+    /// `params.inflation` (or the map as it is without one).
+    pub fn new(
+        occupancy: &OccupancyGrid,
+        params: SessionParams,
+        backend: Box<dyn Backend>,
+    ) -> Result<Self> {
+        let geometric = match &params.inflation {
+            Some(inf) => CostMap::geometric(occupancy, inf)?,
+            None => CostMap::from_occupancy(occupancy),
+        };
+        let mut s = Self::from_costs(geometric, params, backend)?;
+        s.occupancy = Some(occupancy.clone());
+        Ok(s)
+    }
+
+    /// A session whose geometric layer is a cost map given as it is (`params.inflation`
+    /// is not applied).
+    pub fn from_costs(
+        geometric: CostMap,
+        params: SessionParams,
+        backend: Box<dyn Backend>,
+    ) -> Result<Self> {
+        params.plan.validate()?;
+        crate::costmap::fusion_total(params.geometric_weight, &[])
+            .or_else(|_| crate::costmap::fusion_total(params.geometric_weight, &[1.0]))?;
+        if !params.risk.is_finite() {
+            return Err(Error::InvalidArgument(format!(
+                "the risk κ must be finite, got {}",
+                params.risk
+            )));
+        }
+        let geometric_data = backend.upload_costs(&geometric)?;
+        Ok(Session {
+            backend,
+            occupancy: None,
+            geometric,
+            geometric_data,
+            params,
+            at: None,
+            layers: Vec::new(),
+            fused: None,
+            report: UpdateReport::default(),
+        })
+    }
+
+    /// The grid.
+    pub fn spec(&self) -> &GridSpec {
+        self.geometric.spec()
+    }
+
+    /// The backend's name (`cpu`, `gpu`) and device.
+    pub fn backend(&self) -> (&'static str, String) {
+        (self.backend.name(), self.backend.device())
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &SessionParams {
+        &self.params
+    }
+
+    /// The geometric layer.
+    pub fn geometric(&self) -> &CostMap {
+        &self.geometric
+    }
+
+    /// The occupancy map the session was made from, if any.
+    pub fn occupancy(&self) -> Option<&OccupancyGrid> {
+        self.occupancy.as_ref()
+    }
+
+    /// Adds a crowd layer fitted from answers; returns its index.
+    pub fn add_gp_layer(&mut self, spec: LayerSpec) -> usize {
+        self.layers.push(Layer {
+            source: Source::Gp {
+                spec,
+                answers: Vec::new(),
+                model: None,
+                report: None,
+            },
+            data: None,
+        });
+        self.fused = None;
+        self.layers.len() - 1
+    }
+
+    /// Adds a layer given as mean and variance (variance 0 for a plain [0, 1] layer);
+    /// returns its index.
+    pub fn add_fixed_layer(
+        &mut self,
+        name: &str,
+        weight: f64,
+        mean: &[f64],
+        variance: &[f64],
+    ) -> Result<usize> {
+        let data = self.backend.upload_layer(self.spec(), mean, variance)?;
+        self.layers.push(Layer {
+            source: Source::Fixed {
+                name: name.to_string(),
+                weight,
+            },
+            data: Some(data),
+        });
+        self.fused = None;
+        Ok(self.layers.len() - 1)
+    }
+
+    /// The number of layers.
+    pub fn layer_count(&self) -> usize {
+        self.layers.len()
+    }
+
+    fn layer_at(&self, i: usize) -> Result<&Layer> {
+        self.layers.get(i).ok_or_else(|| {
+            Error::InvalidArgument(format!(
+                "layer {i} does not exist (the session has {})",
+                self.layers.len()
+            ))
+        })
+    }
+
+    /// Why `answer` cannot enter GP layer `layer`, if it cannot.
+    pub fn check_answer(&self, layer: usize, answer: &Observation) -> Result<Option<Rejection>> {
+        let time_kernel = match &self.layer_at(layer)?.source {
+            Source::Gp { spec, .. } => spec.hyper.time_kernel,
+            Source::Fixed { name, .. } => {
+                return Err(Error::InvalidArgument(format!(
+                    "layer {name} is given, not fitted from answers"
+                )));
+            }
+        };
+        if !(answer.x.is_finite() && answer.y.is_finite() && answer.t.is_none_or(f64::is_finite)) {
+            return Ok(Some(Rejection::NotFinite));
+        }
+        let spec = self.spec();
+        if !spec.contains(answer.x, answer.y) {
+            let o = spec.origin();
+            let res = spec.resolution();
+            let col = ((answer.x - o[0]) / res).floor() as i64;
+            let row = spec.height() as i64 - 1 - ((answer.y - o[1]) / res).floor() as i64;
+            return Ok(Some(Rejection::Outside {
+                point: [answer.x, answer.y],
+                cell: (row, col),
+                extent: [
+                    o[0],
+                    o[0] + spec.width() as f64 * res,
+                    o[1],
+                    o[1] + spec.height() as f64 * res,
+                ],
+            }));
+        }
+        // An `unknown` answer is held but never fitted, so it needs no time.
+        if time_kernel.is_timed() && answer.t.is_none() && answer.label.value().is_some() {
+            return Ok(Some(Rejection::NoTime(time_kernel)));
+        }
+        Ok(None)
+    }
+
+    /// Adds answers to GP layer `layer`: all of them, or none when one cannot enter
+    /// ([`Error::Answer`] names the first such, by its index in `answers`).
+    pub fn observe(&mut self, layer: usize, answers: Vec<Observation>) -> Result<Observed> {
+        for (index, a) in answers.iter().enumerate() {
+            if let Some(rejection) = self.check_answer(layer, a)? {
+                return Err(Error::Answer {
+                    index,
+                    line: a.line,
+                    rejection,
+                });
+            }
+        }
+        let accepted = answers.len();
+        let held = match &mut self.layers[layer].source {
+            Source::Gp { answers: held, .. } => {
+                held.extend(answers);
+                held.len()
+            }
+            Source::Fixed { .. } => unreachable!("check_answer refuses given layers"),
+        };
+        if accepted > 0 {
+            self.layers[layer].data = None;
+            self.fused = None;
+        }
+        Ok(Observed { accepted, held })
+    }
+
+    /// A GP layer's answers.
+    pub fn answers(&self, layer: usize) -> Result<&[Observation]> {
+        match &self.layer_at(layer)?.source {
+            Source::Gp { answers, .. } => Ok(answers),
+            Source::Fixed { .. } => Ok(&[]),
+        }
+    }
+
+    /// The newest answer's time over every layer, if any answer has one.
+    pub fn newest(&self) -> Option<f64> {
+        self.layers
+            .iter()
+            .filter_map(|l| match &l.source {
+                Source::Gp { answers, .. } => answers.iter().filter_map(|a| a.t).reduce(f64::max),
+                Source::Fixed { .. } => None,
+            })
+            .reduce(f64::max)
+    }
+
+    /// The prediction time: as set, or the newest answer's (0 when none has a time).
+    pub fn at(&self) -> f64 {
+        self.at.or(self.newest()).unwrap_or(0.0)
+    }
+
+    /// Predicts at time `t` (seconds) from now on; `None`: at the newest answer's time.
+    pub fn set_time(&mut self, t: Option<f64>) -> Result<()> {
+        if let Some(t) = t
+            && !t.is_finite()
+        {
+            return Err(Error::InvalidArgument(format!(
+                "the prediction time must be finite, got {t}"
+            )));
+        }
+        if t == self.at {
+            return Ok(());
+        }
+        self.at = t;
+        for l in &mut self.layers {
+            if let Source::Gp { spec, .. } = &l.source
+                && spec.hyper.time_kernel.is_timed()
+            {
+                l.data = None;
+                self.fused = None;
+            }
+        }
+        Ok(())
+    }
+
+    /// Sets the fusion weights: the geometric layer's and one per layer, in order.
+    pub fn set_weights(&mut self, geometric: f64, layers: &[f64]) -> Result<()> {
+        if layers.len() != self.layers.len() {
+            return Err(Error::InvalidArgument(format!(
+                "{} layer weights for {} layers",
+                layers.len(),
+                self.layers.len()
+            )));
+        }
+        crate::costmap::fusion_total(geometric, layers)?;
+        self.params.geometric_weight = geometric;
+        for (l, w) in self.layers.iter_mut().zip(layers) {
+            l.set_weight(*w);
+        }
+        self.fused = None;
+        Ok(())
+    }
+
+    /// Recomputes what is stale: refits and re-predicts the stale GP layers, then
+    /// re-fuses. `progress` (on the CPU) is called with cells predicted.
+    pub fn update(&mut self, progress: Option<&(dyn Fn(u64) + Sync)>) -> Result<&UpdateReport> {
+        let stale = self.layers.iter().any(|l| l.data.is_none())
+            || (self.fused.is_none() && !self.layers.is_empty());
+        if !stale {
+            // Nothing to do: the report stays the last update's that did something.
+            return Ok(&self.report);
+        }
+        let at = self.at();
+        let spec = *self.spec();
+        let mut any = false;
+        let mut reports = Vec::new();
+        for l in &mut self.layers {
+            if let Source::Gp {
+                spec: ls,
+                answers,
+                model,
+                report,
+            } = &mut l.source
+            {
+                if l.data.is_none() {
+                    let (m, data, r) =
+                        fit_and_predict(&*self.backend, &spec, ls, answers, at, progress)?;
+                    *model = m;
+                    *report = Some(r);
+                    l.data = Some(data);
+                    any = true;
+                } else if let Some(r) = report {
+                    r.recomputed = false;
+                }
+                if let Some(r) = report {
+                    reports.push(r.clone());
+                }
+            }
+        }
+        let mut fused = false;
+        let mut fuse_ms = 0.0;
+        if self.fused.is_none() && !self.layers.is_empty() {
+            let t = Instant::now();
+            let inputs: Vec<(&LayerData, f64)> = self
+                .layers
+                .iter()
+                .map(|l| {
+                    l.data
+                        .as_ref()
+                        .map(|d| (d, l.weight()))
+                        .ok_or_else(|| Error::Numerical("a layer was not computed".into()))
+                })
+                .collect::<Result<_>>()?;
+            self.fused = Some(self.backend.fuse(
+                &self.geometric_data,
+                self.params.geometric_weight,
+                &inputs,
+                self.params.risk,
+            )?);
+            fused = true;
+            fuse_ms = t.elapsed().as_secs_f64() * 1e3;
+        }
+        self.report = UpdateReport {
+            layers: reports,
+            fused,
+            fuse_ms,
+            dirty: (any || fused).then_some([0, spec.height(), 0, spec.width()]),
+        };
+        Ok(&self.report)
+    }
+
+    /// What the last update that recomputed something did (after updating what is stale).
+    pub fn report(&mut self) -> &UpdateReport {
+        if self.update(None).is_err() {
+            // The error reaches the caller at the next update or plan.
+        }
+        &self.report
+    }
+
+    /// The last update's report as it stands, without updating.
+    pub fn last_report(&self) -> &UpdateReport {
+        &self.report
+    }
+
+    /// A layer's mean and variance, read back (after updating).
+    pub fn layer(&mut self, i: usize) -> Result<GpLayer> {
+        self.layer_at(i)?;
+        self.update(None)?;
+        let data = self.layers[i]
+            .data
+            .as_ref()
+            .ok_or_else(|| Error::Numerical("a layer was not computed".into()))?;
+        self.backend.read_layer(data)
+    }
+
+    /// A GP layer's fitted model (after an update; `None` for a given layer or one with no
+    /// answer to fit).
+    pub fn model(&self, i: usize) -> Option<&GpModel> {
+        match &self.layers.get(i)?.source {
+            Source::Gp { model, .. } => model.as_ref(),
+            Source::Fixed { .. } => None,
+        }
+    }
+
+    /// The fused cost map, read back (after updating); the geometric layer when the
+    /// session has no crowd layer.
+    pub fn cost_map(&mut self) -> Result<CostMap> {
+        self.update(None)?;
+        match &self.fused {
+            Some(f) => self.backend.read_costs(f),
+            None => Ok(self.geometric.clone()),
+        }
+    }
+
+    fn planned_on(&self) -> &CostsData {
+        self.fused.as_ref().unwrap_or(&self.geometric_data)
+    }
+
+    /// Checks that a cell can be an endpoint: on the grid and passable. The fusion never
+    /// turns a passable cell into an obstacle or back, so the geometric layer decides.
+    pub fn check_cell(&self, cell: Cell, endpoint: Endpoint) -> Result<()> {
+        plan::check_on_grid(self.spec(), cell, endpoint)?;
+        let c = self.geometric.get(cell.0, cell.1);
+        if self.params.plan.weight(c).is_none() {
+            return Err(Error::Plan(PlanFailure::Blocked { endpoint, cell }));
+        }
+        Ok(())
+    }
+
+    /// The least-cost route between two points in metres, on the fused cost map (after
+    /// updating). Failures are [`Error::Plan`].
+    pub fn plan(&mut self, start: [f64; 2], goal: [f64; 2]) -> Result<Route> {
+        let s = plan::cell_of(self.spec(), start, Endpoint::Start)?;
+        let g = plan::cell_of(self.spec(), goal, Endpoint::Goal)?;
+        self.plan_cells(s, g)
+    }
+
+    /// [`Session::plan`] between cells.
+    pub fn plan_cells(&mut self, start: Cell, goal: Cell) -> Result<Route> {
+        self.check_cell(start, Endpoint::Start)?;
+        self.check_cell(goal, Endpoint::Goal)?;
+        self.update(None)?;
+        self.backend
+            .route(self.planned_on(), self.params.plan, start, goal)
+    }
+
+    /// The cost-to-go from `start` to every cell, row-major, infinite where unreachable.
+    pub fn field(&mut self, start: Cell) -> Result<Vec<f64>> {
+        self.check_cell(start, Endpoint::Start)?;
+        self.update(None)?;
+        self.backend
+            .field(self.planned_on(), self.params.plan, start)
+    }
+
+    /// Writes layer `i` as `amg map` does: `PREFIX_mean.npy`, `PREFIX_var.npy`,
+    /// `PREFIX.yaml` + `PREFIX.pgm` and the picture `PREFIX.png`.
+    pub fn write_layer(&mut self, i: usize, prefix: &Path) -> Result<LayerPaths> {
+        let values = self.layer(i)?;
+        let spec = *self.spec();
+        let paths = LayerPaths::new(prefix);
+        create_parent(prefix)?;
+        let (name, hyper, used, at, answers) = match &self.layers[i].source {
+            Source::Gp {
+                spec: ls,
+                answers,
+                report,
+                ..
+            } => (
+                ls.name.clone(),
+                report.as_ref().map_or(ls.hyper, |r| r.hyper),
+                report.as_ref().map_or(0, |r| r.used),
+                ls.hyper.time_kernel.is_timed().then(|| self.at()),
+                answers.as_slice(),
+            ),
+            Source::Fixed { name, .. } => (name.clone(), GpHyper::default(), 0, None, &[][..]),
+        };
+        let info = LayerInfo {
+            name,
+            width: spec.width(),
+            height: spec.height(),
+            mean: String::new(),
+            variance: None,
+            hyper: Some(hyper),
+            observations: used,
+            at,
+        };
+        layer::write_gp_layer(&paths, &spec, &values.mean, &values.variance, info)?;
+        let img = render::gp_layer_image(
+            &spec,
+            &values.mean,
+            &values.variance,
+            hyper.signal_var,
+            self.occupancy.as_ref(),
+            answers,
+        );
+        render::save_png(&img, &paths.png)?;
+        Ok(paths)
+    }
+
+    /// Writes the fused cost map as `amg cost` does: `PREFIX.yaml` + `PREFIX.pgm` (a
+    /// map_server map, grey = 255 − cost) and the picture `PREFIX.png`; returns the three
+    /// paths and the map.
+    pub fn write_cost_map(&mut self, prefix: &Path) -> Result<([std::path::PathBuf; 3], CostMap)> {
+        let costs = self.cost_map()?;
+        create_parent(prefix)?;
+        let with = |suffix: &str| {
+            let mut s = prefix.as_os_str().to_owned();
+            s.push(suffix);
+            std::path::PathBuf::from(s)
+        };
+        let (yaml, pgm, png) = (with(".yaml"), with(".pgm"), with(".png"));
+        costs.write(&yaml, &pgm)?;
+        render::save_png(&render::costmap_image(&costs, &[]), &png)?;
+        Ok(([yaml, pgm, png], costs))
+    }
+
+    /// A layer's name.
+    pub fn layer_name(&self, i: usize) -> Result<&str> {
+        Ok(self.layer_at(i)?.name())
+    }
+}
+
+fn create_parent(prefix: &Path) -> Result<()> {
+    if let Some(dir) = prefix.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    }
+    Ok(())
+}
+
+/// Fits a GP layer's answers within the time window at `at` (the hyperparameters too
+/// when asked) and predicts it; with no answer to fit, the prior (m, σf²) everywhere.
+fn fit_and_predict(
+    backend: &dyn Backend,
+    grid: &GridSpec,
+    ls: &LayerSpec,
+    answers: &[Observation],
+    at: f64,
+    progress: Option<&(dyn Fn(u64) + Sync)>,
+) -> Result<(Option<GpModel>, LayerData, LayerReport)> {
+    let t_fit = Instant::now();
+    let all = TrainingSet::from_observations(answers)?;
+    let unknown = answers.len() - all.len();
+    let (window, _) = all.window(&ls.hyper, at)?;
+    let mut report = LayerReport {
+        name: ls.name.clone(),
+        answers: answers.len(),
+        used: 0,
+        retired: all.len() - window.len(),
+        unknown,
+        hyper: ls.hyper,
+        log_marginal_likelihood: None,
+        lml_evaluations: None,
+        jitter: 0.0,
+        at,
+        radius_m: None,
+        mean_neighbours: 0.0,
+        fit_ms: 0.0,
+        predict_ms: 0.0,
+        recomputed: true,
+    };
+    if window.is_empty() {
+        let h = ls.hyper;
+        let data = backend.upload_layer(
+            grid,
+            &vec![h.prior_mean; grid.cells()],
+            &vec![h.signal_var; grid.cells()],
+        )?;
+        return Ok((None, data, report));
+    }
+    let (hyper, evaluations) = if ls.fit_hyper {
+        let r: FitReport = gp::fit_hyper(&window, ls.hyper, HyperBounds::default())?;
+        (r.hyper, Some(r.evaluations))
+    } else {
+        (ls.hyper, None)
+    };
+    // A fitted ℓt moves the time window: take it again with the fitted value.
+    let (window, retired) = all.window(&hyper, at)?;
+    let mut model = GpModel::fit(&window, hyper)?;
+    model.set_at(at)?;
+    report.fit_ms = t_fit.elapsed().as_secs_f64() * 1e3;
+    let t_pred = Instant::now();
+    let data = backend.predict(&model, grid, ls.mode, progress)?;
+    report.predict_ms = t_pred.elapsed().as_secs_f64() * 1e3;
+    report.mean_neighbours = data.mean_neighbours();
+    let (_, radius) = model.mode_radii(ls.mode)?;
+    report.used = window.len();
+    report.retired = retired;
+    report.hyper = hyper;
+    report.log_marginal_likelihood = Some(model.log_marginal_likelihood());
+    report.lml_evaluations = evaluations;
+    report.jitter = model.jitter();
+    report.radius_m = radius.is_finite().then_some(radius);
+    Ok((Some(model), data, report))
+}

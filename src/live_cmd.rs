@@ -1,0 +1,562 @@
+//! `amg live`: the engine's live session over JSON-RPC 2.0 on stdin/stdout, one JSON
+//! object a line each way, responses in order and flushed, logs on stderr only. Methods:
+//! `observe`, `plan`, `save`, `status` (the README has the protocol and a transcript).
+//! Everything the session computes is the engine's `Session`; this file parses, calls and
+//! prints.
+
+use crate::cost_cmd::{FusionArgs, parse_ratio};
+use crate::gp_args::GpArgs;
+use amg_engine::formats::{self as fmt, observations};
+use amg_engine::observation::{Label, Observation};
+use amg_engine::session::{LayerSpec, Rejection, Session, SessionParams};
+use amg_engine::{Error, PlanFailure};
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use serde_json::{Value, json};
+use std::io::{BufRead, Write};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Keep a live crowd map and replan on it, answer by answer, over JSON-RPC 2.0 on stdio.
+///
+/// Reads one JSON-RPC request a line on stdin and writes one response a line on stdout,
+/// in order, flushed; logs go to stderr. Methods: `observe` {"answers": [{"x", "y",
+/// "label", "t"}, …]}, `plan` {"start": [x, y], "goal": [x, y], "t": T}, `save`
+/// {"prefix": P}, `status`. Bad input never ends the session: it is answered with an
+/// error (-32700 not JSON, -32600 not a request, -32601 unknown method, -32602 bad
+/// params; 1001 an answer outside the map, 1002 a start or goal outside it, 1003 one that
+/// is blocked, 1004 a goal that cannot be reached, 1005 files that cannot be written) and
+/// nothing already accepted is lost. A request without an id is a notification: it is
+/// carried out, and not answered. End of input ends the session with exit status 0.
+#[derive(Args, Debug)]
+pub(crate) struct LiveArgs {
+    /// Geometric map: a map_server YAML (+ PGM/PNG) or a Moving AI .map (1 m cells).
+    #[arg(long, value_name = "MAP.yaml")]
+    map: PathBuf,
+
+    #[command(flatten)]
+    fusion: FusionArgs,
+
+    #[command(flatten)]
+    gp: GpArgs,
+
+    /// Fusion weights geometric:crowd. 1:1 is the paper's setting that avoided the crowd
+    /// (9:1 neglected it).
+    #[arg(long, value_name = "G:C", default_value = "1:1")]
+    weights: String,
+
+    /// Append every accepted answer to FILE (the observations CSV, with `t`), flushed one
+    /// by one; a session started on an existing journal replays it first, so a session
+    /// that was killed restarts with every answer it had.
+    #[arg(long, value_name = "FILE")]
+    journal: Option<PathBuf>,
+
+    #[command(flatten)]
+    backend: crate::backend::BackendArgs,
+}
+
+/// JSON-RPC's error codes, and amg's own (outside the reserved −32768 … −32000).
+mod code {
+    pub(super) const PARSE: i64 = -32700;
+    pub(super) const INVALID_REQUEST: i64 = -32600;
+    pub(super) const METHOD_NOT_FOUND: i64 = -32601;
+    pub(super) const INVALID_PARAMS: i64 = -32602;
+    pub(super) const INTERNAL: i64 = -32603;
+    pub(super) const ANSWER_OUTSIDE: i64 = 1001;
+    pub(super) const ENDPOINT_OUTSIDE: i64 = 1002;
+    pub(super) const BLOCKED: i64 = 1003;
+    pub(super) const UNREACHABLE: i64 = 1004;
+    pub(super) const CANNOT_WRITE: i64 = 1005;
+}
+
+/// A JSON-RPC error object.
+#[derive(Debug)]
+struct RpcError {
+    code: i64,
+    message: String,
+    data: Option<Value>,
+}
+
+impl RpcError {
+    fn new(code: i64, message: impl Into<String>) -> Self {
+        RpcError {
+            code,
+            message: message.into(),
+            data: None,
+        }
+    }
+
+    fn params(message: impl Into<String>) -> Self {
+        Self::new(code::INVALID_PARAMS, message)
+    }
+
+    fn with(mut self, data: Value) -> Self {
+        self.data = Some(data);
+        self
+    }
+
+    fn to_json(&self) -> Value {
+        let mut e = json!({ "code": self.code, "message": self.message });
+        if let Some(d) = &self.data {
+            e["data"] = d.clone();
+        }
+        e
+    }
+}
+
+/// An engine error as a JSON-RPC error: planning failures and answers outside the map
+/// get amg's codes with the cell, the rest are internal errors.
+fn engine_error(e: Error) -> RpcError {
+    match &e {
+        Error::Plan(f) => {
+            let (code, endpoint, cell) = match *f {
+                PlanFailure::OutsidePoint { endpoint, .. } => {
+                    (code::ENDPOINT_OUTSIDE, Some(endpoint), None)
+                }
+                PlanFailure::OutsideCell { endpoint, cell, .. } => {
+                    (code::ENDPOINT_OUTSIDE, Some(endpoint), Some(cell))
+                }
+                PlanFailure::Blocked { endpoint, cell } => {
+                    (code::BLOCKED, Some(endpoint), Some(cell))
+                }
+                PlanFailure::Unreachable { goal, .. } => (code::UNREACHABLE, None, Some(goal)),
+                _ => (code::INTERNAL, None, None),
+            };
+            RpcError::new(code, e.to_string()).with(json!({
+                "kind": f.kind(),
+                "endpoint": endpoint.map(|p| p.to_string()),
+                "cell": cell.map(|c| [c.0, c.1]),
+            }))
+        }
+        Error::Answer {
+            index,
+            rejection: Rejection::Outside { cell, .. },
+            ..
+        } => RpcError::new(
+            code::ANSWER_OUTSIDE,
+            format!("answers[{index}]: {}", rejection_text(&e)),
+        )
+        .with(json!({ "index": index, "cell": [cell.0, cell.1] })),
+        Error::Answer { index, .. } => {
+            RpcError::params(format!("answers[{index}]: {}", rejection_text(&e)))
+                .with(json!({ "index": index }))
+        }
+        _ => RpcError::new(code::INTERNAL, e.to_string()),
+    }
+}
+
+/// The rejection of an [`Error::Answer`], in words.
+fn rejection_text(e: &Error) -> String {
+    match e {
+        Error::Answer { rejection, .. } => rejection.to_string(),
+        other => other.to_string(),
+    }
+}
+
+/// The observations journal: appended and flushed answer by answer.
+struct Journal {
+    path: PathBuf,
+    file: std::fs::File,
+}
+
+impl Journal {
+    /// Opens `path`, returning the answers it holds. A last line cut short by a killed
+    /// session is dropped (its answer was never acknowledged).
+    fn open(path: &Path) -> Result<(Journal, Vec<Observation>)> {
+        let mut answers = Vec::new();
+        match std::fs::read(path) {
+            Ok(bytes) if !bytes.is_empty() => {
+                let end = bytes.iter().rposition(|b| *b == b'\n').map_or(0, |i| i + 1);
+                if end < bytes.len() {
+                    eprintln!(
+                        "amg live: {}: dropping a partial last line ({} bytes)",
+                        path.display(),
+                        bytes.len() - end
+                    );
+                    let f = std::fs::OpenOptions::new()
+                        .write(true)
+                        .open(path)
+                        .with_context(|| format!("opening {}", path.display()))?;
+                    f.set_len(end as u64)
+                        .with_context(|| format!("truncating {}", path.display()))?;
+                }
+                if end > 0 {
+                    answers = observations::read(path)?;
+                }
+            }
+            Ok(_) => {}
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+            Err(e) => return Err(e).with_context(|| format!("reading {}", path.display())),
+        }
+        let fresh = std::fs::metadata(path).map_or(true, |m| m.len() == 0);
+        let mut file = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(path)
+            .with_context(|| format!("opening {}", path.display()))?;
+        if fresh {
+            file.write_all(&observations::line_bytes(&observations::COLUMNS))
+                .with_context(|| format!("writing {}", path.display()))?;
+        }
+        Ok((
+            Journal {
+                path: path.to_path_buf(),
+                file,
+            },
+            answers,
+        ))
+    }
+
+    /// Appends answers, one write and flush each.
+    fn append(&mut self, answers: &[Observation]) -> std::io::Result<()> {
+        for a in answers {
+            self.file
+                .write_all(&observations::line_bytes(&observations::record(a)))?;
+            self.file.flush()?;
+        }
+        Ok(())
+    }
+}
+
+/// The live session: the engine's session and its one crowd layer, and the journal.
+struct Live {
+    session: Session,
+    layer: usize,
+    journal: Option<Journal>,
+}
+
+fn param<'a>(params: &'a Value, name: &str) -> Result<&'a Value, RpcError> {
+    params
+        .get(name)
+        .ok_or_else(|| RpcError::params(format!("missing param `{name}`")))
+}
+
+fn finite(v: &Value, what: &str) -> Result<f64, RpcError> {
+    v.as_f64()
+        .filter(|x| x.is_finite())
+        .ok_or_else(|| RpcError::params(format!("{what} must be a finite number, got {v}")))
+}
+
+fn point(v: &Value, what: &str) -> Result<[f64; 2], RpcError> {
+    match v.as_array().map(Vec::as_slice) {
+        Some([x, y]) => Ok([finite(x, what)?, finite(y, what)?]),
+        _ => Err(RpcError::params(format!(
+            "{what} must be [x, y] in metres, got {v}"
+        ))),
+    }
+}
+
+fn optional_time(params: &Value, what: &str) -> Result<Option<f64>, RpcError> {
+    match params.get("t") {
+        None | Some(Value::Null) => Ok(None),
+        Some(t) => finite(t, what).map(Some),
+    }
+}
+
+/// One answer of an `observe`.
+fn answer(i: usize, v: &Value) -> Result<Observation, RpcError> {
+    if !v.is_object() {
+        return Err(RpcError::params(format!(
+            "answers[{i}] must be an object {{\"x\", \"y\", \"label\", \"t\"}}, got {v}"
+        )));
+    }
+    let field = |name: &str| {
+        v.get(name)
+            .ok_or_else(|| RpcError::params(format!("answers[{i}] has no `{name}`")))
+    };
+    let x = finite(field("x")?, &format!("answers[{i}].x"))?;
+    let y = finite(field("y")?, &format!("answers[{i}].y"))?;
+    let label_value = field("label")?;
+    let label = match label_value {
+        Value::String(s) => Label::parse(s),
+        Value::Number(n) => n.as_f64().and_then(|x| Label::parse(&x.to_string())),
+        _ => None,
+    }
+    .ok_or_else(|| {
+        RpcError::params(format!(
+            "answers[{i}].label is {label_value}, not crowd, free, 1, 0 or unknown"
+        ))
+    })?;
+    let t = optional_time(v, &format!("answers[{i}].t"))?;
+    Ok(Observation::labelled(x, y, label, t))
+}
+
+impl Live {
+    fn call(&mut self, method: &str, params: &Value) -> Result<Value, RpcError> {
+        match method {
+            "observe" => self.observe(params),
+            "plan" => self.plan(params),
+            "save" => self.save(params),
+            "status" => Ok(self.status()),
+            _ => Err(RpcError::new(
+                code::METHOD_NOT_FOUND,
+                format!("unknown method `{method}`: observe, plan, save or status"),
+            )),
+        }
+    }
+
+    fn observe(&mut self, params: &Value) -> Result<Value, RpcError> {
+        let t0 = Instant::now();
+        let list = param(params, "answers")?
+            .as_array()
+            .ok_or_else(|| RpcError::params("`answers` must be an array"))?;
+        let answers: Vec<Observation> = list
+            .iter()
+            .enumerate()
+            .map(|(i, v)| answer(i, v))
+            .collect::<Result<_, _>>()?;
+        let kept = answers.clone();
+        let done = self
+            .session
+            .observe(self.layer, answers)
+            .map_err(engine_error)?;
+        if let Some(j) = &mut self.journal
+            && let Err(e) = j.append(&kept)
+        {
+            // Accepted in memory; the journal is what a restart would miss.
+            eprintln!("amg live: {}: {e}", j.path.display());
+            return Err(RpcError::new(
+                code::CANNOT_WRITE,
+                format!(
+                    "the answers were accepted but not journalled: {}: {e}",
+                    j.path.display()
+                ),
+            ));
+        }
+        Ok(json!({
+            "accepted": done.accepted,
+            "answers": done.held,
+            "ms": t0.elapsed().as_secs_f64() * 1e3,
+        }))
+    }
+
+    fn plan(&mut self, params: &Value) -> Result<Value, RpcError> {
+        let t0 = Instant::now();
+        let start = point(param(params, "start")?, "start")?;
+        let goal = point(param(params, "goal")?, "goal")?;
+        let t = optional_time(params, "t")?;
+        self.session.set_time(t).map_err(engine_error)?;
+        let report = self.session.update(None).map_err(engine_error)?.clone();
+        let t1 = Instant::now();
+        let route = self.session.plan(start, goal).map_err(engine_error)?;
+        let plan_ms = t1.elapsed().as_secs_f64() * 1e3;
+        let spec = *self.session.spec();
+        let sum = |f: &dyn Fn(&amg_engine::session::LayerReport) -> f64| -> f64 {
+            report.layers.iter().filter(|l| l.recomputed).map(f).sum()
+        };
+        Ok(json!({
+            "route": route.cells.iter().map(|&(r, c)| spec.cell_center(r, c)).collect::<Vec<_>>(),
+            "cost": route.cost,
+            "length": route.length,
+            "t": self.session.at(),
+            "work": route.work,
+            "ms": {
+                "fit": sum(&|l| l.fit_ms),
+                "predict": sum(&|l| l.predict_ms),
+                "fuse": report.fuse_ms,
+                "plan": plan_ms,
+                "total": t0.elapsed().as_secs_f64() * 1e3,
+            },
+        }))
+    }
+
+    fn save(&mut self, params: &Value) -> Result<Value, RpcError> {
+        let prefix = param(params, "prefix")?
+            .as_str()
+            .filter(|s| !s.is_empty())
+            .ok_or_else(|| RpcError::params("`prefix` must be a non-empty string"))?;
+        let with = |suffix: &str| PathBuf::from(format!("{prefix}{suffix}"));
+        let written = (|| -> amg_engine::Result<Vec<PathBuf>> {
+            let l = self.session.write_layer(self.layer, &with("_crowd"))?;
+            let (c, _) = self.session.write_cost_map(&with("_cost"))?;
+            let mut files = vec![l.mean, l.variance, l.yaml, l.pgm, l.png];
+            files.extend(c);
+            Ok(files)
+        })();
+        match written {
+            Ok(files) => Ok(json!({ "files": files })),
+            Err(e @ (Error::Io { .. } | Error::Format { .. })) => {
+                Err(RpcError::new(code::CANNOT_WRITE, e.to_string()))
+            }
+            Err(e) => Err(engine_error(e)),
+        }
+    }
+
+    fn status(&self) -> Value {
+        let spec = self.session.spec();
+        let (backend, device) = self.session.backend();
+        let report = self.session.last_report();
+        json!({
+            "answers": self.session.answers(self.layer).map_or(0, <[Observation]>::len),
+            "cells": spec.cells(),
+            "width": spec.width(),
+            "height": spec.height(),
+            "resolution": spec.resolution(),
+            "backend": backend,
+            "device": device,
+            "at": self.session.at(),
+            "dirty": report.dirty,
+            "fused": report.fused,
+            "fuse_ms": report.fuse_ms,
+            "layers": report.layers,
+            "journal": self.journal.as_ref().map(|j| j.path.clone()),
+        })
+    }
+
+    /// The response to one request object, or `None` for a notification.
+    fn handle(&mut self, request: &Value) -> Option<Value> {
+        let Some(obj) = request.as_object() else {
+            return Some(failure(
+                &Value::Null,
+                &RpcError::new(code::INVALID_REQUEST, "a request must be a JSON object"),
+            ));
+        };
+        let id = obj.get("id");
+        let id_ok = matches!(
+            id,
+            None | Some(Value::Null | Value::String(_) | Value::Number(_))
+        );
+        let invalid = |m: &str| {
+            Some(failure(
+                if id_ok {
+                    id.unwrap_or(&Value::Null)
+                } else {
+                    &Value::Null
+                },
+                &RpcError::new(code::INVALID_REQUEST, m),
+            ))
+        };
+        if !id_ok {
+            return invalid("`id` must be a string, a number or null");
+        }
+        if obj.get("jsonrpc").and_then(Value::as_str) != Some("2.0") {
+            return invalid("`jsonrpc` must be \"2.0\"");
+        }
+        let Some(method) = obj.get("method").and_then(Value::as_str) else {
+            return invalid("`method` must be a string");
+        };
+        let empty = json!({});
+        let params = match obj.get("params") {
+            None => &empty,
+            Some(p @ Value::Object(_)) => p,
+            Some(_) => {
+                let e = RpcError::params("`params` must be an object");
+                return id.map(|id| failure(id, &e));
+            }
+        };
+        let result = self.call(method, params);
+        let id = id?;
+        Some(match result {
+            Ok(r) => json!({ "jsonrpc": "2.0", "id": id, "result": r }),
+            Err(e) => failure(id, &e),
+        })
+    }
+
+    /// The response to one line: a request, a batch (an array), or something that is
+    /// not JSON; `None` when nothing is to be answered.
+    fn handle_line(&mut self, line: &str) -> Option<Value> {
+        let v: Value = match serde_json::from_str(line) {
+            Ok(v) => v,
+            Err(e) => {
+                return Some(failure(
+                    &Value::Null,
+                    &RpcError::new(code::PARSE, format!("not JSON: {e}")),
+                ));
+            }
+        };
+        match v {
+            Value::Array(items) if items.is_empty() => Some(failure(
+                &Value::Null,
+                &RpcError::new(code::INVALID_REQUEST, "an empty batch"),
+            )),
+            Value::Array(items) => {
+                let out: Vec<Value> = items.iter().filter_map(|r| self.handle(r)).collect();
+                (!out.is_empty()).then_some(Value::Array(out))
+            }
+            other => self.handle(&other),
+        }
+    }
+}
+
+fn failure(id: &Value, e: &RpcError) -> Value {
+    json!({ "jsonrpc": "2.0", "id": id, "error": e.to_json() })
+}
+
+pub(crate) fn run(args: &LiveArgs) -> Result<()> {
+    let hyper = args.gp.hyper();
+    hyper.validate()?;
+    let ratio = parse_ratio(&args.weights, 1)?;
+    let occ = fmt::read_geometric_map(&args.map)?;
+    let params = SessionParams {
+        inflation: Some(args.fusion.inflation()),
+        geometric_weight: ratio[0],
+        risk: args.fusion.risk,
+        ..Default::default()
+    };
+    let mut session = Session::new(&occ, params, args.backend.open()?)?;
+    let layer = session.add_gp_layer(LayerSpec {
+        name: "crowd".into(),
+        weight: ratio[1],
+        hyper,
+        fit_hyper: args.gp.fit_hyper,
+        mode: args.gp.mode(),
+    });
+    session.set_weights(ratio[0], &ratio[1..])?;
+    let journal = match &args.journal {
+        Some(path) => {
+            let (j, answers) = Journal::open(path)?;
+            let n = answers.len();
+            if let Err(e) = session.observe(layer, answers) {
+                match e {
+                    Error::Answer { line, .. } => bail!(
+                        "{}:{line}: the journal's answer cannot enter this session: {}",
+                        path.display(),
+                        rejection_text(&e)
+                    ),
+                    other => return Err(other.into()),
+                }
+            }
+            eprintln!("amg live: replayed {n} answers from {}", path.display());
+            Some(j)
+        }
+        None => None,
+    };
+    let spec = *session.spec();
+    eprintln!(
+        "amg live: {}×{} cells of {} m, backend {}; reading JSON-RPC requests from stdin",
+        spec.width(),
+        spec.height(),
+        spec.resolution(),
+        session.backend().0
+    );
+    let mut live = Live {
+        session,
+        layer,
+        journal,
+    };
+    let stdin = std::io::stdin();
+    let mut input = stdin.lock();
+    let stdout = std::io::stdout();
+    let mut out = stdout.lock();
+    let mut buf = Vec::new();
+    loop {
+        buf.clear();
+        if input.read_until(b'\n', &mut buf).context("reading stdin")? == 0 {
+            return Ok(());
+        }
+        let response = match std::str::from_utf8(&buf) {
+            Ok(line) if line.trim().is_empty() => continue,
+            Ok(line) => live.handle_line(line),
+            Err(e) => Some(failure(
+                &Value::Null,
+                &RpcError::new(code::PARSE, format!("not UTF-8: {e}")),
+            )),
+        };
+        if let Some(r) = response {
+            let mut text = serde_json::to_string(&r)?;
+            text.push('\n');
+            out.write_all(text.as_bytes()).context("writing stdout")?;
+            out.flush().context("writing stdout")?;
+        }
+    }
+}

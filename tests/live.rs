@@ -1,0 +1,438 @@
+//! `amg live` as a subprocess, driven over its JSON-RPC protocol: every method and every
+//! error it must answer without ending the session; its plan against the batch pipeline
+//! (`amg map` → `amg cost` → `amg plan`) on the same answers; and a session killed with
+//! SIGKILL and restarted on its journal, against an uninterrupted one.
+
+#![allow(clippy::unwrap_used)] // a test that cannot unwrap has failed
+
+mod common;
+
+use serde_json::{Value, json};
+use std::io::{BufRead, BufReader, Write};
+use std::path::{Path, PathBuf};
+use std::process::{Child, ChildStdin, Command, Stdio};
+use std::sync::mpsc::{Receiver, channel};
+use std::time::Duration;
+
+/// A 40 m × 30 m yard of 0.5 m cells: a wall at x = 20 m from the bottom to y = 20 m, and
+/// a closed 4 m box in the top-right corner (its inside cannot be reached).
+fn write_map(dir: &Path) -> PathBuf {
+    let (w, h) = (80u32, 60u32);
+    let img = image::GrayImage::from_fn(w, h, |x, y| {
+        let wall = x == 40 && y >= 20;
+        let box_edge =
+            (x == 70 || x == 78) && y <= 8 || (y == 0 || y == 8) && (70..=78).contains(&x);
+        image::Luma([if wall || box_edge { 0 } else { 254 }])
+    });
+    img.save(dir.join("yard.pgm")).unwrap();
+    let yaml = dir.join("yard.yaml");
+    std::fs::write(
+        &yaml,
+        "image: yard.pgm\nresolution: 0.5\norigin: [0.0, 0.0, 0.0]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.25\n",
+    )
+    .unwrap();
+    yaml
+}
+
+/// A running `amg live`: requests in, one response line out per request.
+struct Live {
+    child: Child,
+    stdin: Option<ChildStdin>,
+    lines: Receiver<String>,
+}
+
+impl Live {
+    fn start(map: &Path, journal: &Path, extra: &[&str]) -> Live {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_amg"))
+            .args(["live", "--map", map.to_str().unwrap(), "--backend", "cpu"])
+            .arg("--journal")
+            .arg(journal)
+            .args(extra)
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .unwrap();
+        let stdout = child.stdout.take().unwrap();
+        let (tx, rx) = channel();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stdout).lines() {
+                if tx.send(line.unwrap()).is_err() {
+                    break;
+                }
+            }
+        });
+        Live {
+            stdin: child.stdin.take(),
+            child,
+            lines: rx,
+        }
+    }
+
+    fn send_raw(&mut self, line: &str) {
+        let stdin = self.stdin.as_mut().unwrap();
+        stdin.write_all(line.as_bytes()).unwrap();
+        stdin.write_all(b"\n").unwrap();
+        stdin.flush().unwrap();
+    }
+
+    /// The next response line, as JSON.
+    fn response(&self) -> Value {
+        let line = self
+            .lines
+            .recv_timeout(Duration::from_secs(60))
+            .expect("a response within 60 s");
+        serde_json::from_str(&line).unwrap_or_else(|e| panic!("not JSON: {line}: {e}"))
+    }
+
+    /// Sends a raw line and reads its response.
+    fn ask_raw(&mut self, line: &str) -> Value {
+        self.send_raw(line);
+        self.response()
+    }
+
+    /// Calls `method` with `params` (id 1); the whole response.
+    fn call(&mut self, method: &str, params: Value) -> Value {
+        let r = self.ask_raw(
+            &json!({ "jsonrpc": "2.0", "id": 1, "method": method, "params": params }).to_string(),
+        );
+        assert_eq!(r["jsonrpc"], "2.0", "{r}");
+        assert_eq!(r["id"], 1, "{r}");
+        r
+    }
+
+    /// The result of a call that must succeed.
+    fn ok(&mut self, method: &str, params: Value) -> Value {
+        let r = self.call(method, params);
+        assert!(r.get("error").is_none(), "{method}: {r}");
+        r["result"].clone()
+    }
+
+    /// The error of a call that must fail with `code`; its message must contain every
+    /// fragment.
+    fn fails(&mut self, method: &str, params: Value, code: i64, fragments: &[&str]) -> Value {
+        let r = self.call(method, params.clone());
+        let e = &r["error"];
+        assert_eq!(e["code"], code, "{method} {params}: {r}");
+        let msg = e["message"].as_str().unwrap();
+        for f in fragments {
+            assert!(msg.contains(f), "{method} {params}: `{msg}` lacks `{f}`");
+        }
+        e.clone()
+    }
+
+    /// Closes stdin and waits: the exit status.
+    fn finish(mut self) -> std::process::ExitStatus {
+        drop(self.stdin.take());
+        self.child.wait().unwrap()
+    }
+}
+
+/// Answers every 3 s along the yard's lower edge and back, a crowd around x = 10 m.
+fn answers() -> Vec<Value> {
+    (0..24)
+        .map(|i| {
+            let x = 2.0 + 1.5 * i as f64;
+            let y = 4.0 + (i % 3) as f64;
+            let crowd = (8.0..=13.0).contains(&x);
+            json!({ "x": x, "y": y, "label": if crowd { "crowd" } else { "free" }, "t": 3.0 * i as f64 })
+        })
+        .collect()
+}
+
+#[test]
+fn every_method_and_every_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let map = write_map(d);
+    let journal = d.join("journal.csv");
+    let mut live = Live::start(&map, &journal, &[]);
+
+    let s = live.ok("status", json!({}));
+    assert_eq!(
+        (s["answers"].as_u64(), s["cells"].as_u64()),
+        (Some(0), Some(4800))
+    );
+    assert_eq!(s["backend"], "cpu");
+
+    // Answers, then a plan on them.
+    let all = answers();
+    let r = live.ok("observe", json!({ "answers": all[..20] }));
+    assert_eq!(
+        (r["accepted"].as_u64(), r["answers"].as_u64()),
+        (Some(20), Some(20))
+    );
+    assert!(r["ms"].is_f64());
+    let start = [2.0, 2.0];
+    let goal = [38.0, 2.0];
+    let p = live.ok("plan", json!({ "start": start, "goal": goal }));
+    let route = p["route"].as_array().unwrap();
+    assert!(route.len() > 10);
+    let first: Vec<f64> = serde_json::from_value(route[0].clone()).unwrap();
+    assert!(
+        (first[0] - 2.25).abs() < 1e-9 && (first[1] - 2.25).abs() < 1e-9,
+        "{first:?}"
+    );
+    assert!(p["length"].as_f64().unwrap() > 36.0);
+    assert_eq!(p["t"], 57.0);
+    for stage in ["fit", "predict", "fuse", "plan", "total"] {
+        assert!(p["ms"][stage].is_f64(), "{stage}: {p}");
+    }
+    let s = live.ok("status", json!({}));
+    assert_eq!(s["answers"], 20);
+    assert_eq!(s["dirty"], json!([0, 60, 0, 80]));
+    assert_eq!(s["layers"][0]["used"], 20);
+
+    // Not JSON, not a request, an unknown method: answered, and the session goes on.
+    let r = live.ask_raw("{\"jsonrpc\": \"2.0\", \"method\": ");
+    assert_eq!(
+        (r["error"]["code"].as_i64(), &r["id"]),
+        (Some(-32700), &Value::Null)
+    );
+    let r = live.ask_raw("42");
+    assert_eq!(r["error"]["code"], -32600);
+    let r = live.ask_raw(r#"{"jsonrpc": "1.0", "id": 7, "method": "status"}"#);
+    assert_eq!(
+        (r["error"]["code"].as_i64(), &r["id"]),
+        (Some(-32600), &json!(7))
+    );
+    let r = live.ask_raw(r#"{"jsonrpc": "2.0", "id": [1], "method": "status"}"#);
+    assert_eq!(
+        (r["error"]["code"].as_i64(), &r["id"]),
+        (Some(-32600), &Value::Null)
+    );
+    let r = live.ask_raw(r#"{"jsonrpc": "2.0", "id": 8, "method": 3}"#);
+    assert_eq!(r["error"]["code"], -32600);
+    let r = live.ask_raw("[]");
+    assert_eq!(r["error"]["code"], -32600);
+    live.fails("fly", json!({}), -32601, &["unknown method `fly`"]);
+
+    // Bad params.
+    live.fails("observe", json!({}), -32602, &["missing param `answers`"]);
+    live.fails(
+        "observe",
+        json!({ "answers": 3 }),
+        -32602,
+        &["must be an array"],
+    );
+    live.fails(
+        "observe",
+        json!({ "answers": [{ "x": "abc", "y": 1, "label": "crowd", "t": 1 }] }),
+        -32602,
+        &["answers[0].x must be a finite number"],
+    );
+    live.fails(
+        "observe",
+        json!({ "answers": [{ "x": 1, "y": 1, "label": "busy", "t": 1 }] }),
+        -32602,
+        &["answers[0].label is \"busy\""],
+    );
+    live.fails(
+        "observe",
+        json!({ "answers": [{ "x": 1, "y": 1, "label": "free", "t": 60 }, { "x": 1, "y": 1, "label": "free" }] }),
+        -32602,
+        &["answers[1]", "no time t", "gaussian"],
+    );
+    live.fails(
+        "observe",
+        json!({ "answers": [{ "x": 1, "y": 1, "t": 60 }] }),
+        -32602,
+        &["answers[0] has no `label`"],
+    );
+    let r = live.ask_raw(r#"{"jsonrpc": "2.0", "id": 9, "method": "observe", "params": [1, 2]}"#);
+    assert_eq!(r["error"]["code"], -32602);
+    live.fails(
+        "plan",
+        json!({ "start": [1, 2] }),
+        -32602,
+        &["missing param `goal`"],
+    );
+    live.fails(
+        "plan",
+        json!({ "start": [1], "goal": [3, 3] }),
+        -32602,
+        &["start must be [x, y]"],
+    );
+    live.fails(
+        "plan",
+        json!({ "start": [1, 1], "goal": [3, 3], "t": "soon" }),
+        -32602,
+        &["t must be a finite number"],
+    );
+    live.fails("save", json!({ "prefix": 3 }), -32602, &["`prefix`"]);
+
+    // An answer outside the map: application error 1001 with the cell; none of its batch
+    // is taken.
+    let e = live.fails(
+        "observe",
+        json!({ "answers": [{ "x": 5, "y": 5, "label": "crowd", "t": 60 }, { "x": 45, "y": 5, "label": "crowd", "t": 61 }] }),
+        1001,
+        &["answers[1]", "(45, 5) lies outside the map (0 … 40 m, 0 … 30 m)"],
+    );
+    assert_eq!(e["data"]["cell"], json!([49, 90]));
+    assert_eq!(live.ok("status", json!({}))["answers"], 20);
+
+    // Start or goal outside (1002), blocked (1003), unreachable (1004).
+    let e = live.fails(
+        "plan",
+        json!({ "start": [-1, 2], "goal": goal }),
+        1002,
+        &["start (-1, 2) m is outside the map"],
+    );
+    assert_eq!(e["data"]["endpoint"], "start");
+    let e = live.fails(
+        "plan",
+        json!({ "start": start, "goal": [20.25, 10.25] }),
+        1003,
+        &["goal cell (row 39, col 40) is blocked"],
+    );
+    assert_eq!(e["data"]["cell"], json!([39, 40]));
+    let e = live.fails(
+        "plan",
+        json!({ "start": start, "goal": [37, 27] }),
+        1004,
+        &["cannot be reached"],
+    );
+    assert_eq!(e["data"]["kind"], "unreachable");
+
+    // A notification is carried out and not answered; an id of null is answered.
+    live.send_raw(
+        &json!({ "jsonrpc": "2.0", "method": "observe", "params": { "answers": all[20..22] } })
+            .to_string(),
+    );
+    let r = live.ask_raw(r#"{"jsonrpc": "2.0", "id": null, "method": "status"}"#);
+    assert_eq!(
+        (&r["id"], r["result"]["answers"].as_u64()),
+        (&Value::Null, Some(22))
+    );
+    // A batch: one response each, in order.
+    let r = live.ask_raw(
+        &json!([
+            { "jsonrpc": "2.0", "id": "a", "method": "observe", "params": { "answers": all[22..] } },
+            { "jsonrpc": "2.0", "method": "status" },
+            { "jsonrpc": "2.0", "id": "b", "method": "status" },
+        ])
+        .to_string(),
+    );
+    let r = r.as_array().unwrap();
+    assert_eq!(r.len(), 2);
+    assert_eq!(
+        (&r[0]["id"], r[0]["result"]["answers"].as_u64()),
+        (&json!("a"), Some(24))
+    );
+    assert_eq!(r[1]["id"], "b");
+
+    // save: the files amg map and amg cost write, readable by amg's own readers.
+    let prefix = d.join("saved/now");
+    let files = live.ok("save", json!({ "prefix": prefix }))["files"].clone();
+    assert_eq!(files.as_array().unwrap().len(), 8);
+    let layer = amg_engine::formats::layer::read(&d.join("saved/now_crowd.yaml")).unwrap();
+    assert_eq!(layer.info.observations, 24);
+    let costs = amg_engine::costmap::CostMap::read(&d.join("saved/now_cost.yaml")).unwrap();
+    assert_eq!(costs.data().len(), 4800);
+    let e = live.fails(
+        "save",
+        json!({ "prefix": d.join("yard.yaml/inside") }),
+        1005,
+        &["yard.yaml"],
+    );
+    assert!(e.get("data").is_none());
+
+    // The live plan equals the batch pipeline's on the same answers (the journal).
+    let p = live.ok("plan", json!({ "start": start, "goal": goal }));
+    assert!(live.finish().success());
+    let jt = journal.to_str().unwrap();
+    let out = |n: &str| d.join(n).to_str().unwrap().to_string();
+    for args in [
+        vec![
+            "map",
+            "--map",
+            map.to_str().unwrap(),
+            "--observations",
+            jt,
+            "--out",
+            &out("b_crowd"),
+            "-q",
+        ],
+        vec![
+            "cost",
+            "--map",
+            map.to_str().unwrap(),
+            "--layer",
+            &out("b_crowd.yaml"),
+            "--out",
+            &out("b_cost"),
+        ],
+    ] {
+        let o = common::amg(&args);
+        assert!(o.status.success(), "{args:?}: {}", common::stderr(&o));
+    }
+    let o = common::amg(&[
+        "plan",
+        "--cost",
+        &out("b_cost.yaml"),
+        "--start",
+        "2,2",
+        "--goal",
+        "38,2",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", common::stderr(&o));
+    let batch: Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(batch["cost"], p["cost"], "live {p}\nbatch {batch}");
+    assert_eq!(batch["length_m"], p["length"]);
+}
+
+/// A session killed with SIGKILL mid-run (and a journal line cut short) restarts on its
+/// journal and answers the next plan exactly as an uninterrupted session does.
+#[test]
+fn killed_session_restarts_from_its_journal() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let map = write_map(d);
+    let all = answers();
+    let (start, goal) = ([2.0, 2.0], [38.0, 8.0]);
+    let step = |live: &mut Live, i: usize| {
+        let r = live.ok("observe", json!({ "answers": [all[i]] }));
+        assert_eq!(r["answers"], i + 1);
+        live.ok("plan", json!({ "start": start, "goal": goal }))
+    };
+
+    let whole = d.join("whole.csv");
+    let mut a = Live::start(&map, &whole, &[]);
+    let mut last = Value::Null;
+    for i in 0..all.len() {
+        last = step(&mut a, i);
+    }
+    assert!(a.finish().success());
+
+    let cut = d.join("cut.csv");
+    let mut b = Live::start(&map, &cut, &[]);
+    for i in 0..15 {
+        step(&mut b, i);
+    }
+    b.child.kill().unwrap();
+    b.child.wait().unwrap();
+    // As if killed in the middle of writing one more answer.
+    std::fs::OpenOptions::new()
+        .append(true)
+        .open(&cut)
+        .unwrap()
+        .write_all(b"31.5,4,fr")
+        .unwrap();
+    let mut c = Live::start(&map, &cut, &[]);
+    assert_eq!(c.ok("status", json!({}))["answers"], 15);
+    let mut resumed = Value::Null;
+    for i in 15..all.len() {
+        resumed = step(&mut c, i);
+    }
+    assert!(c.finish().success());
+    for key in ["route", "cost", "length", "t"] {
+        assert_eq!(resumed[key], last[key], "{key}");
+    }
+    assert_eq!(
+        std::fs::read(&cut).unwrap(),
+        std::fs::read(&whole).unwrap(),
+        "the journals are byte-equal"
+    );
+}
