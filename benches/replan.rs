@@ -13,9 +13,7 @@
 
 mod common;
 
-use amg_engine::GridSpec;
 use amg_engine::costmap::{self, CostMap, FusionLayer, Inflation};
-use amg_engine::formats::OccupancyGrid;
 use amg_engine::gp::{GpHyper, GpModel, PredictMode, TrainingSet};
 use amg_engine::plan::{PlanParams, Planner};
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
@@ -35,35 +33,11 @@ fn campus(
     (usize, usize),
 ) {
     let side = n as f64 * RES;
-    let spec = GridSpec::new(n, n, RES, [0.0, 0.0]).expect("grid");
-    let b = |x0: f64, y0: f64, x1: f64, y1: f64| [x0 * side, y0 * side, x1 * side, y1 * side];
-    let blocks = [
-        b(0.1, 0.1, 0.45, 0.4),
-        b(0.55, 0.1, 0.9, 0.4),
-        b(0.1, 0.6, 0.45, 0.9),
-        b(0.55, 0.6, 0.9, 0.9),
-    ];
-    let occ = OccupancyGrid::from_blocks(spec, 0.5, &blocks);
+    let (occ, points) = common::campus(n, RES);
+    let spec = *occ.spec();
     let geo = CostMap::geometric(&occ, &Inflation::default()).expect("geometric");
-    // A loop around the central avenues, an answer every 3 m; a crowd near its middle.
-    let mut pts = Vec::new();
-    let mut y = Vec::new();
-    let (a, z) = (0.05 * side, 0.95 * side);
-    let mut d = 0.0;
-    while d < 4.0 * (z - a) {
-        let t = d % (z - a);
-        let p = match (d / (z - a)) as usize {
-            0 => [a + t, 0.5 * side],
-            1 => [0.5 * side, a + t],
-            2 => [z - t, 0.5 * side - 2.0],
-            _ => [0.5 * side - 2.0, z - t],
-        };
-        let crowd =
-            ((p[0] - 0.3 * side).powi(2) + (p[1] - 0.5 * side).powi(2)).sqrt() < 0.08 * side;
-        pts.push(p);
-        y.push(f64::from(crowd));
-        d += 3.0;
-    }
+    let pts: Vec<[f64; 2]> = points.iter().map(|(p, _)| *p).collect();
+    let y: Vec<f64> = points.iter().map(|(_, c)| f64::from(*c)).collect();
     let cell = |x: f64, y: f64| spec.world_to_cell(x, y).expect("inside");
     (
         geo,

@@ -34,6 +34,10 @@ export AMG_PYTHON="$PWD/$venv/bin/python"
 # that lacks one fails instead of skipping.
 export AMG_REQUIRE_GPU=1
 export AMG_REQUIRE_DATA=1
+# The GPU tests open devices in-process: switch off Mesa's device-select layer there as
+# the amg binary does for itself (it prints "XDG_RUNTIME_DIR is invalid" where there is no
+# display). tests/cli_gpu.rs clears this again to check the binary's own switch.
+export NODEVICE_SELECT=1
 cargo fmt --all -- --check
 cargo clippy --release --workspace --all-targets --locked -- -D warnings
 cargo test --release --workspace --locked

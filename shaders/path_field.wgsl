@@ -32,10 +32,23 @@
 // Params, p, costs, cost_of, weight and the fixed-point helpers: shared/field_common.wgsl.
 
 @group(0) @binding(2) var<storage, read_write> dist: array<vec2<u32>>;
-// [0], [1]: worklist lengths; [2]: the list being processed; [3]: passes run; [4]: tile
-// visits; [5]: sweeps; [6]: workgroups finished in this pass; then flags[2][tiles],
-// lists[2][tiles].
-@group(0) @binding(3) var<storage, read_write> state: array<atomic<u32>>;
+// Keep in sync with engine/src/gpu/path_field.rs `FieldHeader`.
+struct FieldHeader {
+    lengths: array<atomic<u32>, 2>, // the two worklists' lengths
+    current: atomic<u32>,           // the list being processed
+    passes: atomic<u32>,            // global passes run
+    tile_visits: atomic<u32>,       // tiles dispatched over those passes
+    sweeps: atomic<u32>,            // relaxation sweeps over those tile visits
+    finished: atomic<u32>,          // workgroups finished in this pass
+    pad: u32,
+}
+
+// The header, then flags[2][tiles] and lists[2][tiles].
+struct FieldState {
+    head: FieldHeader,
+    tiles: array<atomic<u32>>,
+}
+@group(0) @binding(3) var<storage, read_write> state: FieldState;
 // A check word per cell, written with it: a tile may read a neighbour's border while that
 // neighbour writes it back, and a store of two words can be seen half done (the software
 // adapter stores them one by one); a value whose check does not match is read as
@@ -89,7 +102,6 @@ fn fx_check(v: vec2<u32>) -> u32 {
 
 const T: u32 = 16u;
 const H: u32 = 18u; // T + 2
-const HEADER: u32 = 8u;
 
 // Inside a visit, unreached cells hold FAR, not (0, 0), so the sweep needs no branch.
 // Two copies: a sweep reads one and writes the other, so one barrier separates sweeps.
@@ -111,11 +123,11 @@ fn fx_min(a: vec2<u32>, b: vec2<u32>) -> vec2<u32> {
 }
 
 fn flag_at(par: u32, tile: u32) -> u32 {
-    return HEADER + par * p.tiles + tile;
+    return par * p.tiles + tile;
 }
 
 fn list_at(par: u32, slot: u32) -> u32 {
-    return HEADER + 2u * p.tiles + par * p.tiles + slot;
+    return 2u * p.tiles + par * p.tiles + slot;
 }
 
 fn activate(tx: i32, ty: i32, par: u32) {
@@ -123,9 +135,9 @@ fn activate(tx: i32, ty: i32, par: u32) {
         return;
     }
     let tile = u32(ty) * p.tiles_x + u32(tx);
-    if atomicExchange(&state[flag_at(par, tile)], 1u) == 0u {
-        let slot = atomicAdd(&state[par], 1u);
-        atomicStore(&state[list_at(par, slot)], tile);
+    if atomicExchange(&state.tiles[flag_at(par, tile)], 1u) == 0u {
+        let slot = atomicAdd(&state.head.lengths[par], 1u);
+        atomicStore(&state.tiles[list_at(par, slot)], tile);
     }
 }
 
@@ -273,7 +285,7 @@ fn visit(tile: u32, par: u32, lid: vec3<u32>, li: u32) {
         }
     }
     if li == 0u {
-        atomicAdd(&state[5], it);
+        atomicAdd(&state.head.sweeps, it);
     }
     write_back(tx, ty, lid, li, v, old, st, par);
     // The next visit overwrites the workgroup arrays.
@@ -349,7 +361,7 @@ fn visit_ordered(tile: u32, par: u32, lid: vec3<u32>, li: u32) {
         it += 4u;
     }
     if li == 0u {
-        atomicAdd(&state[5], it + 1u);
+        atomicAdd(&state.head.sweeps, it + 1u);
     }
     write_back(tx, ty, lid, li, sd[0][me0], old, st0, par);
     workgroupBarrier();
@@ -361,13 +373,13 @@ fn halo_of(k: u32) -> u32 {
 
 // Retires the list just processed and makes the next current (by the last workgroup).
 fn finish_list(par: u32) {
-    atomicStore(&state[par], 0u);
+    atomicStore(&state.head.lengths[par], 0u);
     let next = 1u - par;
-    atomicStore(&state[2], next);
-    let n = atomicLoad(&state[next]);
+    atomicStore(&state.head.current, next);
+    let n = atomicLoad(&state.head.lengths[next]);
     if n > 0u {
-        atomicAdd(&state[3], 1u);
-        atomicAdd(&state[4], n);
+        atomicAdd(&state.head.passes, 1u);
+        atomicAdd(&state.head.tile_visits, n);
     }
 }
 
@@ -379,9 +391,9 @@ fn main(
     @builtin(local_invocation_index) li: u32,
 ) {
     if li == 0u {
-        let par = atomicLoad(&state[2]);
+        let par = atomicLoad(&state.head.current);
         sh_par = par;
-        sh_count = atomicLoad(&state[par]);
+        sh_count = atomicLoad(&state.head.lengths[par]);
         sh_changed[0] = 0u;
         sh_changed[1] = 0u;
         sh_changed[2] = 0u;
@@ -398,8 +410,8 @@ fn main(
     workgroupBarrier();
     if li == 0u {
         sh_last = 0u;
-        if atomicAdd(&state[6], 1u) == groups - 1u {
-            atomicStore(&state[6], 0u);
+        if atomicAdd(&state.head.finished, 1u) == groups - 1u {
+            atomicStore(&state.head.finished, 0u);
             finish_list(par);
             sh_last = 1u;
         }
@@ -411,8 +423,8 @@ fn main(
 
 fn take_and_visit(par: u32, slot: u32, lid: vec3<u32>, li: u32) {
     if li == 0u {
-        let tile = atomicLoad(&state[list_at(par, slot)]);
-        atomicStore(&state[flag_at(par, tile)], 0u);
+        let tile = atomicLoad(&state.tiles[list_at(par, slot)]);
+        atomicStore(&state.tiles[flag_at(par, tile)], 0u);
         sh_tile = tile;
     }
     let tile = workgroupUniformLoad(&sh_tile);
@@ -442,9 +454,9 @@ fn run_small_lists(lid: vec3<u32>, li: u32) {
     var visits = 0u;
     loop {
         if li == 0u {
-            let par = atomicLoad(&state[2]);
+            let par = atomicLoad(&state.head.current);
             sh_par = par;
-            sh_count = atomicLoad(&state[par]);
+            sh_count = atomicLoad(&state.head.lengths[par]);
         }
         let par = workgroupUniformLoad(&sh_par);
         let count = workgroupUniformLoad(&sh_count);

@@ -23,10 +23,19 @@ fn field_at(cell: u32) -> vec2<u32> {
     }
     return dist2[i];
 }
-// [0]: cells written; [1]: 0 reached the start, 1 unreachable goal, 2 stuck, 3 stopped
-// after max_route cells (the host goes on from the last);
-// then (cell, cost) pairs from the goal back to the start.
-@group(0) @binding(3) var<storage, read_write> route: array<u32>;
+// Keep in sync with engine/src/gpu/path_field.rs `RouteStatus`.
+struct RouteStatus {
+    cells: u32,  // cells written
+    status: u32, // 0 reached the start, 1 unreachable goal, 2 stuck, 3 stopped after
+                 // max_route cells (the host goes on from the last)
+}
+
+// The status, then (cell, cost) pairs from the goal back to the start.
+struct Route {
+    head: RouteStatus,
+    steps: array<vec2<u32>>,
+}
+@group(0) @binding(3) var<storage, read_write> route: Route;
 
 // The best step so far of the current cell: its target and field + step there.
 struct Best {
@@ -69,19 +78,18 @@ fn consider(b: ptr<function, Best>, cur: u32, r: i32, c: i32, wc: f32, dr: i32, 
 fn main() {
     var cur = p.goal;
     var n = 0u;
-    route[1] = 0u;
+    route.head.status = 0u;
     if !reached(field_at(cur)) {
-        route[0] = 0u;
-        route[1] = 1u;
+        route.head.cells = 0u;
+        route.head.status = 1u;
         return;
     }
     loop {
         if n >= p.max_route {
-            route[1] = 3u;
+            route.head.status = 3u;
             break;
         }
-        route[2u + 2u * n] = cur;
-        route[3u + 2u * n] = cost_of(cur);
+        route.steps[n] = vec2<u32>(cur, cost_of(cur));
         n++;
         if cur == p.start {
             break;
@@ -99,10 +107,10 @@ fn main() {
         consider(&b, cur, r, c, wc, 1, 0);
         consider(&b, cur, r, c, wc, 1, 1);
         if b.next == cur {
-            route[1] = 2u;
+            route.head.status = 2u;
             break;
         }
         cur = b.next;
     }
-    route[0] = n;
+    route.head.cells = n;
 }

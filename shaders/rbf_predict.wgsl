@@ -18,7 +18,7 @@
 // Coordinates are relative to the centre of grid cell (row 0, col 0), y growing with the
 // row, so f32 keeps them exact to well below a millimetre on any campus.
 
-// Keep in sync with engine/src/gpu/rbf.rs `RbfParams`.
+// Keep in sync with engine/src/gpu/rbf_predict.rs `RbfParams`.
 struct Params {
     width: u32,      // grid columns
     rows: u32,       // rows in this band

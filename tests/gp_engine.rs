@@ -191,3 +191,47 @@ fn progress_counts_every_cell() {
         .unwrap();
     assert_eq!(done.into_inner(), c.grid.cells() as u64);
 }
+
+/// The mean alone (what a live session of risk 0 re-predicts as the time moves) is within
+/// the compact path's τ of the exact mean, under the Gaussian time kernel too.
+#[test]
+fn the_mean_alone_stays_within_its_tolerance() {
+    use amg_engine::kernel::TimeKernel;
+    for seed in 0..6u64 {
+        let c = case(40 + seed, 60 + 40 * seed as usize);
+        let timed = seed % 2 == 1;
+        let hyper = GpHyper {
+            time_kernel: if timed {
+                TimeKernel::Gaussian
+            } else {
+                TimeKernel::Static
+            },
+            time_scale: 30.0,
+            ..c.hyper
+        };
+        let n = c.points.len();
+        let times = (0..n).map(|i| 2.0 * i as f64).collect();
+        let data = TrainingSet::with_times(
+            c.points.clone(),
+            c.targets.clone(),
+            c.weights.clone(),
+            times,
+        )
+        .unwrap();
+        let mut m = GpModel::fit(&data, hyper).unwrap();
+        m.set_at(2.0 * n as f64 + 10.0).unwrap();
+        let exact = m.predict_grid(&c.grid, PredictMode::Exact, None).unwrap();
+        for tol in [1e-3, 1e-6] {
+            let mut mean = vec![0.0; c.grid.cells()];
+            m.predict_mean_into(&c.grid, PredictMode::Compact { tolerance: tol }, &mut mean)
+                .unwrap();
+            let d = max_abs_diff(&mean, &exact.mean);
+            println!("seed {seed} ({n} answers, timed {timed}) τ {tol:e}: |Δμ| {d:.2e}");
+            assert!(d <= tol, "seed {seed}, τ {tol:e}: |Δμ| {d:e}");
+        }
+        let mut mean = vec![0.0; c.grid.cells()];
+        m.predict_mean_into(&c.grid, PredictMode::Exact, &mut mean)
+            .unwrap();
+        assert_all_close("exact mean alone", &mean, &exact.mean, 1e-12);
+    }
+}

@@ -339,7 +339,7 @@ fn check_field(
     what: &str,
     map: &CostMap,
     costs: &amg_engine::gpu::fuse::DeviceCosts,
-    field: &amg_engine::gpu::field::DeviceField,
+    field: &amg_engine::gpu::path_field::DeviceField,
     dj: &[f64],
     params: PlanParams,
     start: Cell,
@@ -377,7 +377,7 @@ fn check_field(
 }
 
 #[test]
-fn field_and_route_match_dijkstra() {
+fn path_field_and_path_route_match_dijkstra() {
     let Some(gpu) = gpu() else { return };
     for (k, &(w, h, blocked)) in [
         (1usize, 1usize, 0u64),
@@ -442,7 +442,7 @@ const UNIT_STEPS: PlanParams = PlanParams {
 };
 
 #[test]
-fn field_on_a_maze_matches_dijkstra() {
+fn path_field_on_a_maze_matches_dijkstra() {
     let Some(gpu) = gpu() else { return };
     let (w, h) = (97, 90);
     let map = serpentine(w, h, 4);
@@ -465,7 +465,7 @@ fn field_on_a_maze_matches_dijkstra() {
 /// A route of ~80,000 cells: longer than one invocation of the software adapter may walk
 /// in a dispatch (its loop limiter), so the descent must go on over dispatches.
 #[test]
-fn a_long_route_is_descended_whole() {
+fn path_route_descends_a_long_route_whole() {
     let Some(gpu) = gpu() else { return };
     let (w, h) = (400, 401);
     let map = serpentine(w, h, 2);
@@ -494,7 +494,7 @@ fn a_long_route_is_descended_whole() {
 /// limit: 512 cells a band, routes of more than 511 cells walked over several dispatches),
 /// with the same values and routes; a field past three bands is refused with a message.
 #[test]
-fn a_field_larger_than_a_binding_is_banded() {
+fn path_field_larger_than_a_binding_is_banded() {
     let Some(mut gpu) = common::own_gpu() else {
         return;
     };

@@ -9,12 +9,13 @@
 //! ([`Backend::read_layer`], [`Backend::read_costs`]).
 
 use crate::costmap::{self, CostMap, FusionLayer};
-use crate::gp::{GpLayer, GpModel, PredictMode};
+use crate::gp::{Extension, GpLayer, GpModel, HostLayer, PredictMode, mode_tolerance};
 use crate::gpu::fuse::DeviceCosts;
-use crate::gpu::rbf::DeviceLayer;
+use crate::gpu::rbf_predict::DeviceLayer;
 use crate::gpu::{BackendChoice, Gpu};
 use crate::plan::{Cell, PlanParams, PlanWork, Planner, Route};
 use crate::{Error, GridSpec, Result};
+use rayon::prelude::*;
 use std::sync::{Arc, Mutex};
 
 /// A crowd layer's mean and variance where the backend keeps them.
@@ -23,15 +24,24 @@ pub struct LayerData(LayerRepr);
 
 #[derive(Debug)]
 enum LayerRepr {
-    Host(GpLayer),
+    Host(HostLayer),
     Device(DeviceLayer),
 }
 
 impl LayerData {
+    /// Whether the variance is behind the mean (a mean-only update); it is predicted again
+    /// before it is read.
+    pub fn variance_stale(&self) -> bool {
+        match &self.0 {
+            LayerRepr::Host(l) => l.variance_stale(),
+            LayerRepr::Device(_) => false,
+        }
+    }
+
     /// Answers that entered a tile of the prediction, on average.
     pub fn mean_neighbours(&self) -> f64 {
         match &self.0 {
-            LayerRepr::Host(l) => l.mean_neighbours,
+            LayerRepr::Host(l) => l.layer.mean_neighbours,
             LayerRepr::Device(d) => d.mean_neighbours,
         }
     }
@@ -108,6 +118,143 @@ pub trait Backend: std::fmt::Debug {
 
     /// The cost-to-go from `start` to every cell (infinite where unreachable).
     fn field(&self, costs: &CostsData, params: PlanParams, start: Cell) -> Result<Vec<f64>>;
+
+    /// Applies `model`'s last extension `ext` to `layer` (predicted at the model's time)
+    /// where it changes cells beyond the layer's bound, returning the window changed
+    /// (`None` inside: no cell); `Ok(None)` where this backend keeps no such layer, and the
+    /// caller re-predicts.
+    fn extend_layer(
+        &self,
+        _layer: &mut LayerData,
+        _model: &GpModel,
+        _ext: &Extension,
+        _grid: &GridSpec,
+    ) -> Result<Option<Option<[usize; 4]>>> {
+        Ok(None)
+    }
+
+    /// Predicts `layer`'s mean again at `model`'s time, leaving its variance stale
+    /// (`LayerData::variance_stale`); `false` where this backend cannot, and the caller
+    /// re-predicts the whole layer.
+    fn predict_mean(
+        &self,
+        _layer: &mut LayerData,
+        _model: &GpModel,
+        _grid: &GridSpec,
+    ) -> Result<bool> {
+        Ok(false)
+    }
+
+    /// Moves `layer` to time `at` by the exponential kernel's Markov property (see
+    /// `HostLayer::advance_markov`); `false` where this backend cannot, and the caller
+    /// re-predicts.
+    fn advance_layer(&self, _layer: &mut LayerData, _model: &GpModel, _at: f64) -> Result<bool> {
+        Ok(false)
+    }
+
+    /// Re-fuses `fused` in the cells `window` (`[row0, row1, col0, col1]`) only;
+    /// `false` where this backend cannot, and the caller fuses it whole.
+    fn refuse_window(
+        &self,
+        _fused: &mut CostsData,
+        _inputs: FuseInputs<'_>,
+        _window: [usize; 4],
+    ) -> Result<bool> {
+        Ok(false)
+    }
+}
+
+/// A backend shared between sessions (benches and tests open one device for many).
+impl<B: Backend + ?Sized> Backend for Arc<B> {
+    fn name(&self) -> &'static str {
+        (**self).name()
+    }
+    fn device(&self) -> String {
+        (**self).device()
+    }
+    fn predict(
+        &self,
+        model: &GpModel,
+        grid: &GridSpec,
+        mode: PredictMode,
+        progress: Option<&(dyn Fn(u64) + Sync)>,
+    ) -> Result<LayerData> {
+        (**self).predict(model, grid, mode, progress)
+    }
+    fn upload_layer(&self, grid: &GridSpec, mean: &[f64], variance: &[f64]) -> Result<LayerData> {
+        (**self).upload_layer(grid, mean, variance)
+    }
+    fn read_layer(&self, layer: &LayerData) -> Result<GpLayer> {
+        (**self).read_layer(layer)
+    }
+    fn upload_costs(&self, costs: &CostMap) -> Result<CostsData> {
+        (**self).upload_costs(costs)
+    }
+    fn read_costs(&self, costs: &CostsData) -> Result<CostMap> {
+        (**self).read_costs(costs)
+    }
+    fn fuse(
+        &self,
+        geometric: &CostsData,
+        geometric_weight: f64,
+        layers: &[(&LayerData, f64)],
+        risk: f64,
+    ) -> Result<CostsData> {
+        (**self).fuse(geometric, geometric_weight, layers, risk)
+    }
+    fn route(
+        &self,
+        costs: &CostsData,
+        params: PlanParams,
+        start: Cell,
+        goal: Cell,
+    ) -> Result<Route> {
+        (**self).route(costs, params, start, goal)
+    }
+    fn field(&self, costs: &CostsData, params: PlanParams, start: Cell) -> Result<Vec<f64>> {
+        (**self).field(costs, params, start)
+    }
+    fn extend_layer(
+        &self,
+        layer: &mut LayerData,
+        model: &GpModel,
+        ext: &Extension,
+        grid: &GridSpec,
+    ) -> Result<Option<Option<[usize; 4]>>> {
+        (**self).extend_layer(layer, model, ext, grid)
+    }
+    fn advance_layer(&self, layer: &mut LayerData, model: &GpModel, at: f64) -> Result<bool> {
+        (**self).advance_layer(layer, model, at)
+    }
+    fn predict_mean(
+        &self,
+        layer: &mut LayerData,
+        model: &GpModel,
+        grid: &GridSpec,
+    ) -> Result<bool> {
+        (**self).predict_mean(layer, model, grid)
+    }
+    fn refuse_window(
+        &self,
+        fused: &mut CostsData,
+        inputs: FuseInputs<'_>,
+        window: [usize; 4],
+    ) -> Result<bool> {
+        (**self).refuse_window(fused, inputs, window)
+    }
+}
+
+/// What a fusion takes: the geometric layer and its weight, the layers and theirs, κ.
+#[derive(Debug, Clone, Copy)]
+pub struct FuseInputs<'a> {
+    /// The geometric layer.
+    pub geometric: &'a CostsData,
+    /// Its weight.
+    pub geometric_weight: f64,
+    /// The layers and their weights.
+    pub layers: &'a [(&'a LayerData, f64)],
+    /// κ.
+    pub risk: f64,
 }
 
 /// Opens the backend `choice` names: the CPU, a GPU adapter (`gpu`: any, software ones
@@ -143,7 +290,7 @@ fn host_planner(map: &CostMap, cache: &PlannerCache, params: PlanParams) -> Resu
 
 fn host_layer(layer: &LayerData) -> Result<&GpLayer> {
     match &layer.0 {
-        LayerRepr::Host(l) => Ok(l),
+        LayerRepr::Host(l) => Ok(&l.layer),
         LayerRepr::Device(_) => Err(Error::InvalidArgument(
             "a device layer was handed to the CPU backend".into(),
         )),
@@ -187,19 +334,25 @@ impl Backend for CpuBackend {
         mode: PredictMode,
         progress: Option<&(dyn Fn(u64) + Sync)>,
     ) -> Result<LayerData> {
-        Ok(LayerData(LayerRepr::Host(
-            model.predict_grid(grid, mode, progress)?,
-        )))
+        Ok(LayerData(LayerRepr::Host(HostLayer::predict(
+            model,
+            grid,
+            mode_tolerance(mode),
+            progress,
+        )?)))
     }
 
     fn upload_layer(&self, grid: &GridSpec, mean: &[f64], variance: &[f64]) -> Result<LayerData> {
         check_layer_size(grid, mean, variance)?;
-        Ok(LayerData(LayerRepr::Host(GpLayer {
-            mean: mean.to_vec(),
-            variance: variance.to_vec(),
-            radius: None,
-            mean_neighbours: 0.0,
-        })))
+        Ok(LayerData(LayerRepr::Host(HostLayer::given(
+            grid,
+            GpLayer {
+                mean: mean.to_vec(),
+                variance: variance.to_vec(),
+                radius: None,
+                mean_neighbours: 0.0,
+            },
+        ))))
     }
 
     fn read_layer(&self, layer: &LayerData) -> Result<GpLayer> {
@@ -258,6 +411,101 @@ impl Backend for CpuBackend {
     fn field(&self, costs: &CostsData, params: PlanParams, start: Cell) -> Result<Vec<f64>> {
         let (map, cache) = host_costs(costs)?;
         Ok(host_planner(map, cache, params)?.field(start)?.cost)
+    }
+
+    fn extend_layer(
+        &self,
+        layer: &mut LayerData,
+        model: &GpModel,
+        ext: &Extension,
+        grid: &GridSpec,
+    ) -> Result<Option<Option<[usize; 4]>>> {
+        match &mut layer.0 {
+            LayerRepr::Host(l) => Ok(Some(l.extend(model, ext, grid)?)),
+            LayerRepr::Device(_) => Ok(None),
+        }
+    }
+
+    fn predict_mean(
+        &self,
+        layer: &mut LayerData,
+        model: &GpModel,
+        grid: &GridSpec,
+    ) -> Result<bool> {
+        match &mut layer.0 {
+            LayerRepr::Host(l) => {
+                l.repredict_mean(model, grid)?;
+                Ok(true)
+            }
+            LayerRepr::Device(_) => Ok(false),
+        }
+    }
+
+    fn advance_layer(&self, layer: &mut LayerData, model: &GpModel, at: f64) -> Result<bool> {
+        match &mut layer.0 {
+            LayerRepr::Host(l) => {
+                l.advance_markov(model, at);
+                Ok(true)
+            }
+            LayerRepr::Device(_) => Ok(false),
+        }
+    }
+
+    fn refuse_window(
+        &self,
+        fused: &mut CostsData,
+        inputs: FuseInputs<'_>,
+        window: [usize; 4],
+    ) -> Result<bool> {
+        let (geo, _) = host_costs(inputs.geometric)?;
+        let layers: Vec<(&GpLayer, f64)> = inputs
+            .layers
+            .iter()
+            .map(|(l, w)| Ok((host_layer(l)?, *w)))
+            .collect::<Result<_>>()?;
+        let weights: Vec<f64> = layers.iter().map(|l| l.1).collect();
+        let total = costmap::fusion_total(inputs.geometric_weight, &weights)?;
+        let CostsRepr::Host(map, cache) = &mut fused.0 else {
+            return Ok(false);
+        };
+        let w = map.spec().width();
+        let [r0, r1, c0, c1] = window;
+        // Row by row in parallel: each row of the window is fused on its own.
+        let changed = map
+            .rows_mut(r0..r1)
+            .par_iter_mut()
+            .enumerate()
+            .map(|(k, row)| {
+                let r = r0 + k;
+                let mut changed = false;
+                for c in c0..c1 {
+                    let i = r * w + c;
+                    let sum: f64 = layers
+                        .iter()
+                        .map(|(l, wk)| {
+                            wk * costmap::gp_value(l.mean[i], l.variance[i], inputs.risk)
+                        })
+                        .sum();
+                    let v = costmap::fuse_cell(geo.data()[i], inputs.geometric_weight, total, sum);
+                    changed |= row[c] != v;
+                    row[c] = v;
+                }
+                changed
+            })
+            .reduce(|| false, |a, b| a || b);
+        if changed {
+            // The planner patches its weights in the window (or is made again).
+            let slot = cache
+                .get_mut()
+                .map_err(|_| Error::Numerical("a planner cache was poisoned".into()))?;
+            if let Some((params, planner)) = slot {
+                match Arc::get_mut(planner) {
+                    Some(p) => p.update_window(map, *params, window),
+                    None => *slot = None,
+                }
+            }
+        }
+        Ok(true)
     }
 }
 

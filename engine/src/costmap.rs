@@ -68,6 +68,14 @@ impl CostMap {
     pub fn get(&self, row: usize, col: usize) -> u8 {
         self.data[self.spec.index(row, col)]
     }
+
+    /// The rows `rows` as mutable slices, for updating them in parallel.
+    pub(crate) fn rows_mut(&mut self, rows: std::ops::Range<usize>) -> Vec<&mut [u8]> {
+        let w = self.spec.width();
+        self.data[rows.start * w..rows.end * w]
+            .chunks_mut(w)
+            .collect()
+    }
 }
 
 /// Exact Euclidean distance, in cells, from every cell centre to the nearest cell where
@@ -231,11 +239,29 @@ pub struct FusionLayer<'a> {
 
 /// A GP layer's fusion value `clamp(μ + κ·σ, 0, 1)`.
 pub fn gp_value(mean: f64, variance: f64, risk: f64) -> f64 {
+    if risk == 0.0 {
+        // The paper's setting: the mean alone (the variance is not read).
+        return mean.clamp(0.0, 1.0);
+    }
     (mean + risk * variance.max(0.0).sqrt()).clamp(0.0, 1.0)
 }
 
 /// `C = round(252·(w_g·G + Σ wₖ·Lₖ)/(w_g + Σ wₖ))` with `G = cost/252` of the geometric
 /// layer; cells that are inscribed, lethal or unknown keep 253/254/255.
+///
+/// # Example
+///
+/// ```
+/// use amg_engine::GridSpec;
+/// use amg_engine::costmap::{fuse, CostMap, FusionLayer, LETHAL};
+///
+/// let spec = GridSpec::new(3, 1, 0.5, [0.0, 0.0]).unwrap();
+/// let geometric = CostMap::new(spec, vec![0, 100, LETHAL]).unwrap();
+/// let crowd = [1.0, 0.5, 1.0];
+/// // The paper's 1:1 weighting: free ground in a crowd costs 126, a lethal cell stays.
+/// let fused = fuse(&geometric, 1.0, &[FusionLayer { values: &crowd, weight: 1.0 }]).unwrap();
+/// assert_eq!(fused.data(), &[126, 113, LETHAL]);
+/// ```
 pub fn fuse(
     geometric: &CostMap,
     geometric_weight: f64,
@@ -261,20 +287,30 @@ pub fn fuse(
             if g > MAX_NON_OBSTACLE {
                 return g;
             }
-            // 252·(w_g·G + Σ wₖ·Lₖ) summed as w_g·cost + 252·Σ wₖ·Lₖ: integer costs and
-            // weights with layers at 0 or 1 then sum exactly, so exact halves round up.
             let mut s = 0.0;
             for l in layers {
                 s += l.weight * l.values[i].clamp(0.0, 1.0);
             }
-            let s = geometric_weight * g as f64 + MAX_NON_OBSTACLE as f64 * s;
-            (s / total).round() as u8
+            fuse_cell(g, geometric_weight, total, s)
         })
         .collect();
     Ok(CostMap {
         spec: geometric.spec,
         data,
     })
+}
+
+/// One cell of the fusion: geometric cost `g` of weight `geometric_weight`, the layers'
+/// `Σ wₖ·Lₖ` as `layers`, the weights' sum `total`. Inscribed, lethal and unknown cells keep
+/// their cost.
+pub(crate) fn fuse_cell(g: u8, geometric_weight: f64, total: f64, layers: f64) -> u8 {
+    if g > MAX_NON_OBSTACLE {
+        return g;
+    }
+    // 252·(w_g·G + Σ wₖ·Lₖ) summed as w_g·cost + 252·Σ wₖ·Lₖ: integer costs and weights with
+    // layers at 0 or 1 then sum exactly, so exact halves round up.
+    let s = geometric_weight * g as f64 + MAX_NON_OBSTACLE as f64 * layers;
+    (s / total).round() as u8
 }
 
 /// Checks fusion weights (zero or positive, not all zero) and returns their sum.

@@ -36,7 +36,7 @@
 //! assert_eq!(session.report().layers[0].used, 2);
 //! ```
 
-use crate::backend::{Backend, CostsData, LayerData};
+use crate::backend::{Backend, CostsData, FuseInputs, LayerData};
 use crate::costmap::{CostMap, Inflation};
 use crate::formats::OccupancyGrid;
 use crate::formats::layer::{self, LayerInfo, LayerPaths};
@@ -197,6 +197,10 @@ enum Source {
         answers: Vec<Observation>,
         model: Option<GpModel>,
         report: Option<LayerReport>,
+        /// The answers (indices into `answers`) the model is fitted to, in order.
+        fitted: Vec<usize>,
+        /// How many of `answers` the model and the layer have taken in.
+        incorporated: usize,
     },
     /// Given (a layer file's mean and variance).
     Fixed { name: String, weight: f64 },
@@ -205,8 +209,40 @@ enum Source {
 #[derive(Debug)]
 struct Layer {
     source: Source,
-    /// `None`: stale.
+    /// `None`: to be predicted whole.
     data: Option<LayerData>,
+    /// The time `data` was predicted at.
+    data_at: f64,
+    /// New answers or a new time since `data`: to be brought up to date.
+    pending: bool,
+}
+
+/// What of the fused cost map is stale.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Refuse {
+    Nothing,
+    Window([usize; 4]),
+    All,
+}
+
+impl Refuse {
+    fn merge(self, other: Refuse) -> Refuse {
+        match (self, other) {
+            (Refuse::All, _) | (_, Refuse::All) => Refuse::All,
+            (Refuse::Nothing, x) | (x, Refuse::Nothing) => x,
+            (Refuse::Window(a), Refuse::Window(b)) => Refuse::Window(union(a, b)),
+        }
+    }
+}
+
+/// The smallest window holding both.
+fn union(a: [usize; 4], b: [usize; 4]) -> [usize; 4] {
+    [
+        a[0].min(b[0]),
+        a[1].max(b[1]),
+        a[2].min(b[2]),
+        a[3].max(b[3]),
+    ]
 }
 
 impl Layer {
@@ -242,8 +278,10 @@ pub struct Session {
     params: SessionParams,
     at: Option<f64>,
     layers: Vec<Layer>,
-    /// `None`: stale (or no layer: the geometric map is planned on).
+    /// `None` with layers: to be fused whole (no layer: the geometric map is planned on).
     fused: Option<CostsData>,
+    /// What of `fused` is stale.
+    refuse: Refuse,
     report: UpdateReport,
 }
 
@@ -290,6 +328,7 @@ impl Session {
             at: None,
             layers: Vec::new(),
             fused: None,
+            refuse: Refuse::Nothing,
             report: UpdateReport::default(),
         })
     }
@@ -327,10 +366,14 @@ impl Session {
                 answers: Vec::new(),
                 model: None,
                 report: None,
+                fitted: Vec::new(),
+                incorporated: 0,
             },
             data: None,
+            data_at: 0.0,
+            pending: false,
         });
-        self.fused = None;
+        self.refuse = Refuse::All;
         self.layers.len() - 1
     }
 
@@ -350,8 +393,10 @@ impl Session {
                 weight,
             },
             data: Some(data),
+            data_at: 0.0,
+            pending: false,
         });
-        self.fused = None;
+        self.refuse = Refuse::All;
         Ok(self.layers.len() - 1)
     }
 
@@ -427,8 +472,7 @@ impl Session {
             Source::Fixed { .. } => unreachable!("check_answer refuses given layers"),
         };
         if accepted > 0 {
-            self.layers[layer].data = None;
-            self.fused = None;
+            self.layers[layer].pending = true;
         }
         Ok(Observed { accepted, held })
     }
@@ -474,8 +518,7 @@ impl Session {
             if let Source::Gp { spec, .. } = &l.source
                 && spec.hyper.time_kernel.is_timed()
             {
-                l.data = None;
-                self.fused = None;
+                l.pending = true;
             }
         }
         Ok(())
@@ -495,14 +538,20 @@ impl Session {
         for (l, w) in self.layers.iter_mut().zip(layers) {
             l.set_weight(*w);
         }
-        self.fused = None;
+        self.refuse = Refuse::All;
         Ok(())
     }
 
-    /// Recomputes what is stale: refits and re-predicts the stale GP layers, then
-    /// re-fuses. `progress` (on the CPU) is called with cells predicted.
+    /// Brings what is stale up to date: a GP layer with new answers is extended answer by
+    /// answer (its factor by one row each, O(n²)) and its layer updated in the tiles where
+    /// that matters (within the bound of `gp::HostLayer`), answers retired by age are
+    /// removed from the factor by a rank-one update, a new prediction time is taken by
+    /// the exponential kernel's Markov shortcut where it holds; otherwise a layer is
+    /// refitted and re-predicted. Then the cost map is re-fused in the dirty window (or
+    /// whole). `progress` (on the CPU) is called with cells predicted.
     pub fn update(&mut self, progress: Option<&(dyn Fn(u64) + Sync)>) -> Result<&UpdateReport> {
-        let stale = self.layers.iter().any(|l| l.data.is_none())
+        let stale = self.layers.iter().any(|l| l.data.is_none() || l.pending)
+            || self.refuse != Refuse::Nothing
             || (self.fused.is_none() && !self.layers.is_empty());
         if !stale {
             // Nothing to do: the report stays the last update's that did something.
@@ -510,34 +559,61 @@ impl Session {
         }
         let at = self.at();
         let spec = *self.spec();
-        let mut any = false;
         let mut reports = Vec::new();
+        let mut refuse = self.refuse;
+        let mut dirty: Option<[usize; 4]> = None;
         for l in &mut self.layers {
-            if let Source::Gp {
+            let Source::Gp {
                 spec: ls,
                 answers,
                 model,
                 report,
+                fitted,
+                incorporated,
             } = &mut l.source
-            {
-                if l.data.is_none() {
-                    let (m, data, r) =
-                        fit_and_predict(&*self.backend, &spec, ls, answers, at, progress)?;
-                    *model = m;
-                    *report = Some(r);
-                    l.data = Some(data);
-                    any = true;
-                } else if let Some(r) = report {
+            else {
+                continue;
+            };
+            let change = if l.data.is_none() || l.pending {
+                let mut state = GpState {
+                    model,
+                    fitted,
+                    incorporated,
+                    data: &mut l.data,
+                    data_at: &mut l.data_at,
+                };
+                let mean_only = self.params.risk == 0.0;
+                let (change, r) = state.bring_up_to_date(
+                    &*self.backend,
+                    &spec,
+                    ls,
+                    answers,
+                    at,
+                    mean_only,
+                    progress,
+                )?;
+                *report = Some(r);
+                l.pending = false;
+                change
+            } else {
+                if let Some(r) = report {
                     r.recomputed = false;
                 }
-                if let Some(r) = report {
-                    reports.push(r.clone());
-                }
+                Refuse::Nothing
+            };
+            match change {
+                Refuse::All => dirty = Some([0, spec.height(), 0, spec.width()]),
+                Refuse::Window(w) => dirty = Some(dirty.map_or(w, |d| union(d, w))),
+                Refuse::Nothing => {}
+            }
+            refuse = refuse.merge(change);
+            if let Some(r) = report {
+                reports.push(r.clone());
             }
         }
         let mut fused = false;
         let mut fuse_ms = 0.0;
-        if self.fused.is_none() && !self.layers.is_empty() {
+        if !self.layers.is_empty() && (self.fused.is_none() || refuse != Refuse::Nothing) {
             let t = Instant::now();
             let inputs: Vec<(&LayerData, f64)> = self
                 .layers
@@ -549,20 +625,43 @@ impl Session {
                         .ok_or_else(|| Error::Numerical("a layer was not computed".into()))
                 })
                 .collect::<Result<_>>()?;
-            self.fused = Some(self.backend.fuse(
-                &self.geometric_data,
-                self.params.geometric_weight,
-                &inputs,
-                self.params.risk,
-            )?);
+            let fuse_inputs = FuseInputs {
+                geometric: &self.geometric_data,
+                geometric_weight: self.params.geometric_weight,
+                layers: &inputs,
+                risk: self.params.risk,
+            };
+            // In place where the backend can (the planner's weights patched with it), the
+            // whole grid when every cell may have moved.
+            let whole = [0, spec.height(), 0, spec.width()];
+            let windowed = match (&mut self.fused, refuse) {
+                (Some(f), Refuse::Window(w)) => self.backend.refuse_window(f, fuse_inputs, w)?,
+                (Some(f), Refuse::All) => self.backend.refuse_window(f, fuse_inputs, whole)?,
+                _ => false,
+            };
+            if !windowed {
+                self.fused = Some(self.backend.fuse(
+                    &self.geometric_data,
+                    self.params.geometric_weight,
+                    &inputs,
+                    self.params.risk,
+                )?);
+                if dirty.is_none() {
+                    dirty = Some([0, spec.height(), 0, spec.width()]);
+                }
+            }
+            if refuse == Refuse::All && dirty.is_none() {
+                dirty = Some(whole);
+            }
             fused = true;
             fuse_ms = t.elapsed().as_secs_f64() * 1e3;
         }
+        self.refuse = Refuse::Nothing;
         self.report = UpdateReport {
             layers: reports,
             fused,
             fuse_ms,
-            dirty: (any || fused).then_some([0, spec.height(), 0, spec.width()]),
+            dirty,
         };
         Ok(&self.report)
     }
@@ -584,10 +683,22 @@ impl Session {
     pub fn layer(&mut self, i: usize) -> Result<GpLayer> {
         self.layer_at(i)?;
         self.update(None)?;
-        let data = self.layers[i]
+        let l = &mut self.layers[i];
+        let data = l
             .data
-            .as_ref()
+            .as_mut()
             .ok_or_else(|| Error::Numerical("a layer was not computed".into()))?;
+        if data.variance_stale()
+            && let Source::Gp {
+                spec,
+                model: Some(model),
+                ..
+            } = &l.source
+        {
+            *data = self
+                .backend
+                .predict(model, self.geometric.spec(), spec.mode, None)?;
+        }
         self.backend.read_layer(data)
     }
 
@@ -725,27 +836,42 @@ fn create_parent(prefix: &Path) -> Result<()> {
     Ok(())
 }
 
-/// Fits a GP layer's answers within the time window at `at` (the hyperparameters too
-/// when asked) and predicts it; with no answer to fit, the prior (m, σf²) everywhere.
-fn fit_and_predict(
-    backend: &dyn Backend,
-    grid: &GridSpec,
-    ls: &LayerSpec,
-    answers: &[Observation],
-    at: f64,
-    progress: Option<&(dyn Fn(u64) + Sync)>,
-) -> Result<(Option<GpModel>, LayerData, LayerReport)> {
-    let t_fit = Instant::now();
-    let all = TrainingSet::from_observations(answers)?;
-    let unknown = answers.len() - all.len();
-    let (window, _) = all.window(&ls.hyper, at)?;
-    let mut report = LayerReport {
+/// What of a layer an incremental update has to predict again.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+enum Redo {
+    Nothing,
+    Mean,
+    All,
+}
+
+/// A GP layer's fit and prediction, borrowed from the session to bring up to date.
+struct GpState<'a> {
+    model: &'a mut Option<GpModel>,
+    fitted: &'a mut Vec<usize>,
+    incorporated: &'a mut usize,
+    data: &'a mut Option<LayerData>,
+    data_at: &'a mut f64,
+}
+
+/// The answers (indices) a batch fit at `at` takes: crowd/free ones within the window.
+fn window_indices(hyper: &GpHyper, answers: &[Observation], at: f64) -> Vec<usize> {
+    answers
+        .iter()
+        .enumerate()
+        .filter(|(_, a)| a.label.value().is_some() && hyper.in_window(at, a.t.unwrap_or(f64::NAN)))
+        .map(|(i, _)| i)
+        .collect()
+}
+
+fn new_report(ls: &LayerSpec, answers: &[Observation], hyper: GpHyper, at: f64) -> LayerReport {
+    let known = answers.iter().filter(|a| a.label.value().is_some()).count();
+    LayerReport {
         name: ls.name.clone(),
         answers: answers.len(),
         used: 0,
-        retired: all.len() - window.len(),
-        unknown,
-        hyper: ls.hyper,
+        retired: 0,
+        unknown: answers.len() - known,
+        hyper,
         log_marginal_likelihood: None,
         lml_evaluations: None,
         jitter: 0.0,
@@ -755,38 +881,214 @@ fn fit_and_predict(
         fit_ms: 0.0,
         predict_ms: 0.0,
         recomputed: true,
-    };
-    if window.is_empty() {
-        let h = ls.hyper;
-        let data = backend.upload_layer(
-            grid,
-            &vec![h.prior_mean; grid.cells()],
-            &vec![h.signal_var; grid.cells()],
-        )?;
-        return Ok((None, data, report));
     }
-    let (hyper, evaluations) = if ls.fit_hyper {
-        let r: FitReport = gp::fit_hyper(&window, ls.hyper, HyperBounds::default())?;
-        (r.hyper, Some(r.evaluations))
-    } else {
-        (ls.hyper, None)
-    };
-    // A fitted ℓt moves the time window: take it again with the fitted value.
-    let (window, retired) = all.window(&hyper, at)?;
-    let mut model = GpModel::fit(&window, hyper)?;
-    model.set_at(at)?;
-    report.fit_ms = t_fit.elapsed().as_secs_f64() * 1e3;
-    let t_pred = Instant::now();
-    let data = backend.predict(&model, grid, ls.mode, progress)?;
-    report.predict_ms = t_pred.elapsed().as_secs_f64() * 1e3;
-    report.mean_neighbours = data.mean_neighbours();
-    let (_, radius) = model.mode_radii(ls.mode)?;
-    report.used = window.len();
-    report.retired = retired;
-    report.hyper = hyper;
-    report.log_marginal_likelihood = Some(model.log_marginal_likelihood());
-    report.lml_evaluations = evaluations;
-    report.jitter = model.jitter();
-    report.radius_m = radius.is_finite().then_some(radius);
-    Ok((Some(model), data, report))
+}
+
+impl GpState<'_> {
+    /// Brings the layer to time `at` with every answer: incrementally where the model can
+    /// be extended and retired into what a batch fit would be, else by a refit.
+    #[allow(clippy::too_many_arguments)]
+    fn bring_up_to_date(
+        &mut self,
+        backend: &dyn Backend,
+        grid: &GridSpec,
+        ls: &LayerSpec,
+        answers: &[Observation],
+        at: f64,
+        mean_only: bool,
+        progress: Option<&(dyn Fn(u64) + Sync)>,
+    ) -> Result<(Refuse, LayerReport)> {
+        if self.data.is_some()
+            && !ls.fit_hyper
+            && let Some(done) = self.incremental(backend, grid, ls, answers, at, mean_only)?
+        {
+            return Ok(done);
+        }
+        self.refit(backend, grid, ls, answers, at, progress)
+    }
+
+    /// The incremental path, or `None` where it does not apply (then the caller refits).
+    /// With `mean_only` (a cost map of risk 0) a new time under the Gaussian kernel
+    /// re-predicts the mean alone, the variance left stale until it is read.
+    fn incremental(
+        &mut self,
+        backend: &dyn Backend,
+        grid: &GridSpec,
+        ls: &LayerSpec,
+        answers: &[Observation],
+        at: f64,
+        mean_only: bool,
+    ) -> Result<Option<(Refuse, LayerReport)>> {
+        let (Some(model), Some(data)) = (self.model.as_mut(), self.data.as_mut()) else {
+            return Ok(None);
+        };
+        let hyper = model.hyper();
+        let want = window_indices(&hyper, answers, at);
+        let old = self.fitted.len();
+        // The batch's answers must be ours less the k oldest, then new ones in order.
+        let k = match want.first() {
+            Some(first) => self.fitted.iter().position(|i| i == first).unwrap_or(old),
+            None => return Ok(None),
+        };
+        let kept = old - k;
+        if kept == 0
+            || want.len() < kept
+            || want[..kept] != self.fitted[k..]
+            || want[kept..].iter().any(|&i| i < *self.incorporated)
+        {
+            return Ok(None);
+        }
+        let t_fit = Instant::now();
+        let mut t_predict = 0.0;
+        let mut change = Refuse::Nothing;
+        // What to predict again: nothing, the mean alone (where that is all the cost map
+        // needs; the variance is left stale), or the whole layer.
+        let predict_again = if mean_only { Redo::Mean } else { Redo::All };
+        let mut redo = Redo::Nothing;
+        for _ in 0..k {
+            model.retire_oldest()?;
+        }
+        // A retired answer moves cells everywhere it reached.
+        if k > 0 {
+            redo = redo.max(predict_again);
+        }
+        self.fitted.drain(..k);
+        let newest_fitted = self
+            .fitted
+            .iter()
+            .filter_map(|&i| answers[i].t)
+            .fold(f64::NEG_INFINITY, f64::max);
+        model.set_at(at)?;
+        if hyper.time_kernel.is_timed() && *self.data_at != at && k == 0 {
+            let markov = hyper.time_kernel == TimeKernel::Exponential
+                && at >= *self.data_at
+                && *self.data_at >= newest_fitted;
+            let t = Instant::now();
+            if markov && backend.advance_layer(data, model, at)? {
+                change = Refuse::All;
+            } else {
+                redo = redo.max(predict_again);
+            }
+            t_predict += t.elapsed().as_secs_f64() * 1e3;
+        }
+        for &i in &want[kept..] {
+            let a = &answers[i];
+            let target = a.label.value().unwrap_or(0.0);
+            let ext = match model.extend([a.x, a.y], a.t.unwrap_or(f64::NAN), target, a.weight) {
+                Ok(e) => e,
+                Err(Error::Numerical(_)) => return Ok(None),
+                Err(e) => return Err(e),
+            };
+            self.fitted.push(i);
+            if redo == Redo::Nothing && data.variance_stale() {
+                // An update in place needs the variance it updates.
+                redo = predict_again;
+            }
+            if redo == Redo::Nothing {
+                let t = Instant::now();
+                match backend.extend_layer(data, model, &ext, grid)? {
+                    Some(Some(w)) => change = change.merge(Refuse::Window(w)),
+                    Some(None) => {}
+                    None => redo = Redo::All,
+                }
+                t_predict += t.elapsed().as_secs_f64() * 1e3;
+            }
+        }
+        let fit_ms = t_fit.elapsed().as_secs_f64() * 1e3 - t_predict;
+        if redo == Redo::Mean {
+            let t = Instant::now();
+            if backend.predict_mean(data, model, grid)? {
+                change = Refuse::All;
+            } else {
+                redo = Redo::All;
+            }
+            t_predict += t.elapsed().as_secs_f64() * 1e3;
+        }
+        if redo == Redo::All {
+            let t = Instant::now();
+            *data = backend.predict(model, grid, ls.mode, None)?;
+            t_predict += t.elapsed().as_secs_f64() * 1e3;
+            change = Refuse::All;
+        }
+        *self.data_at = at;
+        *self.incorporated = answers.len();
+        let mut report = new_report(ls, answers, hyper, at);
+        report.used = self.fitted.len();
+        report.retired = answers.iter().filter(|a| a.label.value().is_some()).count() - want.len();
+        report.log_marginal_likelihood = Some(model.log_marginal_likelihood());
+        report.jitter = model.jitter();
+        report.mean_neighbours = data.mean_neighbours();
+        let (_, radius) = model.mode_radii(ls.mode)?;
+        report.radius_m = radius.is_finite().then_some(radius);
+        report.fit_ms = fit_ms;
+        report.predict_ms = t_predict;
+        Ok(Some((change, report)))
+    }
+
+    /// Fits the answers within the time window at `at` (the hyperparameters too when
+    /// asked) and predicts; with no answer to fit, the prior (m, σf²) everywhere.
+    fn refit(
+        &mut self,
+        backend: &dyn Backend,
+        grid: &GridSpec,
+        ls: &LayerSpec,
+        answers: &[Observation],
+        at: f64,
+        progress: Option<&(dyn Fn(u64) + Sync)>,
+    ) -> Result<(Refuse, LayerReport)> {
+        let t_fit = Instant::now();
+        let pick = |hyper: &GpHyper| -> Result<(Vec<usize>, TrainingSet)> {
+            let idx = window_indices(hyper, answers, at);
+            let chosen: Vec<Observation> = idx.iter().map(|&i| answers[i].clone()).collect();
+            Ok((idx, TrainingSet::from_observations(&chosen)?))
+        };
+        let known = answers.iter().filter(|a| a.label.value().is_some()).count();
+        let (idx, window) = pick(&ls.hyper)?;
+        let mut report = new_report(ls, answers, ls.hyper, at);
+        report.retired = known - idx.len();
+        *self.data_at = at;
+        *self.incorporated = answers.len();
+        if window.is_empty() {
+            let h = ls.hyper;
+            *self.data = Some(backend.upload_layer(
+                grid,
+                &vec![h.prior_mean; grid.cells()],
+                &vec![h.signal_var; grid.cells()],
+            )?);
+            *self.model = None;
+            self.fitted.clear();
+            return Ok((Refuse::All, report));
+        }
+        let (hyper, evaluations) = if ls.fit_hyper {
+            let r: FitReport = gp::fit_hyper(&window, ls.hyper, HyperBounds::default())?;
+            (r.hyper, Some(r.evaluations))
+        } else {
+            (ls.hyper, None)
+        };
+        // A fitted ℓt moves the time window: take it again with the fitted value.
+        let (idx, window) = if ls.fit_hyper {
+            pick(&hyper)?
+        } else {
+            (idx, window)
+        };
+        let mut model = GpModel::fit(&window, hyper)?;
+        model.set_at(at)?;
+        report.fit_ms = t_fit.elapsed().as_secs_f64() * 1e3;
+        let t_pred = Instant::now();
+        let data = backend.predict(&model, grid, ls.mode, progress)?;
+        report.predict_ms = t_pred.elapsed().as_secs_f64() * 1e3;
+        report.mean_neighbours = data.mean_neighbours();
+        let (_, radius) = model.mode_radii(ls.mode)?;
+        report.used = window.len();
+        report.retired = known - idx.len();
+        report.hyper = hyper;
+        report.log_marginal_likelihood = Some(model.log_marginal_likelihood());
+        report.lml_evaluations = evaluations;
+        report.jitter = model.jitter();
+        report.radius_m = radius.is_finite().then_some(radius);
+        *self.data = Some(data);
+        *self.model = Some(model);
+        *self.fitted = idx;
+        Ok((Refuse::All, report))
+    }
 }

@@ -1,7 +1,7 @@
 // Shared by path_field.wgsl and path_route.wgsl (prepended to each when the engine
 // builds its pipelines): the parameters, the cost map and the traversal weight.
 
-// Keep in sync with engine/src/gpu/field.rs `FieldParams`.
+// Keep in sync with engine/src/gpu/path_field.rs `FieldParams`.
 struct Params {
     width: u32,
     height: u32,

@@ -50,8 +50,12 @@
 //! to rounding whatever the bound.
 
 mod hyperfit;
+mod incremental;
+mod window;
 
 pub use hyperfit::{FitReport, HyperBounds, fit_hyper, lml_and_gradient};
+pub use incremental::Extension;
+pub use window::{HostLayer, mode_tolerance};
 
 use crate::kernel::{Rbf, TimeKernel};
 use crate::observation::Observation;
@@ -165,6 +169,13 @@ impl GpHyper {
         Rbf::new(self.signal_var, self.length_scale)
     }
 
+    /// Whether an answer at time `t` stays in the training set at prediction time `at`:
+    /// always under the static kernel, else while its time weight is at least
+    /// [`RETIRE_WEIGHT`].
+    pub fn in_window(&self, at: f64, t: f64) -> bool {
+        !self.time_kernel.is_timed() || self.time_factor(at - t) >= RETIRE_WEIGHT
+    }
+
     /// The time factor `kt(dt)` (1 for the static kernel).
     #[inline]
     pub fn time_factor(&self, dt: f64) -> f64 {
@@ -271,6 +282,24 @@ impl TrainingSet {
         Ok(set)
     }
 
+    /// Appends one point (read from no file).
+    pub(crate) fn push(&mut self, point: [f64; 2], target: f64, weight: f64, time: f64) {
+        self.points.push(point);
+        self.targets.push(target);
+        self.weights.push(weight);
+        self.times.push(time);
+        self.lines.push(0);
+    }
+
+    /// Removes the first point.
+    pub(crate) fn remove_first(&mut self) {
+        self.points.remove(0);
+        self.targets.remove(0);
+        self.weights.remove(0);
+        self.times.remove(0);
+        self.lines.remove(0);
+    }
+
     /// The times, seconds (NaN where an answer has none).
     pub fn times(&self) -> &[f64] {
         &self.times
@@ -310,7 +339,7 @@ impl TrainingSet {
             return Ok((self.clone(), 0));
         }
         let keep: Vec<usize> = (0..self.len())
-            .filter(|&i| hyper.time_factor(at - self.times[i]) >= RETIRE_WEIGHT)
+            .filter(|&i| hyper.in_window(at, self.times[i]))
             .collect();
         let pick = |v: &[f64]| keep.iter().map(|&i| v[i]).collect::<Vec<f64>>();
         let set = TrainingSet {
@@ -416,6 +445,8 @@ pub struct GpModel {
     alpha: Vec<f64>,
     /// `(K + diag)⁻¹`, symmetric; the variance needs its blocks.
     inverse: Mat<f64>,
+    /// L, the lower Cholesky factor of `K + diag`, for extending by one answer.
+    chol: Mat<f64>,
     log_det_half: f64,
     jitter: f64,
     min_noise: f64,
@@ -491,6 +522,7 @@ impl GpModel {
         }
         let l = llt.L();
         let log_det_half = (0..n).map(|i| l[(i, i)].ln()).sum();
+        let chol = l.to_owned();
         let min_noise = data
             .noise_terms(&hyper)
             .into_iter()
@@ -502,6 +534,7 @@ impl GpModel {
             data: data.clone(),
             alpha,
             inverse,
+            chol,
             log_det_half,
             jitter,
             min_noise,
@@ -617,26 +650,37 @@ impl GpModel {
     /// ε of the compact path for `tolerance`: a skipped answer's kernel at a cell is
     /// below `ε·σf²`.
     fn compact_eps(&self, tolerance: f64) -> f64 {
+        self.mean_eps(tolerance).min(self.deviation_eps(tolerance))
+    }
+
+    /// ε for the mean alone: `|Δμ| ≤ ε·σf²·‖α‖₁ ≤ τ`.
+    fn mean_eps(&self, tolerance: f64) -> f64 {
+        let alpha_l1: f64 = self.alpha.iter().map(|a| a.abs()).sum();
+        if alpha_l1 > 0.0 {
+            tolerance / (self.hyper.signal_var * alpha_l1)
+        } else {
+            1.0
+        }
+    }
+
+    /// ε for the standard deviation (see the module docs).
+    fn deviation_eps(&self, tolerance: f64) -> f64 {
         let sf2 = self.hyper.signal_var;
         let sf = sf2.sqrt();
         let n = self.data.len() as f64;
-        let alpha_l1: f64 = self.alpha.iter().map(|a| a.abs()).sum();
-        // Mean: ε·σf²·‖α‖₁ ≤ τ.
-        let eps_mean = if alpha_l1 > 0.0 {
-            tolerance / (sf2 * alpha_l1)
-        } else {
-            1.0
-        };
         // Deviation: e(2σf + e) ≤ τ², e = √n·ε·σf²/σn,min.
         let e_max = -sf + (sf2 + tolerance * tolerance).sqrt();
-        let eps_sd = e_max * self.min_noise.sqrt() / (n.sqrt() * sf2);
-        eps_mean.min(eps_sd)
+        e_max * self.min_noise.sqrt() / (n.sqrt() * sf2)
     }
 
     /// Each answer's radius for `tolerance`, metres: `ℓ·√(2 ln(wᵢ/ε))`, or −1 (it enters
     /// no cell) when its time weight wᵢ is at most ε.
     pub fn answer_radii(&self, tolerance: f64) -> Vec<f64> {
-        let eps = self.compact_eps(tolerance);
+        self.radii_for(self.compact_eps(tolerance))
+    }
+
+    /// Each answer's radius for ε (see [`GpModel::answer_radii`]).
+    fn radii_for(&self, eps: f64) -> Vec<f64> {
         let k = self.hyper.kernel();
         self.time_weights
             .iter()
@@ -666,6 +710,69 @@ impl GpModel {
                 Ok((radii, max))
             }
         }
+    }
+
+    /// The mean alone at every cell centre of `grid`, into `mean` (row-major), within the
+    /// mode's τ of the exact mean (the compact rule with the mean's own ε,
+    /// `|Δμ| ≤ ε·σf²·‖α‖₁ ≤ τ`, whose radius is smaller than the deviation's), at a
+    /// fraction of [`GpModel::predict_grid`]'s cost: a cost map of risk 0 needs the mean
+    /// only.
+    pub fn predict_mean_into(
+        &self,
+        grid: &GridSpec,
+        mode: PredictMode,
+        mean: &mut [f64],
+    ) -> Result<()> {
+        if mean.len() != grid.cells() {
+            return Err(Error::InvalidArgument(format!(
+                "{} means for a grid of {} cells",
+                mean.len(),
+                grid.cells()
+            )));
+        }
+        // The mean's own bound, wider than the deviation's: far fewer answers per tile.
+        let radii = match mode {
+            PredictMode::Exact => vec![f64::INFINITY; self.data.len()],
+            PredictMode::Compact { tolerance } => {
+                self.mode_radii(mode)?;
+                self.radii_for(self.mean_eps(tolerance))
+            }
+        };
+        let (w, h) = (grid.width(), grid.height());
+        let hyper = &self.hyper;
+        let k = hyper.kernel();
+        let pts = &self.data.points;
+        mean.par_chunks_mut(TILE * w)
+            .enumerate()
+            .for_each(|(ty, band)| {
+                let r0 = ty * TILE;
+                let r1 = (r0 + TILE).min(h);
+                let (mut gx, mut gy) = (Vec::new(), Vec::new());
+                for c0 in (0..w).step_by(TILE) {
+                    let c1 = (c0 + TILE).min(w);
+                    let tile = TileBox::new(grid, r0..r1, c0..c1);
+                    for r in r0..r1 {
+                        band[(r - r0) * w + c0..(r - r0) * w + c1].fill(hyper.prior_mean);
+                    }
+                    for (i, p) in pts.iter().enumerate() {
+                        if !tile.within(*p, radii[i]) {
+                            continue;
+                        }
+                        let a = self.alpha[i] * hyper.signal_var * self.time_weights[i];
+                        gx.clear();
+                        gx.extend((c0..c1).map(|c| k.axis_factor(grid.col_x(c) - p[0])));
+                        gy.clear();
+                        gy.extend((r0..r1).map(|r| a * k.axis_factor(grid.row_y(r) - p[1])));
+                        for (rr, g) in gy.iter().enumerate() {
+                            let row = &mut band[rr * w + c0..rr * w + c1];
+                            for (m, x) in row.iter_mut().zip(&gx) {
+                                *m += g * x;
+                            }
+                        }
+                    }
+                }
+            });
+        Ok(())
     }
 
     /// Mean and variance at every cell centre of `grid`. `progress`, when given, is called
@@ -876,6 +983,13 @@ impl TileBox {
             x: [grid.col_x(cols.start), grid.col_x(cols.end - 1)],
             y: [grid.row_y(rows.end - 1), grid.row_y(rows.start)],
         }
+    }
+
+    /// The distance from `p` to the box, metres (0 inside).
+    pub(crate) fn distance(&self, p: [f64; 2]) -> f64 {
+        let dx = (self.x[0] - p[0]).max(p[0] - self.x[1]).max(0.0);
+        let dy = (self.y[0] - p[1]).max(p[1] - self.y[1]).max(0.0);
+        dx.hypot(dy)
     }
 
     /// Whether `p` is within `radius` of the box (never for a negative radius).

@@ -3,7 +3,7 @@
 //! layers (μ, σ²) and the f32 accumulator go band by band, like the layers `rbf_predict`
 //! leaves there, so a prediction is fused without coming back to the host.
 
-use super::rbf::{Band, DeviceLayer, TILE};
+use super::rbf_predict::{Band, DeviceLayer, TILE};
 use super::{Gpu, band_rows};
 use crate::costmap::{CostMap, FusionLayer, fusion_total};
 use crate::{Error, GridSpec, Result};

@@ -13,9 +13,9 @@
 //! Grids larger than the device's storage-binding limit are processed in bands of rows
 //! (each band its own buffer), never refused for their size alone.
 
-pub mod field;
 pub mod fuse;
-pub mod rbf;
+pub mod path_field;
+pub mod rbf_predict;
 
 use crate::{Error, Result};
 use std::sync::{Arc, Mutex, mpsc};
@@ -256,6 +256,21 @@ pub const SHADERS: [(&str, &str); 4] = [
     ),
 ];
 
+/// The WGSL source of the kernel `name`; an error for a name no kernel has (rather than
+/// an empty module that fails later, or not at all).
+pub fn shader_source(name: &str) -> Result<&'static str> {
+    SHADERS
+        .iter()
+        .find(|(n, _)| *n == name)
+        .map(|(_, s)| *s)
+        .ok_or_else(|| {
+            Error::Gpu(format!(
+                "no WGSL kernel is named `{name}` (the kernels: {})",
+                SHADERS.map(|(n, _)| n).join(", ")
+            ))
+        })
+}
+
 impl Gpu {
     /// Opens the preferred adapter: a hardware one, or with `software_ok` a software one
     /// too. `Ok(None)` when there is no acceptable adapter.
@@ -305,38 +320,36 @@ impl Gpu {
         // Every kernel writes its workgroup memory before reading it, so wgpu's zeroing of
         // it at each workgroup's start is left out (on the software adapter it is a loop
         // and a barrier per workgroup, per pass of the field).
-        let make_with = |name: &str, constants: &[(&str, f64)]| -> wgpu::ComputePipeline {
-            let src = SHADERS
-                .iter()
-                .find(|(n, _)| *n == name)
-                .map(|(_, s)| *s)
-                .unwrap_or_default();
+        let make_with = |name: &str, constants: &[(&str, f64)]| -> Result<wgpu::ComputePipeline> {
+            let src = shader_source(name)?;
             let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
                 label: Some(name),
                 source: wgpu::ShaderSource::Wgsl(src.into()),
             });
-            device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-                label: Some(name),
-                layout: None,
-                module: &module,
-                entry_point: Some("main"),
-                compilation_options: wgpu::PipelineCompilationOptions {
-                    constants,
-                    zero_initialize_workgroup_memory: false,
-                },
-                cache: None,
-            })
+            Ok(
+                device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                    label: Some(name),
+                    layout: None,
+                    module: &module,
+                    entry_point: Some("main"),
+                    compilation_options: wgpu::PipelineCompilationOptions {
+                        constants,
+                        zero_initialize_workgroup_memory: false,
+                    },
+                    cache: None,
+                }),
+            )
         };
         let make = |name: &str| make_with(name, &[]);
         let pipelines = Pipelines {
-            rbf_predict: make("rbf_predict"),
-            fuse: make("fuse"),
-            path_field: make("path_field"),
+            rbf_predict: make("rbf_predict")?,
+            fuse: make("fuse")?,
+            path_field: make("path_field")?,
             path_field_ordered: make_with(
                 "path_field",
                 &[("ordered_sweeps", 1.0), ("persist_small_lists", 1.0)],
-            ),
-            path_route: make("path_route"),
+            )?,
+            path_route: make("path_route")?,
         };
         Ok(Some(Gpu {
             device,
@@ -626,6 +639,17 @@ mod tests {
     use super::*;
 
     /// Every kernel parses and validates with naga, GPU or not.
+    #[test]
+    fn an_unknown_shader_name_is_an_error() {
+        let e = shader_source("rbf_predcit").unwrap_err().to_string();
+        assert!(e.contains("no WGSL kernel is named `rbf_predcit`"), "{e}");
+        assert!(
+            e.contains("rbf_predict, fuse, path_field, path_route"),
+            "{e}"
+        );
+        assert!(shader_source("fuse").unwrap().contains("fn main"));
+    }
+
     #[test]
     fn shaders_validate() {
         for (name, src) in SHADERS {

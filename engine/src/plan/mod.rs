@@ -158,6 +158,30 @@ const NONE: u32 = u32::MAX;
 
 /// A planner over one cost map: the weights of a padded grid (a blocked border spares the
 /// bounds checks), made once and reused for every query, with a pool of search buffers.
+///
+/// # Example
+///
+/// ```
+/// use amg_engine::GridSpec;
+/// use amg_engine::costmap::{CostMap, LETHAL};
+/// use amg_engine::plan::{PlanParams, Planner};
+///
+/// // 5×3 cells of 1 m, a wall in column 2 but for the bottom row.
+/// let spec = GridSpec::new(5, 3, 1.0, [0.0, 0.0]).unwrap();
+/// let mut costs = vec![0u8; 15];
+/// costs[2] = LETHAL;
+/// costs[7] = LETHAL;
+/// let map = CostMap::new(spec, costs).unwrap();
+/// // Neutral 1 and factor 0: the cost is the length in metres.
+/// let params = PlanParams { neutral: 1.0, factor: 0.0, ..PlanParams::default() };
+/// let planner = Planner::new(&map, params).unwrap();
+/// let route = planner.route((0, 0), (0, 4)).unwrap();
+/// assert!(route.cells.contains(&(2, 2)));
+/// // A* and Dijkstra agree on the optimum, and with unit weights cost is length.
+/// let field = planner.field((0, 0)).unwrap();
+/// assert!((field.cost[4] - route.cost).abs() < 1e-12);
+/// assert!((route.length - route.cost).abs() < 1e-12);
+/// ```
 #[derive(Debug)]
 pub struct Planner {
     spec: GridSpec,
@@ -231,6 +255,32 @@ impl Planner {
     /// The grid.
     pub fn spec(&self) -> &GridSpec {
         &self.spec
+    }
+
+    /// Takes the traversal weights of the cells in `window` (`[row0, row1, col0, col1]`,
+    /// end exclusive) from `costs` again, as a cost map that changed there only. The
+    /// heuristic's least weight only ever decreases, so it stays a lower bound.
+    pub fn update_window(&mut self, costs: &CostMap, params: PlanParams, window: [usize; 4]) {
+        use rayon::prelude::*;
+        let [r0, r1, c0, c1] = window;
+        let (r1, c1) = (r1.min(self.spec.height()), c1.min(self.spec.width()));
+        let pw = self.pw;
+        // Padded row r + 1 holds grid row r; rows in parallel.
+        let least = self.weights[(r0 + 1) * pw..(r1 + 1) * pw]
+            .par_chunks_mut(pw)
+            .enumerate()
+            .map(|(k, row)| {
+                let r = r0 + k;
+                let mut least = f64::INFINITY;
+                for c in c0..c1 {
+                    let w = params.weight(costs.get(r, c)).unwrap_or(f64::INFINITY);
+                    row[c + 1] = w;
+                    least = least.min(w);
+                }
+                least
+            })
+            .reduce(|| f64::INFINITY, f64::min);
+        self.min_weight = self.min_weight.min(least);
     }
 
     fn pad(&self, (r, c): Cell) -> usize {

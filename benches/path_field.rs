@@ -1,4 +1,5 @@
-//! Criterion group `plan`: the engine's planners on the CPU.
+//! Criterion group `path_field`: the shortest-path field (`path_field` + `path_route` on
+//! the device, Dijkstra on the CPU) and the engine's A* beside it.
 //!
 //! * `field/2048x2048_random`: Dijkstra from the centre to every cell of a 2048² grid of
 //!   random costs 0..252 (NavFn weights 50 + 0.8·c), corner cutting allowed (the setting in
@@ -246,7 +247,7 @@ fn pathfinding_astar(costs: &CostMap, p: &Problem) -> u64 {
 }
 
 fn bench(c: &mut Criterion) {
-    let mut g = c.benchmark_group("plan");
+    let mut g = c.benchmark_group("path_field");
     g.sample_size(10)
         .warm_up_time(Duration::from_secs(1))
         .measurement_time(Duration::from_secs(10));

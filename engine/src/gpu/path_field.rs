@@ -44,8 +44,22 @@ const FIELD_BYTES: u64 = 8;
 /// three value and three check buffers: with the cost map and the worklists, eight storage
 /// buffers, WebGPU's default per stage).
 const FIELD_BANDS: u64 = 3;
-/// Words before the flags and worklists in the state buffer (`HEADER` in path_field.wgsl).
-const HEADER: usize = 8;
+/// Keep in sync with `shaders/path_field.wgsl` `FieldHeader`: the head of the field's
+/// state buffer, before the flags and the worklists.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
+struct FieldHeader {
+    lengths: [u32; 2],
+    current: u32,
+    passes: u32,
+    tile_visits: u32,
+    sweeps: u32,
+    finished: u32,
+    pad: u32,
+}
+
+/// Words of the header in the state buffer.
+const HEADER: usize = std::mem::size_of::<FieldHeader>() / 4;
 
 /// Keep in sync with `shaders/path_field.wgsl` and `shaders/path_route.wgsl` `Params`.
 #[repr(C)]
@@ -65,6 +79,16 @@ pub(crate) struct FieldParams {
     max_route: u32,
     band_cells: u32,
     pad: [u32; 3],
+}
+
+/// Keep in sync with `shaders/path_route.wgsl` `RouteStatus`: the head of the route buffer.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+pub(crate) struct RouteStatus {
+    /// Cells written.
+    cells: u32,
+    /// 0 reached the start, 1 unreachable goal, 2 stuck, 3 stopped after `max_route`.
+    status: u32,
 }
 
 /// A field on the device.
@@ -205,9 +229,13 @@ impl Gpu {
         let mut state = vec![0u32; HEADER + 4 * tiles];
         let start_tile = (start.0 / TILE) * tiles_x + start.1 / TILE;
         // List 0, current, holds the start tile: one pass and one visit so far.
-        state[0] = 1;
-        state[3] = 1;
-        state[4] = 1;
+        let head = FieldHeader {
+            lengths: [1, 0],
+            passes: 1,
+            tile_visits: 1,
+            ..Default::default()
+        };
+        state[..HEADER].copy_from_slice(bytemuck::cast_slice(&[head]));
         state[HEADER + start_tile] = 1;
         state[HEADER + 2 * tiles] = start_tile as u32;
         let state_buf = self.storage(
@@ -260,16 +288,18 @@ impl Gpu {
             }
             self.queue.submit([enc.finish()]);
             queued += batch as u64;
-            let head: Vec<u32> = self.read(&state_buf, 0, 24)?;
-            if head[head[2] as usize] == 0 {
+            let head: Vec<FieldHeader> =
+                self.read(&state_buf, 0, std::mem::size_of::<FieldHeader>() as u64)?;
+            let head = head[0];
+            if head.lengths[head.current as usize % 2] == 0 {
                 return Ok(DeviceField {
                     params: fp,
                     unit,
                     dist,
                     start,
-                    passes: head[3],
-                    tile_visits: head[4] as u64,
-                    sweeps: head[5] as u64,
+                    passes: head.passes,
+                    tile_visits: head.tile_visits as u64,
+                    sweeps: head.sweeps as u64,
                 });
             }
             // Every pass settles at least one tile for good, so this bounds the work.
@@ -355,8 +385,8 @@ impl Gpu {
                 pass.dispatch_workgroups(1, 1, 1);
             }
             self.queue.submit([enc.finish()]);
-            let head: Vec<u32> = self.read(&out, 0, 8)?;
-            let (n, status) = (head[0] as usize, head[1]);
+            let head: Vec<RouteStatus> = self.read(&out, 0, 8)?;
+            let (n, status) = (head[0].cells as usize, head[0].status);
             if status == 1 {
                 return Err(crate::plan::unreachable(field.start, goal));
             }
@@ -434,5 +464,7 @@ mod tests {
     #[test]
     fn params_match_the_shader_layout() {
         assert_eq!(std::mem::size_of::<FieldParams>(), 64);
+        assert_eq!(std::mem::size_of::<RouteStatus>(), 8);
+        assert_eq!(std::mem::size_of::<FieldHeader>(), 32);
     }
 }

@@ -1,0 +1,233 @@
+//! A fitted model extended by one answer, and its oldest answer retired, each in O(n²)
+//! rather than a refit's O(n³).
+//!
+//! **Extension.** `A' = [A k; kᵀ a]` (k the new answer's covariance with the others, a its
+//! variance plus noise): the factor grows by one row, `L' = [L 0; lᵀ d]` with `l = L⁻¹k` and
+//! `d = √s`, `s = a − lᵀl` the Schur complement. With `b = A⁻¹k = L⁻ᵀl`,
+//! `B' = [B + bbᵀ/s, −b/s; −bᵀ/s, 1/s]`, and with `c = (r − kᵀα)/s` (r the new residual),
+//! `α' = [α − c·b; c]`. At any prediction time the mean then moves by `c·k_post(q)` and the
+//! variance by `−k_post(q)²/s`, where `k_post(q) = k*(q, new) − k*(q)ᵀb` is the posterior
+//! covariance of a cell with the new answer ([`Extension`] carries b, c and s).
+//!
+//! **Retirement** of the oldest answer (index 0, `A = [a₁₁ a₂₁ᵀ; a₂₁ A₂₂]`): since
+//! `A₂₂ = L₂₂L₂₂ᵀ + l₂₁l₂₁ᵀ`, the remaining factor is a rank-one *update* of L₂₂ by l₂₁
+//! (not a downdate: no cancellation, so it is as stable as the factorisation itself), and
+//! `B' = B₂₂ − B₂₁B₁₂/B₁₁`, `α' = α₂ − (α₁/B₁₁)·B₂₁`. Answers arrive in time order, so the
+//! ones a time window retires are the oldest; a session refits from scratch when they are
+//! not (an answer from the past arriving late), which keeps it equal to a batch fit.
+
+use super::{GpModel, time_weights};
+use crate::{Error, Result};
+use faer::Mat;
+
+/// What extending a model by one answer changed: enough to update a predicted layer
+/// without re-predicting it (see the module documentation).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Extension {
+    /// `b = A⁻¹k`, over the answers before the new one.
+    pub b: Vec<f64>,
+    /// `c = (r − kᵀα)/s`: the mean moves by `c·k_post`.
+    pub c: f64,
+    /// `s`, the new answer's variance given the others (plus its noise).
+    pub s: f64,
+}
+
+impl GpModel {
+    /// Adds one answer at `point`, time `t` (NaN for none under the static kernel), with
+    /// target `target` and weight `weight`, extending the factor, the inverse and α by one
+    /// row. Fails (leaving the model as it was) when the answer's Schur complement is not
+    /// positive, which a refit's jitter policy handles.
+    pub fn extend(
+        &mut self,
+        point: [f64; 2],
+        t: f64,
+        target: f64,
+        weight: f64,
+    ) -> Result<Extension> {
+        let n = self.data.len();
+        let h = self.hyper;
+        if h.time_kernel.is_timed() && !t.is_finite() {
+            return Err(Error::InvalidArgument(format!(
+                "an answer without time under the {} time kernel",
+                h.time_kernel
+            )));
+        }
+        let kernel = h.kernel();
+        let k: Vec<f64> = (0..n)
+            .map(|i| {
+                kernel.eval(self.data.points[i], point) * h.time_factor(self.data.times[i] - t)
+            })
+            .collect();
+        let noise =
+            (h.noise_var / weight).max(super::MIN_RELATIVE_NOISE * h.signal_var) + self.jitter;
+        let a = h.signal_var + noise;
+        // l = L⁻¹k, column-oriented forward substitution.
+        let mut l = k.clone();
+        for j in 0..n {
+            l[j] /= self.chol[(j, j)];
+            let lj = l[j];
+            let col = self.chol.col(j);
+            for i in j + 1..n {
+                l[i] -= col[i] * lj;
+            }
+        }
+        let s = a - l.iter().map(|v| v * v).sum::<f64>();
+        if !(s.is_finite() && s > 0.0) {
+            return Err(Error::Numerical(format!(
+                "the answer's variance given the others is {s:e}; refit"
+            )));
+        }
+        // b = L⁻ᵀl, backward substitution along columns.
+        let mut b = l.clone();
+        for j in (0..n).rev() {
+            let col = self.chol.col(j);
+            let mut v = b[j];
+            for i in j + 1..n {
+                v -= col[i] * b[i];
+            }
+            b[j] = v / self.chol[(j, j)];
+        }
+        let r = target - h.prior_mean;
+        let c = (r - k.iter().zip(&self.alpha).map(|(x, y)| x * y).sum::<f64>()) / s;
+        let d = s.sqrt();
+        let (old_l, old_b) = (&self.chol, &self.inverse);
+        self.chol = Mat::from_fn(n + 1, n + 1, |i, j| match (i < n, j < n) {
+            (true, true) => old_l[(i, j)],
+            (false, true) => l[j],
+            (false, false) => d,
+            (true, false) => 0.0,
+        });
+        self.inverse = Mat::from_fn(n + 1, n + 1, |i, j| match (i < n, j < n) {
+            (true, true) => old_b[(i, j)] + b[i] * b[j] / s,
+            (true, false) => -b[i] / s,
+            (false, true) => -b[j] / s,
+            (false, false) => 1.0 / s,
+        });
+        for (ai, bi) in self.alpha.iter_mut().zip(&b) {
+            *ai -= c * bi;
+        }
+        self.alpha.push(c);
+        self.log_det_half += d.ln();
+        self.min_noise = self.min_noise.min(noise);
+        self.data.push(point, target, weight, t);
+        self.time_weights.push(h.time_factor(self.at - t));
+        Ok(Extension { b, c, s })
+    }
+
+    /// Removes the oldest answer (the first of the training set) by a rank-one update of
+    /// the factor. Fails on a model of one answer (nothing would be left to predict with).
+    pub fn retire_oldest(&mut self) -> Result<()> {
+        let n = self.data.len();
+        if n < 2 {
+            return Err(Error::InvalidArgument(
+                "cannot retire the only answer of a model".into(),
+            ));
+        }
+        // L₂₂ updated by x = l₂₁.
+        let mut x: Vec<f64> = (1..n).map(|i| self.chol[(i, 0)]).collect();
+        let mut l22 = Mat::from_fn(n - 1, n - 1, |i, j| self.chol[(i + 1, j + 1)]);
+        for k in 0..n - 1 {
+            let lkk = l22[(k, k)];
+            let r = lkk.hypot(x[k]);
+            let (c, s) = (r / lkk, x[k] / lkk);
+            l22[(k, k)] = r;
+            for i in k + 1..n - 1 {
+                let v = (l22[(i, k)] + s * x[i]) / c;
+                l22[(i, k)] = v;
+                x[i] = c * x[i] - s * v;
+            }
+        }
+        let b11 = self.inverse[(0, 0)];
+        let old = &self.inverse;
+        let inverse = Mat::from_fn(n - 1, n - 1, |i, j| {
+            old[(i + 1, j + 1)] - old[(i + 1, 0)] * old[(0, j + 1)] / b11
+        });
+        let a1 = self.alpha[0] / b11;
+        let alpha: Vec<f64> = (1..n).map(|i| self.alpha[i] - a1 * old[(i, 0)]).collect();
+        self.chol = l22;
+        self.inverse = inverse;
+        self.alpha = alpha;
+        self.log_det_half = (0..n - 1).map(|i| self.chol[(i, i)].ln()).sum();
+        self.data.remove_first();
+        self.min_noise = self
+            .data
+            .noise_terms(&self.hyper)
+            .into_iter()
+            .fold(f64::INFINITY, f64::min)
+            + self.jitter;
+        self.time_weights = time_weights(&self.hyper, self.data.times(), self.at);
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::{GpHyper, GpModel, TrainingSet};
+    use crate::kernel::TimeKernel;
+
+    fn set(n: usize, offset: usize) -> TrainingSet {
+        let pts: Vec<[f64; 2]> = (offset..offset + n)
+            .map(|i| [(i as f64 * 0.37).sin() * 9.0, (i as f64 * 0.23).cos() * 7.0])
+            .collect();
+        let y = (offset..offset + n)
+            .map(|i| (i % 3 == 0) as u8 as f64)
+            .collect();
+        let t = (offset..offset + n).map(|i| 3.0 * i as f64).collect();
+        TrainingSet::with_times(pts, y, vec![1.0; n], t).unwrap()
+    }
+
+    /// Extending one answer at a time, then retiring the oldest, equals a fit from scratch
+    /// on the same answers: α, the inverse, the LML and a prediction to 1e-9.
+    #[test]
+    fn extend_and_retire_equal_a_refit() {
+        for tk in [
+            TimeKernel::Static,
+            TimeKernel::Gaussian,
+            TimeKernel::Exponential,
+        ] {
+            let hyper = GpHyper {
+                time_kernel: tk,
+                time_scale: 40.0,
+                ..GpHyper::default()
+            };
+            let all = set(120, 0);
+            let mut m = GpModel::fit(&set(1, 0), hyper).unwrap();
+            for i in 1..120 {
+                let e = m
+                    .extend(all.points()[i], all.times()[i], all.targets()[i], 1.0)
+                    .unwrap();
+                assert_eq!(e.b.len(), i);
+            }
+            for _ in 0..30 {
+                m.retire_oldest().unwrap();
+            }
+            let fresh = GpModel::fit(&set(90, 30), hyper).unwrap();
+            let (a, b) = (m.alpha(), fresh.alpha());
+            let da = a
+                .iter()
+                .zip(b)
+                .map(|(x, y)| (x - y).abs())
+                .fold(0.0, f64::max);
+            assert!(da < 1e-9, "{tk}: |Δα| {da:e}");
+            let n = 90;
+            let mut di = 0.0f64;
+            for i in 0..n {
+                for j in 0..n {
+                    di = di.max((m.inverse()[(i, j)] - fresh.inverse()[(i, j)]).abs());
+                }
+            }
+            assert!(di < 1e-9, "{tk}: |ΔB| {di:e}");
+            let dl = (m.log_marginal_likelihood() - fresh.log_marginal_likelihood()).abs();
+            assert!(dl < 1e-9, "{tk}: |ΔLML| {dl:e}");
+            let mut m = m;
+            let mut fresh = fresh;
+            m.set_at(300.0).unwrap();
+            fresh.set_at(300.0).unwrap();
+            let (p, q) = (m.predict_point([1.0, 2.0]), fresh.predict_point([1.0, 2.0]));
+            assert!(
+                (p.0 - q.0).abs() < 1e-9 && (p.1 - q.1).abs() < 1e-9,
+                "{tk}: {p:?} {q:?}"
+            );
+        }
+    }
+}

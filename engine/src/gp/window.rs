@@ -1,0 +1,297 @@
+//! A predicted layer kept up to date answer by answer: after [`GpModel::extend`] the mean
+//! moves by `c·k_post(q)` and the variance by `−k_post(q)²/s`, with
+//! `k_post(q) = σf²·Σᵢ γᵢ·exp(−|q − xᵢ|²/2ℓ²)` (`γ = w·(−b, 1)`, w the time weights at
+//! the prediction time). Only the 32×32 tiles where that can matter are touched: like
+//! nav2's `updateBounds`, an update grows a dirty window and recomputes only inside it.
+//!
+//! # The bound
+//!
+//! A layer made by [`GpModel::predict_grid`] with tolerance τ is within τ of the exact
+//! posterior in μ and σ (the compact path's guarantee). Each tile then keeps a budget of
+//! τ, in μ and in σ² apart, for what incremental updates leave out:
+//!
+//! * per answer i, terms with `σf²·|γᵢ|·exp(−d²/2ℓ²) ≤ η = τ/(10⁶·(n+1))` are left out
+//!   (at most `(n+1)·η` per cell), which gives each answer a radius;
+//! * a tile whose bound `U = σf²·Σᵢ|γᵢ|·exp(−d(tile, xᵢ)²/2ℓ²)` keeps it within budget
+//!   (`|c|·U` in μ, `U²/s` in σ²) is left as it is and charged `|c|·U` and `U²/s`;
+//! * any other tile is updated cell by cell and charged what the left-out terms allow;
+//! * a tile whose charges would pass τ is re-predicted from the model (charges reset).
+//!
+//! So a live layer stays within τ + τ = 2τ of the exact posterior, and within 3τ of a batch
+//! prediction at tolerance τ. With τ = 0 (the exact mode) every tile that any term reaches
+//! is updated with every term: equal to a batch computation to rounding.
+
+use super::{Extension, GpLayer, GpModel, PredictMode, TILE, TileBox, TileScratch};
+use crate::{GridSpec, Result};
+use rayon::prelude::*;
+
+/// What an update does to a tile.
+enum Action {
+    /// Nothing: what the update would change is charged to the tile's budget.
+    Skip,
+    /// The change, from the answers (indices) whose terms reach the tile.
+    Update(Vec<usize>),
+    /// A new prediction from the model.
+    Repredict,
+}
+
+/// A layer on the host with each tile's spent budget, and the time it was predicted at.
+#[derive(Debug, Clone)]
+pub struct HostLayer {
+    /// The mean and variance.
+    pub layer: GpLayer,
+    /// The prediction time.
+    pub at: f64,
+    /// τ, the bound the layer is kept within (0: exact).
+    pub tolerance: f64,
+    /// Per tile (row-major over ⌈h/32⌉ × ⌈w/32⌉): the μ and σ² bounds spent so far.
+    spent: Vec<[f64; 2]>,
+    /// Whether `layer.variance` is behind `layer.mean` (after [`HostLayer::repredict_mean`]).
+    variance_stale: bool,
+}
+
+/// The prediction mode of tolerance τ (0: exact).
+fn predict_mode(tolerance: f64) -> PredictMode {
+    if tolerance > 0.0 {
+        PredictMode::Compact { tolerance }
+    } else {
+        PredictMode::Exact
+    }
+}
+
+/// τ of a prediction mode (0 for the exact mode).
+pub fn mode_tolerance(mode: PredictMode) -> f64 {
+    match mode {
+        PredictMode::Exact => 0.0,
+        PredictMode::Compact { tolerance } => tolerance,
+    }
+}
+
+impl HostLayer {
+    /// Predicts `model` on `grid` at its prediction time, within `tolerance` of the exact
+    /// posterior (0: exactly).
+    pub fn predict(
+        model: &GpModel,
+        grid: &GridSpec,
+        tolerance: f64,
+        progress: Option<&(dyn Fn(u64) + Sync)>,
+    ) -> Result<Self> {
+        let layer = model.predict_grid(grid, predict_mode(tolerance), progress)?;
+        let tiles = grid.height().div_ceil(TILE) * grid.width().div_ceil(TILE);
+        Ok(HostLayer {
+            layer,
+            at: model.at(),
+            tolerance,
+            spent: vec![[0.0; 2]; tiles],
+            variance_stale: false,
+        })
+    }
+
+    /// A layer given as it is (a layer file), kept exactly.
+    pub fn given(grid: &GridSpec, layer: GpLayer) -> Self {
+        let tiles = grid.height().div_ceil(TILE) * grid.width().div_ceil(TILE);
+        HostLayer {
+            layer,
+            at: 0.0,
+            tolerance: 0.0,
+            spent: vec![[0.0; 2]; tiles],
+            variance_stale: false,
+        }
+    }
+
+    /// Applies the extension `ext` that `model` (already extended, at this layer's time)
+    /// has just made. Returns the window of cells changed, `[row0, row1, col0, col1]`
+    /// (end exclusive), or `None` when no cell changed.
+    pub fn extend(
+        &mut self,
+        model: &GpModel,
+        ext: &Extension,
+        grid: &GridSpec,
+    ) -> Result<Option<[usize; 4]>> {
+        if self.variance_stale {
+            return Err(crate::Error::InvalidArgument(
+                "a layer whose variance is stale cannot be extended in place".into(),
+            ));
+        }
+        let h = model.hyper();
+        let sf2 = h.signal_var;
+        let k = h.kernel();
+        let n = model.data().len();
+        let w = model.time_weights();
+        let pts = model.data().points();
+        // γ over every answer, the new one last.
+        let gamma: Vec<f64> = (0..n)
+            .map(|i| if i + 1 == n { w[i] } else { -ext.b[i] * w[i] })
+            .collect();
+        let budget = self.tolerance;
+        let eta = if self.tolerance > 0.0 {
+            self.tolerance / (1e6 * (n + 1) as f64)
+        } else {
+            0.0
+        };
+        // Each answer's radius: beyond it its term is below η.
+        let radius: Vec<f64> = gamma
+            .iter()
+            .map(|g| {
+                let a = sf2 * g.abs();
+                if eta == 0.0 {
+                    if a > 0.0 { f64::INFINITY } else { -1.0 }
+                } else if a > eta {
+                    k.radius_for(eta / a)
+                } else {
+                    -1.0
+                }
+            })
+            .collect();
+        let (gw, gh) = (grid.width(), grid.height());
+        let (tw, th) = (gw.div_ceil(TILE), gh.div_ceil(TILE));
+        let left_out = (n + 1) as f64 * eta;
+        let mut window: Option<[usize; 4]> = None;
+        // First the decisions, tile by tile (cheap); then the work, bands of tiles in
+        // parallel.
+        let mut actions: Vec<Action> = Vec::with_capacity(tw * th);
+        for ty in 0..th {
+            let rows = ty * TILE..((ty + 1) * TILE).min(gh);
+            for tx in 0..tw {
+                let cols = tx * TILE..((tx + 1) * TILE).min(gw);
+                let tile = TileBox::new(grid, rows.clone(), cols.clone());
+                let mut near = Vec::new();
+                let mut u = left_out;
+                for i in 0..n {
+                    if tile.within(pts[i], radius[i]) {
+                        near.push(i);
+                        u += sf2 * gamma[i].abs() * k.axis_factor(tile.distance(pts[i]));
+                    }
+                }
+                let t = ty * tw + tx;
+                let (du, dv) = (ext.c.abs() * u, u * u / ext.s);
+                let [sm, sv] = self.spent[t];
+                if sm + du <= budget && sv + dv <= budget {
+                    self.spent[t] = [sm + du, sv + dv];
+                    actions.push(Action::Skip);
+                    continue;
+                }
+                // The cells get the terms that reach the tile; what is left out is charged.
+                let (em, ev) = (
+                    ext.c.abs() * left_out,
+                    (2.0 * u + left_out) * left_out / ext.s,
+                );
+                if sm + em > budget || sv + ev > budget {
+                    self.spent[t] = [0.0; 2];
+                    actions.push(Action::Repredict);
+                } else {
+                    self.spent[t] = [sm + em, sv + ev];
+                    actions.push(Action::Update(near));
+                }
+                let win = window.get_or_insert([rows.start, rows.end, cols.start, cols.end]);
+                win[0] = win[0].min(rows.start);
+                win[1] = win[1].max(rows.end);
+                win[2] = win[2].min(cols.start);
+                win[3] = win[3].max(cols.end);
+            }
+        }
+        if window.is_none() {
+            return Ok(None);
+        }
+        let radii = if actions.iter().any(|a| matches!(a, Action::Repredict)) {
+            model.mode_radii(predict_mode(self.tolerance))?.0
+        } else {
+            Vec::new()
+        };
+        let (c, s) = (ext.c, ext.s);
+        self.layer
+            .mean
+            .par_chunks_mut(TILE * gw)
+            .zip(self.layer.variance.par_chunks_mut(TILE * gw))
+            .zip(actions.par_chunks(tw))
+            .enumerate()
+            .for_each(|(ty, ((mband, vband), band_actions))| {
+                let rows = ty * TILE..((ty + 1) * TILE).min(gh);
+                let mut scratch = TileScratch::new();
+                let (mut gx, mut gy) = (Vec::new(), Vec::new());
+                for (tx, action) in band_actions.iter().enumerate() {
+                    let cols = tx * TILE..((tx + 1) * TILE).min(gw);
+                    match action {
+                        Action::Skip => {}
+                        Action::Repredict => {
+                            model.predict_tile(
+                                grid,
+                                rows.clone(),
+                                cols,
+                                &radii,
+                                mband,
+                                vband,
+                                &mut scratch,
+                            );
+                        }
+                        Action::Update(near) => {
+                            // The kernel is separable: per answer one factor per column and
+                            // one per row of the tile.
+                            let (nr, nc) = (rows.len(), cols.len());
+                            gx.clear();
+                            gy.clear();
+                            for &i in near {
+                                let p = pts[i];
+                                gx.extend(
+                                    cols.clone().map(|cc| k.axis_factor(grid.col_x(cc) - p[0])),
+                                );
+                                let g = sf2 * gamma[i];
+                                gy.extend(
+                                    rows.clone()
+                                        .map(|rr| g * k.axis_factor(grid.row_y(rr) - p[1])),
+                                );
+                            }
+                            for rr in 0..nr {
+                                for cc in 0..nc {
+                                    let mut kp = 0.0;
+                                    for j in 0..near.len() {
+                                        kp += gy[j * nr + rr] * gx[j * nc + cc];
+                                    }
+                                    let cell = rr * gw + cols.start + cc;
+                                    mband[cell] += c * kp;
+                                    vband[cell] = (vband[cell] - kp * kp / s).max(0.0);
+                                }
+                            }
+                        }
+                    }
+                }
+            });
+        Ok(window)
+    }
+
+    /// Whether the variance is behind the mean (then the layer needs a prediction before
+    /// its variance is read or updated).
+    pub fn variance_stale(&self) -> bool {
+        self.variance_stale
+    }
+
+    /// Predicts the mean again at `model`'s time (the variance left behind, marked stale):
+    /// what a cost map of risk 0 needs when the time moved under the Gaussian kernel.
+    pub fn repredict_mean(&mut self, model: &GpModel, grid: &GridSpec) -> Result<()> {
+        model.predict_mean_into(grid, predict_mode(self.tolerance), &mut self.layer.mean)?;
+        self.spent.iter_mut().for_each(|s| *s = [0.0; 2]);
+        self.at = model.at();
+        self.variance_stale = true;
+        Ok(())
+    }
+
+    /// Moves the layer to time `at` under the exponential kernel, past every answer of
+    /// `model` (`at ≥` the layer's time `≥` every answer's): `μ − m` scales by
+    /// `f = exp(−(at − t)/ℓt)` and `σf² − σ²` by f², exactly (the kernel is Markov in
+    /// time); the budgets scale with them.
+    pub fn advance_markov(&mut self, model: &GpModel, at: f64) {
+        let h = model.hyper();
+        let f = (-(at - self.at) / h.time_scale).exp();
+        let (m, sf2) = (h.prior_mean, h.signal_var);
+        for v in &mut self.layer.mean {
+            *v = m + f * (*v - m);
+        }
+        for v in &mut self.layer.variance {
+            *v = sf2 - f * f * (sf2 - *v);
+        }
+        for s in &mut self.spent {
+            *s = [s[0] * f, s[1] * f * f];
+        }
+        self.at = at;
+    }
+}

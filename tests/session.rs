@@ -1,0 +1,336 @@
+//! The live session against a from-scratch batch computation at the same time: answers
+//! arriving one by one along loops with plans between them, under each time kernel, with
+//! answers retiring by age, on the CPU (to 1e-9 in the exact mode, within the stated
+//! bound in the compact mode) and on the GPU (the GPU tolerances).
+
+#![allow(clippy::unwrap_used)] // a test that cannot unwrap has failed
+
+mod common;
+
+use amg_engine::GridSpec;
+use amg_engine::backend::{Backend, CpuBackend};
+use amg_engine::costmap::{self, CostMap, FusionLayer, Inflation};
+use amg_engine::formats::OccupancyGrid;
+use amg_engine::gp::{GpHyper, GpModel, PredictMode, TrainingSet};
+use amg_engine::kernel::TimeKernel;
+use amg_engine::observation::Observation;
+use amg_engine::plan::{PlanParams, Planner};
+use amg_engine::session::{LayerSpec, Session, SessionParams};
+use common::{GPU_GP_TOL, max_abs_diff};
+
+/// The session's agreement with a batch computation in the exact mode: rounding only.
+const EXACT_TOL: f64 = 1e-9;
+
+/// `n` answers every 3 s (and ~3 m) along loops around the centre of a `side`-metre
+/// square, crowd/free by a seeded draw that favours one corner.
+fn answers(n: usize, side: f64, seed: u64) -> Vec<Observation> {
+    let mut r = common::xorshift(seed);
+    (0..n)
+        .map(|i| {
+            let loop_len = 24;
+            let a = std::f64::consts::TAU * (i % loop_len) as f64 / loop_len as f64;
+            let radius = side * (0.18 + 0.06 * ((i / loop_len) % 4) as f64);
+            let (x, y) = (side / 2.0 + radius * a.cos(), side / 2.0 + radius * a.sin());
+            let p = if x > side / 2.0 && y > side / 2.0 {
+                0.7
+            } else {
+                0.15
+            };
+            let crowd = (r() % 1000) as f64 / 1000.0 < p;
+            let mut o = Observation::new(x, y, if crowd { 1.0 } else { 0.0 });
+            o.t = Some(3.0 * i as f64);
+            o
+        })
+        .collect()
+}
+
+fn yard(cells: usize, res: f64) -> OccupancyGrid {
+    let spec = GridSpec::new(cells, cells, res, [0.0, 0.0]).unwrap();
+    let side = cells as f64 * res;
+    // One block in the middle, for the routes to go round.
+    OccupancyGrid::from_blocks(
+        spec,
+        0.0,
+        &[[0.45 * side, 0.55 * side, 0.3 * side, 0.7 * side]],
+    )
+}
+
+/// The batch computation at `at`: fit the window's answers from scratch, predict, fuse.
+fn batch(
+    occ: &OccupancyGrid,
+    hyper: GpHyper,
+    mode: PredictMode,
+    obs: &[Observation],
+    at: f64,
+) -> (Vec<f64>, Vec<f64>, CostMap, usize) {
+    let all = TrainingSet::from_observations(obs).unwrap();
+    let (window, _) = all.window(&hyper, at).unwrap();
+    let mut model = GpModel::fit(&window, hyper).unwrap();
+    model.set_at(at).unwrap();
+    let layer = model.predict_grid(occ.spec(), mode, None).unwrap();
+    let geo = CostMap::geometric(occ, &Inflation::default()).unwrap();
+    let values: Vec<f64> = layer
+        .mean
+        .iter()
+        .zip(&layer.variance)
+        .map(|(m, v)| costmap::gp_value(*m, *v, 0.0))
+        .collect();
+    let fused = costmap::fuse(
+        &geo,
+        1.0,
+        &[FusionLayer {
+            values: &values,
+            weight: 1.0,
+        }],
+    )
+    .unwrap();
+    (layer.mean, layer.variance, fused, window.len())
+}
+
+/// Answers one by one into a session, planning every `plan_every` answers from the newest
+/// answer's position to a fixed goal; returns the session.
+fn drive(
+    occ: &OccupancyGrid,
+    backend: Box<dyn Backend>,
+    spec: LayerSpec,
+    obs: &[Observation],
+    plan_every: usize,
+) -> Session {
+    let mut s = Session::new(occ, SessionParams::default(), backend).unwrap();
+    let layer = s.add_gp_layer(spec);
+    let side = occ.spec().width() as f64 * occ.spec().resolution();
+    let goal = [0.95 * side, 0.5 * side];
+    for (i, o) in obs.iter().enumerate() {
+        s.observe(layer, vec![o.clone()]).unwrap();
+        if i % plan_every == plan_every - 1 {
+            match s.plan([o.x, o.y], goal) {
+                Ok(r) => assert!(r.cost > 0.0),
+                // An answer on the block's inflated edge: its cell cannot be a start.
+                Err(amg_engine::Error::Plan(_)) => {}
+                Err(e) => panic!("{e}"),
+            }
+        }
+    }
+    s
+}
+
+/// Fails unless the session's cost map equals the batch's except in cells whose batch
+/// value, before rounding, lies within what `bound` on μ allows of a rounding edge
+/// (weights 1:1: a level is 2/252 of μ), and unless its route costs what the optimum on
+/// its own cost map does.
+fn check_costs(s: &mut Session, batch: &CostMap, batch_mean: &[f64], bound: f64, what: &str) {
+    let live = s.cost_map().unwrap();
+    let geo = s.geometric().clone();
+    let mut off = 0;
+    for (i, (a, b)) in live.data().iter().zip(batch.data()).enumerate() {
+        if a != b {
+            off += 1;
+            let g = geo.data()[i];
+            assert!(
+                g <= costmap::MAX_NON_OBSTACLE,
+                "{what}: obstacle cell {i} differs"
+            );
+            let v = (g as f64 + 252.0 * batch_mean[i].clamp(0.0, 1.0)) / 2.0;
+            let edge = (v - v.floor() - 0.5).abs();
+            assert!(
+                edge <= 126.0 * bound + 1e-12,
+                "{what}: cell {i}: {a} vs {b}, batch value {v} is {edge:e} from a rounding edge"
+            );
+        }
+    }
+    println!(
+        "{what}: {off} of {} cells differ, each within the bound of a rounding edge",
+        live.data().len()
+    );
+    let side = live.spec().width() as f64 * live.spec().resolution();
+    let (start, goal) = ([0.05 * side, 0.5 * side], [0.95 * side, 0.5 * side]);
+    let route = s.plan(start, goal).unwrap();
+    let planner = Planner::new(&live, PlanParams::default()).unwrap();
+    let sc = live.spec().world_to_cell(start[0], start[1]).unwrap();
+    let gc = live.spec().world_to_cell(goal[0], goal[1]).unwrap();
+    let field = planner.field(sc).unwrap();
+    let optimum = field.cost[live.spec().index(gc.0, gc.1)];
+    assert!(
+        (route.cost - optimum).abs() <= 1e-9 * optimum,
+        "{what}: route {} vs optimum {optimum}",
+        route.cost
+    );
+}
+
+/// 1000 answers one by one, plans between them, exact mode, static kernel (the paper's):
+/// the layer equals the batch's to 1e-9 and the cost map is identical.
+#[test]
+fn incremental_equals_batch_exact_static_1000_answers() {
+    let occ = yard(48, 0.5);
+    let obs = answers(1000, 24.0, 3);
+    let hyper = GpHyper::default();
+    let spec = LayerSpec {
+        mode: PredictMode::Exact,
+        ..LayerSpec::new("crowd", hyper)
+    };
+    let mut s = drive(&occ, Box::new(CpuBackend), spec, &obs, 25);
+    let layer = s.layer(0).unwrap();
+    let (bm, bv, bc, used) = batch(&occ, hyper, PredictMode::Exact, &obs, s.at());
+    let (dm, dv) = (
+        max_abs_diff(&layer.mean, &bm),
+        max_abs_diff(&layer.variance, &bv),
+    );
+    println!("static, exact, 1000 answers: |Δμ| {dm:.2e}, |Δσ²| {dv:.2e}");
+    assert!(
+        dm <= EXACT_TOL && dv <= EXACT_TOL,
+        "|Δμ| {dm:e} |Δσ²| {dv:e}"
+    );
+    assert_eq!(s.report().layers[0].used, used);
+    check_costs(&mut s, &bc, &bm, EXACT_TOL, "static exact");
+}
+
+/// The compact mode at τ = 1e-6 with updates in dirty windows: within the stated bound
+/// (2τ of the exact posterior, 3τ of a batch at τ) after 1000 answers, and the windows are
+/// smaller than the grid.
+#[test]
+fn incremental_within_the_bound_compact_1000_answers() {
+    // A 102 m square: a window (the kernel's reach at τ, ~20 m each way at ℓ = 3 m) is a
+    // part of it.
+    let occ = yard(256, 0.4);
+    let obs = answers(1000, 102.4, 5);
+    let hyper = GpHyper::default();
+    let tau = 1e-6;
+    let spec = LayerSpec {
+        mode: PredictMode::Compact { tolerance: tau },
+        ..LayerSpec::new("crowd", hyper)
+    };
+    let mut s = Session::new(&occ, SessionParams::default(), Box::new(CpuBackend)).unwrap();
+    let layer = s.add_gp_layer(spec);
+    let mut windows = Vec::new();
+    for o in &obs {
+        s.observe(layer, vec![o.clone()]).unwrap();
+        let r = s.update(None).unwrap();
+        if let Some([r0, r1, c0, c1]) = r.dirty {
+            windows.push((r1 - r0) * (c1 - c0));
+        }
+    }
+    let cells = occ.spec().cells();
+    let small = windows.iter().filter(|w| **w < cells).count();
+    let mean_window = windows.iter().sum::<usize>() as f64 / windows.len() as f64;
+    println!(
+        "compact: {} updates, {small} in a window smaller than the grid, mean window {mean_window:.0} of {cells} cells",
+        windows.len()
+    );
+    assert!(small > 900, "{small} windows smaller than the grid");
+    let live = s.layer(0).unwrap();
+    let (em, ev, _, _) = batch(&occ, hyper, PredictMode::Exact, &obs, s.at());
+    let (bm, bv, bc, _) = batch(
+        &occ,
+        hyper,
+        PredictMode::Compact { tolerance: tau },
+        &obs,
+        s.at(),
+    );
+    let sd = |v: &[f64]| v.iter().map(|x| x.max(0.0).sqrt()).collect::<Vec<_>>();
+    let (dm, ds) = (
+        max_abs_diff(&live.mean, &em),
+        max_abs_diff(&sd(&live.variance), &sd(&ev)),
+    );
+    let (bdm, bds) = (
+        max_abs_diff(&live.mean, &bm),
+        max_abs_diff(&sd(&live.variance), &sd(&bv)),
+    );
+    println!(
+        "compact: vs exact |Δμ| {dm:.2e} |Δσ| {ds:.2e}; vs batch |Δμ| {bdm:.2e} |Δσ| {bds:.2e}"
+    );
+    assert!(
+        dm <= 2.0 * tau && ds <= 2.0 * tau,
+        "vs exact: {dm:e} {ds:e}"
+    );
+    assert!(
+        bdm <= 3.0 * tau && bds <= 3.0 * tau,
+        "vs batch: {bdm:e} {bds:e}"
+    );
+    check_costs(&mut s, &bc, &bm, 3.0 * tau, "compact");
+}
+
+/// The time kernels: Gaussian (re-predicted as the time moves), exponential (the Markov
+/// shortcut), each with answers retiring by age; equal to the batch at the same time.
+#[test]
+fn incremental_equals_batch_in_time_with_retirement() {
+    let occ = yard(40, 0.5);
+    let obs = answers(400, 20.0, 9);
+    for (tk, scale) in [(TimeKernel::Gaussian, 20.0), (TimeKernel::Exponential, 8.0)] {
+        let hyper = GpHyper {
+            time_kernel: tk,
+            time_scale: scale,
+            ..GpHyper::default()
+        };
+        let spec = LayerSpec {
+            mode: PredictMode::Exact,
+            ..LayerSpec::new("crowd", hyper)
+        };
+        let mut s = drive(&occ, Box::new(CpuBackend), spec, &obs, 7);
+        // Also a plan at a later time than the newest answer.
+        let later = s.at() + 30.0;
+        for at in [s.at(), later] {
+            s.set_time(Some(at)).unwrap();
+            let layer = s.layer(0).unwrap();
+            let (bm, bv, bc, used) = batch(&occ, hyper, PredictMode::Exact, &obs, at);
+            let report = s.report().layers[0].clone();
+            let (dm, dv) = (
+                max_abs_diff(&layer.mean, &bm),
+                max_abs_diff(&layer.variance, &bv),
+            );
+            println!(
+                "{tk} ℓt {scale} s at {at}: {} answers fitted, {} retired; |Δμ| {dm:.2e}, |Δσ²| {dv:.2e}",
+                report.used, report.retired
+            );
+            assert!(report.retired > 250, "{tk}: {} retired", report.retired);
+            assert_eq!(report.used, used, "{tk}");
+            assert!(
+                dm <= EXACT_TOL && dv <= EXACT_TOL,
+                "{tk}: |Δμ| {dm:e} |Δσ²| {dv:e}"
+            );
+            check_costs(&mut s, &bc, &bm, EXACT_TOL, &format!("{tk}"));
+        }
+    }
+}
+
+/// On the GPU backend the same sequence equals the CPU batch within the GPU issue's
+/// tolerances: μ and σ² within 1e-4, the cost map within a level on ≤ 0.1% of cells.
+#[test]
+fn incremental_on_the_gpu_equals_batch() {
+    let Some(_) = common::gpu() else { return };
+    let gpu = common::own_gpu().unwrap();
+    let occ = yard(40, 0.5);
+    let obs = answers(1000, 20.0, 11);
+    let hyper = GpHyper {
+        time_kernel: TimeKernel::Gaussian,
+        time_scale: 240.0,
+        ..GpHyper::default()
+    };
+    let mut s = drive(
+        &occ,
+        Box::new(gpu),
+        LayerSpec::new("crowd", hyper),
+        &obs,
+        50,
+    );
+    let layer = s.layer(0).unwrap();
+    let (bm, bv, bc, _) = batch(&occ, hyper, PredictMode::default(), &obs, s.at());
+    let (dm, dv) = (
+        max_abs_diff(&layer.mean, &bm),
+        max_abs_diff(&layer.variance, &bv),
+    );
+    println!("gpu, 1000 answers: |Δμ| {dm:.2e}, |Δσ²| {dv:.2e}");
+    assert!(
+        dm <= GPU_GP_TOL && dv <= GPU_GP_TOL,
+        "|Δμ| {dm:e} |Δσ²| {dv:e}"
+    );
+    let live = s.cost_map().unwrap();
+    let off = live
+        .data()
+        .iter()
+        .zip(bc.data())
+        .filter(|(a, b)| a != b)
+        .inspect(|(a, b)| assert_eq!(a.abs_diff(**b), 1))
+        .count();
+    println!("gpu: {off} of {} cells one level off", live.data().len());
+    assert!(off as f64 <= 0.001 * live.data().len() as f64);
+}
