@@ -48,17 +48,22 @@ fn campus(n: usize, count: usize) -> (CostMap, Vec<Observation>, [f64; 2]) {
     (geo, answers, [0.97 * side, 0.5 * side])
 }
 
+/// A session holding `answers`, updated, and planned on once (so the planner exists, as it
+/// does on a robot that has been replanning): the state a new answer finds.
 fn session(
     geo: &CostMap,
     backend: Arc<dyn Backend>,
     hyper: GpHyper,
     answers: &[Observation],
+    goal: [f64; 2],
 ) -> Session {
     let mut s = Session::from_costs(geo.clone(), SessionParams::default(), Box::new(backend))
         .expect("session");
     let l = s.add_gp_layer(LayerSpec::new("crowd", hyper));
     s.observe(l, answers.to_vec()).expect("answers");
     s.update(None).expect("update");
+    let last = answers.last().expect("an answer");
+    s.plan([last.x, last.y], goal).expect("route");
     s
 }
 
@@ -99,7 +104,8 @@ fn bench(c: &mut Criterion) {
                     BenchmarkId::new(format!("{name}/{tag}/answer_to_route"), &label),
                     |b| {
                         b.iter_custom(|iters| {
-                            let mut s = session(&geo, backend.clone(), hyper, &answers[..count]);
+                            let mut s =
+                                session(&geo, backend.clone(), hyper, &answers[..count], goal);
                             let mut total = Duration::ZERO;
                             for k in 0..iters as usize {
                                 let a = answers[count + k % count].clone();
@@ -115,7 +121,6 @@ fn bench(c: &mut Criterion) {
                 );
             }
             let all = &answers[..count + 1];
-            let from = [all[count].x, all[count].y];
             for (tk, tag) in [
                 (TimeKernel::Static, "static"),
                 (TimeKernel::Gaussian, "gaussian"),
@@ -127,10 +132,9 @@ fn bench(c: &mut Criterion) {
                 g.bench_function(
                     BenchmarkId::new(format!("{name}/{tag}/batch"), &label),
                     |b| {
-                        b.iter(|| {
-                            let mut s = session(&geo, backend.clone(), hyper, all);
-                            s.plan(from, goal).expect("route")
-                        })
+                        // From scratch: fit → predict → fuse → plan (the plan is the
+                        // session's first, from the newest answer).
+                        b.iter(|| session(&geo, backend.clone(), hyper, all, goal))
                     },
                 );
             }

@@ -379,7 +379,7 @@ impl CostMap {
         let meta = crate::formats::map_server::read_yaml(yaml)?;
         let text = crate::formats::read_text(yaml)?;
         let doc: CostMapDoc = serde_yaml_ng::from_str(&text).map_err(|_| {
-            Error::format(yaml, None, "not an amg cost map (no `amg_costmap` key): make one with `amg cost`, or pass an occupancy map with --map")
+            Error::format(yaml, None, "not an amg cost map (no `amg_costmap` key): make one with `amg cost`, or plan on an occupancy map")
         })?;
         if doc.amg_costmap.encoding != ENCODING {
             return Err(Error::format(

@@ -146,6 +146,10 @@ pub struct LayerReport {
     pub used: usize,
     /// Answers left out as older than the time window at the prediction time.
     pub retired: usize,
+    /// The largest bound (`GpModel::retire_bound`: |Δμ|, Δσ²) on what retiring one answer
+    /// moved the layer, over the answers this update retired from the fitted model.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub retire_bound: Option<[f64; 2]>,
     /// `unknown` answers (held, never fitted).
     pub unknown: usize,
     /// The hyperparameters predicted with (fitted when asked).
@@ -870,6 +874,7 @@ fn new_report(ls: &LayerSpec, answers: &[Observation], hyper: GpHyper, at: f64) 
         answers: answers.len(),
         used: 0,
         retired: 0,
+        retire_bound: None,
         unknown: answers.len() - known,
         hyper,
         log_marginal_likelihood: None,
@@ -945,7 +950,11 @@ impl GpState<'_> {
         // needs; the variance is left stale), or the whole layer.
         let predict_again = if mean_only { Redo::Mean } else { Redo::All };
         let mut redo = Redo::Nothing;
+        let mut retire_bound: Option<[f64; 2]> = None;
         for _ in 0..k {
+            let (m, v) = model.retire_bound(0);
+            let b = retire_bound.get_or_insert([0.0; 2]);
+            *b = [b[0].max(m), b[1].max(v)];
             model.retire_oldest()?;
         }
         // A retired answer moves cells everywhere it reached.
@@ -1015,6 +1024,7 @@ impl GpState<'_> {
         let mut report = new_report(ls, answers, hyper, at);
         report.used = self.fitted.len();
         report.retired = answers.iter().filter(|a| a.label.value().is_some()).count() - want.len();
+        report.retire_bound = retire_bound;
         report.log_marginal_likelihood = Some(model.log_marginal_likelihood());
         report.jitter = model.jitter();
         report.mean_neighbours = data.mean_neighbours();

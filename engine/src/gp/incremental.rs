@@ -198,9 +198,28 @@ mod tests {
                     .unwrap();
                 assert_eq!(e.b.len(), i);
             }
+            m.set_at(360.0).unwrap();
             for _ in 0..30 {
+                // What retiring the oldest moves, against the bound on it.
+                let (bm, bv) = m.retire_bound(0);
+                let probes: Vec<[f64; 2]> = (0..40)
+                    .map(|j| [j as f64 * 0.5 - 10.0, (j % 7) as f64 - 3.0])
+                    .collect();
+                let before: Vec<(f64, f64)> = probes.iter().map(|q| m.predict_point(*q)).collect();
                 m.retire_oldest().unwrap();
+                for (q, (mu, var)) in probes.iter().zip(before) {
+                    let (mu2, var2) = m.predict_point(*q);
+                    assert!(
+                        (mu2 - mu).abs() <= bm * (1.0 + 1e-9) + 1e-15,
+                        "{tk}: Δμ at {q:?}"
+                    );
+                    assert!(
+                        (var2 - var).abs() <= bv * (1.0 + 1e-9) + 1e-15,
+                        "{tk}: Δσ² at {q:?}"
+                    );
+                }
             }
+            m.set_at(0.0).unwrap();
             let fresh = GpModel::fit(&set(90, 30), hyper).unwrap();
             let (a, b) = (m.alpha(), fresh.alpha());
             let da = a

@@ -579,7 +579,7 @@ impl Compute {
                     Ok((Compute::Gpu(Box::new(g)), Some(note)))
                 }
                 None => Err(gpu_error(
-                    "--backend gpu: wgpu finds no adapter on this machine (install a Vulkan driver; \
+                    "the gpu backend: wgpu finds no adapter on this machine (install a Vulkan driver; \
                      on Debian `mesa-vulkan-drivers` gives the software adapter lavapipe); \
                      `amg adapters` lists what it sees"
                         .to_string(),

@@ -161,7 +161,7 @@ impl Gpu {
         if inv_bytes > self.binding_limit {
             return Err(Error::Gpu(format!(
                 "{n} observations need a {inv_bytes}-byte (K + σn²I)⁻¹ on the device, more than its {}-byte binding limit; \
-                 use --backend cpu",
+                 the CPU backend has no such limit",
                 self.binding_limit
             )));
         }

@@ -201,7 +201,7 @@ fn read_existing(path: &Path) -> Result<(HashMap<String, Row>, Vec<Row>)> {
             path,
             Some(1),
             format!(
-                "the output exists with columns {} rather than a labelling run's {}; choose another --out",
+                "the output exists with columns {} rather than a labelling run's {}; choose another output file",
                 headers.iter().collect::<Vec<_>>().join(","),
                 HEADER.join(",")
             ),

@@ -306,12 +306,12 @@ pub fn choose(
 ) -> Result<Vec<Chosen>> {
     if !(spacing > 0.0 && spacing.is_finite()) {
         return Err(Error::InvalidArgument(format!(
-            "--spacing must be a positive number of metres, not {spacing}"
+            "the spacing must be a positive number of metres, not {spacing}"
         )));
     }
     if !look_ahead.is_finite() {
         return Err(Error::InvalidArgument(format!(
-            "--look-ahead must be a finite number of metres, not {look_ahead}"
+            "the look-ahead must be a finite number of metres, not {look_ahead}"
         )));
     }
     let (t0, t1) = traj.span();

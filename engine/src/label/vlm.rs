@@ -154,14 +154,14 @@ impl HttpClassifier {
         let endpoint = spec.endpoint.trim_end_matches('/');
         if !(endpoint.starts_with("http://") || endpoint.starts_with("https://")) {
             return Err(Error::InvalidArgument(format!(
-                "--endpoint must be an http:// or https:// URL, not {endpoint:?}"
+                "the endpoint must be an http:// or https:// URL, not {endpoint:?}"
             )));
         }
         if let Some(t) = spec.temperature
             && !(0.0..=2.0).contains(&t)
         {
             return Err(Error::InvalidArgument(format!(
-                "--temperature must be within 0..=2, not {t}"
+                "the temperature must be within 0..=2, not {t}"
             )));
         }
         let suffix = match spec.wire {
