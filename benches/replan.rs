@@ -13,7 +13,7 @@
 
 mod common;
 
-use amg_engine::costmap::{self, CostMap, FusionLayer, Inflation};
+use amg_engine::costmap::{self, CostMap, Inflation};
 use amg_engine::gp::{GpHyper, GpModel, PredictMode, TrainingSet};
 use amg_engine::plan::{PlanParams, Planner};
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
@@ -74,21 +74,7 @@ fn bench(c: &mut Criterion) {
             let layer = model
                 .predict_grid(&spec, PredictMode::default(), None)
                 .expect("predict");
-            let values: Vec<f64> = layer
-                .mean
-                .iter()
-                .zip(&layer.variance)
-                .map(|(m, v)| costmap::gp_value(*m, *v, 0.0))
-                .collect();
-            let fused = costmap::fuse(
-                &geo,
-                1.0,
-                &[FusionLayer {
-                    values: &values,
-                    weight: 1.0,
-                }],
-            )
-            .expect("fuse");
+            let fused = costmap::fuse_gp(&geo, 1.0, &[(&layer, 1.0)], 0.0).expect("fuse");
             Planner::new(&fused, params)
                 .expect("planner")
                 .route(start, goal)

@@ -29,6 +29,22 @@ use std::time::Instant;
 /// nothing already accepted is lost. A request without an id is a notification: it is
 /// carried out, and not answered. End of input ends the session with exit status 0.
 #[derive(Args, Debug)]
+#[command(after_long_help = "\
+Protocol: JSON-RPC 2.0, one request object a line on stdin, one response a line on stdout
+(in order, flushed); logs on stderr. End of input ends the session (exit 0).
+  observe {\"answers\": [{\"x\", \"y\", \"label\", \"t\"}, ...]}
+      -> accepted, answers held, ms
+  plan {\"start\": [x, y], \"goal\": [x, y], \"t\": T}
+      -> route [[x, y], ...], cost, length, t, ms per stage
+  save {\"prefix\": P}
+      -> the files: P_crowd_mean.npy, ... (as amg map), P_cost.yaml/.pgm/.png (as amg cost)
+  status
+      -> answers held, cells, backend, prediction time, dirty window, timings
+Errors: -32700 not JSON, -32600 not a request, -32601 unknown method, -32602 bad params;
+1001 answer outside the map, 1002 start/goal outside, 1003 blocked, 1004 unreachable
+(data.cell = [row, col]), 1005 cannot write. A request without id is a notification.
+Each new answer extends the GP's factor by one row and updates the layer, the cost map and
+the planner in the window it changes (README: \"The live session\").")]
 pub(crate) struct LiveArgs {
     /// Geometric map: a map_server YAML (+ PGM/PNG) or a Moving AI .map (1 m cells).
     #[arg(long, value_name = "MAP.yaml")]

@@ -9,7 +9,7 @@ mod common;
 
 use amg_engine::GridSpec;
 use amg_engine::backend::{Backend, CpuBackend};
-use amg_engine::costmap::{self, CostMap, FusionLayer, Inflation};
+use amg_engine::costmap::{self, CostMap, Inflation};
 use amg_engine::formats::OccupancyGrid;
 use amg_engine::gp::{GpHyper, GpModel, PredictMode, TrainingSet};
 use amg_engine::kernel::TimeKernel;
@@ -69,21 +69,7 @@ fn batch(
     model.set_at(at).unwrap();
     let layer = model.predict_grid(occ.spec(), mode, None).unwrap();
     let geo = CostMap::geometric(occ, &Inflation::default()).unwrap();
-    let values: Vec<f64> = layer
-        .mean
-        .iter()
-        .zip(&layer.variance)
-        .map(|(m, v)| costmap::gp_value(*m, *v, 0.0))
-        .collect();
-    let fused = costmap::fuse(
-        &geo,
-        1.0,
-        &[FusionLayer {
-            values: &values,
-            weight: 1.0,
-        }],
-    )
-    .unwrap();
+    let fused = costmap::fuse_gp(&geo, 1.0, &[(&layer, 1.0)], 0.0).unwrap();
     (layer.mean, layer.variance, fused, window.len())
 }
 

@@ -8,7 +8,7 @@
 //! value on the CPU and a device buffer on the GPU, read back only when asked
 //! ([`Backend::read_layer`], [`Backend::read_costs`]).
 
-use crate::costmap::{self, CostMap, FusionLayer};
+use crate::costmap::{self, CostMap};
 use crate::gp::{Extension, GpLayer, GpModel, HostLayer, PredictMode, mode_tolerance};
 use crate::gpu::fuse::DeviceCosts;
 use crate::gpu::rbf_predict::DeviceLayer;
@@ -375,26 +375,16 @@ impl Backend for CpuBackend {
         risk: f64,
     ) -> Result<CostsData> {
         let (geo, _) = host_costs(geometric)?;
-        let values: Vec<Vec<f64>> = layers
+        let gp: Vec<(&GpLayer, f64)> = layers
             .iter()
-            .map(|(l, _)| {
-                let l = host_layer(l)?;
-                Ok(l.mean
-                    .iter()
-                    .zip(&l.variance)
-                    .map(|(m, v)| costmap::gp_value(*m, *v, risk))
-                    .collect())
-            })
+            .map(|(l, w)| Ok((host_layer(l)?, *w)))
             .collect::<Result<_>>()?;
-        let fl: Vec<FusionLayer> = values
-            .iter()
-            .zip(layers)
-            .map(|(v, (_, w))| FusionLayer {
-                values: v,
-                weight: *w,
-            })
-            .collect();
-        Ok(CostsData::host(costmap::fuse(geo, geometric_weight, &fl)?))
+        Ok(CostsData::host(costmap::fuse_gp(
+            geo,
+            geometric_weight,
+            &gp,
+            risk,
+        )?))
     }
 
     fn route(

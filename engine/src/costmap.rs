@@ -300,6 +300,34 @@ pub fn fuse(
     })
 }
 
+/// [`fuse`] with GP layers, each `(layer, weight)` entering as `clamp(μ + κ·σ, 0, 1)`.
+pub fn fuse_gp(
+    geometric: &CostMap,
+    geometric_weight: f64,
+    layers: &[(&crate::gp::GpLayer, f64)],
+    risk: f64,
+) -> Result<CostMap> {
+    let values: Vec<Vec<f64>> = layers
+        .iter()
+        .map(|(l, _)| {
+            l.mean
+                .iter()
+                .zip(&l.variance)
+                .map(|(m, v)| gp_value(*m, *v, risk))
+                .collect()
+        })
+        .collect();
+    let fl: Vec<FusionLayer> = values
+        .iter()
+        .zip(layers)
+        .map(|(v, (_, w))| FusionLayer {
+            values: v,
+            weight: *w,
+        })
+        .collect();
+    fuse(geometric, geometric_weight, &fl)
+}
+
 /// One cell of the fusion: geometric cost `g` of weight `geometric_weight`, the layers'
 /// `Σ wₖ·Lₖ` as `layers`, the weights' sum `total`. Inscribed, lethal and unknown cells keep
 /// their cost.
