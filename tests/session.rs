@@ -320,3 +320,47 @@ fn incremental_on_the_gpu_equals_batch() {
     println!("gpu: {off} of {} cells one level off", live.data().len());
     assert!(off as f64 <= 0.001 * live.data().len() as f64);
 }
+
+/// The compact mode under the Gaussian kernel, where the time moving re-predicts the mean
+/// only in the tiles an answer reaches (the rest hold the prior): after 600 answers (most
+/// retired) and a plan 30 s past the newest, within the bound of the exact posterior, and
+/// the cost map as the batch's.
+#[test]
+fn incremental_within_the_bound_compact_in_time() {
+    let occ = yard(160, 0.5);
+    let obs = answers(600, 80.0, 13);
+    let tau = 1e-6;
+    let hyper = GpHyper {
+        time_kernel: TimeKernel::Gaussian,
+        time_scale: 60.0,
+        ..GpHyper::default()
+    };
+    let spec = LayerSpec {
+        mode: PredictMode::Compact { tolerance: tau },
+        ..LayerSpec::new("crowd", hyper)
+    };
+    let mut s = drive(&occ, Box::new(CpuBackend), spec, &obs, 5);
+    let at = s.at() + 30.0;
+    s.set_time(Some(at)).unwrap();
+    let cost = s.cost_map().unwrap();
+    let window = s.report().dirty.unwrap();
+    let (em, _, _, _) = batch(&occ, hyper, PredictMode::Exact, &obs, at);
+    let (bm, _, bc, used) = batch(
+        &occ,
+        hyper,
+        PredictMode::Compact { tolerance: tau },
+        &obs,
+        at,
+    );
+    let live = s.layer(0).unwrap();
+    let r = s.report().layers[0].clone();
+    let (dm, bdm) = (max_abs_diff(&live.mean, &em), max_abs_diff(&live.mean, &bm));
+    println!(
+        "gaussian compact: {} fitted, {} retired; |Δμ| {dm:.2e} vs exact, {bdm:.2e} vs batch; last window {window:?}",
+        r.used, r.retired
+    );
+    assert_eq!(r.used, used);
+    assert!(dm <= 2.0 * tau && bdm <= 3.0 * tau, "{dm:e} {bdm:e}");
+    assert_eq!(cost.data().len(), bc.data().len());
+    check_costs(&mut s, &bc, &bm, 3.0 * tau, "gaussian compact");
+}

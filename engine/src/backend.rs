@@ -134,22 +134,28 @@ pub trait Backend: std::fmt::Debug {
     }
 
     /// Predicts `layer`'s mean again at `model`'s time, leaving its variance stale
-    /// (`LayerData::variance_stale`); `false` where this backend cannot, and the caller
-    /// re-predicts the whole layer.
+    /// (`LayerData::variance_stale`), and returns the windows that can have changed;
+    /// `None` where this backend cannot, and the caller re-predicts the whole layer.
     fn predict_mean(
         &self,
         _layer: &mut LayerData,
         _model: &GpModel,
         _grid: &GridSpec,
-    ) -> Result<bool> {
-        Ok(false)
+    ) -> Result<Option<Vec<[usize; 4]>>> {
+        Ok(None)
     }
 
     /// Moves `layer` to time `at` by the exponential kernel's Markov property (see
-    /// `HostLayer::advance_markov`); `false` where this backend cannot, and the caller
-    /// re-predicts.
-    fn advance_layer(&self, _layer: &mut LayerData, _model: &GpModel, _at: f64) -> Result<bool> {
-        Ok(false)
+    /// `HostLayer::advance_markov`), returning the windows that moved; `None` where this
+    /// backend cannot, and the caller re-predicts.
+    fn advance_layer(
+        &self,
+        _layer: &mut LayerData,
+        _model: &GpModel,
+        _at: f64,
+        _grid: &GridSpec,
+    ) -> Result<Option<Vec<[usize; 4]>>> {
+        Ok(None)
     }
 
     /// Re-fuses `fused` in the cells `window` (`[row0, row1, col0, col1]`) only;
@@ -223,15 +229,21 @@ impl<B: Backend + ?Sized> Backend for Arc<B> {
     ) -> Result<Option<Option<[usize; 4]>>> {
         (**self).extend_layer(layer, model, ext, grid)
     }
-    fn advance_layer(&self, layer: &mut LayerData, model: &GpModel, at: f64) -> Result<bool> {
-        (**self).advance_layer(layer, model, at)
+    fn advance_layer(
+        &self,
+        layer: &mut LayerData,
+        model: &GpModel,
+        at: f64,
+        grid: &GridSpec,
+    ) -> Result<Option<Vec<[usize; 4]>>> {
+        (**self).advance_layer(layer, model, at, grid)
     }
     fn predict_mean(
         &self,
         layer: &mut LayerData,
         model: &GpModel,
         grid: &GridSpec,
-    ) -> Result<bool> {
+    ) -> Result<Option<Vec<[usize; 4]>>> {
         (**self).predict_mean(layer, model, grid)
     }
     fn refuse_window(
@@ -421,23 +433,23 @@ impl Backend for CpuBackend {
         layer: &mut LayerData,
         model: &GpModel,
         grid: &GridSpec,
-    ) -> Result<bool> {
+    ) -> Result<Option<Vec<[usize; 4]>>> {
         match &mut layer.0 {
-            LayerRepr::Host(l) => {
-                l.repredict_mean(model, grid)?;
-                Ok(true)
-            }
-            LayerRepr::Device(_) => Ok(false),
+            LayerRepr::Host(l) => Ok(Some(l.repredict_mean(model, grid)?)),
+            LayerRepr::Device(_) => Ok(None),
         }
     }
 
-    fn advance_layer(&self, layer: &mut LayerData, model: &GpModel, at: f64) -> Result<bool> {
+    fn advance_layer(
+        &self,
+        layer: &mut LayerData,
+        model: &GpModel,
+        at: f64,
+        grid: &GridSpec,
+    ) -> Result<Option<Vec<[usize; 4]>>> {
         match &mut layer.0 {
-            LayerRepr::Host(l) => {
-                l.advance_markov(model, at);
-                Ok(true)
-            }
-            LayerRepr::Device(_) => Ok(false),
+            LayerRepr::Host(l) => Ok(Some(l.advance_markov(model, at, grid))),
+            LayerRepr::Device(_) => Ok(None),
         }
     }
 

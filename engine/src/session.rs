@@ -222,10 +222,11 @@ struct Layer {
 }
 
 /// What of the fused cost map is stale.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 enum Refuse {
     Nothing,
-    Window([usize; 4]),
+    /// These windows `[row0, row1, col0, col1]` (they may overlap).
+    Windows(Vec<[usize; 4]>),
     All,
 }
 
@@ -234,7 +235,10 @@ impl Refuse {
         match (self, other) {
             (Refuse::All, _) | (_, Refuse::All) => Refuse::All,
             (Refuse::Nothing, x) | (x, Refuse::Nothing) => x,
-            (Refuse::Window(a), Refuse::Window(b)) => Refuse::Window(union(a, b)),
+            (Refuse::Windows(mut a), Refuse::Windows(b)) => {
+                a.extend(b);
+                Refuse::Windows(a)
+            }
         }
     }
 }
@@ -564,7 +568,7 @@ impl Session {
         let at = self.at();
         let spec = *self.spec();
         let mut reports = Vec::new();
-        let mut refuse = self.refuse;
+        let mut refuse = self.refuse.clone();
         let mut dirty: Option<[usize; 4]> = None;
         for l in &mut self.layers {
             let Source::Gp {
@@ -605,9 +609,13 @@ impl Session {
                 }
                 Refuse::Nothing
             };
-            match change {
+            match &change {
                 Refuse::All => dirty = Some([0, spec.height(), 0, spec.width()]),
-                Refuse::Window(w) => dirty = Some(dirty.map_or(w, |d| union(d, w))),
+                Refuse::Windows(ws) => {
+                    for w in ws {
+                        dirty = Some(dirty.map_or(*w, |d| union(d, *w)));
+                    }
+                }
                 Refuse::Nothing => {}
             }
             refuse = refuse.merge(change);
@@ -638,8 +646,14 @@ impl Session {
             // In place where the backend can (the planner's weights patched with it), the
             // whole grid when every cell may have moved.
             let whole = [0, spec.height(), 0, spec.width()];
-            let windowed = match (&mut self.fused, refuse) {
-                (Some(f), Refuse::Window(w)) => self.backend.refuse_window(f, fuse_inputs, w)?,
+            let windowed = match (&mut self.fused, &refuse) {
+                (Some(f), Refuse::Windows(ws)) => {
+                    let mut all = true;
+                    for w in ws {
+                        all &= self.backend.refuse_window(f, fuse_inputs, *w)?;
+                    }
+                    all
+                }
                 (Some(f), Refuse::All) => self.backend.refuse_window(f, fuse_inputs, whole)?,
                 _ => false,
             };
@@ -973,8 +987,8 @@ impl GpState<'_> {
                 && at >= *self.data_at
                 && *self.data_at >= newest_fitted;
             let t = Instant::now();
-            if markov && backend.advance_layer(data, model, at)? {
-                change = Refuse::All;
+            if markov && let Some(ws) = backend.advance_layer(data, model, at, grid)? {
+                change = change.merge(Refuse::Windows(ws));
             } else {
                 redo = redo.max(predict_again);
             }
@@ -996,7 +1010,7 @@ impl GpState<'_> {
             if redo == Redo::Nothing {
                 let t = Instant::now();
                 match backend.extend_layer(data, model, &ext, grid)? {
-                    Some(Some(w)) => change = change.merge(Refuse::Window(w)),
+                    Some(Some(w)) => change = change.merge(Refuse::Windows(vec![w])),
                     Some(None) => {}
                     None => redo = Redo::All,
                 }
@@ -1006,10 +1020,9 @@ impl GpState<'_> {
         let fit_ms = t_fit.elapsed().as_secs_f64() * 1e3 - t_predict;
         if redo == Redo::Mean {
             let t = Instant::now();
-            if backend.predict_mean(data, model, grid)? {
-                change = Refuse::All;
-            } else {
-                redo = Redo::All;
+            match backend.predict_mean(data, model, grid)? {
+                Some(ws) => change = change.merge(Refuse::Windows(ws)),
+                None => redo = Redo::All,
             }
             t_predict += t.elapsed().as_secs_f64() * 1e3;
         }

@@ -716,13 +716,14 @@ impl GpModel {
     /// mode's τ of the exact mean (the compact rule with the mean's own ε,
     /// `|Δμ| ≤ ε·σf²·‖α‖₁ ≤ τ`, whose radius is smaller than the deviation's), at a
     /// fraction of [`GpModel::predict_grid`]'s cost: a cost map of risk 0 needs the mean
-    /// only.
+    /// only. Returns, per 32×32 tile (row-major), whether any answer reaches it (the
+    /// others hold the prior mean exactly).
     pub fn predict_mean_into(
         &self,
         grid: &GridSpec,
         mode: PredictMode,
         mean: &mut [f64],
-    ) -> Result<()> {
+    ) -> Result<Vec<bool>> {
         if mean.len() != grid.cells() {
             return Err(Error::InvalidArgument(format!(
                 "{} means for a grid of {} cells",
@@ -739,25 +740,62 @@ impl GpModel {
             }
         };
         let (w, h) = (grid.width(), grid.height());
+        let (tw, th) = (w.div_ceil(TILE), h.div_ceil(TILE));
         let hyper = &self.hyper;
         let k = hyper.kernel();
         let pts = &self.data.points;
+        // Each tile's answers, from each answer's box of tiles (linear in the answers and
+        // the tiles they reach, not in answers × tiles).
+        let mut lists: Vec<Vec<u32>> = vec![Vec::new(); tw * th];
+        let (o, res) = (grid.origin(), grid.resolution());
+        let tile_of_col =
+            |x: f64| (((x - o[0]) / res).floor().max(0.0) as usize / TILE).min(tw - 1);
+        let tile_of_row = |y: f64| {
+            let r = h as f64 - 1.0 - ((y - o[1]) / res).floor();
+            (r.max(0.0) as usize / TILE).min(th - 1)
+        };
+        for (i, p) in pts.iter().enumerate() {
+            let r = radii[i];
+            if r < 0.0 {
+                continue;
+            }
+            let (tx0, tx1, ty0, ty1) = if r.is_finite() {
+                (
+                    tile_of_col(p[0] - r),
+                    tile_of_col(p[0] + r),
+                    tile_of_row(p[1] + r),
+                    tile_of_row(p[1] - r),
+                )
+            } else {
+                (0, tw - 1, 0, th - 1)
+            };
+            for ty in ty0..=ty1 {
+                let rows = ty * TILE..((ty + 1) * TILE).min(h);
+                for tx in tx0..=tx1 {
+                    let tile =
+                        TileBox::new(grid, rows.clone(), tx * TILE..((tx + 1) * TILE).min(w));
+                    if tile.within(*p, r) {
+                        lists[ty * tw + tx].push(i as u32);
+                    }
+                }
+            }
+        }
         mean.par_chunks_mut(TILE * w)
+            .zip(lists.par_chunks(tw))
             .enumerate()
-            .for_each(|(ty, band)| {
+            .for_each(|(ty, (band, band_lists))| {
                 let r0 = ty * TILE;
                 let r1 = (r0 + TILE).min(h);
                 let (mut gx, mut gy) = (Vec::new(), Vec::new());
-                for c0 in (0..w).step_by(TILE) {
+                for (tx, near) in band_lists.iter().enumerate() {
+                    let c0 = tx * TILE;
                     let c1 = (c0 + TILE).min(w);
-                    let tile = TileBox::new(grid, r0..r1, c0..c1);
                     for r in r0..r1 {
                         band[(r - r0) * w + c0..(r - r0) * w + c1].fill(hyper.prior_mean);
                     }
-                    for (i, p) in pts.iter().enumerate() {
-                        if !tile.within(*p, radii[i]) {
-                            continue;
-                        }
+                    for &i in near {
+                        let i = i as usize;
+                        let p = pts[i];
                         let a = self.alpha[i] * hyper.signal_var * self.time_weights[i];
                         gx.clear();
                         gx.extend((c0..c1).map(|c| k.axis_factor(grid.col_x(c) - p[0])));
@@ -772,7 +810,7 @@ impl GpModel {
                     }
                 }
             });
-        Ok(())
+        Ok(lists.iter().map(|l| !l.is_empty()).collect())
     }
 
     /// Mean and variance at every cell centre of `grid`. `progress`, when given, is called

@@ -48,6 +48,53 @@ pub struct HostLayer {
     spent: Vec<[f64; 2]>,
     /// Whether `layer.variance` is behind `layer.mean` (after [`HostLayer::repredict_mean`]).
     variance_stale: bool,
+    /// Per tile: whether any answer reaches it (elsewhere the layer is the prior exactly,
+    /// so time moving on changes nothing there).
+    support: Vec<bool>,
+}
+
+/// The windows `[row0, row1, col0, col1]` covering the marked tiles: per row of tiles,
+/// one window per run of marked tiles.
+fn tile_windows(marked: &[bool], grid: &GridSpec) -> Vec<[usize; 4]> {
+    let (w, h) = (grid.width(), grid.height());
+    let tw = w.div_ceil(TILE);
+    let mut out = Vec::new();
+    for (ty, row) in marked.chunks(tw).enumerate() {
+        let mut tx = 0;
+        while tx < row.len() {
+            if !row[tx] {
+                tx += 1;
+                continue;
+            }
+            let start = tx;
+            while tx < row.len() && row[tx] {
+                tx += 1;
+            }
+            out.push([
+                ty * TILE,
+                ((ty + 1) * TILE).min(h),
+                start * TILE,
+                (tx * TILE).min(w),
+            ]);
+        }
+    }
+    out
+}
+
+/// Per tile: whether any of its cells differs from the prior (m, σf²).
+fn support_of(layer: &GpLayer, grid: &GridSpec, prior: (f64, f64)) -> Vec<bool> {
+    let (w, h) = (grid.width(), grid.height());
+    let (tw, th) = (w.div_ceil(TILE), h.div_ceil(TILE));
+    let mut out = vec![false; tw * th];
+    for r in 0..h {
+        for c in 0..w {
+            let i = r * w + c;
+            if layer.mean[i] != prior.0 || layer.variance[i] != prior.1 {
+                out[(r / TILE) * tw + c / TILE] = true;
+            }
+        }
+    }
+    out
 }
 
 /// The prediction mode of tolerance τ (0: exact).
@@ -78,12 +125,15 @@ impl HostLayer {
     ) -> Result<Self> {
         let layer = model.predict_grid(grid, predict_mode(tolerance), progress)?;
         let tiles = grid.height().div_ceil(TILE) * grid.width().div_ceil(TILE);
+        let h = model.hyper();
+        let support = support_of(&layer, grid, (h.prior_mean, h.signal_var));
         Ok(HostLayer {
             layer,
             at: model.at(),
             tolerance,
             spent: vec![[0.0; 2]; tiles],
             variance_stale: false,
+            support,
         })
     }
 
@@ -96,6 +146,7 @@ impl HostLayer {
             tolerance: 0.0,
             spent: vec![[0.0; 2]; tiles],
             variance_stale: false,
+            support: vec![true; tiles],
         }
     }
 
@@ -183,6 +234,7 @@ impl HostLayer {
                     self.spent[t] = [sm + em, sv + ev];
                     actions.push(Action::Update(near));
                 }
+                self.support[t] = true;
                 let win = window.get_or_insert([rows.start, rows.end, cols.start, cols.end]);
                 win[0] = win[0].min(rows.start);
                 win[1] = win[1].max(rows.end);
@@ -267,19 +319,29 @@ impl HostLayer {
 
     /// Predicts the mean again at `model`'s time (the variance left behind, marked stale):
     /// what a cost map of risk 0 needs when the time moved under the Gaussian kernel.
-    pub fn repredict_mean(&mut self, model: &GpModel, grid: &GridSpec) -> Result<()> {
-        model.predict_mean_into(grid, predict_mode(self.tolerance), &mut self.layer.mean)?;
+    /// Returns the windows of tiles that can have changed: those any answer reached,
+    /// before or now (every other cell holds the prior mean, then and now).
+    pub fn repredict_mean(&mut self, model: &GpModel, grid: &GridSpec) -> Result<Vec<[usize; 4]>> {
+        let support =
+            model.predict_mean_into(grid, predict_mode(self.tolerance), &mut self.layer.mean)?;
+        let changed: Vec<bool> = support
+            .iter()
+            .zip(&self.support)
+            .map(|(a, b)| *a || *b)
+            .collect();
         self.spent.iter_mut().for_each(|s| *s = [0.0; 2]);
         self.at = model.at();
         self.variance_stale = true;
-        Ok(())
+        // The variance, when predicted again, is the prior wherever no answer reaches.
+        self.support = changed.clone();
+        Ok(tile_windows(&changed, grid))
     }
 
     /// Moves the layer to time `at` under the exponential kernel, past every answer of
     /// `model` (`at ≥` the layer's time `≥` every answer's): `μ − m` scales by
     /// `f = exp(−(at − t)/ℓt)` and `σf² − σ²` by f², exactly (the kernel is Markov in
     /// time); the budgets scale with them.
-    pub fn advance_markov(&mut self, model: &GpModel, at: f64) {
+    pub fn advance_markov(&mut self, model: &GpModel, at: f64, grid: &GridSpec) -> Vec<[usize; 4]> {
         let h = model.hyper();
         let f = (-(at - self.at) / h.time_scale).exp();
         let (m, sf2) = (h.prior_mean, h.signal_var);
@@ -293,5 +355,7 @@ impl HostLayer {
             *s = [s[0] * f, s[1] * f * f];
         }
         self.at = at;
+        // The prior stays the prior: only the tiles an answer reached moved.
+        tile_windows(&self.support, grid)
     }
 }
