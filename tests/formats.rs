@@ -337,3 +337,93 @@ fn gp_layer_round_trip() {
     assert_eq!(occ.data(), expected.as_slice());
     assert_eq!(occ.spec(), &grid);
 }
+
+/// The ETH/UCY recordings read as `SOURCES.md` beside them states they are (rows,
+/// pedestrians, annotated frames, duration and extent, computed there with NumPy).
+#[test]
+fn crowd_tracks_match_their_stated_statistics() {
+    use amg_engine::formats::tracks::Tracks;
+    let Some(dir) = common::shared_data("crowds") else {
+        return;
+    };
+    // (file, rows, pedestrians, frames, duration s, x0, x1, y0, y1)
+    let stated = [
+        (
+            "eth_native.txt",
+            8908,
+            360,
+            1448,
+            773.0,
+            -7.45,
+            13.87,
+            -3.27,
+            13.29,
+        ),
+        (
+            "hotel.txt",
+            6543,
+            389,
+            1168,
+            722.0,
+            -3.25,
+            4.35,
+            -10.31,
+            4.31,
+        ),
+        (
+            "zara01.txt",
+            5153,
+            148,
+            872,
+            360.0,
+            -0.14,
+            15.48,
+            -0.37,
+            12.39,
+        ),
+        (
+            "zara02.txt",
+            9722,
+            204,
+            1052,
+            420.0,
+            -0.36,
+            15.56,
+            -0.27,
+            13.94,
+        ),
+        (
+            "univ.txt", 17953, 434, 541, 216.0, -0.17, 15.44, -0.22, 13.85,
+        ),
+    ];
+    for (file, rows, peds, frames, duration, x0, x1, y0, y1) in stated {
+        let t = Tracks::read(&dir.join(file), 0.4).unwrap();
+        assert_eq!(
+            (t.rows(), t.pedestrians(), t.frames.len()),
+            (rows, peds, frames),
+            "{file}"
+        );
+        // SOURCES.md rounds the duration to the second and the extent to the centimetre.
+        assert!(
+            (t.duration() - duration).abs() < 1.0,
+            "{file}: {} s",
+            t.duration()
+        );
+        let e = t.extent();
+        for (got, want) in e.iter().zip([x0, x1, y0, y1]) {
+            assert!((got - want).abs() <= 0.005 + 1e-9, "{file}: extent {e:?}");
+        }
+    }
+    // Bad rows are named by line.
+    let d = tempfile::tempdir().unwrap();
+    let p = d.path().join("t.txt");
+    std::fs::write(&p, "1\t1\t0.5\t0.5\n1\t1\t0.6\t0.6\n").unwrap();
+    let e = Tracks::read(&p, 0.4).unwrap_err().to_string();
+    assert!(
+        e.contains("t.txt:2") && e.contains("pedestrian 1 twice"),
+        "{e}"
+    );
+    std::fs::write(&p, "2\t1\t0.5\t0.5\n1\t2\t0.6\tx\n").unwrap();
+    let e = Tracks::read(&p, 0.4).unwrap_err().to_string();
+    assert!(e.contains("t.txt:2") && e.contains("y is `x`"), "{e}");
+}
