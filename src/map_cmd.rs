@@ -143,8 +143,8 @@ pub(crate) fn run(args: &MapArgs) -> Result<()> {
         }
     }
     let unknown = kept.iter().filter(|o| o.label == Label::Unknown).count();
-    let at = session_at(args, &kept);
-    let no_fit = |retired: usize| {
+    // The prediction time is the session's (--at, or the newest answer's).
+    let no_fit = |retired: usize, at: f64| {
         anyhow::anyhow!(
             "{file}: no crowd/free observation to fit ({n_read} rows read, {outside} outside the map, {unknown} unknown{}{})",
             if retired > 0 {
@@ -159,7 +159,7 @@ pub(crate) fn run(args: &MapArgs) -> Result<()> {
         )
     };
     if kept.len() == unknown {
-        return Err(no_fit(0));
+        return Err(no_fit(0, 0.0));
     }
     session.observe(layer, kept)?;
 
@@ -176,7 +176,7 @@ pub(crate) fn run(args: &MapArgs) -> Result<()> {
         .clone();
     bar.finish_and_clear();
     if report.used == 0 {
-        return Err(no_fit(report.retired));
+        return Err(no_fit(report.retired, report.at));
     }
     let paths = session.write_layer(layer, &args.out)?;
     let spec = *session.spec();
@@ -228,11 +228,4 @@ pub(crate) fn run(args: &MapArgs) -> Result<()> {
         );
     }
     Ok(())
-}
-
-/// The prediction time a run uses: --at, or the newest answer's.
-fn session_at(args: &MapArgs, obs: &[Observation]) -> f64 {
-    args.at
-        .or(obs.iter().filter_map(|o| o.t).reduce(f64::max))
-        .unwrap_or(0.0)
 }

@@ -166,7 +166,7 @@ fn incremental_equals_batch_exact_static_1000_answers() {
         dm <= EXACT_TOL && dv <= EXACT_TOL,
         "|Δμ| {dm:e} |Δσ²| {dv:e}"
     );
-    assert_eq!(s.report().layers[0].used, used);
+    assert_eq!(s.update(None).unwrap().layers[0].used, used);
     check_costs(&mut s, &bc, &bm, EXACT_TOL, "static exact");
 }
 
@@ -258,7 +258,7 @@ fn incremental_equals_batch_in_time_with_retirement() {
             s.set_time(Some(at)).unwrap();
             let layer = s.layer(0).unwrap();
             let (bm, bv, bc, used) = batch(&occ, hyper, PredictMode::Exact, &obs, at);
-            let report = s.report().layers[0].clone();
+            let report = s.update(None).unwrap().layers[0].clone();
             let (dm, dv) = (
                 max_abs_diff(&layer.mean, &bm),
                 max_abs_diff(&layer.variance, &bv),
@@ -343,7 +343,7 @@ fn incremental_within_the_bound_compact_in_time() {
     let at = s.at() + 30.0;
     s.set_time(Some(at)).unwrap();
     let cost = s.cost_map().unwrap();
-    let window = s.report().dirty.unwrap();
+    let window = s.update(None).unwrap().dirty.unwrap();
     let (em, _, _, _) = batch(&occ, hyper, PredictMode::Exact, &obs, at);
     let (bm, _, bc, used) = batch(
         &occ,
@@ -353,7 +353,7 @@ fn incremental_within_the_bound_compact_in_time() {
         at,
     );
     let live = s.layer(0).unwrap();
-    let r = s.report().layers[0].clone();
+    let r = s.update(None).unwrap().layers[0].clone();
     let (dm, bdm) = (max_abs_diff(&live.mean, &em), max_abs_diff(&live.mean, &bm));
     println!(
         "gaussian compact: {} fitted, {} retired; |Δμ| {dm:.2e} vs exact, {bdm:.2e} vs batch; last window {window:?}",

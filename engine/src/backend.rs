@@ -13,7 +13,7 @@ use crate::gp::{Extension, GpLayer, GpModel, HostLayer, PredictMode, mode_tolera
 use crate::gpu::fuse::DeviceCosts;
 use crate::gpu::rbf_predict::DeviceLayer;
 use crate::gpu::{BackendChoice, Gpu};
-use crate::plan::{Cell, PlanParams, PlanWork, Planner, Route};
+use crate::plan::{Cell, PlanParams, Planner, Route};
 use crate::{Error, GridSpec, Result};
 use rayon::prelude::*;
 use std::sync::{Arc, Mutex};
@@ -594,7 +594,7 @@ impl Backend for Gpu {
 
     /// On the device; where the grid's field is larger than the device binds
     /// ([`Gpu::fits_field`]) the cost map is read back and planned on the CPU (the route's
-    /// [`PlanWork`] then counts nodes expanded).
+    /// [`crate::plan::PlanWork`] then counts nodes expanded).
     fn route(
         &self,
         costs: &CostsData,
@@ -605,15 +605,7 @@ impl Backend for Gpu {
         let dc = self.device_costs(costs)?;
         if !self.fits_field(dc.spec()) {
             let map = Gpu::read_costs(self, dc)?;
-            let route = Planner::new(&map, params)?.route(start, goal)?;
-            debug_assert!(matches!(
-                route.work,
-                PlanWork {
-                    expanded: Some(_),
-                    ..
-                }
-            ));
-            return Ok(route);
+            return Planner::new(&map, params)?.route(start, goal);
         }
         self.plan(dc, params, start, goal)
     }

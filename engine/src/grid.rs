@@ -96,11 +96,20 @@ impl GridSpec {
         Some((self.height - 1 - rb, c))
     }
 
+    /// The grid's extent in metres, `[x0, x1, y0, y1]` (cell edges).
+    pub fn extent(&self) -> [f64; 4] {
+        let [x0, y0] = self.origin;
+        [
+            x0,
+            x0 + self.width as f64 * self.resolution,
+            y0,
+            y0 + self.height as f64 * self.resolution,
+        ]
+    }
+
     /// Whether a world point lies on the grid (edges included).
     pub fn contains(&self, x: f64, y: f64) -> bool {
-        let [x0, y0] = self.origin;
-        let x1 = x0 + self.width as f64 * self.resolution;
-        let y1 = y0 + self.height as f64 * self.resolution;
+        let [x0, x1, y0, y1] = self.extent();
         x >= x0 && x <= x1 && y >= y0 && y <= y1
     }
 

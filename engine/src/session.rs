@@ -33,7 +33,7 @@
 //! assert_eq!(session.observe(crowd, answers).unwrap().accepted, 2);
 //! let after = session.plan([2.0, 5.0], [18.0, 5.0]).unwrap();
 //! assert!(after.cost > before.cost);
-//! assert_eq!(session.report().layers[0].used, 2);
+//! assert_eq!(session.update(None).unwrap().layers[0].used, 2);
 //! ```
 
 use crate::backend::{Backend, CostsData, FuseInputs, LayerData};
@@ -444,12 +444,7 @@ impl Session {
             return Ok(Some(Rejection::Outside {
                 point: [answer.x, answer.y],
                 cell: (row, col),
-                extent: [
-                    o[0],
-                    o[0] + spec.width() as f64 * res,
-                    o[1],
-                    o[1] + spec.height() as f64 * res,
-                ],
+                extent: spec.extent(),
             }));
         }
         // An `unknown` answer is held but never fitted, so it needs no time.
@@ -682,14 +677,6 @@ impl Session {
             dirty,
         };
         Ok(&self.report)
-    }
-
-    /// What the last update that recomputed something did (after updating what is stale).
-    pub fn report(&mut self) -> &UpdateReport {
-        if self.update(None).is_err() {
-            // The error reaches the caller at the next update or plan.
-        }
-        &self.report
     }
 
     /// The last update's report as it stands, without updating.

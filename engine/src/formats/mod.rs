@@ -52,11 +52,7 @@ impl OccupancyGrid {
     /// grid's edge or inside one of `blocks` (`[x0, y0, x1, y1]`, metres, edges included)
     /// are occupied, the rest free.
     pub fn from_blocks(spec: GridSpec, border: f64, blocks: &[[f64; 4]]) -> Self {
-        let [ox, oy] = spec.origin();
-        let (x1, y1) = (
-            ox + spec.width() as f64 * spec.resolution(),
-            oy + spec.height() as f64 * spec.resolution(),
-        );
+        let [ox, x1, oy, y1] = spec.extent();
         let mut data = vec![FREE; spec.cells()];
         for r in 0..spec.height() {
             for c in 0..spec.width() {

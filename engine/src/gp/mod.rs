@@ -700,11 +700,7 @@ impl GpModel {
         match mode {
             PredictMode::Exact => Ok((vec![f64::INFINITY; self.data.len()], f64::INFINITY)),
             PredictMode::Compact { tolerance } => {
-                if !(tolerance.is_finite() && tolerance > 0.0) {
-                    return Err(Error::InvalidArgument(format!(
-                        "tolerance must be a positive number, got {tolerance}"
-                    )));
-                }
+                check_tolerance(tolerance)?;
                 let radii = self.answer_radii(tolerance);
                 let max = radii.iter().copied().fold(0.0, f64::max);
                 Ok((radii, max))
@@ -735,51 +731,16 @@ impl GpModel {
         let radii = match mode {
             PredictMode::Exact => vec![f64::INFINITY; self.data.len()],
             PredictMode::Compact { tolerance } => {
-                self.mode_radii(mode)?;
+                check_tolerance(tolerance)?;
                 self.radii_for(self.mean_eps(tolerance))
             }
         };
         let (w, h) = (grid.width(), grid.height());
-        let (tw, th) = (w.div_ceil(TILE), h.div_ceil(TILE));
+        let tw = w.div_ceil(TILE);
         let hyper = &self.hyper;
         let k = hyper.kernel();
         let pts = &self.data.points;
-        // Each tile's answers, from each answer's box of tiles (linear in the answers and
-        // the tiles they reach, not in answers × tiles).
-        let mut lists: Vec<Vec<u32>> = vec![Vec::new(); tw * th];
-        let (o, res) = (grid.origin(), grid.resolution());
-        let tile_of_col =
-            |x: f64| (((x - o[0]) / res).floor().max(0.0) as usize / TILE).min(tw - 1);
-        let tile_of_row = |y: f64| {
-            let r = h as f64 - 1.0 - ((y - o[1]) / res).floor();
-            (r.max(0.0) as usize / TILE).min(th - 1)
-        };
-        for (i, p) in pts.iter().enumerate() {
-            let r = radii[i];
-            if r < 0.0 {
-                continue;
-            }
-            let (tx0, tx1, ty0, ty1) = if r.is_finite() {
-                (
-                    tile_of_col(p[0] - r),
-                    tile_of_col(p[0] + r),
-                    tile_of_row(p[1] + r),
-                    tile_of_row(p[1] - r),
-                )
-            } else {
-                (0, tw - 1, 0, th - 1)
-            };
-            for ty in ty0..=ty1 {
-                let rows = ty * TILE..((ty + 1) * TILE).min(h);
-                for tx in tx0..=tx1 {
-                    let tile =
-                        TileBox::new(grid, rows.clone(), tx * TILE..((tx + 1) * TILE).min(w));
-                    if tile.within(*p, r) {
-                        lists[ty * tw + tx].push(i as u32);
-                    }
-                }
-            }
-        }
+        let lists = tile_lists(grid, pts, &radii);
         mean.par_chunks_mut(TILE * w)
             .zip(lists.par_chunks(tw))
             .enumerate()
@@ -992,6 +953,59 @@ impl GpModel {
         }
         ns
     }
+}
+
+/// Fails unless `tolerance` is a positive number.
+fn check_tolerance(tolerance: f64) -> Result<()> {
+    if tolerance.is_finite() && tolerance > 0.0 {
+        Ok(())
+    } else {
+        Err(Error::InvalidArgument(format!(
+            "tolerance must be a positive number, got {tolerance}"
+        )))
+    }
+}
+
+/// For every 32×32 tile of `grid` (row-major), the points (indices, ascending) within
+/// their own radius of the tile (`TileBox::within`; a negative radius reaches none), found
+/// from each point's box of tiles: linear in the points and the tiles they reach, not in
+/// points × tiles.
+pub(crate) fn tile_lists(grid: &GridSpec, points: &[[f64; 2]], radii: &[f64]) -> Vec<Vec<u32>> {
+    let (w, h) = (grid.width(), grid.height());
+    let (tw, th) = (w.div_ceil(TILE), h.div_ceil(TILE));
+    let mut lists: Vec<Vec<u32>> = vec![Vec::new(); tw * th];
+    let (o, res) = (grid.origin(), grid.resolution());
+    let tile_of_col = |x: f64| (((x - o[0]) / res).floor().max(0.0) as usize / TILE).min(tw - 1);
+    let tile_of_row = |y: f64| {
+        let r = h as f64 - 1.0 - ((y - o[1]) / res).floor();
+        (r.max(0.0) as usize / TILE).min(th - 1)
+    };
+    for (i, p) in points.iter().enumerate() {
+        let r = radii[i];
+        if r < 0.0 {
+            continue;
+        }
+        let (tx0, tx1, ty0, ty1) = if r.is_finite() {
+            (
+                tile_of_col(p[0] - r),
+                tile_of_col(p[0] + r),
+                tile_of_row(p[1] + r),
+                tile_of_row(p[1] - r),
+            )
+        } else {
+            (0, tw - 1, 0, th - 1)
+        };
+        for ty in ty0..=ty1 {
+            let rows = ty * TILE..((ty + 1) * TILE).min(h);
+            for tx in tx0..=tx1 {
+                let tile = TileBox::new(grid, rows.clone(), tx * TILE..((tx + 1) * TILE).min(w));
+                if tile.within(*p, r) {
+                    lists[ty * tw + tx].push(i as u32);
+                }
+            }
+        }
+    }
+    lists
 }
 
 /// `kt(at − tᵢ)` for every time.

@@ -201,20 +201,18 @@ impl HostLayer {
         // First the decisions, tile by tile (cheap); then the work, bands of tiles in
         // parallel.
         let mut actions: Vec<Action> = Vec::with_capacity(tw * th);
+        let lists = super::tile_lists(grid, pts, &radius);
         for ty in 0..th {
             let rows = ty * TILE..((ty + 1) * TILE).min(gh);
             for tx in 0..tw {
                 let cols = tx * TILE..((tx + 1) * TILE).min(gw);
                 let tile = TileBox::new(grid, rows.clone(), cols.clone());
-                let mut near = Vec::new();
-                let mut u = left_out;
-                for i in 0..n {
-                    if tile.within(pts[i], radius[i]) {
-                        near.push(i);
-                        u += sf2 * gamma[i].abs() * k.axis_factor(tile.distance(pts[i]));
-                    }
-                }
                 let t = ty * tw + tx;
+                let near: Vec<usize> = lists[t].iter().map(|&i| i as usize).collect();
+                let mut u = left_out;
+                for &i in &near {
+                    u += sf2 * gamma[i].abs() * k.axis_factor(tile.distance(pts[i]));
+                }
                 let (du, dv) = (ext.c.abs() * u, u * u / ext.s);
                 let [sm, sv] = self.spent[t];
                 if sm + du <= budget && sv + dv <= budget {

@@ -557,17 +557,10 @@ pub(crate) fn check_on_grid(spec: &GridSpec, cell: Cell, endpoint: Endpoint) -> 
 
 /// The cell of a point in metres, or [`PlanFailure::OutsidePoint`].
 pub fn cell_of(spec: &GridSpec, point: [f64; 2], endpoint: Endpoint) -> Result<Cell> {
-    spec.world_to_cell(point[0], point[1]).ok_or_else(|| {
-        let o = spec.origin();
-        Error::Plan(PlanFailure::OutsidePoint {
+    spec.world_to_cell(point[0], point[1])
+        .ok_or(Error::Plan(PlanFailure::OutsidePoint {
             endpoint,
             point,
-            extent: [
-                o[0],
-                o[0] + spec.width() as f64 * spec.resolution(),
-                o[1],
-                o[1] + spec.height() as f64 * spec.resolution(),
-            ],
-        })
-    })
+            extent: spec.extent(),
+        }))
 }
