@@ -38,6 +38,7 @@ pub mod memory;
 pub mod observation;
 pub mod plan;
 pub mod render;
+pub mod replay;
 pub mod session;
 mod simd;
 

@@ -18,13 +18,13 @@ pub const MIN_PANEL: usize = 480;
 
 /// Cells per pixel as a fraction `down / up`, and the panel size.
 #[derive(Clone, Copy)]
-struct Scale {
-    down: usize,
-    up: usize,
+pub(crate) struct Scale {
+    pub(crate) down: usize,
+    pub(crate) up: usize,
 }
 
 impl Scale {
-    fn for_grid(grid: &GridSpec) -> Self {
+    pub(crate) fn for_grid(grid: &GridSpec) -> Self {
         let side = grid.width().max(grid.height());
         if side > MAX_PANEL {
             Scale {
@@ -39,7 +39,7 @@ impl Scale {
         }
     }
 
-    fn pixels(&self, cells: usize) -> usize {
+    pub(crate) fn pixels(&self, cells: usize) -> usize {
         (cells * self.up).div_ceil(self.down)
     }
 
@@ -50,10 +50,10 @@ impl Scale {
         a..b
     }
 }
-const GAP: u32 = 8;
-const BAR: u32 = 14;
+pub(crate) const GAP: u32 = 8;
+pub(crate) const BAR: u32 = 14;
 
-fn colour(map: colorous::Gradient, t: f64) -> Rgb<u8> {
+pub(crate) fn colour(map: colorous::Gradient, t: f64) -> Rgb<u8> {
     let c = map.eval_continuous(if t.is_finite() {
         t.clamp(0.0, 1.0)
     } else {
@@ -63,12 +63,19 @@ fn colour(map: colorous::Gradient, t: f64) -> Rgb<u8> {
 }
 
 /// Width in pixels of `text` at `scale` (5×7 glyphs, one pixel apart).
-fn text_width(text: &str, scale: u32) -> u32 {
+pub(crate) fn text_width(text: &str, scale: u32) -> u32 {
     text.chars().count() as u32 * 6 * scale
 }
 
 /// Draws `text` with its top-left corner at (x, y); characters the font lacks are skipped.
-fn draw_text(img: &mut RgbImage, x: u32, y: u32, text: &str, scale: u32, colour: Rgb<u8>) {
+pub(crate) fn draw_text(
+    img: &mut RgbImage,
+    x: u32,
+    y: u32,
+    text: &str,
+    scale: u32,
+    colour: Rgb<u8>,
+) {
     for (k, ch) in text.chars().enumerate() {
         let Some(g) = crate::font::glyph(ch) else {
             continue;
@@ -95,7 +102,7 @@ fn draw_text(img: &mut RgbImage, x: u32, y: u32, text: &str, scale: u32, colour:
 }
 
 /// Draws `text` with its top-right corner at (x_right, y).
-fn draw_text_right(
+pub(crate) fn draw_text_right(
     img: &mut RgbImage,
     x_right: u32,
     y: u32,
@@ -114,13 +121,13 @@ fn draw_text_right(
 }
 
 /// The text scale for a picture `width` pixels wide.
-fn text_scale(width: u32) -> u32 {
+pub(crate) fn text_scale(width: u32) -> u32 {
     (width / 500).clamp(1, 3)
 }
 
 /// A scale bar: the roundest length (1, 2 or 5 × 10ⁿ m) no longer than a fifth of the
 /// picture, drawn with its label at (x, y); returns the width used.
-fn scale_bar(img: &mut RgbImage, x: u32, y: u32, px_per_m: f64, scale: u32) -> u32 {
+pub(crate) fn scale_bar(img: &mut RgbImage, x: u32, y: u32, px_per_m: f64, scale: u32) -> u32 {
     let max_m = img.width() as f64 / 5.0 / px_per_m;
     let mut len = 1.0;
     for exp in -2..6 {
@@ -151,7 +158,7 @@ fn scale_bar(img: &mut RgbImage, x: u32, y: u32, px_per_m: f64, scale: u32) -> u
 
 /// Draws one panel of `values` scaled to `[lo, hi]` with `map` into `img` at x offset `x0`.
 #[allow(clippy::too_many_arguments)]
-fn panel(
+pub(crate) fn panel(
     img: &mut RgbImage,
     x0: u32,
     grid: &GridSpec,
@@ -192,7 +199,7 @@ fn panel(
     }
 }
 
-fn disc(img: &mut RgbImage, cx: f64, cy: f64, r: f64, fill: Rgb<u8>, ring: Rgb<u8>) {
+pub(crate) fn disc(img: &mut RgbImage, cx: f64, cy: f64, r: f64, fill: Rgb<u8>, ring: Rgb<u8>) {
     let (x0, x1) = ((cx - r - 1.0).floor() as i64, (cx + r + 1.0).ceil() as i64);
     let (y0, y1) = ((cy - r - 1.0).floor() as i64, (cy + r + 1.0).ceil() as i64);
     for y in y0..=y1 {

@@ -50,6 +50,14 @@ use crate::{Endpoint, Error, GridSpec, PlanFailure, Result, render};
 use std::path::Path;
 use std::time::Instant;
 
+/// A crowd layer's fusion weight by default, against the geometric layer's 1 (the paper's
+/// 1:1; the crowd replay, `crate::replay`, kept it).
+pub const DEFAULT_CROWD_WEIGHT: f64 = 1.0;
+
+/// κ by default: the mean alone enters the fusion (the paper's setting; the crowd replay
+/// kept it).
+pub const DEFAULT_RISK: f64 = 0.0;
+
 /// How the session builds and fuses its cost map, and plans on it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SessionParams {
@@ -69,7 +77,7 @@ impl Default for SessionParams {
         SessionParams {
             inflation: Some(Inflation::default()),
             geometric_weight: 1.0,
-            risk: 0.0,
+            risk: DEFAULT_RISK,
             plan: PlanParams::default(),
         }
     }
@@ -95,9 +103,9 @@ impl LayerSpec {
     pub fn new(name: &str, hyper: GpHyper) -> Self {
         LayerSpec {
             name: name.to_string(),
-            weight: 1.0,
+            weight: DEFAULT_CROWD_WEIGHT,
             hyper,
-            fit_hyper: false,
+            fit_hyper: gp::DEFAULT_FIT_HYPER,
             mode: PredictMode::default(),
         }
     }

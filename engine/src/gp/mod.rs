@@ -77,8 +77,16 @@ pub const MIN_RELATIVE_NOISE: f64 = 1e-8;
 /// the compact path's own order of tolerance.
 pub const RETIRE_WEIGHT: f64 = 1e-6;
 
-/// The default time scale ℓt, seconds (see `GpHyper::time_scale`).
+/// The default time scale ℓt, seconds (see `GpHyper::time_scale`): amg's commands use it
+/// (the crowd replay, `crate::replay`, chose it).
 pub const DEFAULT_TIME_SCALE: f64 = 240.0;
+
+/// The time kernel amg's commands default to (the crowd replay chose it; a bare
+/// [`GpHyper::default`] stays static, for answers without time).
+pub const DEFAULT_TIME_KERNEL: TimeKernel = TimeKernel::Gaussian;
+
+/// Whether amg's commands fit the hyperparameters by default.
+pub const DEFAULT_FIT_HYPER: bool = false;
 
 /// The first jitter tried, relative to σf², when the factorisation fails.
 const FIRST_JITTER: f64 = 1e-6;

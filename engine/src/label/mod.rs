@@ -43,6 +43,10 @@
 //! assert_eq!(parse_answer("There is no crowd."), Label::Unknown);
 //! ```
 
+/// Metres ahead of the robot an answer is placed by default (`amg label --look-ahead`):
+/// the middle of a front camera's useful range (the crowd replay, `crate::replay`, chose it).
+pub const DEFAULT_LOOK_AHEAD: f64 = 2.5;
+
 pub mod answer;
 pub mod run;
 pub mod trajectory;
