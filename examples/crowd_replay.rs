@@ -9,13 +9,13 @@
 //! ```
 
 use amg_engine::replay::{
-    self, CHOICE_SCENES, DEFAULTS, Knob, Outcome, Prepared, Protocol, Scene, SceneFigures, Variant,
-    picture,
+    self, CHOICE_SCENES, DEFAULTS, Knob, Outcome, Prepared, Protocol, Scene, SceneFigures, picture,
 };
 use anyhow::{Context, Result, bail};
 use clap::Parser;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::fmt::Write as _;
+use std::io::Write as _;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -44,7 +44,7 @@ struct Args {
     )]
     scenes: Vec<String>,
 
-    /// Start→goal pairs per scene (16 by default; --short: 3).
+    /// Start→goal pairs per scene (96 by default; --short: 3).
     #[arg(long, value_name = "N")]
     pairs: Option<usize>,
 
@@ -56,6 +56,11 @@ struct Args {
     /// search over the knobs).
     #[arg(long)]
     no_search: bool,
+
+    /// Passes of the search over the knobs (each tries every value of each knob on top
+    /// of the settings so far); it stops early when a pass keeps nothing new.
+    #[arg(long, value_name = "N", default_value_t = 1)]
+    passes: usize,
 
     /// No progress bar.
     #[arg(long, short)]
@@ -85,24 +90,21 @@ fn main() -> Result<()> {
     }
 
     let defaults = DEFAULTS.variant("amg defaults");
-    let mut plan: Vec<Variant> = vec![replay::shortest(), replay::paper(), defaults.clone()];
+    let fixed = [
+        replay::paper(),
+        defaults.clone(),
+        replay::survey_density(),
+        replay::oracle(),
+    ];
     let groups = Knob::tried();
-    if !args.no_search {
-        for g in &groups {
-            for k in g {
-                if !k.holds(&defaults) {
-                    plan.push(k.apply(&defaults));
-                }
-            }
-        }
-    }
-    plan.push(replay::oracle());
-
     let pairs: usize = scenes.iter().map(|s| s.pairs.len()).sum();
+    // A pass tries every value of each group but the one held.
+    let per_pass: usize = groups.iter().map(|g| g.len() - 1).sum();
+    let runs = 1 + fixed.len() + if args.no_search { 0 } else { per_pass };
     let bar = if args.quiet {
         ProgressBar::hidden()
     } else {
-        ProgressBar::new(((plan.len() + 1) * pairs) as u64)
+        ProgressBar::new((runs * pairs) as u64)
     };
     bar.set_style(
         ProgressStyle::with_template("{bar:40} {pos}/{len} drives, {elapsed} ({eta} left) {msg}")
@@ -112,14 +114,14 @@ fn main() -> Result<()> {
 
     // The shortest route first: it picks the pair each scene's picture shows.
     bar.set_message("shortest");
-    let reference = replay::run_variant(&scenes, &protocol, &plan[0], None, &tick)?;
+    let reference = replay::run_variant(&scenes, &protocol, &replay::shortest(), None, &tick)?;
     let pictured: Vec<usize> = reference
         .drives
         .iter()
         .map(|d| replay::pictured_pair(d))
         .collect();
     let mut outcomes: Vec<Outcome> = Vec::new();
-    for v in &plan[1..] {
+    for v in &fixed {
         bar.set_message(v.name.clone());
         outcomes.push(replay::run_variant(
             &scenes,
@@ -131,44 +133,48 @@ fn main() -> Result<()> {
     }
     let figures = |o: &Outcome| o.figures(&scenes, &reference);
 
-    // The chosen setting: from the defaults, each knob's best value on the choice scenes.
-    let mut chosen = defaults.clone();
-    let mut choices = Vec::new();
-    if !args.no_search {
-        let base = replay::choice_score(&figures(&outcomes[1]));
-        for g in &groups {
-            let mut best: (Option<f64>, Option<Knob>) =
-                (base, g.iter().find(|k| k.holds(&defaults)).copied());
-            for k in g {
-                if let Some(o) = outcomes.iter().find(|o| o.variant.name == k.to_string())
-                    && let Some(s) = replay::choice_score(&figures(o))
-                    && best.0.is_none_or(|b| s < b)
-                {
-                    best = (Some(s), Some(*k));
-                }
+    // The search from the defaults, on the choice scenes.
+    let mut steps = Vec::new();
+    let mut chosen_outcome = None;
+    if !args.no_search && args.passes > 0 {
+        let on_drive = |name: &str| {
+            if bar.message() != name {
+                bar.set_message(name.to_string());
             }
-            if let Some(k) = best.1 {
-                chosen = k.apply(&chosen);
-                choices.push(k);
-            }
-        }
-        chosen.name = "chosen".into();
-        if chosen.crowd != defaults.crowd
-            || chosen.weight != defaults.weight
-            || chosen.risk != defaults.risk
+            bar.inc(1);
+        };
+        let (chosen, outcome, s) = replay::search(
+            &scenes,
+            &protocol,
+            &defaults,
+            &outcomes[1],
+            &reference,
+            &groups,
+            args.passes,
+            &pictured,
+            &on_drive,
+        )?;
+        steps = s;
+        if (&chosen.crowd, chosen.weight, chosen.risk)
+            != (&defaults.crowd, defaults.weight, defaults.risk)
         {
-            bar.inc_length(pairs as u64);
-            bar.set_message("chosen");
-            outcomes.push(replay::run_variant(
-                &scenes,
-                &protocol,
-                &chosen,
-                Some(&pictured),
-                &tick,
-            )?);
+            chosen_outcome = Some(outcome);
         }
     }
     bar.finish_and_clear();
+    let mut rows: Vec<(String, &Outcome)> = vec![
+        ("paper".into(), &outcomes[0]),
+        ("amg defaults".into(), &outcomes[1]),
+    ];
+    for s in &steps {
+        let kept = if s.kept { " (kept)" } else { "" };
+        rows.push((format!("pass {}: {}{kept}", s.pass + 1, s.knob), &s.outcome));
+    }
+    if let Some(o) = &chosen_outcome {
+        rows.push(("chosen".into(), o));
+    }
+    rows.push((outcomes[2].variant.name.clone(), &outcomes[2]));
+    rows.push((outcomes[3].variant.name.clone(), &outcomes[3]));
 
     // The table.
     let names: Vec<&str> = scenes.iter().map(|s| s.scene.name.as_str()).collect();
@@ -185,9 +191,9 @@ fn main() -> Result<()> {
     writeln!(table, " mean, choice scenes | mean, held out | mean, all |")?;
     writeln!(table, "|---|{}---|---|---|", "---|".repeat(names.len()))?;
     let mut json_rows = Vec::new();
-    for o in &outcomes {
+    for (name, o) in &rows {
         let f = figures(o);
-        write!(table, "| {} |", o.variant.name)?;
+        write!(table, "| {name} |")?;
         for s in &f {
             write!(
                 table,
@@ -205,11 +211,12 @@ fn main() -> Result<()> {
                 write!(table, " – |")?;
             } else {
                 let (e, l) = replay::mean_ratios(&group);
-                write!(table, " {e:.2}× / {l:.3}× |")?;
+                let se = replay::mean_se(&group);
+                write!(table, " {e:.2}× ±{se:.2} / {l:.3}× |")?;
             }
         }
         writeln!(table)?;
-        json_rows.push(serde_json::json!({ "variant": o.variant, "scenes": f }));
+        json_rows.push(serde_json::json!({ "row": name, "variant": o.variant, "seconds": o.seconds, "scenes": f }));
     }
     let shortest: Vec<String> = reference
         .drives
@@ -223,63 +230,94 @@ fn main() -> Result<()> {
             )
         })
         .collect();
+    let surveys: Vec<String> = scenes
+        .iter()
+        .map(|p| {
+            let crowd = p
+                .survey
+                .iter()
+                .filter(|s| s.label == amg_engine::observation::Label::Crowd)
+                .count();
+            format!(
+                "{} {} images, {:.0}% crowd",
+                p.scene.name,
+                p.survey.len(),
+                100.0 * crowd as f64 / p.survey.len().max(1) as f64
+            )
+        })
+        .collect();
+    let kept: Vec<String> = steps
+        .iter()
+        .filter(|s| s.kept)
+        .map(|s| s.knob.to_string())
+        .collect();
     let elapsed = started.elapsed().as_secs_f64();
     let mut header = format!(
         "Exposure / length against the shortest route ({}); {} pairs a scene; {elapsed:.0} s.\n",
         shortest.join(", "),
         protocol.pairs
     );
-    if !choices.is_empty() {
-        let c: Vec<String> = choices.iter().map(|k| k.to_string()).collect();
+    writeln!(header, "Surveys: {}.", surveys.join(", "))?;
+    writeln!(
+        header,
+        "Each cell: exposure / length against the shortest route; the means carry the bootstrap standard error of the exposure ratio over the pairs."
+    )?;
+    if !steps.is_empty() {
+        let outcome = if kept.is_empty() {
+            "the defaults stand".to_string()
+        } else {
+            format!("kept {}", kept.join(", "))
+        };
         writeln!(
             header,
-            "Chosen on {}: {}.",
+            "Search on {} (least mean exposure with every choice scene ≤ 1.0× and mean length ≤ {}×): {outcome}.",
             CHOICE_SCENES.join(", "),
-            c.join(", ")
+            replay::MAX_LENGTH_RATIO,
         )?;
     }
-    print!("{header}\n{table}");
     std::fs::write(args.out.join("table.md"), format!("{header}\n{table}"))?;
     let json = serde_json::json!({
         "protocol": protocol,
         "seconds": elapsed,
         "rows": json_rows,
-        "chosen": choices.iter().map(|k| k.to_string()).collect::<Vec<_>>(),
+        "kept": kept,
     });
     std::fs::write(
         args.out.join("replay.json"),
         serde_json::to_string_pretty(&json)?,
     )?;
 
-    // The pictures.
-    let show = outcomes
-        .iter()
-        .position(|o| o.variant.name == "chosen")
-        .unwrap_or(1);
+    // The pictures: each scene with the setting the search reached.
+    let (show_name, show) = match &chosen_outcome {
+        Some(o) => ("chosen", o),
+        None => ("amg defaults", &outcomes[1]),
+    };
     for (s, prep) in scenes.iter().enumerate() {
         let k = pictured[s];
         let img = picture::scene_image(
             prep,
             &reference.drives[s][k],
-            &outcomes[show].drives[s][k],
-            outcomes[show].maps[s].as_ref(),
-            &outcomes[show].variant.name,
+            &show.drives[s][k],
+            show.maps[s].as_ref(),
+            show_name,
         );
         let path = args.out.join(format!("{}.png", prep.scene.name));
         amg_engine::render::save_png(&img, &path)?;
     }
-    let points: Vec<(String, f64, f64)> = outcomes
+    let points: Vec<(String, f64, f64)> = rows
         .iter()
-        .map(|o| {
+        .map(|(name, o)| {
             let f = figures(o);
             let (e, l) = replay::mean_ratios(&f.iter().collect::<Vec<_>>());
-            (o.variant.name.clone(), l, e)
+            (name.clone(), l, e)
         })
         .collect();
     amg_engine::render::save_png(
         &picture::tradeoff_plot(&points),
         &args.out.join("tradeoff.png"),
     )?;
-    println!("wrote {}", args.out.display());
+    // Last, and quietly when stdout is closed (piped into `head`, say): the files are written.
+    let mut stdout = std::io::stdout();
+    let _ = write!(stdout, "{header}\n{table}wrote {}\n", args.out.display());
     Ok(())
 }

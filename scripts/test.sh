@@ -41,3 +41,7 @@ export NODEVICE_SELECT=1
 cargo fmt --all -- --check
 cargo clippy --release --workspace --all-targets --locked -- -D warnings
 cargo test --release --workspace --locked
+# The crowd replay, short (one scene, three pairs, one pass of the search): the whole
+# example end to end, as its README section runs it in full.
+cargo run --release --locked --example crowd_replay -- \
+  --data ../shared/data/crowds --scenes zara01 --short --quiet --out target/replay-short

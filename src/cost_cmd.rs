@@ -25,8 +25,9 @@ pub(crate) struct CostArgs {
     #[arg(long, value_name = "MAP.yaml")]
     map: PathBuf,
 
-    /// An abstraction layer written by `amg map`, with its weight (1 unless given); repeat
-    /// for several layers. The layer must be on the map's grid.
+    /// An abstraction layer written by `amg map`, with its weight (2 unless given, the
+    /// crowd weight `amg live` defaults to: see its --weights); repeat for several layers.
+    /// The layer must be on the map's grid.
     #[arg(long = "layer", value_name = "PREFIX.yaml[=WEIGHT]")]
     layers: Vec<String>,
 
@@ -65,7 +66,9 @@ pub(crate) struct FusionArgs {
     /// κ, the risk: a crowd layer enters as clamp(μ + κ·σ, 0, 1). 0 is the paper's
     /// setting (the mean alone). A positive κ makes uncertain ground costly: far from every
     /// answer σ is largest, so unexplored ground costs up to κ·σf and the planner prefers
-    /// routes it has seen to be free.
+    /// routes it has seen to be free. 0 by default: on the crowd replay (README, "Real
+    /// crowds") κ 0.5 reached 0.73× the shortest route's exposure and κ 1 0.82×, against
+    /// 0.69× with the mean alone.
     #[arg(
         long,
         value_name = "K",
@@ -109,7 +112,10 @@ fn parse_layer(arg: &str) -> Result<(PathBuf, f64)> {
                 .with_context(|| format!("--layer {arg}: the weight `{w}` is not a number ≥ 0"))?;
             Ok((PathBuf::from(path), w))
         }
-        None => Ok((PathBuf::from(arg), 1.0)),
+        None => Ok((
+            PathBuf::from(arg),
+            amg_engine::session::DEFAULT_CROWD_WEIGHT,
+        )),
     }
 }
 

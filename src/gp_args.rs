@@ -10,7 +10,8 @@ use clap::Args;
 pub(crate) struct GpArgs {
     /// ℓ, the RBF length scale in metres. 3 m because answers come every 3 m: neighbouring
     /// answers then reinforce each other (kernel 0.61 at 3 m) while one 10 m away carries
-    /// almost nothing (0.004).
+    /// almost nothing (0.004). On the crowd replay (README, "Real crowds") 3 m gave 0.69×
+    /// the shortest route's exposure; 1.5 m 0.77×, 5 m 0.87×, 8 m 0.93×.
     #[arg(long, value_name = "L", allow_negative_numbers = true, default_value_t = GpHyper::default().length_scale)]
     pub(crate) length_scale: f64,
 
@@ -21,7 +22,8 @@ pub(crate) struct GpArgs {
 
     /// σn², the noise variance of one answer. The VLM's answer flips near a crowd's edge
     /// (the paper's Discussion); 0.05 lets one lone crowd answer lift the mean to 0.83,
-    /// not 1, and one contrary neighbour pull it down rather than flip it.
+    /// not 1, and one contrary neighbour pull it down rather than flip it. On the crowd
+    /// replay: 0.69× exposure; 0.02 0.70×, 0.1 0.72×, 0.25 0.79×, 0.5 0.82×.
     #[arg(long, value_name = "N", allow_negative_numbers = true, default_value_t = GpHyper::default().noise_var)]
     pub(crate) noise_var: f64,
 
@@ -33,24 +35,28 @@ pub(crate) struct GpArgs {
     /// The kernel's time factor kt(Δt) on the answers' `t` (seconds): `static` (kt = 1,
     /// the paper's: an answer an hour old weighs as much as one a second old), `gaussian`
     /// (exp(−Δt²/2ℓt²)) or `exponential` (exp(−|Δt|/ℓt)). Every answer needs a `t` under
-    /// the last two. Default gaussian: crowds move, and on the ETH/UCY pedestrian
-    /// recordings (a NumPy model of this method: survey the first 60% of each recording,
-    /// then drive start→goal pairs; exposure against the shortest route) a Gaussian
-    /// factor took exposure from 0.65× (static) to 0.52× when planned once and 0.48×
-    /// when replanned every 3 m, where the exponential factor reached 0.59×.
+    /// the last two. Default gaussian: on the crowd replay (README, "Real crowds": the
+    /// ETH/UCY pedestrians; a robot surveys the first 60% of each recording, then drives
+    /// start→goal pairs answering every 3 m; exposure against the shortest route, mean
+    /// over the three scenes the defaults were chosen on) it reached 0.69× at 1.075× the
+    /// length, the static kernel 0.70× (within the ±0.04 noise: crowds here keep their
+    /// paths for minutes) and the exponential 0.90×; a Gaussian forgets what a static map
+    /// would keep forever.
     #[arg(long, value_name = "static|gaussian|exponential", default_value = "gaussian", value_parser = parse_time_kernel)]
     pub(crate) time_kernel: TimeKernel,
 
-    /// ℓt, the time scale of the time factor, seconds. 240 s: on the same recordings
-    /// 240 s did better than 120 s (0.52× against 0.54× planned once, 0.48× against 0.52×
-    /// replanned), about the time a crowd of pedestrians takes to disperse.
+    /// ℓt, the time scale of the time factor, seconds. 480 s: on the crowd replay 480 s
+    /// reached 0.69× exposure, 240 s 0.75×, 120 s 0.89×, 60 s 0.95×: an answer carries
+    /// where people walk for minutes, and forgetting it sooner costs more than it gains.
     #[arg(long, value_name = "S", allow_negative_numbers = true, default_value_t = gp::DEFAULT_TIME_SCALE)]
     pub(crate) time_scale: f64,
 
     /// Fit S, L and N (and ℓt under a time factor) by maximising the log marginal
     /// likelihood, starting from the values given: projected L-BFGS in log space with
     /// scikit-learn's bounds (1e-5 … 1e5 each), from that start and four others (L/4, 4L,
-    /// N/10, 10N; and ℓt/4, 4ℓt), keeping the best.
+    /// N/10, 10N; and ℓt/4, 4ℓt), keeping the best. Off by default: on the crowd replay
+    /// the fit (to the survey's answers at departure) left exposure at 0.91× against the
+    /// fixed defaults' 0.69× (the likelihood favours a smooth map that routes avoid less).
     #[arg(long)]
     pub(crate) fit_hyper: bool,
 

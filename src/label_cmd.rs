@@ -45,9 +45,10 @@ pub(crate) enum Vlm {
 The paper (Saito et al., RCAR 2025) asked gpt-4o-mini every 3 m and placed each answer at
 the robot's own position: --look-ahead 0 reproduces that. A front camera sees the crowd
 ahead of the robot, so the paper's crowd peaks landed behind the real crowds. Placing the
-answer 2.5 m ahead (the default, the middle of a front webcam's useful range) was found,
-on replayed real pedestrian recordings when this command was specified, to cut the
-planned routes' crowd exposure from 0.83x to 0.63x of the shortest route's.
+answer 2.5 m ahead (the default, the middle of a front webcam's useful range) cut the
+routes' crowd exposure on the crowd replay (README, \"Real crowds\": the ETH/UCY
+pedestrians, against the shortest route) to 0.69x, from 0.85x at the robot; 1.5 m ahead
+gave 0.77x, 3.5 m 0.78x, and three answers across the camera's view 0.78x.
 
 Examples:
   OPENAI_API_KEY=... amg label --frames run/frames.csv --poses run/poses.csv \\
@@ -121,7 +122,7 @@ pub(crate) struct LabelArgs {
     #[arg(
         long,
         value_name = "M",
-        default_value_t = 2.5,
+        default_value_t = amg_engine::label::DEFAULT_LOOK_AHEAD,
         allow_negative_numbers = true
     )]
     look_ahead: f64,

@@ -8,7 +8,7 @@ use crate::cost_cmd::{FusionArgs, parse_ratio};
 use crate::gp_args::GpArgs;
 use amg_engine::formats::{self as fmt, observations};
 use amg_engine::observation::{Label, Observation};
-use amg_engine::session::{LayerSpec, Rejection, Session, SessionParams};
+use amg_engine::session::{self, LayerSpec, Rejection, Session, SessionParams};
 use amg_engine::{Error, PlanFailure};
 use anyhow::{Context, Result, bail};
 use clap::Args;
@@ -56,9 +56,11 @@ pub(crate) struct LiveArgs {
     #[command(flatten)]
     gp: GpArgs,
 
-    /// Fusion weights geometric:crowd. 1:1 is the paper's setting that avoided the crowd
-    /// (9:1 neglected it).
-    #[arg(long, value_name = "G:C", default_value = "1:1")]
+    /// Fusion weights geometric:crowd. 1:2 by default: on the crowd replay (README, "Real
+    /// crowds") a crowd weight of 2 cut exposure to 0.69× the shortest route's at 1.075×
+    /// its length, against 0.74× at 1.044× for the paper's 1:1 (which avoided its staged
+    /// crowd; 9:1 neglected it); 4 gained nothing more (0.69×) for longer routes (1.099×).
+    #[arg(long, value_name = "G:C", default_value_t = format!("1:{}", session::DEFAULT_CROWD_WEIGHT))]
     weights: String,
 
     /// Append every accepted answer to FILE (the observations CSV, with `t`), flushed one

@@ -45,7 +45,7 @@ pub(crate) struct MapArgs {
 
     /// T, the time (seconds, on the answers' clock) to predict the crowd map at. Default:
     /// the newest answer's time. Answers whose time weight at T is below 1e-6 are left
-    /// out (21 minutes from T at ℓt = 240 s, Gaussian).
+    /// out (42 minutes from T at ℓt = 480 s, Gaussian).
     #[arg(long, value_name = "T", allow_negative_numbers = true)]
     at: Option<f64>,
 

@@ -415,7 +415,7 @@ fn map_in_space_time_matches_the_engine_and_needs_times() {
     let data = TrainingSet::with_times(pts, y, vec![1.0; 6], times).unwrap();
     let hyper = GpHyper {
         time_kernel: TimeKernel::Gaussian,
-        time_scale: 240.0,
+        time_scale: amg_engine::gp::DEFAULT_TIME_SCALE,
         ..GpHyper::default()
     };
     assert!(hyper.time_factor(7215.0) < RETIRE_WEIGHT);
@@ -434,7 +434,7 @@ fn map_in_space_time_matches_the_engine_and_needs_times() {
         assert_eq!(mean, layer.mean, "at {at}");
         assert_eq!(var, layer.variance, "at {at}");
     }
-    // 200 s later the crowd at (0, 5) has faded: exp(−(200−0)²/2·240²) = 0.71 of its weight.
+    // 200 s later the crowd at (0, 5) has faded: exp(−(200−0)²/2·480²) = 0.92 of its weight.
     let (_, m15, _) = run(&[]);
     let (_, m200, _) = run(&["--at", "200"]);
     let (r, c) = grid.world_to_cell(0.0, 5.0).unwrap();

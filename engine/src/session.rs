@@ -50,9 +50,9 @@ use crate::{Endpoint, Error, GridSpec, PlanFailure, Result, render};
 use std::path::Path;
 use std::time::Instant;
 
-/// A crowd layer's fusion weight by default, against the geometric layer's 1 (the paper's
-/// 1:1; the crowd replay, `crate::replay`, kept it).
-pub const DEFAULT_CROWD_WEIGHT: f64 = 1.0;
+/// A crowd layer's fusion weight by default, against the geometric layer's 1 (the crowd
+/// replay, `crate::replay`, chose 2 over the paper's 1:1).
+pub const DEFAULT_CROWD_WEIGHT: f64 = 2.0;
 
 /// κ by default: the mean alone enters the fusion (the paper's setting; the crowd replay
 /// kept it).
@@ -103,7 +103,7 @@ impl LayerSpec {
     pub fn new(name: &str, hyper: GpHyper) -> Self {
         LayerSpec {
             name: name.to_string(),
-            weight: DEFAULT_CROWD_WEIGHT,
+            weight: 1.0,
             hyper,
             fit_hyper: gp::DEFAULT_FIT_HYPER,
             mode: PredictMode::default(),

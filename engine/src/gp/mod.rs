@@ -72,14 +72,14 @@ pub const MIN_RELATIVE_NOISE: f64 = 1e-8;
 
 /// The smallest time weight `kt(T − tᵢ)` an answer may have at the prediction time and
 /// stay in the training set (see "Answers retired by age" above). 1e-6 keeps an answer
-/// 5.3 ℓt under the Gaussian kernel (21 minutes at ℓt = 240 s) and 13.8 ℓt under the
+/// 5.3 ℓt under the Gaussian kernel (42 minutes at ℓt = 480 s) and 13.8 ℓt under the
 /// exponential one: a retired answer's prior covariance with any cell is below 1e-6·σf²,
 /// the compact path's own order of tolerance.
 pub const RETIRE_WEIGHT: f64 = 1e-6;
 
 /// The default time scale ℓt, seconds (see `GpHyper::time_scale`): amg's commands use it
 /// (the crowd replay, `crate::replay`, chose it).
-pub const DEFAULT_TIME_SCALE: f64 = 240.0;
+pub const DEFAULT_TIME_SCALE: f64 = 480.0;
 
 /// The time kernel amg's commands default to (the crowd replay chose it; a bare
 /// [`GpHyper::default`] stays static, for answers without time).

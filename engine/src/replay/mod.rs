@@ -155,9 +155,18 @@ pub enum Crowd {
         /// at departure on the survey's map.
         replan: bool,
     },
-    /// The true density of the evaluation window (known beforehand: an oracle), planned
-    /// on once.
-    Oracle,
+    /// The true density of a window of the recording (known beforehand: an oracle),
+    /// planned on once.
+    Density(Window),
+}
+
+/// A part of the recording.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub enum Window {
+    /// The survey: what a perfect survey would have mapped.
+    Survey,
+    /// The drives: where the people were while the robot drove (an oracle).
+    Evaluation,
 }
 
 /// One way of planning, a row of the replay's table.
@@ -256,8 +265,19 @@ pub fn paper() -> Variant {
 /// The oracle: the evaluation window's true density.
 pub fn oracle() -> Variant {
     Variant {
-        name: "oracle".into(),
-        crowd: Crowd::Oracle,
+        name: "oracle: density of the drives' window".into(),
+        crowd: Crowd::Density(Window::Evaluation),
+        weight: 1.0,
+        risk: 0.0,
+    }
+}
+
+/// The survey's ceiling: the survey window's true density, what a perfect survey would
+/// have mapped.
+pub fn survey_density() -> Variant {
+    Variant {
+        name: "density of the survey's window".into(),
+        crowd: Crowd::Density(Window::Survey),
         weight: 1.0,
         risk: 0.0,
     }
@@ -278,10 +298,16 @@ pub enum Knob {
     Risk(f64),
     /// Answer and replan on the drive, or plan once.
     Replan(bool),
+    /// ℓ, metres.
+    LengthScale(f64),
+    /// σn².
+    NoiseVar(f64),
 }
 
 impl Knob {
-    /// The knobs tried one at a time from the defaults, grouped by what they change.
+    /// The knobs tried, grouped by what they change, in the order the search visits them:
+    /// the time kernel, the answer's place, the spatial kernel (ℓ, then σn²), fitting it,
+    /// the crowd weight, κ, replanning.
     pub fn tried() -> Vec<Vec<Knob>> {
         use TimeKernel::*;
         vec![
@@ -300,6 +326,19 @@ impl Knob {
                 Knob::Place(Placement::Ahead(2.5)),
                 Knob::Place(Placement::Ahead(3.5)),
                 Knob::Place(Placement::Footprint),
+            ],
+            vec![
+                Knob::LengthScale(1.5),
+                Knob::LengthScale(3.0),
+                Knob::LengthScale(5.0),
+                Knob::LengthScale(8.0),
+            ],
+            vec![
+                Knob::NoiseVar(0.02),
+                Knob::NoiseVar(0.05),
+                Knob::NoiseVar(0.1),
+                Knob::NoiseVar(0.25),
+                Knob::NoiseVar(0.5),
             ],
             vec![Knob::FitHyper(false), Knob::FitHyper(true)],
             vec![
@@ -333,6 +372,8 @@ impl Knob {
                 Knob::Weight(w) => v.weight = w,
                 Knob::Risk(r) => v.risk = r,
                 Knob::Replan(r) => *replan = r,
+                Knob::LengthScale(l) => hyper.length_scale = l,
+                Knob::NoiseVar(n) => hyper.noise_var = n,
             }
         }
         v.name = self.to_string();
@@ -359,6 +400,8 @@ impl Knob {
             Knob::Weight(w) => v.weight == w,
             Knob::Risk(r) => v.risk == r,
             Knob::Replan(r) => *replan == r,
+            Knob::LengthScale(l) => hyper.length_scale == l,
+            Knob::NoiseVar(n) => hyper.noise_var == n,
         }
     }
 }
@@ -375,6 +418,8 @@ impl std::fmt::Display for Knob {
             Knob::Risk(r) => write!(f, "risk {r}"),
             Knob::Replan(true) => write!(f, "replan every answer"),
             Knob::Replan(false) => write!(f, "plan once"),
+            Knob::LengthScale(l) => write!(f, "length scale {l} m"),
+            Knob::NoiseVar(n) => write!(f, "noise variance {n}"),
         }
     }
 }
@@ -405,12 +450,13 @@ pub struct Protocol {
 }
 
 impl Protocol {
-    /// The full replay: 16 pairs a scene.
+    /// The full replay: 96 pairs a scene (the bootstrap standard error of a scene's
+    /// exposure ratio is then about 0.05–0.08).
     pub fn full() -> Self {
         Protocol {
             resolution: 0.1,
             survey_fraction: 0.6,
-            pairs: 16,
+            pairs: 96,
             speed: 1.0,
             spacing: 3.0,
             exposure_radius: 1.0,
@@ -498,6 +544,8 @@ pub struct Prepared {
     /// The true density of the evaluation window: mean number of people within the
     /// exposure radius of each cell, row-major.
     pub density: Vec<f64>,
+    /// The same over the survey window.
+    pub survey_density: Vec<f64>,
 }
 
 impl Prepared {
@@ -592,6 +640,7 @@ impl Prepared {
             });
         }
         let density = true_density(&scene, eval_start, end, protocol.exposure_radius);
+        let survey_density = true_density(&scene, 0.0, eval_start, protocol.exposure_radius);
         Ok(Prepared {
             scene,
             survey,
@@ -599,6 +648,7 @@ impl Prepared {
             pairs,
             eval_start,
             density,
+            survey_density,
         })
     }
 
@@ -621,9 +671,13 @@ impl Prepared {
         let mut replan_with = None;
         match &variant.crowd {
             Crowd::None => {}
-            Crowd::Oracle => {
-                let peak = self.density.iter().cloned().fold(0.0, f64::max).max(1e-12);
-                let mean: Vec<f64> = self.density.iter().map(|d| d / peak).collect();
+            Crowd::Density(window) => {
+                let dens = match window {
+                    Window::Evaluation => &self.density,
+                    Window::Survey => &self.survey_density,
+                };
+                let peak = dens.iter().cloned().fold(0.0, f64::max).max(1e-12);
+                let mean: Vec<f64> = dens.iter().map(|d| d / peak).collect();
                 let var = vec![0.0; mean.len()];
                 session.add_fixed_layer("density", variant.weight, &mean, &var)?;
             }
@@ -863,16 +917,13 @@ fn walked_places(scene: &Scene, geometric: &mut Session) -> Vec<[f64; 2]> {
 }
 
 /// A route as points to drive through: from `from`, then the centres of its cells after
-/// the first.
+/// the first (the cell `from` lies in).
 fn route_path(scene: &Scene, from: [f64; 2], route: &Route) -> Vec<[f64; 2]> {
+    let centre = |(r, c): &(usize, usize)| scene.spec().cell_center(*r, *c);
     let mut path = vec![from];
-    path.extend(
-        route
-            .cells
-            .iter()
-            .skip(1)
-            .map(|(r, c)| scene.spec().cell_center(*r, *c)),
-    );
+    // A route of one cell (already in the goal's cell) still ends at its centre.
+    let skip = usize::from(route.cells.len() > 1);
+    path.extend(route.cells.iter().skip(skip).map(centre));
     path
 }
 
@@ -903,6 +954,10 @@ pub struct SceneFigures {
     pub exposure_ratio: f64,
     /// Against the shortest route's total length.
     pub length_ratio: f64,
+    /// The standard error of `exposure_ratio`: the spread of the ratio over bootstrap
+    /// resamples of the pairs (each resample draws the same pairs for the variant and
+    /// the shortest route).
+    pub exposure_se: f64,
     /// Answers taken on the drives.
     pub answers: usize,
     /// Replans on the drives.
@@ -921,10 +976,37 @@ impl SceneFigures {
             length: l,
             exposure_ratio: if re > 0.0 { e / re } else { 1.0 },
             length_ratio: if rl > 0.0 { l / rl } else { 1.0 },
+            exposure_se: bootstrap_se(drives, reference),
             answers: drives.iter().map(|d| d.shots.len()).sum(),
             replans: drives.iter().map(|d| d.replans).sum(),
         }
     }
+}
+
+/// Resamples of the pairs [`bootstrap_se`] draws.
+pub const BOOTSTRAP: usize = 400;
+
+/// The bootstrap standard error of the exposure ratio of `drives` against `reference`
+/// (pair by pair), over [`BOOTSTRAP`] seeded resamples.
+fn bootstrap_se(drives: &[Drive], reference: &[Drive]) -> f64 {
+    let n = drives.len().min(reference.len());
+    if n < 2 {
+        return 0.0;
+    }
+    let mut rng = fastrand::Rng::with_seed(n as u64);
+    let ratios: Vec<f64> = (0..BOOTSTRAP)
+        .map(|_| {
+            let (mut e, mut r) = (0.0, 0.0);
+            for _ in 0..n {
+                let k = rng.usize(..n);
+                e += drives[k].exposure;
+                r += reference[k].exposure;
+            }
+            if r > 0.0 { e / r } else { 1.0 }
+        })
+        .collect();
+    let mean = ratios.iter().sum::<f64>() / ratios.len() as f64;
+    (ratios.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (ratios.len() - 1) as f64).sqrt()
 }
 
 /// The mean of the per-scene ratios, `(exposure, length)`: every scene counts once,
@@ -935,6 +1017,17 @@ pub fn mean_ratios(figures: &[&SceneFigures]) -> (f64, f64) {
         figures.iter().map(|f| f.exposure_ratio).sum::<f64>() / n,
         figures.iter().map(|f| f.length_ratio).sum::<f64>() / n,
     )
+}
+
+/// The standard error of the mean exposure ratio over `figures` (scenes independent).
+pub fn mean_se(figures: &[&SceneFigures]) -> f64 {
+    let n = figures.len().max(1) as f64;
+    figures
+        .iter()
+        .map(|f| f.exposure_se.powi(2))
+        .sum::<f64>()
+        .sqrt()
+        / n
 }
 
 /// The scenes defaults are chosen on; the others are held out.
@@ -953,6 +1046,8 @@ pub struct Outcome {
     pub drives: Vec<Vec<Drive>>,
     /// Per scene: the crowd layer at the first departure of the pictured pair, when asked.
     pub maps: Vec<Option<GpLayer>>,
+    /// Wall-clock seconds the drives took.
+    pub seconds: f64,
 }
 
 impl Outcome {
@@ -986,6 +1081,7 @@ pub fn run_variant(
     progress: &(dyn Fn() + Sync),
 ) -> Result<Outcome> {
     use rayon::prelude::*;
+    let t0 = std::time::Instant::now();
     let mut drives = Vec::with_capacity(scenes.len());
     let mut maps = Vec::with_capacity(scenes.len());
     for (s, prep) in scenes.iter().enumerate() {
@@ -1013,6 +1109,7 @@ pub fn run_variant(
         variant: variant.clone(),
         drives,
         maps,
+        seconds: t0.elapsed().as_secs_f64(),
     })
 }
 
@@ -1029,4 +1126,214 @@ pub fn choice_score(figures: &[SceneFigures]) -> Option<f64> {
     }
     let (e, l) = mean_ratios(&chosen);
     (l <= MAX_LENGTH_RATIO && chosen.iter().all(|f| f.exposure_ratio <= 1.0)).then_some(e)
+}
+
+/// One setting the search tried: the knob turned on top of the settings so far.
+#[derive(Debug, Clone)]
+pub struct Step {
+    /// The pass over the knobs (0, 1, …).
+    pub pass: usize,
+    /// The knob.
+    pub knob: Knob,
+    /// Its drives.
+    pub outcome: Outcome,
+    /// [`choice_score`] of its figures.
+    pub score: Option<f64>,
+    /// Whether the search kept it.
+    pub kept: bool,
+}
+
+/// Whether `a` scores better than `b`: a setting within the bounds beats one outside
+/// them; between two within, the lower mean exposure on the choice scenes; between two
+/// outside, the lower mean exposure with the length bound ignored.
+fn better(a: (Option<f64>, f64), b: (Option<f64>, f64)) -> bool {
+    match (a.0, b.0) {
+        (Some(x), Some(y)) => x < y,
+        (Some(_), None) => true,
+        (None, Some(_)) => false,
+        (None, None) => a.1 < b.1,
+    }
+}
+
+/// The mean exposure ratio over the choice scenes, bounds ignored.
+fn choice_exposure(figures: &[SceneFigures]) -> f64 {
+    let chosen: Vec<&SceneFigures> = figures
+        .iter()
+        .filter(|f| CHOICE_SCENES.contains(&f.scene.as_str()))
+        .collect();
+    mean_ratios(&chosen).0
+}
+
+/// Coordinate descent from `start` over `groups` on the choice scenes: for each group in
+/// turn, every value of it on top of the settings so far, keeping the best (by
+/// [`choice_score`]); passes over the groups until one keeps nothing new or `passes` ran.
+/// Returns the setting reached, its outcome (`start_outcome` when nothing changed) and
+/// every step.
+#[allow(clippy::too_many_arguments)]
+pub fn search(
+    scenes: &[Prepared],
+    protocol: &Protocol,
+    start: &Variant,
+    start_outcome: &Outcome,
+    reference: &Outcome,
+    groups: &[Vec<Knob>],
+    passes: usize,
+    pictured: &[usize],
+    progress: &(dyn Fn(&str) + Sync),
+) -> Result<(Variant, Outcome, Vec<Step>)> {
+    let mut best = start.clone();
+    let mut best_outcome = start_outcome.clone();
+    let f = best_outcome.figures(scenes, reference);
+    let mut best_score = (choice_score(&f), choice_exposure(&f));
+    let mut steps = Vec::new();
+    for pass in 0..passes {
+        let mut changed = false;
+        for group in groups {
+            for knob in group {
+                if knob.holds(&best) {
+                    continue;
+                }
+                let mut v = knob.apply(&best);
+                v.name = knob.to_string();
+                let tick = || progress(&v.name);
+                let outcome = run_variant(scenes, protocol, &v, Some(pictured), &tick)?;
+                let f = outcome.figures(scenes, reference);
+                let score = (choice_score(&f), choice_exposure(&f));
+                steps.push(Step {
+                    pass,
+                    knob: *knob,
+                    outcome,
+                    score: score.0,
+                    kept: false,
+                });
+                if better(score, best_score) {
+                    // The group's best so far: mark it, unmark the one it beat.
+                    for s in steps.iter_mut().rev().skip(1) {
+                        if s.pass == pass && group.contains(&s.knob) {
+                            s.kept = false;
+                        } else {
+                            break;
+                        }
+                    }
+                    if let Some(s) = steps.last_mut() {
+                        s.kept = true;
+                    }
+                    best_score = score;
+                    changed = true;
+                }
+            }
+            // The group's kept value becomes part of the settings.
+            if let Some(s) = steps
+                .iter()
+                .rev()
+                .take_while(|s| s.pass == pass && group.contains(&s.knob))
+                .find(|s| s.kept)
+            {
+                best = s.knob.apply(&best);
+                best_outcome = s.outcome.clone();
+            }
+        }
+        if !changed {
+            break;
+        }
+    }
+    best.name = "chosen".into();
+    best_outcome.variant = best.clone();
+    Ok((best, best_outcome, steps))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::GridSpec;
+    use crate::formats::OccupancyGrid;
+    use crate::formats::tracks::{Frame, Tracks};
+
+    /// A 20 m × 10 m yard with a wall at x 12…12.5 m, y 0…10 m, and `people` in its one
+    /// frame at t = 0.
+    fn yard(people: &[[f64; 2]]) -> Scene {
+        let spec = GridSpec::new(200, 100, 0.1, [0.0, 0.0]).expect("grid");
+        let occupancy = OccupancyGrid::from_blocks(spec, 0.0, &[[12.0, 0.0, 12.5, 10.0]]);
+        let frame = Frame {
+            frame: 0,
+            t: 0.0,
+            people: people
+                .iter()
+                .enumerate()
+                .map(|(i, p)| (i as u32, *p))
+                .collect(),
+        };
+        Scene {
+            name: "yard".into(),
+            tracks: Tracks {
+                dt: 0.4,
+                frames: vec![frame],
+            },
+            occupancy,
+            cleared: 0,
+        }
+    }
+
+    #[test]
+    fn the_camera_counts_people_in_its_view_and_not_behind_a_wall() {
+        let cam = Camera::default(); // 70°, 5 m, crowd from 2
+        let at = [8.0, 5.0];
+        let east = 0.0;
+        // Two people 3 m ahead, 30° apart: inside the 70° view.
+        let two = [
+            [11.0, 5.0],
+            [8.0 + 3.0 * 0.5f64.cos(), 5.0 + 3.0 * 0.5f64.sin()],
+        ];
+        assert_eq!(cam.answer(&yard(&two), at, east, 0.0), Label::Crowd);
+        // The same two seen looking north: one is 90° off, the other ~61°: not in view.
+        let north = std::f64::consts::FRAC_PI_2;
+        assert_eq!(cam.answer(&yard(&two), at, north, 0.0), Label::Free);
+        // One at 4.9 m, one at 5.1 m: only one is within range.
+        let near_far = [[6.9, 5.0], [7.1, 5.0]];
+        assert_eq!(
+            cam.answer(&yard(&near_far), [2.0, 5.0], east, 0.0),
+            Label::Free
+        );
+        let near_near = [[6.9, 5.0], [6.8, 5.0]];
+        assert_eq!(
+            cam.answer(&yard(&near_near), [2.0, 5.0], east, 0.0),
+            Label::Crowd
+        );
+        let far = [[12.9, 5.0], [12.9, 5.2]];
+        // Behind the wall (x > 12.5) from x = 8: hidden, however close to the view's centre.
+        assert_eq!(cam.answer(&yard(&far), at, east, 0.0), Label::Free);
+        // A frame is only seen at its own time (within half a step).
+        assert_eq!(cam.answer(&yard(&two), at, east, 0.19), Label::Crowd);
+        assert_eq!(cam.answer(&yard(&two), at, east, 0.21), Label::Free);
+    }
+
+    #[test]
+    fn placements_put_the_answer_where_they_say() {
+        let cam = Camera::default();
+        let p = Placement::Ahead(2.5).points(&cam, [1.0, 1.0], std::f64::consts::FRAC_PI_2);
+        assert!((p[0][0] - 1.0).abs() < 1e-12 && (p[0][1] - 3.5).abs() < 1e-12);
+        let f = Placement::Footprint.points(&cam, [0.0, 0.0], 0.0);
+        assert_eq!(f.len(), 3);
+        for q in &f {
+            assert!((q[0].hypot(q[1]) - 2.5).abs() < 1e-12);
+        }
+        let side = 17.5f64.to_radians();
+        assert!((f[2][1].atan2(f[2][0]) - side).abs() < 1e-12);
+    }
+
+    #[test]
+    fn exposure_counts_people_within_the_radius_for_one_frame_step() {
+        // Two frames 0.4 s apart; a robot standing at (5, 5) for 0.4 s.
+        let mut scene = yard(&[[5.5, 5.0], [7.0, 5.0]]);
+        scene.tracks.frames.push(Frame {
+            frame: 10,
+            t: 0.4,
+            people: vec![(0, [5.0, 5.9]), (1, [5.0, 6.1])],
+        });
+        let samples = [(0.0, [5.0, 5.0]), (0.4, [5.0, 5.0])];
+        // Frame 0: one within 1 m; frame 1: one within 1 m (0.9), one not (1.1).
+        assert!((exposure(&scene, &samples, 1.0) - 0.8).abs() < 1e-12);
+        assert!((exposure(&scene, &samples, 2.5) - 1.6).abs() < 1e-12);
+        assert_eq!(exposure(&scene, &samples[..1], 1.0), 0.4);
+    }
 }

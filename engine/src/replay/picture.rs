@@ -33,7 +33,8 @@ fn line(img: &mut RgbImage, a: (f64, f64), b: (f64, f64), r: f64, c: Rgb<u8>) {
 }
 
 /// The scene's picture: left, the true density of the evaluation window (people within
-/// the exposure radius, on average; inferno from 0 to its peak) with the pedestrians'
+/// the exposure radius, on average; inferno from 0 to its peak on a square-root scale)
+/// with the pedestrians'
 /// tracks over the drive; right, the crowd map planned on at departure (the mean,
 /// inferno 0 → 1). On both: the shortest route (white) and `name`'s route as driven
 /// (cyan), start (green) and goal (red); obstacles grey; a legend and a scale bar.
@@ -54,21 +55,24 @@ pub fn scene_image(
     let px_per_m = scale.up as f64 / scale.down as f64 / grid.resolution();
     let ts = text_scale(2 * pw + GAP);
     let title_h = 9 * ts + 4;
-    let legend_h = 3 * (9 * ts + 2) + 6;
+    let legend_h = 4 * (9 * ts + 2) + 6;
     let mut img = RgbImage::from_pixel(
         2 * pw + GAP,
         title_h + ph + BAR + 2 + legend_h,
         Rgb([255, 255, 255]),
     );
     let mut body = RgbImage::from_pixel(2 * pw + GAP, ph + BAR + 2, Rgb([255, 255, 255]));
+    // On a square-root scale: a group standing still would otherwise leave the walkways
+    // black beside it.
     let peak = prep.density.iter().cloned().fold(0.0, f64::max).max(1e-9);
+    let root: Vec<f64> = prep.density.iter().map(|d| d.max(0.0).sqrt()).collect();
     panel(
         &mut body,
         0,
         grid,
-        &prep.density,
+        &root,
         0.0,
-        peak,
+        peak.sqrt(),
         colorous::INFERNO,
         occ,
         scale,
@@ -137,7 +141,7 @@ pub fn scene_image(
         &mut img,
         0,
         1,
-        &format!("{scene}: TRUE DENSITY, EVALUATION WINDOW"),
+        &format!("{scene}: TRUE DENSITY, DRIVES"),
         ts,
         BLACK,
     );
@@ -146,17 +150,24 @@ pub fn scene_image(
         &mut img,
         pw + GAP,
         1,
-        &format!("CROWD MAP AT DEPARTURE ({depart:.0} S)"),
+        &format!("CROWD MAP AT {depart:.0} S"),
         ts,
         BLACK,
     );
     let y0 = title_h + ph + BAR + 4;
-    draw_text(&mut img, 0, y0, "PEOPLE WITHIN 1 M: 0", ts, BLACK);
+    draw_text(
+        &mut img,
+        0,
+        y0,
+        "PEOPLE WITHIN 1 M (SQRT SCALE) 0",
+        ts,
+        BLACK,
+    );
     draw_text_right(&mut img, pw, y0, &format!("{peak:.2}"), ts, BLACK);
     draw_text(&mut img, pw + GAP, y0, "CROWD MEAN 0", ts, BLACK);
     draw_text_right(&mut img, 2 * pw + GAP, y0, "1", ts, BLACK);
     let y1 = y0 + 9 * ts + 2;
-    let mut x = 0;
+    let (mut x, mut ky) = (0, y1);
     let keys = [
         (
             SHORTEST,
@@ -177,25 +188,26 @@ pub fn scene_image(
         (TRACK, "PEDESTRIANS".to_string()),
     ];
     for (c, label) in &keys {
+        // A key that does not fit the row starts the next.
+        if x > 0 && x + 14 * ts + text_width(label, ts) > img.width() {
+            (x, ky) = (0, ky + 9 * ts + 2);
+        }
         for dx in 0..12 * ts {
             for dy in 0..3 * ts {
-                img.put_pixel(x + dx, y1 + 2 * ts + dy, *c);
+                img.put_pixel(x + dx, ky + 2 * ts + dy, *c);
             }
         }
         for dx in 0..12 * ts {
             // A dark edge so the white key shows on white.
-            img.put_pixel(x + dx, y1 + 2 * ts, BLACK);
-            img.put_pixel(x + dx, y1 + 5 * ts - 1, BLACK);
+            img.put_pixel(x + dx, ky + 2 * ts, BLACK);
+            img.put_pixel(x + dx, ky + 5 * ts - 1, BLACK);
         }
-        draw_text(&mut img, x + 14 * ts, y1, label, ts, BLACK);
+        draw_text(&mut img, x + 14 * ts, ky, label, ts, BLACK);
         x += 14 * ts + text_width(label, ts) + 8 * ts;
-        if x > pw {
-            x = 0;
-        }
     }
-    let y2 = y1 + 9 * ts + 2;
-    let x2 = draw_keys_start_goal(&mut img, y2 + 9 * ts + 2, ts);
-    scale_bar(&mut img, x2 + 10 * ts, y2 + 9 * ts + 2, px_per_m, ts);
+    let y2 = ky + 9 * ts + 2;
+    let x2 = draw_keys_start_goal(&mut img, y2, ts);
+    scale_bar(&mut img, x2 + 10 * ts, y2, px_per_m, ts);
     img
 }
 
@@ -231,12 +243,14 @@ fn tick_step(span: f64) -> f64 {
 pub fn tradeoff_plot(points: &[(String, f64, f64)]) -> RgbImage {
     let (w, h) = (1100u32, 760u32);
     let ts = 2u32;
-    let (left, right, top, bottom) = (90u32, 330u32, 40u32, 70u32);
+    let (left, right, top, bottom) = (90u32, 360u32, 56u32, 70u32);
     let mut img = RgbImage::from_pixel(w, h, Rgb([255, 255, 255]));
     let (mut x0, mut x1, mut y0, mut y1) = (1.0f64, 1.12f64, 0.3f64, 1.0f64);
     for (_, l, e) in points {
         (x0, x1, y0, y1) = (x0.min(*l), x1.max(*l), y0.min(*e), y1.max(*e));
     }
+    // Room around the extremes, so no dot sits on a frame.
+    let (x0, x1, y0, y1) = (x0 - 0.01, x1 + 0.01, y0 - 0.03, y1 + 0.03);
     let (xs, ys) = (tick_step(x1 - x0), tick_step(y1 - y0));
     let (x0, x1) = ((x0 / xs).floor() * xs, (x1 / xs).ceil() * xs);
     let (y0, y1) = ((y0 / ys).floor() * ys, (y1 / ys).ceil() * ys);
@@ -306,7 +320,7 @@ pub fn tradeoff_plot(points: &[(String, f64, f64)]) -> RgbImage {
         let c = match name.as_str() {
             "paper" => Rgb([200, 0, 0]),
             "amg defaults" | "chosen" => Rgb([0, 110, 230]),
-            "oracle" => Rgb([90, 90, 90]),
+            n if n.starts_with("oracle") => Rgb([90, 90, 90]),
             _ => c,
         };
         disc(&mut img, px(*l), py(*e), 6.0, c, BLACK);
@@ -319,24 +333,25 @@ pub fn tradeoff_plot(points: &[(String, f64, f64)]) -> RgbImage {
             ts,
             BLACK,
         );
-        let ky = top + k as u32 * 9 * ts;
-        if ky + 8 * ts < h {
+        // The key, in small print: `N NAME (EXPOSURE, LENGTH)` a row.
+        let ky = top + k as u32 * 11;
+        if ky + 10 < h {
             disc(
                 &mut img,
                 (w - right + 24) as f64,
-                (ky + 7) as f64,
-                5.0,
+                (ky + 3) as f64,
+                4.0,
                 c,
                 BLACK,
             );
             let label = format!("{num} {} ({e:.2}, {l:.3})", name.to_uppercase());
-            draw_text(&mut img, w - right + 36, ky, &label, ts, BLACK);
+            draw_text(&mut img, w - right + 32, ky, &label, 1, BLACK);
         }
     }
     draw_text(
         &mut img,
         left,
-        8,
+        6,
         "EXPOSURE AGAINST LENGTH, MEAN OVER SCENES (SHORTEST ROUTE = 1)",
         ts,
         BLACK,
@@ -350,6 +365,6 @@ pub fn tradeoff_plot(points: &[(String, f64, f64)]) -> RgbImage {
         ts,
         BLACK,
     );
-    draw_text(&mut img, 4, top - 18, "EXPOSURE / SHORTEST", ts, BLACK);
+    draw_text(&mut img, 4, top - 26, "EXPOSURE / SHORTEST", ts, BLACK);
     img
 }

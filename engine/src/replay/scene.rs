@@ -16,6 +16,13 @@ pub const FRAME_DT: f64 = 0.4;
 /// How far the map reaches beyond the farthest pedestrian, metres.
 pub const MARGIN: f64 = 1.0;
 
+/// In the UCY scenes, ground within this many metres of a place a pedestrian stood is
+/// free, whatever the polygons say (a person's half-width): they are approximate, and
+/// zara02 reuses zara01's drawing with other parked cars (`SOURCES.md`), so 9.6% of
+/// zara02's positions fall on its obstacles as drawn. The ETH and hotel masks are the
+/// authors' own, with no position on them, and are kept as they are.
+pub const WALKED_RADIUS: f64 = 0.25;
+
 /// A scene to replay.
 #[derive(Debug, Clone)]
 pub struct Scene {
@@ -23,8 +30,11 @@ pub struct Scene {
     pub name: String,
     /// The pedestrians.
     pub tracks: Tracks,
-    /// The static obstacles on a grid covering every track with [`MARGIN`] around.
+    /// The static obstacles on a grid covering every track with [`MARGIN`] around; in
+    /// the UCY scenes cleared within [`WALKED_RADIUS`] of every pedestrian position.
     pub occupancy: OccupancyGrid,
+    /// Occupied cells that clearing freed.
+    pub cleared: usize,
 }
 
 /// How an obstacles file's polygon is painted.
@@ -57,11 +67,41 @@ impl Scene {
         let h = ((e[3] + MARGIN - y0) / resolution).ceil() as usize;
         let spec = GridSpec::new(w, h, resolution, [x0, y0])?;
         let obstacles = dir.join("scene").join(name).join("obstacles_world.txt");
-        let occupancy = read_obstacles(&obstacles, spec)?;
+        let raw = read_obstacles(&obstacles, spec)?;
+        let mut data = raw.data().to_vec();
+        let reach = (WALKED_RADIUS / resolution).ceil() as i64;
+        let mut cleared = 0;
+        let polygons = !matches!(name, "eth" | "hotel");
+        for (_, p) in tracks
+            .frames
+            .iter()
+            .flat_map(|f| &f.people)
+            .filter(|_| polygons)
+        {
+            let Some((r, c)) = spec.world_to_cell(p[0], p[1]) else {
+                continue;
+            };
+            for dr in -reach..=reach {
+                for dc in -reach..=reach {
+                    let (rr, cc) = (r as i64 + dr, c as i64 + dc);
+                    if rr < 0 || cc < 0 || rr >= h as i64 || cc >= w as i64 {
+                        continue;
+                    }
+                    let (rr, cc) = (rr as usize, cc as usize);
+                    let q = spec.cell_center(rr, cc);
+                    let i = spec.index(rr, cc);
+                    if data[i] == OCCUPIED && (q[0] - p[0]).hypot(q[1] - p[1]) <= WALKED_RADIUS {
+                        data[i] = FREE;
+                        cleared += 1;
+                    }
+                }
+            }
+        }
         Ok(Scene {
             name: name.to_string(),
             tracks,
-            occupancy,
+            occupancy: OccupancyGrid::new(spec, data)?,
+            cleared,
         })
     }
 
@@ -101,12 +141,12 @@ impl Scene {
     }
 }
 
-/// Reads `obstacles_world.txt` onto `spec`: `x y` rows are obstacle points (ETH, hotel:
+/// Reads `obstacles_world.txt` onto `spec`, as drawn (nothing cleared): `x y` rows are obstacle points (ETH, hotel:
 /// every obstacle pixel of the authors' mask, a few centimetres apart), each occupying its
 /// cell; `polygon_id class x y` rows are closed polygons (UCY) painted in file order,
 /// each cell taking the class of the last polygon holding its centre (`obstacle` is
 /// occupied; `boundary` and `walkable` are free).
-fn read_obstacles(path: &Path, spec: GridSpec) -> Result<OccupancyGrid> {
+pub fn read_obstacles(path: &Path, spec: GridSpec) -> Result<OccupancyGrid> {
     let text = read_text(path)?;
     let mut data = vec![FREE; spec.cells()];
     let mut polygons: Vec<(Class, Vec<[f64; 2]>)> = Vec::new();
