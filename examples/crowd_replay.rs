@@ -188,8 +188,11 @@ fn main() -> Result<()> {
         };
         write!(table, " {n}{held} |")?;
     }
-    writeln!(table, " mean, choice scenes | mean, held out | mean, all |")?;
-    writeln!(table, "|---|{}---|---|---|", "---|".repeat(names.len()))?;
+    writeln!(
+        table,
+        " mean, choice scenes | mean, held out | mean, all | missed the target by |"
+    )?;
+    writeln!(table, "|---|{}---|---|---|---|", "---|".repeat(names.len()))?;
     let mut json_rows = Vec::new();
     for (name, o) in &rows {
         let f = figures(o);
@@ -215,7 +218,25 @@ fn main() -> Result<()> {
                 write!(table, " {e:.2}× ±{se:.2} / {l:.3}× |")?;
             }
         }
-        writeln!(table)?;
+        // The target over the five scenes: exposure, length, no scene above 1.
+        let (e, l) = replay::mean_ratios(&f.iter().collect::<Vec<_>>());
+        let worse = f.iter().filter(|s| s.exposure_ratio > 1.0).count();
+        let mut miss = Vec::new();
+        if e > replay::TARGET_EXPOSURE {
+            miss.push(format!("exposure +{:.2}", e - replay::TARGET_EXPOSURE));
+        }
+        if l > replay::MAX_LENGTH_RATIO {
+            miss.push(format!("length +{:.3}", l - replay::MAX_LENGTH_RATIO));
+        }
+        if worse > 0 {
+            miss.push(format!("{worse} scene(s) above 1.0×"));
+        }
+        let miss = if miss.is_empty() {
+            "met".to_string()
+        } else {
+            miss.join(", ")
+        };
+        writeln!(table, " {miss} |")?;
         json_rows.push(serde_json::json!({ "row": name, "variant": o.variant, "seconds": o.seconds, "scenes": f }));
     }
     let shortest: Vec<String> = reference

@@ -1034,8 +1034,12 @@ pub fn mean_se(figures: &[&SceneFigures]) -> f64 {
 pub const CHOICE_SCENES: [&str; 3] = ["eth", "hotel", "zara01"];
 
 /// The most a chosen setting may lengthen the routes, on average over the choice scenes
-/// (the bound: 1.12× the shortest route's length).
+/// (the target's bound: 1.12× the shortest route's length).
 pub const MAX_LENGTH_RATIO: f64 = 1.12;
+
+/// The exposure amg's defaults aim at over the five scenes, against the shortest route's
+/// (at most [`MAX_LENGTH_RATIO`] its length, no scene above 1.0×).
+pub const TARGET_EXPOSURE: f64 = 0.45;
 
 /// A variant's drives over every scene.
 #[derive(Debug, Clone)]
