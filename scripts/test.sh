@@ -39,9 +39,10 @@ export AMG_REQUIRE_DATA=1
 # display). tests/cli_gpu.rs clears this again to check the binary's own switch.
 export NODEVICE_SELECT=1
 cargo fmt --all -- --check
-cargo clippy --release --workspace --all-targets --locked -- -D warnings
-cargo test --release --workspace --locked
+# Every feature: `ros` (the ROS 2 node on RustDDS) is built, linted and tested too.
+cargo clippy --release --workspace --all-targets --all-features --locked -- -D warnings
+cargo test --release --workspace --all-features --locked
 # The crowd replay, short (one scene, three pairs, one pass of the search): the whole
 # example end to end, as its README section runs it in full.
-cargo run --release --locked --example crowd_replay -- \
+cargo run --release --all-features --locked --example crowd_replay -- \
   --data ../shared/data/crowds --scenes zara01 --short --quiet --out target/replay-short

@@ -39,6 +39,7 @@ pub mod observation;
 pub mod plan;
 pub mod render;
 pub mod replay;
+pub mod ros;
 pub mod session;
 mod simd;
 
