@@ -21,9 +21,10 @@ if ! have_vulkan_icd; then
   fi
 fi
 
-# Outside readers (Pillow, NumPy) for the files amg writes, in a venv of the tests' own.
+# Outside readers (Pillow, NumPy) for the files amg writes and the ROS 2 oracles (cyclonedds,
+# rosbags), in a venv of the tests' own.
 venv=target/oracle-venv
-if ! "$venv/bin/python" -c "import PIL, numpy" >/dev/null 2>&1; then
+if ! "$venv/bin/python" -c "import PIL, numpy, cyclonedds, rosbags" >/dev/null 2>&1; then
   echo "test.sh: installing the tests' Python readers into $venv (tests/oracles/requirements.txt)"
   python3 -m venv "$venv"
   "$venv/bin/pip" install --quiet --disable-pip-version-check -r tests/oracles/requirements.txt

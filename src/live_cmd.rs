@@ -172,7 +172,7 @@ fn rejection_text(e: &Error) -> String {
 }
 
 /// The observations journal: appended and flushed answer by answer.
-struct Journal {
+pub(crate) struct Journal {
     path: PathBuf,
     file: std::fs::File,
 }
@@ -226,7 +226,7 @@ impl Journal {
     }
 
     /// Appends answers, one write and flush each.
-    fn append(&mut self, answers: &[Observation]) -> std::io::Result<()> {
+    pub(crate) fn append(&mut self, answers: &[Observation]) -> std::io::Result<()> {
         for a in answers {
             self.file
                 .write_all(&observations::line_bytes(&observations::record(a)))?;
@@ -500,7 +500,13 @@ fn failure(id: &Value, e: &RpcError) -> Value {
     json!({ "jsonrpc": "2.0", "id": id, "error": e.to_json() })
 }
 
-pub(crate) fn run(args: &LiveArgs) -> Result<()> {
+/// The session `amg live` (and `amg ros`) keeps: the map, one crowd layer with the GP
+/// flags, the fusion weights, and the journal replayed into it. `who` names the command in
+/// the log.
+pub(crate) fn open_session(
+    args: &LiveArgs,
+    who: &str,
+) -> Result<(Session, usize, Option<Journal>)> {
     let hyper = args.gp.hyper();
     hyper.validate()?;
     let ratio = parse_ratio(&args.weights, 1)?;
@@ -534,11 +540,16 @@ pub(crate) fn run(args: &LiveArgs) -> Result<()> {
                     other => return Err(other.into()),
                 }
             }
-            eprintln!("amg live: replayed {n} answers from {}", path.display());
+            eprintln!("{who}: replayed {n} answers from {}", path.display());
             Some(j)
         }
         None => None,
     };
+    Ok((session, layer, journal))
+}
+
+pub(crate) fn run(args: &LiveArgs) -> Result<()> {
+    let (session, layer, journal) = open_session(args, "amg live")?;
     let spec = *session.spec();
     eprintln!(
         "amg live: {}×{} cells of {} m, backend {}; reading JSON-RPC requests from stdin",

@@ -9,6 +9,8 @@ mod label_cmd;
 mod live_cmd;
 mod map_cmd;
 mod plan_cmd;
+#[cfg(feature = "ros")]
+mod ros_cmd;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -36,6 +38,10 @@ enum Command {
     Plan(Box<plan_cmd::PlanArgs>),
     /// Keep a live crowd map and replan on it answer by answer (JSON-RPC 2.0 over stdio).
     Live(Box<live_cmd::LiveArgs>),
+    /// The live session as a ROS 2 node (/amg): answers and goals in, nav2's cost map mask
+    /// and routes out (the `ros` cargo feature).
+    #[cfg(feature = "ros")]
+    Ros(Box<ros_cmd::RosArgs>),
     /// The paper's experiment end to end on a built-in campus: crowd layers, fusion, routes.
     Demo(Box<demo_cmd::DemoArgs>),
     /// List the GPU adapters wgpu sees (name, API, type, the limits that matter here).
@@ -84,6 +90,8 @@ fn main() -> ExitCode {
         Command::Plan(args) => plan_cmd::run(&args),
         Command::Demo(args) => demo_cmd::run(&args),
         Command::Live(args) => live_cmd::run(&args),
+        #[cfg(feature = "ros")]
+        Command::Ros(args) => ros_cmd::run(&args),
         Command::Adapters(args) => backend::run_adapters(&args),
     };
     match result {

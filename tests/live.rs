@@ -9,30 +9,10 @@ mod common;
 
 use serde_json::{Value, json};
 use std::io::{BufRead, BufReader, Write};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Child, ChildStdin, Command, Stdio};
 use std::sync::mpsc::{Receiver, channel};
 use std::time::Duration;
-
-/// A 40 m × 30 m yard of 0.5 m cells: a wall at x = 20 m from the bottom to y = 20 m, and
-/// a closed 4 m box in the top-right corner (its inside cannot be reached).
-fn write_map(dir: &Path) -> PathBuf {
-    let (w, h) = (80u32, 60u32);
-    let img = image::GrayImage::from_fn(w, h, |x, y| {
-        let wall = x == 40 && y >= 20;
-        let box_edge =
-            (x == 70 || x == 78) && y <= 8 || (y == 0 || y == 8) && (70..=78).contains(&x);
-        image::Luma([if wall || box_edge { 0 } else { 254 }])
-    });
-    img.save(dir.join("yard.pgm")).unwrap();
-    let yaml = dir.join("yard.yaml");
-    std::fs::write(
-        &yaml,
-        "image: yard.pgm\nresolution: 0.5\norigin: [0.0, 0.0, 0.0]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.25\n",
-    )
-    .unwrap();
-    yaml
-}
 
 /// A running `amg live`: requests in, one response line out per request.
 struct Live {
@@ -144,7 +124,7 @@ fn answers() -> Vec<Value> {
 fn every_method_and_every_error() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let map = write_map(d);
+    let map = common::write_yard(d);
     let journal = d.join("journal.csv");
     let mut live = Live::start(&map, &journal, &[]);
 
@@ -389,7 +369,7 @@ fn every_method_and_every_error() {
 fn killed_session_restarts_from_its_journal() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let map = write_map(d);
+    let map = common::write_yard(d);
     let all = answers();
     let (start, goal) = ([2.0, 2.0], [38.0, 8.0]);
     let step = |live: &mut Live, i: usize| {

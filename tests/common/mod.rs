@@ -273,3 +273,23 @@ pub fn check_route(
         }
     }
 }
+
+/// A 40 m × 30 m yard of 0.5 m cells: a wall at x = 20 m from the bottom to y = 20 m, and
+/// a closed 4 m box in the top-right corner (its inside cannot be reached).
+pub fn write_yard(dir: &std::path::Path) -> PathBuf {
+    let (w, h) = (80u32, 60u32);
+    let img = image::GrayImage::from_fn(w, h, |x, y| {
+        let wall = x == 40 && y >= 20;
+        let box_edge =
+            (x == 70 || x == 78) && y <= 8 || (y == 0 || y == 8) && (70..=78).contains(&x);
+        image::Luma([if wall || box_edge { 0 } else { 254 }])
+    });
+    img.save(dir.join("yard.pgm")).expect("write yard.pgm");
+    let yaml = dir.join("yard.yaml");
+    std::fs::write(
+        &yaml,
+        "image: yard.pgm\nresolution: 0.5\norigin: [0.0, 0.0, 0.0]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.25\n",
+    )
+    .expect("write yard.yaml");
+    yaml
+}

@@ -1,0 +1,426 @@
+//! `amg ros`: the live session as a ROS 2 node named `amg`, on the pure-Rust ros2-client
+//! (RustDDS): no ROS install. It takes crowd/free answers as points and goals as poses,
+//! and publishes the fused cost map as a nav2 costmap-filter mask, the crowd mean and the
+//! route. Everything it computes is the engine's `Session` (through `amg live`'s setup)
+//! and `amg_engine::ros`'s encoders; this file moves messages.
+
+use crate::live_cmd::{Journal, LiveArgs, open_session};
+use amg_engine::observation::{Label, Observation};
+use amg_engine::plan::{Cell, cell_of};
+use amg_engine::ros::{self, msg};
+use amg_engine::session::{Rejection, Session};
+use amg_engine::{Endpoint, GridSpec};
+use anyhow::{Result, anyhow};
+use clap::{Args, ValueEnum};
+use ros2_client::qos::{Durability, History, WhenFull};
+use ros2_client::{
+    Context, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher, QosProfile,
+    Subscription,
+};
+use serde::Serialize;
+use serde::de::DeserializeOwned;
+use std::time::{Duration, Instant};
+
+/// The live session as a ROS 2 node (`/amg`): answers in, cost map and routes out.
+///
+/// In: `geometry_msgs/PointStamped` answers on /amg/crowd and /amg/free (RViz's "Publish
+/// Point" sends the same type), goals as `geometry_msgs/PoseStamped` on /goal_pose, the
+/// robot's pose on --pose. Out: /amg/costmap (`nav_msgs/OccupancyGrid`, the fused cost as
+/// a nav2 costmap-filter mask, v = round(c·100/254), −1 unknown, row 0 at the bottom) with
+/// /amg/costmap_filter_info (`nav2_msgs/CostmapFilterInfo`: keepout, base 0, multiplier
+/// 1), both reliable and transient-local as map_server's; /amg/costmap_updates
+/// (`map_msgs/OccupancyGridUpdate`) for the changed window between full grids;
+/// /amg/crowd_mean (the GP mean, 0–100); /amg/plan (`nav_msgs/Path`). Bad input is logged
+/// and dropped; the node goes on.
+#[derive(Args, Debug)]
+pub(crate) struct RosArgs {
+    #[command(flatten)]
+    live: LiveArgs,
+
+    /// The map frame: answers and goals in any other frame are refused (logged).
+    #[arg(long, value_name = "F", default_value = "map")]
+    frame: String,
+
+    /// The robot's pose topic, the start of every route.
+    #[arg(long, value_name = "TOPIC", default_value = "/amcl_pose")]
+    pose: String,
+
+    /// The pose topic's type: amcl's `geometry_msgs/PoseWithCovarianceStamped`, or
+    /// `nav_msgs/Odometry`.
+    #[arg(long, value_enum, default_value_t = PoseType::Amcl)]
+    pose_type: PoseType,
+
+    /// Full grids at most this often, Hz (nav2's costmap publisher: 1); changes between
+    /// them go out as updates of the changed window.
+    #[arg(long, value_name = "HZ", default_value_t = 1.0)]
+    publish_rate: f64,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, ValueEnum)]
+enum PoseType {
+    /// geometry_msgs/PoseWithCovarianceStamped.
+    Amcl,
+    /// nav_msgs/Odometry.
+    Odom,
+}
+
+/// map_server's QoS: reliable, transient-local, keep the last 1.
+fn latched() -> QosProfile {
+    QosProfile::publisher_default()
+        .reliability_reliable(WhenFull::DEFAULT)
+        .durability(Durability::TransientLocal)
+        .history(History::KeepLast { depth: 1 })
+}
+
+/// Inputs: reliable, volatile, keep the last 10.
+fn input() -> QosProfile {
+    QosProfile::publisher_default()
+        .reliability_reliable(WhenFull::DEFAULT)
+        .durability(Durability::Volatile)
+        .history(History::KeepLast { depth: 10 })
+}
+
+fn name(full: &str) -> Result<Name> {
+    Name::parse(full).map_err(|e| anyhow!("topic {full}: {e:?}"))
+}
+
+fn publisher<M: Serialize>(
+    node: &mut Node,
+    topic: &str,
+    (pkg, ty): (&str, &str),
+    qos: QosProfile,
+) -> Result<Publisher<M>> {
+    let t = node
+        .create_topic(&name(topic)?, MessageTypeName::new(pkg, ty), &qos)
+        .map_err(|e| anyhow!("topic {topic}: {e:?}"))?;
+    node.create_publisher::<M>(&t, None)
+        .map_err(|e| anyhow!("publisher {topic}: {e:?}"))
+}
+
+fn subscription<M: 'static>(
+    node: &mut Node,
+    topic: &str,
+    (pkg, ty): (&str, &str),
+    qos: QosProfile,
+) -> Result<Subscription<M>> {
+    let t = node
+        .create_topic(&name(topic)?, MessageTypeName::new(pkg, ty), &qos)
+        .map_err(|e| anyhow!("topic {topic}: {e:?}"))?;
+    node.create_subscription::<M>(&t, None)
+        .map_err(|e| anyhow!("subscription {topic}: {e:?}"))
+}
+
+/// Every message waiting on `sub`; a sample that does not deserialize is logged.
+fn drain<M: 'static + DeserializeOwned>(sub: &Subscription<M>, topic: &str) -> Vec<M> {
+    let mut out = Vec::new();
+    loop {
+        match sub.take() {
+            Ok(Some((m, _))) => out.push(m),
+            Ok(None) => return out,
+            Err(e) => {
+                eprintln!("amg ros: {topic}: a message that does not read: {e:?}");
+                return out;
+            }
+        }
+    }
+}
+
+/// What the node holds besides the session.
+struct Amg {
+    session: Session,
+    layer: usize,
+    journal: Option<Journal>,
+    frame: String,
+    pose: Option<[f64; 2]>,
+    goal: Option<[f64; 2]>,
+    route: Option<Vec<Cell>>,
+}
+
+impl Amg {
+    fn header(&self, stamp: msg::Time) -> msg::Header {
+        msg::Header {
+            stamp,
+            frame_id: self.frame.clone(),
+        }
+    }
+
+    /// An answer from a point on `topic`, or why not.
+    fn answer(&self, m: &msg::PointStamped, label: Label, topic: &str) -> Result<Observation> {
+        if m.header.frame_id != self.frame {
+            return Err(anyhow!(
+                "{topic}: a point in frame `{}`, not the map frame `{}`: dropped",
+                m.header.frame_id,
+                self.frame
+            ));
+        }
+        let (x, y) = (m.point.x, m.point.y);
+        let t = m.header.stamp.secs();
+        let a = Observation::labelled(x, y, label, Some(t));
+        if let Some(r) = self.session.check_answer(self.layer, &a)? {
+            let why = match r {
+                Rejection::NotFinite => format!("({x}, {y}): {r}"),
+                _ => r.to_string(),
+            };
+            return Err(anyhow!("{topic}: an answer dropped: {why}"));
+        }
+        Ok(a)
+    }
+
+    /// Plans from the pose to the goal; the route, or why not.
+    fn replan(&mut self) -> Result<Option<Vec<Cell>>> {
+        let (Some(start), Some(goal)) = (self.pose, self.goal) else {
+            return Ok(None);
+        };
+        let spec = *self.session.spec();
+        let s = cell_of(&spec, start, Endpoint::Start)?;
+        let g = cell_of(&spec, goal, Endpoint::Goal)?;
+        Ok(Some(self.session.plan_cells(s, g)?.cells))
+    }
+}
+
+fn now() -> msg::Time {
+    let t = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0.0, |d| d.as_secs_f64());
+    msg::Time::from_secs(t)
+}
+
+pub(crate) fn run(args: &RosArgs) -> Result<()> {
+    if !(args.publish_rate.is_finite() && args.publish_rate > 0.0) {
+        anyhow::bail!(
+            "--publish-rate must be a positive number of Hz, got {}",
+            args.publish_rate
+        );
+    }
+    let (session, layer, journal) = open_session(&args.live, "amg ros")?;
+    let spec: GridSpec = *session.spec();
+    let context = Context::new().map_err(|e| anyhow!("cannot start DDS: {e:?}"))?;
+    let node_name = NodeName::new("/", "amg").map_err(|e| anyhow!("node name: {e:?}"))?;
+    let mut node = context
+        .new_node(node_name, NodeOptions::new())
+        .map_err(|e| anyhow!("cannot create the node: {e:?}"))?;
+    let costmap_pub = publisher::<msg::OccupancyGrid>(
+        &mut node,
+        "/amg/costmap",
+        ("nav_msgs", "OccupancyGrid"),
+        latched(),
+    )?;
+    let info_pub = publisher::<msg::CostmapFilterInfo>(
+        &mut node,
+        "/amg/costmap_filter_info",
+        ("nav2_msgs", "CostmapFilterInfo"),
+        latched(),
+    )?;
+    let updates_pub = publisher::<msg::OccupancyGridUpdate>(
+        &mut node,
+        "/amg/costmap_updates",
+        ("map_msgs", "OccupancyGridUpdate"),
+        input(),
+    )?;
+    let mean_pub = publisher::<msg::OccupancyGrid>(
+        &mut node,
+        "/amg/crowd_mean",
+        ("nav_msgs", "OccupancyGrid"),
+        latched(),
+    )?;
+    let plan_pub = publisher::<msg::Path>(&mut node, "/amg/plan", ("nav_msgs", "Path"), latched())?;
+    let crowd_sub = subscription::<msg::PointStamped>(
+        &mut node,
+        "/amg/crowd",
+        ("geometry_msgs", "PointStamped"),
+        input(),
+    )?;
+    let free_sub = subscription::<msg::PointStamped>(
+        &mut node,
+        "/amg/free",
+        ("geometry_msgs", "PointStamped"),
+        input(),
+    )?;
+    let goal_sub = subscription::<msg::PoseStamped>(
+        &mut node,
+        "/goal_pose",
+        ("geometry_msgs", "PoseStamped"),
+        input(),
+    )?;
+    let amcl_sub = match args.pose_type {
+        PoseType::Amcl => Some(subscription::<msg::PoseWithCovarianceStamped>(
+            &mut node,
+            &args.pose,
+            ("geometry_msgs", "PoseWithCovarianceStamped"),
+            input(),
+        )?),
+        PoseType::Odom => None,
+    };
+    let odom_sub = match args.pose_type {
+        PoseType::Odom => Some(subscription::<msg::Odometry>(
+            &mut node,
+            &args.pose,
+            ("nav_msgs", "Odometry"),
+            input(),
+        )?),
+        PoseType::Amcl => None,
+    };
+    eprintln!(
+        "amg ros: node /amg, {}×{} cells of {} m in frame `{}`; answers on /amg/crowd and /amg/free, goals on /goal_pose, pose on {}",
+        spec.width(),
+        spec.height(),
+        spec.resolution(),
+        args.frame,
+        args.pose
+    );
+    let mut n = Amg {
+        session,
+        layer,
+        journal,
+        frame: args.frame.clone(),
+        pose: None,
+        goal: None,
+        route: None,
+    };
+    let load_time = now();
+    let period = Duration::from_secs_f64(1.0 / args.publish_rate);
+    let mut last_full: Option<Instant> = None;
+    let mut pending: Option<[usize; 4]> = None;
+    let mut full_due = true;
+    // Ctrl-C (or a SIGTERM) ends the loop; every accepted answer is already in the journal,
+    // written and flushed one by one.
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let flag = stop.clone();
+    ctrlc::set_handler(move || flag.store(true, std::sync::atomic::Ordering::SeqCst))
+        .map_err(|e| anyhow!("cannot catch Ctrl-C: {e}"))?;
+    while !stop.load(std::sync::atomic::Ordering::SeqCst) {
+        // Answers.
+        let mut accepted = Vec::new();
+        for (sub, label, topic) in [
+            (&crowd_sub, Label::Crowd, "/amg/crowd"),
+            (&free_sub, Label::Free, "/amg/free"),
+        ] {
+            for m in drain(sub, topic) {
+                match n.answer(&m, label, topic) {
+                    Ok(a) => accepted.push(a),
+                    Err(e) => eprintln!("amg ros: {e:#}"),
+                }
+            }
+        }
+        let mut replan = false;
+        if !accepted.is_empty() {
+            let kept = accepted.clone();
+            match n.session.observe(n.layer, accepted) {
+                Ok(_) => {
+                    if let Some(j) = &mut n.journal
+                        && let Err(e) = j.append(&kept)
+                    {
+                        eprintln!("amg ros: the journal: {e}");
+                    }
+                    n.session.set_time(None)?;
+                    let report = n.session.update(None)?;
+                    if let Some(w) = report.dirty {
+                        pending = Some(match pending {
+                            Some(p) => [
+                                p[0].min(w[0]),
+                                p[1].max(w[1]),
+                                p[2].min(w[2]),
+                                p[3].max(w[3]),
+                            ],
+                            None => w,
+                        });
+                    }
+                    replan = true;
+                }
+                Err(e) => eprintln!("amg ros: answers dropped: {e}"),
+            }
+        }
+        // The pose, then goals.
+        if let Some(sub) = &amcl_sub
+            && let Some(m) = drain(sub, &args.pose).pop()
+        {
+            n.pose = Some([m.pose.pose.position.x, m.pose.pose.position.y]);
+        }
+        if let Some(sub) = &odom_sub
+            && let Some(m) = drain(sub, &args.pose).pop()
+        {
+            n.pose = Some([m.pose.pose.position.x, m.pose.pose.position.y]);
+        }
+        for g in drain(&goal_sub, "/goal_pose") {
+            if g.header.frame_id != n.frame {
+                eprintln!(
+                    "amg ros: /goal_pose: a goal in frame `{}`, not the map frame `{}`: dropped",
+                    g.header.frame_id, n.frame
+                );
+                continue;
+            }
+            n.goal = Some([g.pose.position.x, g.pose.position.y]);
+            n.route = None;
+            replan = true;
+            if n.pose.is_none() {
+                eprintln!(
+                    "amg ros: a goal, and no pose yet on {}: planned when one arrives",
+                    args.pose
+                );
+            }
+        }
+        if n.pose.is_some() && n.goal.is_some() && n.route.is_none() {
+            replan = true;
+        }
+        if replan {
+            match n.replan() {
+                Ok(Some(cells)) => {
+                    if n.route.as_ref() != Some(&cells) {
+                        let stamp = now();
+                        let path = ros::path(&spec, &cells, n.header(stamp));
+                        if let Err(e) = plan_pub.publish(path) {
+                            eprintln!("amg ros: /amg/plan: {e:?}");
+                        }
+                        n.route = Some(cells);
+                    }
+                }
+                Ok(None) => {}
+                Err(e) => {
+                    eprintln!("amg ros: no route, the goal dropped: {e:#}");
+                    // Unreachable or outside: forget the goal rather than retry every tick.
+                    n.goal = None;
+                    n.route = None;
+                }
+            }
+        }
+        // The grids: full at most every `period`, updates of the changed window between.
+        let due = last_full.is_none_or(|t| t.elapsed() >= period);
+        if (full_due || pending.is_some()) && due {
+            let stamp = now();
+            let costs = n.session.cost_map()?;
+            let layer = n.session.layer(0)?;
+            costmap_pub
+                .publish(ros::cost_mask(&costs, n.header(stamp), load_time))
+                .map_err(|e| anyhow!("/amg/costmap: {e:?}"))?;
+            mean_pub
+                .publish(ros::mean_grid(
+                    &spec,
+                    &layer.mean,
+                    n.header(stamp),
+                    load_time,
+                ))
+                .map_err(|e| anyhow!("/amg/crowd_mean: {e:?}"))?;
+            if full_due {
+                info_pub
+                    .publish(ros::filter_info("/amg/costmap", n.header(stamp)))
+                    .map_err(|e| anyhow!("/amg/costmap_filter_info: {e:?}"))?;
+            }
+            last_full = Some(Instant::now());
+            full_due = false;
+            pending = None;
+        } else if let Some(w) = pending.take() {
+            let costs = n.session.cost_map()?;
+            if let Err(e) = updates_pub.publish(ros::cost_update(&costs, w, n.header(now()))) {
+                eprintln!("amg ros: /amg/costmap_updates: {e:?}");
+            }
+            // The next full grid carries the rest.
+            full_due = true;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    eprintln!(
+        "amg ros: stopped, {} answers held",
+        n.session.answers(n.layer).map_or(0, |a| a.len())
+    );
+    Ok(())
+}

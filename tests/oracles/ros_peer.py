@@ -1,0 +1,213 @@
+#!/usr/bin/env python3
+"""An independent ROS 2 peer for `amg ros`, on Eclipse Cyclone DDS (PyPI `cyclonedds`),
+with the ROS message types declared here as IDL structs. Run inside a private network
+namespace (the Rust test starts it under `unshare -n`): DDS discovery multicasts.
+
+It starts `amg ros`, then:
+1. reads /amg/costmap (reliable, transient-local, keep last 1, as nav2 subscribes to a
+   filter mask) and /amg/costmap_filter_info;
+2. publishes a pose on /amcl_pose and a goal on /goal_pose and reads /amg/plan;
+3. publishes a crowd answer on /amg/crowd and waits for a cost map whose cell there rose.
+
+usage: ros_peer.py OUT.json AMG_COMMAND...
+Prints nothing on success but OUT.json: what it received, for the test to judge.
+"""
+import json
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+
+from cyclonedds.core import Policy, Qos
+from cyclonedds.domain import DomainParticipant
+from cyclonedds.idl import IdlStruct
+from cyclonedds.idl.types import array, float32, float64, int8, int32, sequence, uint8, uint32
+from cyclonedds.pub import DataWriter
+from cyclonedds.sub import DataReader
+from cyclonedds.topic import Topic
+from cyclonedds.util import duration
+
+
+@dataclass
+class Time(IdlStruct, typename="builtin_interfaces::msg::dds_::Time_"):
+    sec: int32
+    nanosec: uint32
+
+
+@dataclass
+class Header(IdlStruct, typename="std_msgs::msg::dds_::Header_"):
+    stamp: Time
+    frame_id: str
+
+
+@dataclass
+class Point(IdlStruct, typename="geometry_msgs::msg::dds_::Point_"):
+    x: float64
+    y: float64
+    z: float64
+
+
+@dataclass
+class Quaternion(IdlStruct, typename="geometry_msgs::msg::dds_::Quaternion_"):
+    x: float64
+    y: float64
+    z: float64
+    w: float64
+
+
+@dataclass
+class Pose(IdlStruct, typename="geometry_msgs::msg::dds_::Pose_"):
+    position: Point
+    orientation: Quaternion
+
+
+@dataclass
+class PointStamped(IdlStruct, typename="geometry_msgs::msg::dds_::PointStamped_"):
+    header: Header
+    point: Point
+
+
+@dataclass
+class PoseStamped(IdlStruct, typename="geometry_msgs::msg::dds_::PoseStamped_"):
+    header: Header
+    pose: Pose
+
+
+@dataclass
+class PoseWithCovariance(IdlStruct, typename="geometry_msgs::msg::dds_::PoseWithCovariance_"):
+    pose: Pose
+    covariance: array[float64, 36]
+
+
+@dataclass
+class PoseWithCovarianceStamped(IdlStruct, typename="geometry_msgs::msg::dds_::PoseWithCovarianceStamped_"):
+    header: Header
+    pose: PoseWithCovariance
+
+
+@dataclass
+class MapMetaData(IdlStruct, typename="nav_msgs::msg::dds_::MapMetaData_"):
+    map_load_time: Time
+    resolution: float32
+    width: uint32
+    height: uint32
+    origin: Pose
+
+
+@dataclass
+class OccupancyGrid(IdlStruct, typename="nav_msgs::msg::dds_::OccupancyGrid_"):
+    header: Header
+    info: MapMetaData
+    data: sequence[int8]
+
+
+@dataclass
+class Path(IdlStruct, typename="nav_msgs::msg::dds_::Path_"):
+    header: Header
+    poses: sequence[PoseStamped]
+
+
+@dataclass
+class CostmapFilterInfo(IdlStruct, typename="nav2_msgs::msg::dds_::CostmapFilterInfo_"):
+    header: Header
+    type: uint8
+    filter_mask_topic: str
+    base: float32
+    multiplier: float32
+
+
+out_path, cmd = sys.argv[1], sys.argv[2:]
+result = {"errors": []}
+latched = Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.Durability.TransientLocal,
+              Policy.History.KeepLast(1))
+plain = Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.Durability.Volatile,
+            Policy.History.KeepLast(10))
+
+amg = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
+dp = DomainParticipant(0)
+costmap = DataReader(dp, Topic(dp, "rt/amg/costmap", OccupancyGrid), qos=latched)
+info = DataReader(dp, Topic(dp, "rt/amg/costmap_filter_info", CostmapFilterInfo), qos=latched)
+plan = DataReader(dp, Topic(dp, "rt/amg/plan", Path), qos=latched)
+pose_w = DataWriter(dp, Topic(dp, "rt/amcl_pose", PoseWithCovarianceStamped), qos=plain)
+goal_w = DataWriter(dp, Topic(dp, "rt/goal_pose", PoseStamped), qos=plain)
+crowd_w = DataWriter(dp, Topic(dp, "rt/amg/crowd", PointStamped), qos=plain)
+
+
+def wait(reader, what, seconds, accept=lambda s: True):
+    end = time.time() + seconds
+    while time.time() < end:
+        for s in reader.take(N=10):
+            if accept(s):
+                return s
+        time.sleep(0.05)
+    result["errors"].append(f"no {what} within {seconds} s")
+    return None
+
+
+def header(frame="map"):
+    t = time.time()
+    return Header(stamp=Time(sec=int(t), nanosec=int((t % 1) * 1e9)), frame_id=frame)
+
+
+def grid_json(g):
+    return {"width": g.info.width, "height": g.info.height, "resolution": g.info.resolution,
+            "origin": [g.info.origin.position.x, g.info.origin.position.y],
+            "frame": g.header.frame_id, "data": list(g.data)}
+
+
+try:
+    g = wait(costmap, "/amg/costmap", 40)
+    if g is not None:
+        result["costmap"] = grid_json(g)
+    f = wait(info, "/amg/costmap_filter_info", 10)
+    if f is not None:
+        result["filter_info"] = {"type": f.type, "topic": f.filter_mask_topic, "base": f.base,
+                                 "multiplier": f.multiplier, "frame": f.header.frame_id}
+    start, goal = json.loads(sys.stdin.readline())
+    q = Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
+    p = None
+    for _ in range(20):  # until the node has seen the pose and the goal
+        pose_w.write(PoseWithCovarianceStamped(
+            header=header(), pose=PoseWithCovariance(pose=Pose(position=Point(x=start[0], y=start[1], z=0.0),
+                                                               orientation=q), covariance=[0.0] * 36)))
+        goal_w.write(PoseStamped(header=header(), pose=Pose(position=Point(x=goal[0], y=goal[1], z=0.0),
+                                                            orientation=q)))
+        p = wait(plan, "/amg/plan", 1)
+        if p is not None:
+            result["errors"] = [e for e in result["errors"] if "/amg/plan" not in e]
+            break
+    if p is not None:
+        result["plan"] = {"frame": p.header.frame_id,
+                          "poses": [[s.pose.position.x, s.pose.position.y] for s in p.poses]}
+    # Bad goals: off the map, in another frame, inside a closed box (unreachable).
+    for gx, gy, frame in [(1e6, 5.0, "map"), (goal[0], goal[1], "odom"), (37.0, 28.0, "map")]:
+        goal_w.write(PoseStamped(header=header(frame), pose=Pose(position=Point(x=gx, y=gy, z=0.0),
+                                                                 orientation=q)))
+        time.sleep(0.3)
+    # A crowd answer in the middle of the route: the cost there must rise.
+    crowd = json.loads(sys.stdin.readline())
+    crowd_w.write(PointStamped(header=header(), point=Point(x=crowd[0], y=crowd[1], z=0.0)))
+    crowd_w.write(PointStamped(header=header("odom"), point=Point(x=crowd[0], y=crowd[1], z=0.0)))
+    crowd_w.write(PointStamped(header=header(), point=Point(x=float("nan"), y=1.0, z=0.0)))
+    crowd_w.write(PointStamped(header=header(), point=Point(x=1e6, y=1.0, z=0.0)))
+    before = result.get("costmap")
+    if before is not None:
+        w = before["width"]
+        col = int((crowd[0] - before["origin"][0]) / before["resolution"])
+        row = int((crowd[1] - before["origin"][1]) / before["resolution"])
+        i = row * w + col
+        g2 = wait(costmap, "a cost map with the crowd answer", 20,
+                  accept=lambda s: s.data[i] > before["data"][i])
+        if g2 is not None:
+            result["after_crowd"] = grid_json(g2)
+finally:
+    amg.terminate()
+    try:
+        _, err = amg.communicate(timeout=10)
+    except subprocess.TimeoutExpired:
+        amg.kill()
+        _, err = amg.communicate()
+    result["amg_stderr"] = err
+    result["amg_status"] = amg.returncode
+    with open(out_path, "w") as fh:
+        json.dump(result, fh)
