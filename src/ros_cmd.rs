@@ -29,7 +29,8 @@ use std::time::{Duration, Instant};
 /// a nav2 costmap-filter mask, v = round(c·100/254), −1 unknown, row 0 at the bottom) with
 /// /amg/costmap_filter_info (`nav2_msgs/CostmapFilterInfo`: keepout, base 0, multiplier
 /// 1), both reliable and transient-local as map_server's; /amg/costmap_updates
-/// (`map_msgs/OccupancyGridUpdate`) for the changed window between full grids;
+/// (`map_msgs/OccupancyGridUpdate`): each change's window at once, the full grid following
+/// at most --publish-rate Hz;
 /// /amg/crowd_mean (the GP mean, 0–100); /amg/plan (`nav_msgs/Path`). Bad input is logged
 /// and dropped; the node goes on.
 #[derive(Args, Debug)]
@@ -50,8 +51,10 @@ pub(crate) struct RosArgs {
     #[arg(long, value_enum, default_value_t = PoseType::Amcl)]
     pose_type: PoseType,
 
-    /// Full grids at most this often, Hz (nav2's costmap publisher: 1); changes between
-    /// them go out as updates of the changed window.
+    /// Full grids at most this often, Hz (nav2's costmap publisher: 1), and only after a
+    /// change; each change goes out at once as an update of its window. A 4096² grid is
+    /// 16.8 MB: it took 43.8 s to a Cyclone DDS subscriber at its default receive buffer,
+    /// 0.75 s at 4 MB (BENCHMARKS.md), where an update took 15 ms.
     #[arg(long, value_name = "HZ", default_value_t = 1.0)]
     publish_rate: f64,
 }
@@ -281,7 +284,7 @@ pub(crate) fn run(args: &RosArgs) -> Result<()> {
     let period = Duration::from_secs_f64(1.0 / args.publish_rate);
     let mut last_full: Option<Instant> = None;
     let mut pending: Option<[usize; 4]> = None;
-    let mut full_due = true;
+    let (mut first, mut stale) = (true, false);
     // Ctrl-C (or a SIGTERM) ends the loop; every accepted answer is already in the journal,
     // written and flushed one by one.
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
@@ -383,9 +386,17 @@ pub(crate) fn run(args: &RosArgs) -> Result<()> {
                 }
             }
         }
-        // The grids: full at most every `period`, updates of the changed window between.
-        let due = last_full.is_none_or(|t| t.elapsed() >= period);
-        if (full_due || pending.is_some()) && due {
+        // The grids. A change goes out at once as an update of its window (small); the
+        // full grids, which late joiners get (latched) and which a 4096² map makes 16 MB,
+        // follow at most every `period`, and only when something changed since the last.
+        if let Some(w) = pending.take() {
+            let costs = n.session.cost_map()?;
+            if let Err(e) = updates_pub.publish(ros::cost_update(&costs, w, n.header(now()))) {
+                eprintln!("amg ros: /amg/costmap_updates: {e:?}");
+            }
+            stale = true;
+        }
+        if (first || stale) && last_full.is_none_or(|t| t.elapsed() >= period) {
             let stamp = now();
             let costs = n.session.cost_map()?;
             let layer = n.session.layer(0)?;
@@ -400,21 +411,13 @@ pub(crate) fn run(args: &RosArgs) -> Result<()> {
                     load_time,
                 ))
                 .map_err(|e| anyhow!("/amg/crowd_mean: {e:?}"))?;
-            if full_due {
+            if first {
                 info_pub
                     .publish(ros::filter_info("/amg/costmap", n.header(stamp)))
                     .map_err(|e| anyhow!("/amg/costmap_filter_info: {e:?}"))?;
             }
             last_full = Some(Instant::now());
-            full_due = false;
-            pending = None;
-        } else if let Some(w) = pending.take() {
-            let costs = n.session.cost_map()?;
-            if let Err(e) = updates_pub.publish(ros::cost_update(&costs, w, n.header(now()))) {
-                eprintln!("amg ros: /amg/costmap_updates: {e:?}");
-            }
-            // The next full grid carries the rest.
-            full_due = true;
+            (first, stale) = (false, false);
         }
         std::thread::sleep(Duration::from_millis(20));
     }

@@ -16,104 +16,15 @@ import json
 import subprocess
 import sys
 import time
-from dataclasses import dataclass
 
 from cyclonedds.core import Policy, Qos
 from cyclonedds.domain import DomainParticipant
-from cyclonedds.idl import IdlStruct
-from cyclonedds.idl.types import array, float32, float64, int8, int32, sequence, uint8, uint32
 from cyclonedds.pub import DataWriter
 from cyclonedds.sub import DataReader
 from cyclonedds.topic import Topic
 from cyclonedds.util import duration
-
-
-@dataclass
-class Time(IdlStruct, typename="builtin_interfaces::msg::dds_::Time_"):
-    sec: int32
-    nanosec: uint32
-
-
-@dataclass
-class Header(IdlStruct, typename="std_msgs::msg::dds_::Header_"):
-    stamp: Time
-    frame_id: str
-
-
-@dataclass
-class Point(IdlStruct, typename="geometry_msgs::msg::dds_::Point_"):
-    x: float64
-    y: float64
-    z: float64
-
-
-@dataclass
-class Quaternion(IdlStruct, typename="geometry_msgs::msg::dds_::Quaternion_"):
-    x: float64
-    y: float64
-    z: float64
-    w: float64
-
-
-@dataclass
-class Pose(IdlStruct, typename="geometry_msgs::msg::dds_::Pose_"):
-    position: Point
-    orientation: Quaternion
-
-
-@dataclass
-class PointStamped(IdlStruct, typename="geometry_msgs::msg::dds_::PointStamped_"):
-    header: Header
-    point: Point
-
-
-@dataclass
-class PoseStamped(IdlStruct, typename="geometry_msgs::msg::dds_::PoseStamped_"):
-    header: Header
-    pose: Pose
-
-
-@dataclass
-class PoseWithCovariance(IdlStruct, typename="geometry_msgs::msg::dds_::PoseWithCovariance_"):
-    pose: Pose
-    covariance: array[float64, 36]
-
-
-@dataclass
-class PoseWithCovarianceStamped(IdlStruct, typename="geometry_msgs::msg::dds_::PoseWithCovarianceStamped_"):
-    header: Header
-    pose: PoseWithCovariance
-
-
-@dataclass
-class MapMetaData(IdlStruct, typename="nav_msgs::msg::dds_::MapMetaData_"):
-    map_load_time: Time
-    resolution: float32
-    width: uint32
-    height: uint32
-    origin: Pose
-
-
-@dataclass
-class OccupancyGrid(IdlStruct, typename="nav_msgs::msg::dds_::OccupancyGrid_"):
-    header: Header
-    info: MapMetaData
-    data: sequence[int8]
-
-
-@dataclass
-class Path(IdlStruct, typename="nav_msgs::msg::dds_::Path_"):
-    header: Header
-    poses: sequence[PoseStamped]
-
-
-@dataclass
-class CostmapFilterInfo(IdlStruct, typename="nav2_msgs::msg::dds_::CostmapFilterInfo_"):
-    header: Header
-    type: uint8
-    filter_mask_topic: str
-    base: float32
-    multiplier: float32
+from ros_types import (CostmapFilterInfo, Header, OccupancyGrid, Path, Point, PointStamped, Pose,
+                       PoseStamped, PoseWithCovariance, PoseWithCovarianceStamped, Quaternion, Time)
 
 
 out_path, cmd = sys.argv[1], sys.argv[2:]
@@ -184,6 +95,10 @@ try:
         goal_w.write(PoseStamped(header=header(frame), pose=Pose(position=Point(x=gx, y=gy, z=0.0),
                                                                  orientation=q)))
         time.sleep(0.3)
+    # The good goal again (an unreachable one was dropped), and its route.
+    goal_w.write(PoseStamped(header=header(), pose=Pose(position=Point(x=goal[0], y=goal[1], z=0.0),
+                                                        orientation=q)))
+    wait(plan, "/amg/plan for the goal again", 10)
     # A crowd answer in the middle of the route: the cost there must rise.
     crowd = json.loads(sys.stdin.readline())
     crowd_w.write(PointStamped(header=header(), point=Point(x=crowd[0], y=crowd[1], z=0.0)))
@@ -200,6 +115,14 @@ try:
                   accept=lambda s: s.data[i] > before["data"][i])
         if g2 is not None:
             result["after_crowd"] = grid_json(g2)
+        # The route moves off the new crowd (a new /amg/plan), if it can.
+        old = result.get("plan", {}).get("poses")
+        p2 = wait(plan, "a new /amg/plan", 5,
+                  accept=lambda s: [[q.pose.position.x, q.pose.position.y] for q in s.poses] != old)
+        if p2 is not None:
+            result["plan_after"] = {"poses": [[q.pose.position.x, q.pose.position.y] for q in p2.poses]}
+        else:
+            result["errors"] = [e for e in result["errors"] if "a new /amg/plan" not in e]
 finally:
     amg.terminate()
     try:
