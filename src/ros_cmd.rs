@@ -34,6 +34,20 @@ use std::time::{Duration, Instant};
 /// /amg/crowd_mean (the GP mean, 0–100); /amg/plan (`nav_msgs/Path`). Bad input is logged
 /// and dropped; the node goes on.
 #[derive(Args, Debug)]
+#[command(after_long_help = "\
+Topics (node /amg, frame --frame):
+  in   /amg/crowd, /amg/free  geometry_msgs/PointStamped (an answer; stamp = its time)
+  in   /goal_pose             geometry_msgs/PoseStamped (RViz's 2D Goal Pose)
+  in   --pose                 PoseWithCovarianceStamped (amcl) or nav_msgs/Odometry
+  out  /amg/costmap           nav_msgs/OccupancyGrid: the fused cost as a nav2 filter mask,
+                              v = round(c*100/254), -1 unknown, row 0 at the bottom; latched
+  out  /amg/costmap_filter_info  nav2_msgs/CostmapFilterInfo (keepout, base 0, multiplier 1)
+  out  /amg/costmap_updates   map_msgs/OccupancyGridUpdate: each change's window, at once
+  out  /amg/crowd_mean        nav_msgs/OccupancyGrid: the GP mean 0-100, for RViz
+  out  /amg/plan              nav_msgs/Path from the pose to the goal
+nav2: add a nav2_costmap_2d::KeepoutFilter with filter_info_topic /amg/costmap_filter_info
+to the costmap's filters (README: \"On a ROS 2 robot\"). Ctrl-C stops the node (status 0);
+every accepted answer is already in --journal.")]
 pub(crate) struct RosArgs {
     #[command(flatten)]
     live: LiveArgs,
