@@ -72,7 +72,7 @@ pub(crate) struct FusionArgs {
     #[arg(
         long,
         value_name = "K",
-        default_value_t = 0.0,
+        default_value_t = amg_engine::session::DEFAULT_RISK,
         allow_negative_numbers = true
     )]
     pub(crate) risk: f64,

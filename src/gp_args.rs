@@ -42,7 +42,7 @@ pub(crate) struct GpArgs {
     /// length, the static kernel 0.70× (within the ±0.04 noise: crowds here keep their
     /// paths for minutes) and the exponential 0.90×; a Gaussian forgets what a static map
     /// would keep forever.
-    #[arg(long, value_name = "static|gaussian|exponential", default_value = "gaussian", value_parser = parse_time_kernel)]
+    #[arg(long, value_name = "static|gaussian|exponential", default_value_t = gp::DEFAULT_TIME_KERNEL, value_parser = parse_time_kernel)]
     pub(crate) time_kernel: TimeKernel,
 
     /// ℓt, the time scale of the time factor, seconds. 480 s: on the crowd replay 480 s

@@ -403,19 +403,25 @@ pub(crate) fn run(args: &RosArgs) -> Result<()> {
         // The grids. A change goes out at once as an update of its window (small); the
         // full grids, which late joiners get (latched) and which a 4096² map makes 16 MB,
         // follow at most every `period`, and only when something changed since the last.
-        if let Some(w) = pending.take() {
-            let costs = n.session.cost_map()?;
-            if let Err(e) = updates_pub.publish(ros::cost_update(&costs, w, n.header(now()))) {
+        let full = (first || stale || pending.is_some())
+            && last_full.is_none_or(|t| t.elapsed() >= period);
+        // The cost map read back once a tick, for the update and the full grid alike.
+        let costs = if pending.is_some() || full {
+            Some(n.session.cost_map()?)
+        } else {
+            None
+        };
+        if let (Some(w), Some(costs)) = (pending.take(), &costs) {
+            if let Err(e) = updates_pub.publish(ros::cost_update(costs, w, n.header(now()))) {
                 eprintln!("amg ros: /amg/costmap_updates: {e:?}");
             }
             stale = true;
         }
-        if (first || stale) && last_full.is_none_or(|t| t.elapsed() >= period) {
+        if let (true, Some(costs)) = (full, &costs) {
             let stamp = now();
-            let costs = n.session.cost_map()?;
-            let layer = n.session.layer(0)?;
+            let layer = n.session.layer(n.layer)?;
             costmap_pub
-                .publish(ros::cost_mask(&costs, n.header(stamp), load_time))
+                .publish(ros::cost_mask(costs, n.header(stamp), load_time))
                 .map_err(|e| anyhow!("/amg/costmap: {e:?}"))?;
             mean_pub
                 .publish(ros::mean_grid(

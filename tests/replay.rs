@@ -46,11 +46,17 @@ fn scene_obstacles_agree_with_what_sources_states() {
     ];
     for (name, bounds) in stated {
         let scene = Scene::load(&dir, name, 0.1).expect("scene loads");
-        let raw = replay::scene::read_obstacles(
+        let (raw, drawing) = replay::scene::read_obstacles(
             &dir.join("scene").join(name).join("obstacles_world.txt"),
             *scene.spec(),
         )
         .expect("obstacles");
+        let masks = matches!(name, "eth" | "hotel");
+        assert_eq!(
+            drawing == replay::scene::Drawing::Points,
+            masks,
+            "{name}: {drawing:?}"
+        );
         let drawn = Scene {
             occupancy: raw,
             ..scene.clone()

@@ -199,6 +199,25 @@ pub(crate) fn panel(
     }
 }
 
+/// A line of width `2·r` pixels from `a` to `b` (a pixel wide where `r ≤ 0.6`): discs
+/// half a pixel apart.
+pub(crate) fn line(img: &mut RgbImage, a: (f64, f64), b: (f64, f64), r: f64, c: Rgb<u8>) {
+    let steps = ((b.0 - a.0).abs().max((b.1 - a.1).abs()) * 2.0)
+        .ceil()
+        .max(1.0) as usize;
+    for k in 0..=steps {
+        let t = k as f64 / steps as f64;
+        let (x, y) = (a.0 + t * (b.0 - a.0), a.1 + t * (b.1 - a.1));
+        if r <= 0.6 {
+            if x >= 0.0 && y >= 0.0 && (x as u32) < img.width() && (y as u32) < img.height() {
+                img.put_pixel(x as u32, y as u32, c);
+            }
+        } else {
+            disc(img, x, y, r, c, c);
+        }
+    }
+}
+
 pub(crate) fn disc(img: &mut RgbImage, cx: f64, cy: f64, r: f64, fill: Rgb<u8>, ring: Rgb<u8>) {
     let (x0, x1) = ((cx - r - 1.0).floor() as i64, (cx + r + 1.0).ceil() as i64);
     let (y0, y1) = ((cy - r - 1.0).floor() as i64, (cy + r + 1.0).ceil() as i64);
@@ -371,21 +390,7 @@ pub fn costmap_image(costs: &crate::costmap::CostMap, routes: &[RouteStyle<'_>])
     let thick = (pw.max(ph) as f64 / 400.0).clamp(1.0, 4.0);
     for (cells, colour, _) in routes {
         for pair in cells.windows(2) {
-            let (a, b) = (centre(pair[0]), centre(pair[1]));
-            let steps = ((b.0 - a.0).abs().max((b.1 - a.1).abs()) * 2.0)
-                .ceil()
-                .max(1.0) as usize;
-            for k in 0..=steps {
-                let t = k as f64 / steps as f64;
-                disc(
-                    &mut img,
-                    a.0 + t * (b.0 - a.0),
-                    a.1 + t * (b.1 - a.1),
-                    thick,
-                    *colour,
-                    *colour,
-                );
-            }
+            line(&mut img, centre(pair[0]), centre(pair[1]), thick, *colour);
         }
     }
     let r = (pw.max(ph) as f64 / 90.0).clamp(4.0, 10.0);

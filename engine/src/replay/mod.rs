@@ -30,7 +30,7 @@ pub mod picture;
 pub mod scene;
 
 use crate::backend::CpuBackend;
-use crate::gp::{GpHyper, GpLayer};
+use crate::gp::{self, GpHyper, GpLayer, HyperBounds, TrainingSet};
 use crate::kernel::TimeKernel;
 use crate::observation::{Label, Observation};
 use crate::plan::Route;
@@ -565,7 +565,7 @@ impl Prepared {
             SessionParams::default(),
             Box::new(CpuBackend),
         )?;
-        let places = walked_places(&scene, &mut geometric);
+        let places = walked_places(&scene, &geometric);
         if places.len() < 2 {
             return Err(Error::InvalidArgument(format!(
                 "scene {}: fewer than two free places where people walked",
@@ -692,22 +692,24 @@ impl Prepared {
                     .iter()
                     .flat_map(|s| s.answers(&protocol.camera, *placement, scene))
                     .collect();
-                let mut spec = LayerSpec {
-                    weight: variant.weight,
-                    fit_hyper: *fit_hyper,
-                    ..LayerSpec::new("crowd", *hyper)
-                };
                 session.set_time(Some(pair.depart))?;
-                if *fit_hyper {
-                    // Fitted once to the survey at departure, then kept for the drive.
-                    let mut fit = Session::new(&scene.occupancy, params, Box::new(CpuBackend))?;
-                    let l = fit.add_gp_layer(spec.clone());
-                    fit.observe(l, answers.clone())?;
-                    fit.set_time(Some(pair.depart))?;
-                    let report = fit.update(None)?;
-                    spec.hyper = report.layers[0].hyper;
-                    spec.fit_hyper = false;
-                }
+                // Fitted once to the survey's answers in the time window at departure (what
+                // the session's own fit would take), then kept for the drive.
+                let hyper = if *fit_hyper {
+                    let (window, _) =
+                        TrainingSet::from_observations(&answers)?.window(hyper, pair.depart)?;
+                    if window.is_empty() {
+                        *hyper
+                    } else {
+                        gp::fit_hyper(&window, *hyper, HyperBounds::default())?.hyper
+                    }
+                } else {
+                    *hyper
+                };
+                let spec = LayerSpec {
+                    weight: variant.weight,
+                    ..LayerSpec::new("crowd", hyper)
+                };
                 let l = session.add_gp_layer(spec);
                 session.observe(l, answers)?;
                 if *replan {
@@ -866,30 +868,14 @@ pub fn position_at(samples: &[(f64, [f64; 2])], t: f64) -> [f64; 2] {
 pub fn true_density(scene: &Scene, t0: f64, t1: f64, radius: f64) -> Vec<f64> {
     let spec = *scene.spec();
     let mut counts = vec![0.0f64; spec.cells()];
-    let reach = (radius / spec.resolution()).ceil() as i64;
-    let frames: Vec<_> = scene
+    let frames = scene
         .tracks
         .frames
         .iter()
-        .filter(|f| f.t >= t0 && f.t <= t1)
-        .collect();
-    for f in &frames {
-        for (_, p) in &f.people {
-            let Some((r, c)) = spec.world_to_cell(p[0], p[1]) else {
-                continue;
-            };
-            for dr in -reach..=reach {
-                for dc in -reach..=reach {
-                    let (rr, cc) = (r as i64 + dr, c as i64 + dc);
-                    if rr < 0 || cc < 0 || rr >= spec.height() as i64 || cc >= spec.width() as i64 {
-                        continue;
-                    }
-                    let q = spec.cell_center(rr as usize, cc as usize);
-                    if dist(q, *p) <= radius {
-                        counts[spec.index(rr as usize, cc as usize)] += 1.0;
-                    }
-                }
-            }
+        .filter(|f| f.t >= t0 && f.t <= t1);
+    for (_, p) in frames.flat_map(|f| &f.people) {
+        for i in scene::cells_within(&spec, *p, radius) {
+            counts[i] += 1.0;
         }
     }
     let n = ((t1 - t0) / scene.tracks.dt).max(1.0);
@@ -897,9 +883,9 @@ pub fn true_density(scene: &Scene, t0: f64, t1: f64, radius: f64) -> Vec<f64> {
 }
 
 /// Free places (geometric cost 0) where people walked, one per cell, in recording order.
-fn walked_places(scene: &Scene, geometric: &mut Session) -> Vec<[f64; 2]> {
+fn walked_places(scene: &Scene, geometric: &Session) -> Vec<[f64; 2]> {
     let spec = *scene.spec();
-    let costs = geometric.geometric().clone();
+    let costs = geometric.geometric();
     let mut seen = vec![false; spec.cells()];
     let mut out = Vec::new();
     for f in &scene.tracks.frames {
@@ -1117,14 +1103,19 @@ pub fn run_variant(
     })
 }
 
+/// The figures of the choice scenes, in order.
+pub fn choice_figures(figures: &[SceneFigures]) -> Vec<&SceneFigures> {
+    figures
+        .iter()
+        .filter(|f| CHOICE_SCENES.contains(&f.scene.as_str()))
+        .collect()
+}
+
 /// How a variant scores on the choice scenes: the mean exposure ratio, `None` when it
 /// breaks a bound (mean length ratio above [`MAX_LENGTH_RATIO`], or a scene's exposure
 /// above the shortest route's).
 pub fn choice_score(figures: &[SceneFigures]) -> Option<f64> {
-    let chosen: Vec<&SceneFigures> = figures
-        .iter()
-        .filter(|f| CHOICE_SCENES.contains(&f.scene.as_str()))
-        .collect();
+    let chosen = choice_figures(figures);
     if chosen.is_empty() {
         return None;
     }
@@ -1161,11 +1152,7 @@ fn better(a: (Option<f64>, f64), b: (Option<f64>, f64)) -> bool {
 
 /// The mean exposure ratio over the choice scenes, bounds ignored.
 fn choice_exposure(figures: &[SceneFigures]) -> f64 {
-    let chosen: Vec<&SceneFigures> = figures
-        .iter()
-        .filter(|f| CHOICE_SCENES.contains(&f.scene.as_str()))
-        .collect();
-    mean_ratios(&chosen).0
+    mean_ratios(&choice_figures(figures)).0
 }
 
 /// Coordinate descent from `start` over `groups` on the choice scenes: for each group in
@@ -1186,13 +1173,16 @@ pub fn search(
     progress: &(dyn Fn(&str) + Sync),
 ) -> Result<(Variant, Outcome, Vec<Step>)> {
     let mut best = start.clone();
-    let mut best_outcome = start_outcome.clone();
-    let f = best_outcome.figures(scenes, reference);
+    // The step whose drives `best` made (`None`: the start's).
+    let mut best_step: Option<usize> = None;
+    let f = start_outcome.figures(scenes, reference);
     let mut best_score = (choice_score(&f), choice_exposure(&f));
-    let mut steps = Vec::new();
+    let mut steps: Vec<Step> = Vec::new();
     for pass in 0..passes {
         let mut changed = false;
         for group in groups {
+            // The group's best value so far (an index into `steps`), if any beat `best`.
+            let mut kept: Option<usize> = None;
             for knob in group {
                 if knob.holds(&best) {
                     continue;
@@ -1211,30 +1201,16 @@ pub fn search(
                     kept: false,
                 });
                 if better(score, best_score) {
-                    // The group's best so far: mark it, unmark the one it beat.
-                    for s in steps.iter_mut().rev().skip(1) {
-                        if s.pass == pass && group.contains(&s.knob) {
-                            s.kept = false;
-                        } else {
-                            break;
-                        }
-                    }
-                    if let Some(s) = steps.last_mut() {
-                        s.kept = true;
-                    }
+                    kept = Some(steps.len() - 1);
                     best_score = score;
                     changed = true;
                 }
             }
             // The group's kept value becomes part of the settings.
-            if let Some(s) = steps
-                .iter()
-                .rev()
-                .take_while(|s| s.pass == pass && group.contains(&s.knob))
-                .find(|s| s.kept)
-            {
-                best = s.knob.apply(&best);
-                best_outcome = s.outcome.clone();
+            if let Some(k) = kept {
+                steps[k].kept = true;
+                best = steps[k].knob.apply(&best);
+                best_step = Some(k);
             }
         }
         if !changed {
@@ -1242,6 +1218,10 @@ pub fn search(
         }
     }
     best.name = "chosen".into();
+    let mut best_outcome = match best_step {
+        Some(k) => steps[k].outcome.clone(),
+        None => start_outcome.clone(),
+    };
     best_outcome.variant = best.clone();
     Ok((best, best_outcome, steps))
 }

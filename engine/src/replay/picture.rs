@@ -5,7 +5,8 @@
 use super::{Drive, Prepared};
 use crate::gp::GpLayer;
 use crate::render::{
-    BAR, GAP, Scale, disc, draw_text, draw_text_right, panel, scale_bar, text_scale, text_width,
+    BAR, GAP, Scale, disc, draw_text, draw_text_right, line, panel, scale_bar, text_scale,
+    text_width,
 };
 use image::{Rgb, RgbImage};
 
@@ -13,24 +14,6 @@ const SHORTEST: Rgb<u8> = Rgb([255, 255, 255]);
 const DRIVEN: Rgb<u8> = Rgb([0, 230, 255]);
 const TRACK: Rgb<u8> = Rgb([120, 150, 255]);
 const BLACK: Rgb<u8> = Rgb([0, 0, 0]);
-
-/// A line of width `2·r` pixels from `a` to `b`.
-fn line(img: &mut RgbImage, a: (f64, f64), b: (f64, f64), r: f64, c: Rgb<u8>) {
-    let steps = ((b.0 - a.0).abs().max((b.1 - a.1).abs()) * 2.0)
-        .ceil()
-        .max(1.0) as usize;
-    for k in 0..=steps {
-        let t = k as f64 / steps as f64;
-        let (x, y) = (a.0 + t * (b.0 - a.0), a.1 + t * (b.1 - a.1));
-        if r <= 0.6 {
-            if x >= 0.0 && y >= 0.0 && (x as u32) < img.width() && (y as u32) < img.height() {
-                img.put_pixel(x as u32, y as u32, c);
-            }
-        } else {
-            disc(img, x, y, r, c, c);
-        }
-    }
-}
 
 /// The scene's picture: left, the true density of the evaluation window (people within
 /// the exposure radius, on average; inferno from 0 to its peak on a square-root scale)

@@ -16,11 +16,12 @@ pub const FRAME_DT: f64 = 0.4;
 /// How far the map reaches beyond the farthest pedestrian, metres.
 pub const MARGIN: f64 = 1.0;
 
-/// In the UCY scenes, ground within this many metres of a place a pedestrian stood is
-/// free, whatever the polygons say (a person's half-width): they are approximate, and
-/// zara02 reuses zara01's drawing with other parked cars (`SOURCES.md`), so 9.6% of
-/// zara02's positions fall on its obstacles as drawn. The ETH and hotel masks are the
-/// authors' own, with no position on them, and are kept as they are.
+/// Where the obstacles are drawn as polygons (the UCY scenes), ground within this many
+/// metres of a place a pedestrian stood is free, whatever the polygons say (a person's
+/// half-width): they are approximate, and zara02 reuses zara01's drawing with other
+/// parked cars (`SOURCES.md`), so 9.6% of zara02's positions fall on its obstacles as
+/// drawn. Pixel masks (ETH, hotel) are the authors' own, with no position on them, and are
+/// kept as they are.
 pub const WALKED_RADIUS: f64 = 0.25;
 
 /// A scene to replay.
@@ -30,8 +31,9 @@ pub struct Scene {
     pub name: String,
     /// The pedestrians.
     pub tracks: Tracks,
-    /// The static obstacles on a grid covering every track with [`MARGIN`] around; in
-    /// the UCY scenes cleared within [`WALKED_RADIUS`] of every pedestrian position.
+    /// The static obstacles on a grid covering every track with [`MARGIN`] around; where
+    /// they are drawn as polygons, cleared within [`WALKED_RADIUS`] of every pedestrian
+    /// position.
     pub occupancy: OccupancyGrid,
     /// Occupied cells that clearing freed.
     pub cleared: usize,
@@ -67,30 +69,13 @@ impl Scene {
         let h = ((e[3] + MARGIN - y0) / resolution).ceil() as usize;
         let spec = GridSpec::new(w, h, resolution, [x0, y0])?;
         let obstacles = dir.join("scene").join(name).join("obstacles_world.txt");
-        let raw = read_obstacles(&obstacles, spec)?;
+        let (raw, drawn) = read_obstacles(&obstacles, spec)?;
         let mut data = raw.data().to_vec();
-        let reach = (WALKED_RADIUS / resolution).ceil() as i64;
         let mut cleared = 0;
-        let polygons = !matches!(name, "eth" | "hotel");
-        for (_, p) in tracks
-            .frames
-            .iter()
-            .flat_map(|f| &f.people)
-            .filter(|_| polygons)
-        {
-            let Some((r, c)) = spec.world_to_cell(p[0], p[1]) else {
-                continue;
-            };
-            for dr in -reach..=reach {
-                for dc in -reach..=reach {
-                    let (rr, cc) = (r as i64 + dr, c as i64 + dc);
-                    if rr < 0 || cc < 0 || rr >= h as i64 || cc >= w as i64 {
-                        continue;
-                    }
-                    let (rr, cc) = (rr as usize, cc as usize);
-                    let q = spec.cell_center(rr, cc);
-                    let i = spec.index(rr, cc);
-                    if data[i] == OCCUPIED && (q[0] - p[0]).hypot(q[1] - p[1]) <= WALKED_RADIUS {
+        if drawn == Drawing::Polygons {
+            for (_, p) in tracks.frames.iter().flat_map(|f| &f.people) {
+                for i in cells_within(&spec, *p, WALKED_RADIUS) {
+                    if data[i] == OCCUPIED {
                         data[i] = FREE;
                         cleared += 1;
                     }
@@ -141,12 +126,44 @@ impl Scene {
     }
 }
 
-/// Reads `obstacles_world.txt` onto `spec`, as drawn (nothing cleared): `x y` rows are obstacle points (ETH, hotel:
+/// How an obstacles file draws its obstacles.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Drawing {
+    /// `x y` points, a mask's pixels.
+    Points,
+    /// `polygon_id class x y` polygons.
+    Polygons,
+}
+
+/// The row-major indices of the cells of `spec` whose centres lie within `radius` metres
+/// of `p`.
+pub fn cells_within(spec: &GridSpec, p: [f64; 2], radius: f64) -> impl Iterator<Item = usize> + '_ {
+    let reach = (radius / spec.resolution()).ceil() as i64;
+    let (h, w) = (spec.height() as i64, spec.width() as i64);
+    spec.world_to_cell(p[0], p[1])
+        .into_iter()
+        .flat_map(move |(r, c)| {
+            (-reach..=reach).flat_map(move |dr| {
+                (-reach..=reach).filter_map(move |dc| {
+                    let (rr, cc) = (r as i64 + dr, c as i64 + dc);
+                    if rr < 0 || cc < 0 || rr >= h || cc >= w {
+                        return None;
+                    }
+                    let (rr, cc) = (rr as usize, cc as usize);
+                    let q = spec.cell_center(rr, cc);
+                    ((q[0] - p[0]).hypot(q[1] - p[1]) <= radius).then(|| spec.index(rr, cc))
+                })
+            })
+        })
+}
+
+/// Reads `obstacles_world.txt` onto `spec`, as drawn (nothing cleared), and how it drew
+/// them: `x y` rows are obstacle points (ETH, hotel:
 /// every obstacle pixel of the authors' mask, a few centimetres apart), each occupying its
 /// cell; `polygon_id class x y` rows are closed polygons (UCY) painted in file order,
 /// each cell taking the class of the last polygon holding its centre (`obstacle` is
 /// occupied; `boundary` and `walkable` are free).
-pub fn read_obstacles(path: &Path, spec: GridSpec) -> Result<OccupancyGrid> {
+pub fn read_obstacles(path: &Path, spec: GridSpec) -> Result<(OccupancyGrid, Drawing)> {
     let text = read_text(path)?;
     let mut data = vec![FREE; spec.cells()];
     let mut polygons: Vec<(Class, Vec<[f64; 2]>)> = Vec::new();
@@ -230,7 +247,12 @@ pub fn read_obstacles(path: &Path, spec: GridSpec) -> Result<OccupancyGrid> {
             }
         }
     }
-    OccupancyGrid::new(spec, data)
+    let drawing = if polygons.is_empty() {
+        Drawing::Points
+    } else {
+        Drawing::Polygons
+    };
+    Ok((OccupancyGrid::new(spec, data)?, drawing))
 }
 
 /// Even–odd point-in-polygon test.
