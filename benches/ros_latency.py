@@ -18,19 +18,14 @@ import tempfile
 import time
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests", "oracles"))
-from ros_types import Header, OccupancyGrid, OccupancyGridUpdate, Point, PointStamped, Time  # noqa: E402
-from cyclonedds.core import Policy, Qos  # noqa: E402
+from ros_types import LATCHED, OccupancyGrid, OccupancyGridUpdate, Point, PointStamped, header, plain  # noqa: E402
 from cyclonedds.domain import DomainParticipant  # noqa: E402
 from cyclonedds.pub import DataWriter  # noqa: E402
 from cyclonedds.sub import DataReader  # noqa: E402
 from cyclonedds.topic import Topic  # noqa: E402
-from cyclonedds.util import duration  # noqa: E402
 
 amg, sizes = sys.argv[1], [int(s) for s in sys.argv[2:]]
-latched = Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.Durability.TransientLocal,
-              Policy.History.KeepLast(1))
-plain = Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.Durability.Volatile,
-            Policy.History.KeepLast(10))
+latched, plain = LATCHED, plain()
 dp = DomainParticipant(0)
 cost_r = DataReader(dp, Topic(dp, "rt/amg/costmap", OccupancyGrid), qos=latched)
 upd_r = DataReader(dp, Topic(dp, "rt/amg/costmap_updates", OccupancyGridUpdate), qos=plain)
@@ -83,7 +78,7 @@ for side in sizes:
         mb = len(g.data) / 1e6
         print(f"{side}x{side}: /amg/costmap {mb:.1f} MB, {full * 1e3:.0f} ms", flush=True)
         time.sleep(1.5)
-        h = Header(stamp=Time(sec=int(time.time()), nanosec=0), frame_id="map")
+        h = header()
         crowd_w.write(PointStamped(header=h, point=Point(x=c + 2.0, y=c + 2.0, z=0.0)))
         # Both at once: the update comes first, the full grid within the publish period.
         u = g2 = upd = full2 = None

@@ -43,6 +43,9 @@ cargo fmt --all -- --check
 # Every feature: `ros` (the ROS 2 node on RustDDS) is built, linted and tested too.
 cargo clippy --release --workspace --all-targets --all-features --locked -- -D warnings
 cargo test --release --workspace --all-features --locked
+# `ros-humble` (the node for ROS 2 Humble) alone: with every feature Jazzy's wins, so it is
+# checked (type-checked and linted) by itself.
+cargo clippy --release --locked --features ros-humble -- -D warnings
 # The crowd replay, short (one scene, three pairs, one pass of the search): the whole
 # example end to end, as its README section runs it in full.
 cargo run --release --all-features --locked --example crowd_replay -- \

@@ -1,14 +1,12 @@
 //! `amg label`: a recorded run (camera frames + poses) → the observations CSV, through a
 //! vision-language model.
 
-use amg_engine::label::answer::DEFAULT_PROMPT;
+use crate::vlm_args::{Vlm, VlmArgs};
 use amg_engine::label::run::{self, Progress, RunOptions};
 use amg_engine::label::trajectory::{self, Trajectory};
-use amg_engine::label::vlm::{Classifier, HttpClassifier, HttpPolicy, ModelSpec, Replay, Wire};
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use clap::{Args, ValueEnum};
 use std::path::PathBuf;
-use std::time::Duration;
 
 /// What to do with a frame outside the poses' time range.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -17,18 +15,6 @@ pub(crate) enum Outside {
     Error,
     /// Leave such frames out, saying how many and which on stderr.
     Warn,
-}
-
-/// Which model answers.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub(crate) enum Vlm {
-    /// An OpenAI-compatible chat-completions endpoint (OpenAI, vLLM, llama.cpp server,
-    /// LM Studio, Ollama's /v1).
-    Openai,
-    /// Ollama's native /api/chat.
-    Ollama,
-    /// Labels read from a CSV (--replay), for rerunning a run whose answers are known.
-    Replay,
 }
 
 /// Label a recorded run: every --spacing metres of travel, the camera frame and the
@@ -78,113 +64,17 @@ pub(crate) struct LabelArgs {
     #[arg(long, value_name = "OBS.csv")]
     out: PathBuf,
 
-    /// Base URL of the model server (default: https://api.openai.com/v1 for openai,
-    /// http://localhost:11434 for ollama); a full .../chat/completions or .../api/chat
-    /// URL is taken as it is.
-    #[arg(long, value_name = "URL")]
-    endpoint: Option<String>,
-
-    /// The model's name, as the server knows it.
-    #[arg(long, value_name = "NAME", default_value = "gpt-4o-mini")]
-    model: String,
-
-    /// The environment variable that holds the API key (sent as a Bearer token; never
-    /// printed or written). Unset or empty: no key is sent (local servers).
-    #[arg(long, value_name = "VAR", default_value = "OPENAI_API_KEY")]
-    api_key_env: String,
-
-    /// Ask for structured output: a JSON schema {"label": "crowd"|"free"}
-    /// (response_format for openai, format for ollama). Without it the answer is read
-    /// from plain text.
-    #[arg(long)]
-    structured: bool,
-
-    /// The sampling temperature (0 for the most repeatable answers); not sent unless
-    /// given, as some models refuse any. Part of the cache key.
-    #[arg(long, value_name = "T")]
-    temperature: Option<f64>,
-
-    /// A file whose text replaces the paper's prompt.
-    #[arg(long, value_name = "FILE")]
-    prompt_file: Option<PathBuf>,
-
-    /// For --vlm replay: a CSV with label and image (or t) columns, such as an earlier
-    /// run's observations CSV.
-    #[arg(long, value_name = "LABELS.csv")]
-    replay: Option<PathBuf>,
-
-    /// Metres of travel between labelled frames (the paper: 3).
-    #[arg(long, value_name = "M", default_value_t = 3.0)]
-    spacing: f64,
-
-    /// Place each answer this many metres ahead of the robot along its heading (0: at
-    /// the robot, as the paper did).
-    #[arg(
-        long,
-        value_name = "M",
-        default_value_t = amg_engine::label::DEFAULT_LOOK_AHEAD,
-        allow_negative_numbers = true
-    )]
-    look_ahead: f64,
+    #[command(flatten)]
+    vlm_args: VlmArgs,
 
     /// A frame outside the poses' time range (a camera started before the localisation,
     /// say): `error` stops naming it, `warn` leaves it out.
     #[arg(long, value_enum, default_value_t = Outside::Error)]
     outside: Outside,
 
-    /// Resize images so their longer side is at most this many pixels before JPEG
-    /// encoding and sending.
-    #[arg(long, value_name = "PX", default_value_t = 512)]
-    max_side: u32,
-
-    /// Requests in flight at once.
-    #[arg(long, value_name = "N", default_value_t = 4)]
-    concurrency: usize,
-
-    /// Seconds to wait for a connection.
-    #[arg(long, value_name = "S", default_value_t = 10.0)]
-    connect_timeout: f64,
-
-    /// Seconds to wait for a whole response once a request is sent.
-    #[arg(long, value_name = "S", default_value_t = 60.0)]
-    read_timeout: f64,
-
-    /// Retries of a request after 429, 5xx, a timeout or a broken connection (exponential
-    /// backoff from 0.5 s with jitter, honouring Retry-After, at most --max-wait).
-    #[arg(long, value_name = "N", default_value_t = 6)]
-    retries: u32,
-
-    /// The longest wait between retries, seconds.
-    #[arg(long, value_name = "S", default_value_t = 60.0)]
-    max_wait: f64,
-
-    /// The answer cache (JSON lines). Default: $XDG_CACHE_HOME/amg/answers.jsonl, else
-    /// ~/.cache/amg/answers.jsonl.
-    #[arg(long, value_name = "FILE")]
-    cache: Option<PathBuf>,
-
-    /// Do not read or write the answer cache.
-    #[arg(long)]
-    no_cache: bool,
-
     /// No progress bar.
     #[arg(long, short)]
     quiet: bool,
-}
-
-fn seconds(name: &str, v: f64) -> Result<Duration> {
-    if !(v.is_finite() && v > 0.0) {
-        bail!("--{name} must be a positive number of seconds, not {v}");
-    }
-    Ok(Duration::from_secs_f64(v))
-}
-
-fn default_cache() -> Option<PathBuf> {
-    let base = std::env::var_os("XDG_CACHE_HOME")
-        .filter(|v| !v.is_empty())
-        .map(PathBuf::from)
-        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache")))?;
-    Some(base.join("amg").join("answers.jsonl"))
 }
 
 fn bar_message(p: &Progress) -> String {
@@ -203,66 +93,7 @@ fn bar_message(p: &Progress) -> String {
 }
 
 pub(crate) fn run(args: &LabelArgs) -> Result<()> {
-    if args.max_side < 16 {
-        bail!(
-            "--max-side must be at least 16 pixels, not {}",
-            args.max_side
-        );
-    }
-    if args.concurrency == 0 || args.concurrency > 64 {
-        bail!("--concurrency must be 1..=64, not {}", args.concurrency);
-    }
-    let policy = HttpPolicy {
-        connect_timeout: seconds("connect-timeout", args.connect_timeout)?,
-        read_timeout: seconds("read-timeout", args.read_timeout)?,
-        max_retries: args.retries,
-        base_delay: Duration::from_millis(500),
-        max_delay: seconds("max-wait", args.max_wait)?,
-    };
-    let prompt = match &args.prompt_file {
-        Some(p) => {
-            let text = std::fs::read_to_string(p)
-                .with_context(|| format!("reading the prompt file {}", p.display()))?;
-            if text.trim().is_empty() {
-                bail!("{}: the prompt file is empty", p.display());
-            }
-            text.trim().to_string()
-        }
-        None => DEFAULT_PROMPT.to_string(),
-    };
-    let classifier: Box<dyn Classifier> = match args.vlm {
-        Vlm::Replay => {
-            let Some(path) = &args.replay else {
-                bail!("--vlm replay needs --replay LABELS.csv");
-            };
-            Box::new(Replay::read(path)?)
-        }
-        Vlm::Openai | Vlm::Ollama => {
-            let (wire, default) = if args.vlm == Vlm::Openai {
-                (Wire::OpenAi, "https://api.openai.com/v1")
-            } else {
-                (Wire::Ollama, "http://localhost:11434")
-            };
-            let key = std::env::var(&args.api_key_env)
-                .ok()
-                .filter(|k| !k.is_empty());
-            if key.is_none() && args.endpoint.is_none() && wire == Wire::OpenAi {
-                eprintln!(
-                    "note: ${} is not set; no API key is sent to {default}",
-                    args.api_key_env
-                );
-            }
-            let spec = ModelSpec {
-                wire,
-                endpoint: args.endpoint.clone().unwrap_or_else(|| default.to_string()),
-                model: args.model.clone(),
-                prompt,
-                structured: args.structured,
-                temperature: args.temperature,
-            };
-            Box::new(HttpClassifier::new(spec, key, policy)?)
-        }
-    };
+    let classifier = args.vlm_args.classifier(args.vlm)?;
     let frames = if args.frames.is_dir() {
         trajectory::read_frame_folder(&args.frames)?
     } else {
@@ -284,7 +115,12 @@ pub(crate) fn run(args: &LabelArgs) -> Result<()> {
     } else {
         frames
     };
-    let chosen = trajectory::choose(&frames, &traj, args.spacing, args.look_ahead)?;
+    let chosen = trajectory::choose(
+        &frames,
+        &traj,
+        args.vlm_args.spacing,
+        args.vlm_args.look_ahead,
+    )?;
     // Every chosen image must exist before anything is sent.
     if let Some(c) = chosen.iter().find(|c| !c.frame.path.is_file()) {
         bail!(
@@ -295,15 +131,11 @@ pub(crate) fn run(args: &LabelArgs) -> Result<()> {
         );
     }
     let opts = RunOptions {
-        max_side: args.max_side,
+        max_side: args.vlm_args.max_side,
         jpeg_quality: 85,
-        concurrency: args.concurrency,
+        concurrency: args.vlm_args.concurrency,
         out: args.out.clone(),
-        cache: if args.no_cache {
-            None
-        } else {
-            args.cache.clone().or_else(default_cache)
-        },
+        cache: args.vlm_args.cache_path(),
     };
     let bar = crate::progress_bar(
         chosen.len() as u64,

@@ -9,8 +9,9 @@ mod label_cmd;
 mod live_cmd;
 mod map_cmd;
 mod plan_cmd;
-#[cfg(feature = "ros")]
+#[cfg(any(feature = "ros", feature = "ros-humble"))]
 mod ros_cmd;
+mod vlm_args;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -40,7 +41,7 @@ enum Command {
     Live(Box<live_cmd::LiveArgs>),
     /// The live session as a ROS 2 node (/amg): answers and goals in, nav2's cost map mask
     /// and routes out (the `ros` cargo feature).
-    #[cfg(feature = "ros")]
+    #[cfg(any(feature = "ros", feature = "ros-humble"))]
     Ros(Box<ros_cmd::RosArgs>),
     /// The paper's experiment end to end on a built-in campus: crowd layers, fusion, routes.
     Demo(Box<demo_cmd::DemoArgs>),
@@ -90,7 +91,7 @@ fn main() -> ExitCode {
         Command::Plan(args) => plan_cmd::run(&args),
         Command::Demo(args) => demo_cmd::run(&args),
         Command::Live(args) => live_cmd::run(&args),
-        #[cfg(feature = "ros")]
+        #[cfg(any(feature = "ros", feature = "ros-humble"))]
         Command::Ros(args) => ros_cmd::run(&args),
         Command::Adapters(args) => backend::run_adapters(&args),
     };

@@ -5,6 +5,9 @@
 //! and `amg_engine::ros`'s encoders; this file moves messages.
 
 use crate::live_cmd::{Journal, LiveArgs, open_session};
+use crate::vlm_args::{Vlm, VlmArgs};
+use amg_engine::label::camera::{CameraEvent, CameraLoop, CameraOptions, Image};
+use amg_engine::label::trajectory::Pose;
 use amg_engine::observation::{Label, Observation};
 use amg_engine::plan::{Cell, cell_of};
 use amg_engine::ros::{self, msg};
@@ -39,12 +42,14 @@ Topics (node /amg, frame --frame):
   in   /amg/crowd, /amg/free  geometry_msgs/PointStamped (an answer; stamp = its time)
   in   /goal_pose             geometry_msgs/PoseStamped (RViz's 2D Goal Pose)
   in   --pose                 PoseWithCovarianceStamped (amcl) or nav_msgs/Odometry
+  in   --camera               sensor_msgs/CompressedImage, asked every --spacing m (--vlm)
   out  /amg/costmap           nav_msgs/OccupancyGrid: the fused cost as a nav2 filter mask,
                               v = round(c*100/254), -1 unknown, row 0 at the bottom; latched
   out  /amg/costmap_filter_info  nav2_msgs/CostmapFilterInfo (keepout, base 0, multiplier 1)
   out  /amg/costmap_updates   map_msgs/OccupancyGridUpdate: each change's window, at once
   out  /amg/crowd_mean        nav_msgs/OccupancyGrid: the GP mean 0-100, for RViz
   out  /amg/plan              nav_msgs/Path from the pose to the goal
+  out  /amg/camera/crowd, /amg/camera/free  PointStamped: the camera's answers, placed
 nav2: add a nav2_costmap_2d::KeepoutFilter with filter_info_topic /amg/costmap_filter_info
 to the costmap's filters (README: \"On a ROS 2 robot\"). Ctrl-C stops the node (status 0);
 every accepted answer is already in --journal.")]
@@ -61,9 +66,26 @@ pub(crate) struct RosArgs {
     pose: String,
 
     /// The pose topic's type: amcl's `geometry_msgs/PoseWithCovarianceStamped`, or
-    /// `nav_msgs/Odometry`.
+    /// `nav_msgs/Odometry`. Its frame must be the map frame (--frame).
     #[arg(long, value_enum, default_value_t = PoseType::Amcl)]
     pose_type: PoseType,
+
+    /// The front camera (`sensor_msgs/CompressedImage`, subscribed best-effort as camera
+    /// drivers publish): the paper's loop. Every --spacing metres of travel (by --pose) a
+    /// frame goes to --vlm with the paper's prompt, as `amg label` asks (retries, cache);
+    /// its answer is placed --look-ahead metres ahead of the pose at the image's stamp and
+    /// enters the map as an answer on /amg/crowd or /amg/free would, also published on
+    /// /amg/camera/crowd or /amg/camera/free. Requests run beside the node, never in its
+    /// way; a model that fails every retry holds its frame and asks again after --max-wait.
+    #[arg(long, value_name = "TOPIC", requires = "vlm")]
+    camera: Option<String>,
+
+    /// Which model answers the camera's frames (with --camera).
+    #[arg(long, value_enum, requires = "camera")]
+    vlm: Option<Vlm>,
+
+    #[command(flatten)]
+    vlm_args: VlmArgs,
 
     /// Full grids at most this often, Hz (nav2's costmap publisher: 1), and only after a
     /// change; each change goes out at once as an update of its window. A 4096² grid is
@@ -95,6 +117,15 @@ fn input() -> QosProfile {
         .reliability_reliable(WhenFull::DEFAULT)
         .durability(Durability::Volatile)
         .history(History::KeepLast { depth: 10 })
+}
+
+/// Sensors (camera, pose): best effort, volatile, keep the last 5, as camera drivers
+/// publish; it also matches a reliable publisher.
+fn sensor() -> QosProfile {
+    QosProfile::publisher_default()
+        .reliability_best_effort()
+        .durability(Durability::Volatile)
+        .history(History::KeepLast { depth: 5 })
 }
 
 fn name(full: &str) -> Result<Name> {
@@ -209,6 +240,20 @@ pub(crate) fn run(args: &RosArgs) -> Result<()> {
             args.publish_rate
         );
     }
+    let built = ros2_client::COMPILED_ROS_DISTRO;
+    if let Ok(distro) = std::env::var("ROS_DISTRO")
+        && distro != built.as_str()
+        && distro != "rolling"
+    {
+        eprintln!(
+            "amg ros: warning: ROS_DISTRO is {distro}, and this amg speaks ROS 2 {built}{}",
+            if distro == "humble" {
+                " (for Humble build it with --features ros-humble)"
+            } else {
+                ""
+            }
+        );
+    }
     let (session, layer, journal) = open_session(&args.live, "amg ros")?;
     let spec: GridSpec = *session.spec();
     let context = Context::new().map_err(|e| anyhow!("cannot start DDS: {e:?}"))?;
@@ -277,14 +322,67 @@ pub(crate) fn run(args: &RosArgs) -> Result<()> {
         )?),
         PoseType::Amcl => None,
     };
+    let camera_sub = match &args.camera {
+        Some(topic) => Some(subscription::<msg::CompressedImage>(
+            &mut node,
+            topic,
+            ("sensor_msgs", "CompressedImage"),
+            sensor(),
+        )?),
+        None => None,
+    };
+    let camera_pubs = match &args.camera {
+        Some(_) => Some((
+            publisher::<msg::PointStamped>(
+                &mut node,
+                "/amg/camera/crowd",
+                ("geometry_msgs", "PointStamped"),
+                input(),
+            )?,
+            publisher::<msg::PointStamped>(
+                &mut node,
+                "/amg/camera/free",
+                ("geometry_msgs", "PointStamped"),
+                input(),
+            )?,
+        )),
+        None => None,
+    };
+    let mut camera = match args.vlm {
+        Some(vlm) => {
+            let v = &args.vlm_args;
+            let opts = CameraOptions {
+                spacing: v.spacing,
+                look_ahead: v.look_ahead,
+                max_side: v.max_side,
+                concurrency: v.concurrency,
+                cache: v.cache_path(),
+                retry_pause: v.policy()?.max_delay,
+                ..CameraOptions::default()
+            };
+            Some(CameraLoop::new(v.classifier(vlm)?, opts)?)
+        }
+        None => None,
+    };
     eprintln!(
-        "amg ros: node /amg, {}×{} cells of {} m in frame `{}`; answers on /amg/crowd and /amg/free, goals on /goal_pose, pose on {}",
+        "amg ros: node /amg (ROS 2 {built}), {}×{} cells of {} m in frame `{}`; answers on /amg/crowd and /amg/free, goals on /goal_pose, pose on {}",
         spec.width(),
         spec.height(),
         spec.resolution(),
         args.frame,
         args.pose
     );
+    if let (Some(topic), Some(vlm)) = (&args.camera, args.vlm) {
+        eprintln!(
+            "amg ros: the camera on {topic}: a frame to the model ({}) every {} m of travel, its answer {} m ahead",
+            vlm.to_possible_value()
+                .map_or_else(String::new, |v| v.get_name().to_string()),
+            args.vlm_args.spacing,
+            args.vlm_args.look_ahead
+        );
+    }
+    // Poses dropped, said once for each reason (they come tens a second).
+    let mut said = std::collections::HashSet::new();
     let mut n = Amg {
         session,
         layer,
@@ -306,7 +404,55 @@ pub(crate) fn run(args: &RosArgs) -> Result<()> {
     ctrlc::set_handler(move || flag.store(true, std::sync::atomic::Ordering::SeqCst))
         .map_err(|e| anyhow!("cannot catch Ctrl-C: {e}"))?;
     while !stop.load(std::sync::atomic::Ordering::SeqCst) {
-        // Answers.
+        // The camera's images and the poses, before the answers of this tick.
+        if let (Some(sub), Some(cam)) = (&camera_sub, &mut camera) {
+            for m in drain(sub, args.camera.as_deref().unwrap_or_default()) {
+                cam.image(Image {
+                    t: m.header.stamp.secs(),
+                    data: m.data,
+                });
+            }
+        }
+        let poses: Vec<(msg::Header, msg::Pose)> = match (&amcl_sub, &odom_sub) {
+            (Some(sub), _) => drain(sub, &args.pose)
+                .into_iter()
+                .map(|m| (m.header, m.pose.pose))
+                .collect(),
+            (_, Some(sub)) => drain(sub, &args.pose)
+                .into_iter()
+                .map(|m| (m.header, m.pose.pose))
+                .collect(),
+            _ => Vec::new(),
+        };
+        for (h, p) in poses {
+            let (x, y) = (p.position.x, p.position.y);
+            let why = if h.frame_id != n.frame {
+                Some(format!(
+                    "a pose in frame `{}`, not the map frame `{}`",
+                    h.frame_id, n.frame
+                ))
+            } else if !(x.is_finite() && y.is_finite()) {
+                Some("a pose that is not finite".to_string())
+            } else {
+                None
+            };
+            if let Some(why) = why {
+                if said.insert(why.clone()) {
+                    eprintln!("amg ros: {}: {why}: dropped (said once)", args.pose);
+                }
+                continue;
+            }
+            n.pose = Some([x, y]);
+            if let Some(cam) = &mut camera {
+                cam.pose(Pose {
+                    t: h.stamp.secs(),
+                    x,
+                    y,
+                    yaw: p.orientation.yaw(),
+                });
+            }
+        }
+        // Answers: points, and the camera's.
         let mut accepted = Vec::new();
         for (sub, label, topic) in [
             (&crowd_sub, Label::Crowd, "/amg/crowd"),
@@ -319,6 +465,39 @@ pub(crate) fn run(args: &RosArgs) -> Result<()> {
                 }
             }
         }
+        let mut seen = Vec::new();
+        for e in camera.as_mut().map(CameraLoop::poll).unwrap_or_default() {
+            match e {
+                CameraEvent::Notice(m) => eprintln!("amg ros: camera: {m}"),
+                CameraEvent::Answer {
+                    observation: a,
+                    tries,
+                    latency,
+                    cached,
+                } => {
+                    let how = if cached {
+                        "from the cache".to_string()
+                    } else {
+                        format!("{tries} request(s), {:.2} s", latency.as_secs_f64())
+                    };
+                    let what = format!(
+                        "{} at ({:.2}, {:.2}) from {} ({how})",
+                        a.label.as_str(),
+                        a.x,
+                        a.y,
+                        a.image.as_deref().unwrap_or("?")
+                    );
+                    match n.session.check_answer(n.layer, &a)? {
+                        Some(r) => eprintln!("amg ros: camera: {what}: dropped, {r}"),
+                        None => {
+                            eprintln!("amg ros: camera: {what}");
+                            seen.push(a.clone());
+                            accepted.push(a);
+                        }
+                    }
+                }
+            }
+        }
         let mut replan = false;
         if !accepted.is_empty() {
             let kept = accepted.clone();
@@ -328,6 +507,22 @@ pub(crate) fn run(args: &RosArgs) -> Result<()> {
                         && let Err(e) = j.append(&kept)
                     {
                         eprintln!("amg ros: the journal: {e}");
+                    }
+                    if let Some((crowd, free)) = &camera_pubs {
+                        for a in &seen {
+                            let p = ros::point(
+                                [a.x, a.y],
+                                n.header(msg::Time::from_secs(a.t.unwrap_or(0.0))),
+                            );
+                            let r = match a.label {
+                                Label::Crowd => crowd.publish(p),
+                                Label::Free => free.publish(p),
+                                Label::Unknown => Ok(()),
+                            };
+                            if let Err(e) = r {
+                                eprintln!("amg ros: /amg/camera: {e:?}");
+                            }
+                        }
                     }
                     n.session.set_time(None)?;
                     let report = n.session.update(None)?;
@@ -347,17 +542,7 @@ pub(crate) fn run(args: &RosArgs) -> Result<()> {
                 Err(e) => eprintln!("amg ros: answers dropped: {e}"),
             }
         }
-        // The pose, then goals.
-        if let Some(sub) = &amcl_sub
-            && let Some(m) = drain(sub, &args.pose).pop()
-        {
-            n.pose = Some([m.pose.pose.position.x, m.pose.pose.position.y]);
-        }
-        if let Some(sub) = &odom_sub
-            && let Some(m) = drain(sub, &args.pose).pop()
-        {
-            n.pose = Some([m.pose.pose.position.x, m.pose.pose.position.y]);
-        }
+        // Goals.
         for g in drain(&goal_sub, "/goal_pose") {
             if g.header.frame_id != n.frame {
                 eprintln!(
@@ -441,6 +626,8 @@ pub(crate) fn run(args: &RosArgs) -> Result<()> {
         }
         std::thread::sleep(Duration::from_millis(20));
     }
+    // The camera's requests in flight are abandoned with it.
+    drop(camera);
     eprintln!(
         "amg ros: stopped, {} answers held",
         n.session.answers(n.layer).map_or(0, |a| a.len())

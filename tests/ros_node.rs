@@ -5,7 +5,7 @@
 //! mask encoding and the row flip), receives the path `amg plan` plans, and sees a crowd
 //! answer it publishes reach the map, while answers in another frame, NaN or off the map
 //! are logged and dropped.
-#![cfg(feature = "ros")]
+#![cfg(any(feature = "ros", feature = "ros-humble"))]
 
 mod common;
 
@@ -23,19 +23,39 @@ fn have_namespace() -> bool {
         .is_ok_and(|s| s.success())
 }
 
-#[test]
-fn a_cyclone_dds_peer_reads_the_cost_map_and_the_route_and_sends_answers() {
-    let Some(python) = common::oracle_python() else {
-        return;
-    };
+/// A command run in a private network namespace with loopback up and multicast on: the
+/// only place a test starts a DDS participant.
+fn in_namespace() -> Command {
+    let mut c = Command::new("unshare");
+    c.args([
+        "-n",
+        "sh",
+        "-c",
+        "ip link set lo up && ip link set lo multicast on && exec \"$@\"",
+        "sh",
+    ]);
+    c
+}
+
+/// The peers' Python, or `None` (said) where this machine cannot run them.
+fn peer_python() -> Option<std::path::PathBuf> {
+    let python = common::oracle_python()?;
     if !have_namespace() {
         assert!(
             !common::data_required(),
             "AMG_REQUIRE_DATA=1 but `unshare -n` cannot make a network namespace here"
         );
         println!("skipped: `unshare -n` cannot make a network namespace here");
-        return;
+        return None;
     }
+    Some(python)
+}
+
+#[test]
+fn a_cyclone_dds_peer_reads_the_cost_map_and_the_route_and_sends_answers() {
+    let Some(python) = peer_python() else {
+        return;
+    };
     let dir = tempfile::tempdir().expect("tempdir");
     let d = dir.path();
     let map = common::write_yard(d);
@@ -103,14 +123,7 @@ fn a_cyclone_dds_peer_reads_the_cost_map_and_the_route_and_sends_answers() {
     // The peer, in a namespace of its own, starts `amg ros` there.
     let result = d.join("peer.json");
     let script = format!("{}/tests/oracles/ros_peer.py", env!("CARGO_MANIFEST_DIR"));
-    let mut peer = Command::new("unshare")
-        .args([
-            "-n",
-            "sh",
-            "-c",
-            "ip link set lo up && ip link set lo multicast on && exec \"$@\"",
-            "sh",
-        ])
+    let mut peer = in_namespace()
         .arg(&python)
         .arg(&script)
         .arg(&result)
@@ -217,4 +230,143 @@ fn a_cyclone_dds_peer_reads_the_cost_map_and_the_route_and_sends_answers() {
             .is_some_and(|l| l.starts_with("20,24,crowd")),
         "{journal}"
     );
+}
+
+/// The paper's loop: a Cyclone DDS peer drives past a crowd publishing amcl poses and JPEG
+/// images; `amg ros --camera` asks a model server (Python, in the namespace) every 3 m,
+/// places each answer 2.5 m ahead and puts it in the map. The model is down when the drive
+/// starts (its port closed); an image in the drive does not decode; the peer leaves and a
+/// new one comes back. Nothing is lost; Ctrl-C (SIGINT) ends the node with status 0.
+#[test]
+fn the_camera_loop_asks_the_model_every_spacing_through_outages_and_bad_images() {
+    let Some(python) = peer_python() else {
+        return;
+    };
+    let dir = tempfile::tempdir().expect("tempdir");
+    let d = dir.path();
+    let map = common::write_yard(d);
+    let s = |p: &str| d.join(p).to_string_lossy().into_owned();
+    let result = d.join("camera.json");
+    let script = format!("{}/tests/oracles/ros_camera.py", env!("CARGO_MANIFEST_DIR"));
+    let status = in_namespace()
+        .arg(&python)
+        .arg(&script)
+        .arg("run")
+        .arg(&result)
+        .arg("5")
+        .arg(env!("CARGO_BIN_EXE_amg"))
+        .args(["ros", "--map"])
+        .arg(&map)
+        .args(["--journal", &s("journal.csv")])
+        .args(["--camera", "/camera/image/compressed", "--vlm", "openai"])
+        .args(["--model", "test-vlm", "--retries", "1", "--max-wait", "0.5"])
+        .args(["--cache", &s("answers.jsonl")])
+        .env("OPENAI_API_KEY", "")
+        .status()
+        .expect("the peers start");
+    assert!(status.success(), "the peers failed: {status}");
+    let r: Value =
+        serde_json::from_str(&std::fs::read_to_string(&result).expect("result")).expect("json");
+    let log = r["amg_stderr"].as_str().unwrap_or("");
+    for k in ["errors", "drive", "rejoin"] {
+        let errors = if k == "errors" {
+            &r[k]
+        } else {
+            &r[k]["errors"]
+        };
+        assert_eq!(errors, &serde_json::json!([]), "{k}; amg ros said:\n{log}");
+    }
+    assert_eq!(r["amg_status"], 0, "{log}");
+    println!("amg ros said:\n{log}");
+
+    // Every answer came back on /amg/camera/*, from a frame it names by stamp: placed
+    // 2.5 m ahead of the pose at that stamp (heading east), labelled as the image shows.
+    let frames = r["drive"]["frames"].as_array().expect("frames");
+    let mut answers = r["drive"]["answers"].as_array().expect("answers").clone();
+    answers.sort_by(|a, b| a["t"].as_f64().partial_cmp(&b["t"].as_f64()).expect("t"));
+    let mut asked = Vec::new();
+    for a in &answers {
+        let t = a["t"].as_f64().expect("t");
+        let f = frames
+            .iter()
+            .find(|f| (f["t"].as_f64().expect("t") - t).abs() < 1e-6)
+            .unwrap_or_else(|| panic!("an answer stamped {t} names no frame:\n{log}"));
+        let x = f["x"].as_f64().expect("x");
+        let want = match f["kind"].as_str() {
+            Some("red") => "crowd",
+            Some("blue") => "free",
+            other => panic!("an answer for a {other:?} frame at x = {x}:\n{log}"),
+        };
+        assert_eq!(a["label"], want, "the frame at x = {x}");
+        assert_eq!(a["frame"], "map");
+        assert!(
+            (a["x"].as_f64().expect("x") - (x + 2.5)).abs() < 1e-6
+                && (a["y"].as_f64().expect("y") - 12.0).abs() < 1e-6,
+            "the frame at x = {x} answered at {a}"
+        );
+        asked.push((x, f["jpeg"].as_str().expect("jpeg").to_string()));
+    }
+    // Every 3 m of travel from the first frame: x = 22, 25, then 28 (or the first frame
+    // after it) falls on the bytes that do not decode, so the next good image, 28.4, is
+    // asked instead; then 31.4 and 34.4 (each up to one frame, 0.2 m, later).
+    let xs: Vec<f64> = asked.iter().map(|a| a.0).collect();
+    assert_eq!(xs.len(), 5, "frames asked at {xs:?}:\n{log}");
+    assert!((xs[0] - 22.0).abs() < 1e-9, "{xs:?}");
+    for w in xs.windows(2) {
+        let gap = w[1] - w[0];
+        assert!(gap > 3.0 - 1e-6, "{xs:?}");
+    }
+    assert!((28.4 - 1e-6..28.6).contains(&xs[2]), "{xs:?}");
+    assert!(
+        xs.windows(2)
+            .filter(|w| !(28.0..28.6).contains(&w[1]))
+            .all(|w| w[1] - w[0] < 3.2 + 1e-6),
+        "{xs:?}"
+    );
+    assert!(log.contains("does not decode"), "{log}");
+    // The model was down when the first frame was asked: held and asked again, never
+    // lost; each frame reached the server once, its JPEG as the camera sent it, with the
+    // paper's prompt.
+    assert!(
+        log.contains("the model is down") && log.contains("asked again in 0.5 s"),
+        "{log}"
+    );
+    let requests = r["requests"].as_array().expect("requests");
+    assert_eq!(requests.len(), asked.len(), "{requests:?}");
+    for (x, jpeg) in &asked {
+        assert!(
+            requests.iter().any(|q| q["jpeg"].as_str() == Some(jpeg)),
+            "the frame at x = {x} did not reach the model as it was sent"
+        );
+    }
+    for q in requests {
+        assert_eq!(q["path"], "/v1/chat/completions");
+        assert_eq!(q["model"], "test-vlm");
+        assert_eq!(q["prompt"], amg_engine::label::answer::DEFAULT_PROMPT);
+    }
+    // In the journal (with the model's text), and in the cache as `amg label` keeps it.
+    let journal = std::fs::read_to_string(d.join("journal.csv")).expect("journal");
+    let camera_rows: Vec<&str> = journal.lines().filter(|l| l.contains("camera@")).collect();
+    assert_eq!(camera_rows.len(), 5, "{journal}");
+    for a in &answers {
+        let t = a["t"].as_f64().expect("t");
+        let row: Vec<&str> = camera_rows
+            .iter()
+            .map(|r| r.split(',').collect::<Vec<_>>())
+            .find(|r| r[3].parse::<f64>().is_ok_and(|rt| (rt - t).abs() < 1e-6))
+            .unwrap_or_else(|| panic!("no journal row for the answer at {t}:\n{journal}"));
+        // x,y,label,t,yaw,layer,weight,image,raw: the model's text is the raw answer.
+        let label = a["label"].as_str().expect("label");
+        assert_eq!((row[2], row[8]), (label, label), "{row:?}");
+        assert_eq!(row[4], "0", "{row:?}");
+    }
+    let cache = std::fs::read_to_string(d.join("answers.jsonl")).expect("cache");
+    assert_eq!(cache.lines().count(), 5, "{cache}");
+
+    // The peer left and a new one came back: it got the latched map as the drive left it,
+    // and its answer reached the map.
+    assert_eq!(r["rejoin"]["costmap"], r["drive"]["costmap"]);
+    let cell = r["rejoin"]["cell"].as_array().expect("cell");
+    assert!(cell[1].as_i64() > cell[0].as_i64(), "{cell:?}");
+    assert!(log.contains("amg ros: stopped, 6 answers held"), "{log}");
 }

@@ -1,5 +1,6 @@
 //! The bytes of every ROS 2 message `amg ros` speaks equal rosbags' serialization of the
-//! same values (golden files in `tests/fixtures/ros/`, written by `gen_golden.py` there):
+//! same values (golden files in `tests/fixtures/ros/` for Jazzy and `humble/` beside them for
+//! Humble, written by `gen_golden.py` there):
 //! serialized with the CDR serializer RustDDS uses, and read back from the golden bytes.
 
 use amg_engine::ros::msg::*;
@@ -31,22 +32,24 @@ fn cov() -> [f64; 36] {
     std::array::from_fn(|i| i as f64 * 0.25 - 1.0)
 }
 
-/// Serializes `value` as RustDDS does and compares with the golden file; reads the golden
-/// payload back and compares with `value`.
+/// Serializes `value` as RustDDS does and compares with the golden files of Jazzy and of
+/// Humble; reads each golden payload back and compares with `value`.
 fn check<M: Serialize + DeserializeOwned + PartialEq + Debug>(file: &str, value: M) {
-    let path = format!(
-        "{}/tests/fixtures/ros/{file}.cdr",
-        env!("CARGO_MANIFEST_DIR")
-    );
-    let golden = std::fs::read(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
-    // rosbags writes the encapsulation header: CDR little-endian, options 0.
-    assert_eq!(&golden[..4], &[0, 1, 0, 0], "{file}: encapsulation");
     let ours = cdr_encoding::to_vec::<M, LittleEndian>(&value).expect("serializes");
-    assert_eq!(ours, &golden[4..], "{file}: bytes differ");
-    let (back, used): (M, usize) =
-        cdr_encoding::from_bytes::<M, LittleEndian>(&golden[4..]).expect("deserializes");
-    assert_eq!(used, golden.len() - 4, "{file}: bytes left over");
-    assert_eq!(back, value, "{file}: read back");
+    for distro in ["", "humble/"] {
+        let path = format!(
+            "{}/tests/fixtures/ros/{distro}{file}.cdr",
+            env!("CARGO_MANIFEST_DIR")
+        );
+        let golden = std::fs::read(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
+        // rosbags writes the encapsulation header: CDR little-endian, options 0.
+        assert_eq!(&golden[..4], &[0, 1, 0, 0], "{path}: encapsulation");
+        assert_eq!(ours, &golden[4..], "{path}: bytes differ");
+        let (back, used): (M, usize) =
+            cdr_encoding::from_bytes::<M, LittleEndian>(&golden[4..]).expect("deserializes");
+        assert_eq!(used, golden.len() - 4, "{path}: bytes left over");
+        assert_eq!(back, value, "{path}: read back");
+    }
 }
 
 #[test]

@@ -17,22 +17,19 @@ import subprocess
 import sys
 import time
 
-from cyclonedds.core import Policy, Qos
 from cyclonedds.domain import DomainParticipant
 from cyclonedds.pub import DataWriter
 from cyclonedds.sub import DataReader
 from cyclonedds.topic import Topic
-from cyclonedds.util import duration
-from ros_types import (CostmapFilterInfo, Header, OccupancyGrid, Path, Point, PointStamped, Pose,
-                       PoseStamped, PoseWithCovariance, PoseWithCovarianceStamped, Quaternion, Time)
+from ros_types import (LATCHED, CostmapFilterInfo, OccupancyGrid, Path, Point, PointStamped, Pose,
+                       PoseStamped, PoseWithCovariance, PoseWithCovarianceStamped, Quaternion, header,
+                       plain)
+from ros_types import wait as wait_for
 
 
 out_path, cmd = sys.argv[1], sys.argv[2:]
 result = {"errors": []}
-latched = Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.Durability.TransientLocal,
-              Policy.History.KeepLast(1))
-plain = Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.Durability.Volatile,
-            Policy.History.KeepLast(10))
+latched, plain = LATCHED, plain()
 
 amg = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
 dp = DomainParticipant(0)
@@ -45,19 +42,7 @@ crowd_w = DataWriter(dp, Topic(dp, "rt/amg/crowd", PointStamped), qos=plain)
 
 
 def wait(reader, what, seconds, accept=lambda s: True):
-    end = time.time() + seconds
-    while time.time() < end:
-        for s in reader.take(N=10):
-            if accept(s):
-                return s
-        time.sleep(0.05)
-    result["errors"].append(f"no {what} within {seconds} s")
-    return None
-
-
-def header(frame="map"):
-    t = time.time()
-    return Header(stamp=Time(sec=int(t), nanosec=int((t % 1) * 1e9)), frame_id=frame)
+    return wait_for(reader, what, seconds, result["errors"], accept)
 
 
 def grid_json(g):
@@ -92,7 +77,7 @@ try:
                           "poses": [[s.pose.position.x, s.pose.position.y] for s in p.poses]}
     # Bad goals: off the map, in another frame, inside a closed box (unreachable).
     for gx, gy, frame in [(1e6, 5.0, "map"), (goal[0], goal[1], "odom"), (37.0, 28.0, "map")]:
-        goal_w.write(PoseStamped(header=header(frame), pose=Pose(position=Point(x=gx, y=gy, z=0.0),
+        goal_w.write(PoseStamped(header=header(frame=frame), pose=Pose(position=Point(x=gx, y=gy, z=0.0),
                                                                  orientation=q)))
         time.sleep(0.3)
     # The good goal again (an unreachable one was dropped), and its route.
@@ -102,7 +87,7 @@ try:
     # A crowd answer in the middle of the route: the cost there must rise.
     crowd = json.loads(sys.stdin.readline())
     crowd_w.write(PointStamped(header=header(), point=Point(x=crowd[0], y=crowd[1], z=0.0)))
-    crowd_w.write(PointStamped(header=header("odom"), point=Point(x=crowd[0], y=crowd[1], z=0.0)))
+    crowd_w.write(PointStamped(header=header(frame="odom"), point=Point(x=crowd[0], y=crowd[1], z=0.0)))
     crowd_w.write(PointStamped(header=header(), point=Point(x=float("nan"), y=1.0, z=0.0)))
     crowd_w.write(PointStamped(header=header(), point=Point(x=1e6, y=1.0, z=0.0)))
     before = result.get("costmap")

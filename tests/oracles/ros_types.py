@@ -1,9 +1,13 @@
 """The ROS 2 message types amg ros speaks, as Cyclone DDS IDL structs (ROS 2's DDS type
-names, the .msg fields in order), for the tests' and the benches' peers."""
+names, the .msg fields in order), for the tests' and the benches' peers; and what those
+peers share: the QoS profiles, a stamped header, waiting for a sample."""
+import time
 from dataclasses import dataclass
 
+from cyclonedds.core import Policy, Qos
 from cyclonedds.idl import IdlStruct
 from cyclonedds.idl.types import array, float32, float64, int8, int32, sequence, uint8, uint32
+from cyclonedds.util import duration
 
 
 @dataclass
@@ -102,3 +106,39 @@ class OccupancyGridUpdate(IdlStruct, typename="map_msgs::msg::dds_::OccupancyGri
     width: uint32
     height: uint32
     data: sequence[int8]
+
+
+@dataclass
+class CompressedImage(IdlStruct, typename="sensor_msgs::msg::dds_::CompressedImage_"):
+    header: Header
+    format: str
+    data: sequence[uint8]
+
+
+# map_server's QoS, as nav2 subscribes to a filter mask: reliable, transient-local, last 1.
+LATCHED = Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.Durability.TransientLocal,
+              Policy.History.KeepLast(1))
+
+
+def plain(depth=10):
+    """Reliable, volatile, keep the last `depth`."""
+    return Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.Durability.Volatile,
+               Policy.History.KeepLast(depth))
+
+
+def header(t=None, frame="map"):
+    """A header stamped `t` (seconds; now by default) in `frame`."""
+    t = time.time() if t is None else t
+    return Header(stamp=Time(sec=int(t), nanosec=int(round((t % 1) * 1e9)) % 1000000000), frame_id=frame)
+
+
+def wait(reader, what, seconds, errors, accept=lambda s: True):
+    """The first sample `accept` takes within `seconds`, or None with an error said."""
+    end = time.time() + seconds
+    while time.time() < end:
+        for s in reader.take(N=10):
+            if accept(s):
+                return s
+        time.sleep(0.05)
+    errors.append(f"no {what} within {seconds} s")
+    return None

@@ -11,6 +11,8 @@
 //!   and backoff.
 //! - [`run`]: the run itself: resumable, cached, concurrent, answer by answer into the
 //!   observations CSV that `amg map` reads.
+//! - [`camera`]: the same live, image by image and pose by pose as a robot drives (what
+//!   `amg ros --camera` runs), the requests on worker threads.
 //!
 //! # Example
 //!
@@ -48,6 +50,7 @@
 pub const DEFAULT_LOOK_AHEAD: f64 = 2.5;
 
 pub mod answer;
+pub mod camera;
 pub mod run;
 pub mod trajectory;
 pub mod vlm;

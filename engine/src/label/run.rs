@@ -80,6 +80,16 @@ pub fn prepare_image(path: &Path, max_side: u32, quality: u8) -> Result<Vec<u8>>
         .map_err(|e| Error::io(path, e))?
         .decode()
         .map_err(|e| Error::format(path, None, format!("not a readable image: {e}")))?;
+    encode_jpeg(img, max_side, quality)
+        .map_err(|e| Error::format(path, None, format!("JPEG encoding failed: {e}")))
+}
+
+/// `img` resized to at most `max_side` on its longer side and JPEG-encoded at `quality`.
+pub(crate) fn encode_jpeg(
+    img: image::DynamicImage,
+    max_side: u32,
+    quality: u8,
+) -> std::result::Result<Vec<u8>, image::ImageError> {
     let img = if img.width().max(img.height()) > max_side {
         img.resize(max_side, max_side, image::imageops::FilterType::Triangle)
     } else {
@@ -88,8 +98,7 @@ pub fn prepare_image(path: &Path, max_side: u32, quality: u8) -> Result<Vec<u8>>
     let rgb = img.to_rgb8();
     let mut out = Vec::new();
     image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, quality.clamp(1, 100))
-        .encode_image(&rgb)
-        .map_err(|e| Error::format(path, None, format!("JPEG encoding failed: {e}")))?;
+        .encode_image(&rgb)?;
     Ok(out)
 }
 
@@ -109,15 +118,21 @@ pub fn cache_key(identity: &str, jpeg: &[u8]) -> String {
 }
 
 /// The answer cache: one JSON object a line (`key`, `label`, `raw`), appended as answers
-/// come; a line that does not parse (a run killed mid-write) is skipped.
+/// come; a line that does not parse (a run killed mid-write) is skipped. Shared by the
+/// threads that ask.
+pub struct AnswerCache {
+    inner: Mutex<Cache>,
+}
+
 struct Cache {
     path: PathBuf,
     entries: HashMap<String, (Label, String)>,
     file: std::fs::File,
 }
 
-impl Cache {
-    fn open(path: &Path) -> Result<Self> {
+impl AnswerCache {
+    /// Opens (or creates) the cache at `path`, reading what it holds.
+    pub fn open(path: &Path) -> Result<Self> {
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
         }
@@ -142,23 +157,69 @@ impl Cache {
             .append(true)
             .open(path)
             .map_err(|e| Error::io(path, e))?;
-        Ok(Cache {
-            path: path.to_path_buf(),
-            entries,
-            file,
+        Ok(AnswerCache {
+            inner: Mutex::new(Cache {
+                path: path.to_path_buf(),
+                entries,
+                file,
+            }),
         })
     }
 
-    fn put(&mut self, key: &str, a: &Answer) -> Result<()> {
+    fn get(&self, key: &str) -> Option<(Label, String)> {
+        self.inner.lock().ok()?.entries.get(key).cloned()
+    }
+
+    fn put(&self, key: &str, a: &Answer) -> Result<()> {
+        let Ok(mut c) = self.inner.lock() else {
+            return Ok(());
+        };
         let line = serde_json::json!({ "key": key, "label": a.label.as_str(), "raw": a.raw });
         let mut bytes = line.to_string().into_bytes();
         bytes.push(b'\n');
-        self.file
-            .write_all(&bytes)
-            .map_err(|e| Error::io(&self.path, e))?;
-        self.entries
-            .insert(key.to_string(), (a.label, a.raw.clone()));
+        let path = c.path.clone();
+        c.file.write_all(&bytes).map_err(|e| Error::io(&path, e))?;
+        c.entries.insert(key.to_string(), (a.label, a.raw.clone()));
         Ok(())
+    }
+}
+
+/// What asking for one image came to: an answer (and whether the cache gave it), or why
+/// the classifier gave none.
+pub type Asked = std::result::Result<(Answer, bool), ClassifyError>;
+
+/// One image through the answer cache and the classifier, as `amg label` asks: the cache's
+/// answer where it has one for this classifier and these bytes, else the classifier's
+/// (its retries included), which then goes into the cache. The error is the cache's own
+/// (it could not be written).
+pub fn ask(
+    classifier: &dyn Classifier,
+    cache: Option<&AnswerCache>,
+    query: &Query<'_>,
+) -> Result<Asked> {
+    let key = match (cache, classifier.cache_identity()) {
+        (Some(_), Some(id)) => Some(cache_key(&id, query.jpeg)),
+        _ => None,
+    };
+    if let (Some(cache), Some(key)) = (cache, &key)
+        && let Some((label, raw)) = cache.get(key)
+    {
+        let a = Answer {
+            label,
+            raw,
+            latency: Duration::ZERO,
+            tries: 0,
+        };
+        return Ok(Ok((a, true)));
+    }
+    match classifier.classify(query) {
+        Ok(a) => {
+            if let (Some(cache), Some(key)) = (cache, &key) {
+                cache.put(key, &a)?;
+            }
+            Ok(Ok((a, false)))
+        }
+        Err(e) => Ok(Err(e)),
     }
 }
 
@@ -286,9 +347,8 @@ pub fn label_run(
     on_progress(&progress);
 
     let todo: Vec<usize> = (0..chosen.len()).filter(|&i| rows[i].is_none()).collect();
-    let identity = classifier.cache_identity();
-    let cache = match (&opts.cache, &identity) {
-        (Some(p), Some(_)) => Some(Mutex::new(Cache::open(p)?)),
+    let cache = match (&opts.cache, classifier.cache_identity()) {
+        (Some(p), Some(_)) => Some(AnswerCache::open(p)?),
         _ => None,
     };
     // Written by this thread alone, as answers arrive from the workers.
@@ -319,41 +379,21 @@ pub fn label_run(
                 return Done::Failed(format!("{}: frame {}: {e}", c.frame.source, c.frame.name));
             }
         };
-        let key = identity.as_ref().map(|id| cache_key(id, &jpeg));
-        if let (Some(cache), Some(key)) = (&cache, &key) {
-            let hit = cache.lock().ok().and_then(|g| g.entries.get(key).cloned());
-            if let Some((label, raw)) = hit {
-                let a = Answer {
-                    label,
-                    raw,
-                    latency: Duration::ZERO,
-                    tries: 0,
-                };
-                return Done::Answer(a, true);
-            }
-        }
         let q = Query {
             name: &c.frame.name,
             t: c.frame.t,
             jpeg: &jpeg,
         };
-        match classifier.classify(&q) {
-            Ok(a) => {
+        match ask(classifier, cache.as_ref(), &q) {
+            Err(e) => Done::Stop(e.to_string()),
+            Ok(Ok((a, cached))) => {
                 requests.fetch_add(a.tries as usize, Ordering::Relaxed);
-                if let (Some(cache), Some(key)) = (&cache, &key)
-                    && let Ok(mut g) = cache.lock()
-                    && let Err(e) = g.put(key, &a)
-                {
-                    return Done::Stop(e.to_string());
-                }
-                Done::Answer(a, false)
+                Done::Answer(a, cached)
             }
-            Err(ClassifyError::Frame(m)) => {
+            Ok(Err(ClassifyError::Frame(m))) => {
                 Done::Failed(format!("{}: frame {}: {m}", c.frame.source, c.frame.name))
             }
-            Err(ClassifyError::Stop(m)) => {
-                Done::Stop(format!("frame {} ({}): {m}", c.frame.name, c.frame.source))
-            }
+            Ok(Err(e)) => Done::Stop(format!("frame {} ({}): {e}", c.frame.name, c.frame.source)),
         }
     };
     let mut write_error = None;

@@ -231,6 +231,17 @@ fn wrap(a: f64) -> f64 {
     }
 }
 
+/// The pose a fraction `s` of the way from `a` to `b`, stamped `t`: linear in position,
+/// along the shorter arc in heading.
+pub(crate) fn interpolate(a: &Pose, b: &Pose, s: f64, t: f64) -> Pose {
+    Pose {
+        t,
+        x: a.x + s * (b.x - a.x),
+        y: a.y + s * (b.y - a.y),
+        yaw: wrap(a.yaw + s * wrap(b.yaw - a.yaw)),
+    }
+}
+
 /// A run's poses with the distance travelled up to each.
 #[derive(Debug, Clone)]
 pub struct Trajectory {
@@ -283,12 +294,7 @@ impl Trajectory {
             .clamp(1, self.poses.len() - 1);
         let (a, b) = (self.poses[i - 1], self.poses[i]);
         let s = (t - a.t) / (b.t - a.t);
-        let pose = Pose {
-            t,
-            x: a.x + s * (b.x - a.x),
-            y: a.y + s * (b.y - a.y),
-            yaw: wrap(a.yaw + s * wrap(b.yaw - a.yaw)),
-        };
+        let pose = interpolate(&a, &b, s, t);
         let d = self.travelled[i - 1] + s * (self.travelled[i] - self.travelled[i - 1]);
         Some((pose, d))
     }

@@ -44,9 +44,12 @@ pub struct Answer {
 #[non_exhaustive]
 pub enum ClassifyError {
     /// The endpoint refused in a way a retry does not mend (400, 401, 403,
-    /// `insufficient_quota`), or it failed every retry: the run stops, keeping what it
-    /// has.
+    /// `insufficient_quota`): the run stops, keeping what it has.
     Stop(String),
+    /// The endpoint failed every retry (timeouts, broken connections, 429, 5xx): it is
+    /// down for now. A labelling run stops, keeping what it has; a live camera loop holds
+    /// the frame and asks again later.
+    Down(String),
     /// This frame alone cannot be answered (a replay without its label).
     Frame(String),
 }
@@ -54,7 +57,9 @@ pub enum ClassifyError {
 impl std::fmt::Display for ClassifyError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
-            ClassifyError::Stop(m) | ClassifyError::Frame(m) => f.write_str(m),
+            ClassifyError::Stop(m) | ClassifyError::Down(m) | ClassifyError::Frame(m) => {
+                f.write_str(m)
+            }
         }
     }
 }
@@ -389,7 +394,7 @@ impl Classifier for HttpClassifier {
                 Outcome::Retry(why, after) => (why, after),
             };
             if tries > self.policy.max_retries {
-                return Err(ClassifyError::Stop(self.redact(&format!(
+                return Err(ClassifyError::Down(self.redact(&format!(
                     "{}: gave up after {tries} tries; the last: {why}",
                     self.url
                 ))));

@@ -24,8 +24,8 @@ use crate::GridSpec;
 use crate::costmap::{CostMap, LETHAL, NO_INFORMATION};
 use crate::plan::Cell;
 use msg::{
-    CostmapFilterInfo, Header, MapMetaData, OccupancyGrid, OccupancyGridUpdate, Path, Point, Pose,
-    PoseStamped, Quaternion, Time,
+    CostmapFilterInfo, Header, MapMetaData, OccupancyGrid, OccupancyGridUpdate, Path, Point,
+    PointStamped, Pose, PoseStamped, Quaternion, Time,
 };
 
 /// The mask value of a cost: `round(c·100/254)` for `c ≤ 254`, −1 for unknown (255).
@@ -159,6 +159,18 @@ pub fn path(spec: &GridSpec, cells: &[Cell], header: Header) -> Path {
         })
         .collect();
     Path { header, poses }
+}
+
+/// A point answer as amg's camera loop placed it, stamped with its image's time.
+pub fn point(at: [f64; 2], header: Header) -> PointStamped {
+    PointStamped {
+        header,
+        point: Point {
+            x: at[0],
+            y: at[1],
+            z: 0.0,
+        },
+    }
 }
 
 /// What nav2's costmap filters are told of amg's mask: a keepout filter (type 0) on
