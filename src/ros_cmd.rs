@@ -478,7 +478,7 @@ pub(crate) fn run(args: &RosArgs) -> Result<()> {
                     let how = if cached {
                         "from the cache".to_string()
                     } else {
-                        format!("{tries} request(s), {:.2} s", latency.as_secs_f64())
+                        format!("asked {tries}×, {:.2} s", latency.as_secs_f64())
                     };
                     let what = format!(
                         "{} at ({:.2}, {:.2}) from {} ({how})",

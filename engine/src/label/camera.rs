@@ -82,9 +82,10 @@ pub enum CameraEvent {
         /// The answer: position, label, time (the image's stamp), heading, image name, the
         /// model's raw text.
         observation: Observation,
-        /// Requests it took (0 from the cache).
+        /// Times the frame was asked, each with the classifier's own retries (more than 1
+        /// after an outage; 0 from the cache).
         tries: u32,
-        /// From the first request to the answer.
+        /// From the first request to the answer, retries and holds included.
         latency: Duration,
         /// Whether the answer cache gave it.
         cached: bool,
@@ -382,12 +383,15 @@ fn worker(
             t: job.t,
             jpeg: &job.jpeg,
         };
+        // The answer's latency and its count of asks span every round, holds included.
+        let (start, mut tries) = (std::time::Instant::now(), 0);
         let event = loop {
             if stop.load(Ordering::SeqCst) {
                 return;
             }
             match ask(classifier, cache, &q) {
                 Ok(Ok((a, cached))) => {
+                    tries += u32::from(!cached);
                     let observation = Observation {
                         yaw: Some(job.pose.yaw),
                         image: Some(job.name.clone()),
@@ -396,12 +400,17 @@ fn worker(
                     };
                     break CameraEvent::Answer {
                         observation,
-                        tries: a.tries,
-                        latency: a.latency,
+                        tries,
+                        latency: if cached {
+                            Duration::ZERO
+                        } else {
+                            start.elapsed()
+                        },
                         cached,
                     };
                 }
                 Ok(Err(ClassifyError::Down(why))) => {
+                    tries += 1;
                     let note = format!(
                         "the model is down ({why}): the frame {} is held and asked again in {:.1} s",
                         job.name,
