@@ -309,7 +309,7 @@ pub(crate) fn run(args: &RosArgs) -> Result<()> {
             &mut node,
             &args.pose,
             ("geometry_msgs", "PoseWithCovarianceStamped"),
-            input(),
+            sensor(),
         )?),
         PoseType::Odom => None,
     };
@@ -318,7 +318,7 @@ pub(crate) fn run(args: &RosArgs) -> Result<()> {
             &mut node,
             &args.pose,
             ("nav_msgs", "Odometry"),
-            input(),
+            sensor(),
         )?),
         PoseType::Amcl => None,
     };

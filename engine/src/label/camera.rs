@@ -448,7 +448,8 @@ mod tests {
     use crate::observation::Label;
 
     /// Answers `crowd` for a red centre pixel, else `free`; fails the first `down`
-    /// requests as a model that is down would, after its retries.
+    /// requests as a model that is down would, after its retries; refuses a green image
+    /// as a server refuses a request it will never take.
     struct Colour {
         down: Mutex<usize>,
         seen: Mutex<Vec<(String, Vec<u8>)>>,
@@ -467,6 +468,9 @@ mod tests {
             }
             let img = image::load_from_memory(q.jpeg).unwrap().to_rgb8();
             let p = img.get_pixel(img.width() / 2, img.height() / 2).0;
+            if p[1] > 128 && p[0] < 128 {
+                return Err(ClassifyError::Stop("400: the image is too green".into()));
+            }
             let label = if p[0] > 128 && p[1] < 128 {
                 Label::Crowd
             } else {
@@ -614,6 +618,43 @@ mod tests {
             "asked again despite the cache"
         );
         let _ = std::fs::remove_dir_all(dir);
+    }
+
+    #[test]
+    fn a_refused_frame_is_dropped_saying_why_and_the_loop_goes_on() {
+        let c = Arc::new(Colour {
+            down: Mutex::new(0),
+            seen: Mutex::new(Vec::new()),
+        });
+        let mut l = CameraLoop::new(c.clone(), CameraOptions::default()).unwrap();
+        for (k, rgb) in [[20, 220, 20], [220, 20, 20]].into_iter().enumerate() {
+            let t = k as f64 * 4.0;
+            l.pose(Pose {
+                t,
+                x: t,
+                y: 0.0,
+                yaw: 0.0,
+            });
+            l.image(Image {
+                t,
+                data: picture(rgb, false, k as u8),
+            });
+        }
+        let (obs, notes) = wait_answers(&mut l, 1);
+        assert_eq!(obs.len(), 1, "{notes:?}");
+        assert_eq!((obs[0].label, obs[0].x), (Label::Crowd, 6.5));
+        assert!(
+            notes
+                .iter()
+                .any(|n| n
+                    .contains("camera@0.000 has no answer, dropped: 400: the image is too green")),
+            "{notes:?}"
+        );
+        assert_eq!(
+            c.seen.lock().unwrap().len(),
+            2,
+            "the refused frame was asked again"
+        );
     }
 
     #[test]
