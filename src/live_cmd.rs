@@ -179,15 +179,15 @@ pub(crate) struct Journal {
 
 impl Journal {
     /// Opens `path`, returning the answers it holds. A last line cut short by a killed
-    /// session is dropped (its answer was never acknowledged).
-    fn open(path: &Path) -> Result<(Journal, Vec<Observation>)> {
+    /// session is dropped (its answer was never acknowledged), `who` saying so.
+    fn open(path: &Path, who: &str) -> Result<(Journal, Vec<Observation>)> {
         let mut answers = Vec::new();
         match std::fs::read(path) {
             Ok(bytes) if !bytes.is_empty() => {
                 let end = bytes.iter().rposition(|b| *b == b'\n').map_or(0, |i| i + 1);
                 if end < bytes.len() {
                     eprintln!(
-                        "amg live: {}: dropping a partial last line ({} bytes)",
+                        "{who}: {}: dropping a partial last line ({} bytes)",
                         path.display(),
                         bytes.len() - end
                     );
@@ -528,7 +528,7 @@ pub(crate) fn open_session(
     session.set_weights(ratio[0], &ratio[1..])?;
     let journal = match &args.journal {
         Some(path) => {
-            let (j, answers) = Journal::open(path)?;
+            let (j, answers) = Journal::open(path, who)?;
             let n = answers.len();
             if let Err(e) = session.observe(layer, answers) {
                 match e {

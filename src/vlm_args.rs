@@ -97,7 +97,8 @@ pub(crate) struct VlmArgs {
     #[arg(long, value_name = "N", default_value_t = 6)]
     pub(crate) retries: u32,
 
-    /// The longest wait between retries, seconds.
+    /// The longest wait between retries, seconds (`amg ros --camera`: also the wait before
+    /// a frame whose every retry failed is asked again).
     #[arg(long, value_name = "S", default_value_t = 60.0)]
     pub(crate) max_wait: f64,
 

@@ -43,6 +43,15 @@ impl Scale {
         (cells * self.up).div_ceil(self.down)
     }
 
+    /// A panel of `grid` in pixels, (width, height), and its pixels per metre.
+    pub(crate) fn panel(&self, grid: &GridSpec) -> (u32, u32, f64) {
+        (
+            self.pixels(grid.width()) as u32,
+            self.pixels(grid.height()) as u32,
+            self.up as f64 / self.down as f64 / grid.resolution(),
+        )
+    }
+
     /// The cells a pixel covers along one axis.
     fn cells(&self, px: usize, cells: usize) -> std::ops::Range<usize> {
         let a = px * self.down / self.up;
@@ -246,11 +255,7 @@ pub fn gp_layer_image(
     obs: &[Observation],
 ) -> RgbImage {
     let scale = Scale::for_grid(grid);
-    let (pw, ph) = (
-        scale.pixels(grid.width()) as u32,
-        scale.pixels(grid.height()) as u32,
-    );
-    let px_per_m = scale.up as f64 / scale.down as f64 / grid.resolution();
+    let (pw, ph, px_per_m) = scale.panel(grid);
     let ts = text_scale(2 * pw + GAP);
     let legend_h = 2 * 9 * ts + 6;
     let mut img = RgbImage::from_pixel(2 * pw + GAP, ph + BAR + 2 + legend_h, Rgb([255, 255, 255]));

@@ -14,8 +14,8 @@
 use super::run::{AnswerCache, ask, encode_jpeg};
 use super::trajectory::Pose;
 use super::vlm::{Classifier, ClassifyError, Query};
+use crate::Result;
 use crate::observation::Observation;
-use crate::{Error, Result};
 use std::collections::VecDeque;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -138,22 +138,8 @@ fn between(a: (Pose, f64), b: (Pose, f64), t: f64) -> (Pose, f64) {
 impl CameraLoop {
     /// A loop asking `classifier`, `opts.concurrency` requests at a time.
     pub fn new(classifier: Arc<dyn Classifier>, opts: CameraOptions) -> Result<Self> {
-        if !(opts.spacing.is_finite() && opts.spacing > 0.0) {
-            return Err(Error::InvalidArgument(format!(
-                "the spacing must be a positive number of metres, not {}",
-                opts.spacing
-            )));
-        }
-        if !opts.look_ahead.is_finite() {
-            return Err(Error::InvalidArgument(format!(
-                "the look-ahead must be a finite number of metres, not {}",
-                opts.look_ahead
-            )));
-        }
-        let cache = match (&opts.cache, classifier.cache_identity()) {
-            (Some(p), Some(_)) => Some(Arc::new(AnswerCache::open(p)?)),
-            _ => None,
-        };
+        super::trajectory::check_spacing(opts.spacing, opts.look_ahead)?;
+        let cache = AnswerCache::for_classifier(opts.cache.as_deref(), &*classifier)?.map(Arc::new);
         let (job_tx, job_rx) = std::sync::mpsc::channel::<Job>();
         let (event_tx, events) = std::sync::mpsc::channel();
         let job_rx = Arc::new(Mutex::new(job_rx));
@@ -263,14 +249,14 @@ impl CameraLoop {
     /// poses kept.
     fn pose_at(&self, t: f64) -> Option<(Pose, f64)> {
         let i = self.poses.partition_point(|(p, _)| p.t < t);
-        if i == self.poses.len() {
-            return None;
+        let b = *self.poses.get(i)?;
+        if b.0.t == t {
+            Some(b)
+        } else if i == 0 {
+            None
+        } else {
+            Some(between(self.poses[i - 1], b, t))
         }
-        let b = self.poses[i];
-        if b.0.t == t || i == 0 {
-            return (b.0.t == t).then_some((Pose { t, ..b.0 }, b.1));
-        }
-        Some(between(self.poses[i - 1], b, t))
     }
 
     fn consider(&mut self, img: Image) {
@@ -301,15 +287,11 @@ impl CameraLoop {
             }
         };
         self.last_asked = Some(travelled);
-        let at = [
-            pose.x + self.opts.look_ahead * pose.yaw.cos(),
-            pose.y + self.opts.look_ahead * pose.yaw.sin(),
-        ];
         let job = Job {
             name: format!("camera@{:.3}", img.t),
             t: img.t,
             pose,
-            at,
+            at: pose.ahead(self.opts.look_ahead),
             jpeg,
         };
         if let Some(tx) = &self.jobs

@@ -166,6 +166,18 @@ impl AnswerCache {
         })
     }
 
+    /// The cache at `path` for `classifier`'s answers, or `None` where there is no path
+    /// or the classifier's answers are not cached (they cost nothing).
+    pub fn for_classifier(
+        path: Option<&Path>,
+        classifier: &dyn Classifier,
+    ) -> Result<Option<Self>> {
+        match (path, classifier.cache_identity()) {
+            (Some(p), Some(_)) => Self::open(p).map(Some),
+            _ => Ok(None),
+        }
+    }
+
     fn get(&self, key: &str) -> Option<(Label, String)> {
         self.inner.lock().ok()?.entries.get(key).cloned()
     }
@@ -347,10 +359,7 @@ pub fn label_run(
     on_progress(&progress);
 
     let todo: Vec<usize> = (0..chosen.len()).filter(|&i| rows[i].is_none()).collect();
-    let cache = match (&opts.cache, classifier.cache_identity()) {
-        (Some(p), Some(_)) => Some(AnswerCache::open(p)?),
-        _ => None,
-    };
+    let cache = AnswerCache::for_classifier(opts.cache.as_deref(), classifier)?;
     // Written by this thread alone, as answers arrive from the workers.
     let mut out_file = std::fs::OpenOptions::new()
         .append(true)

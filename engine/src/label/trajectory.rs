@@ -18,6 +18,13 @@ pub struct Pose {
     pub yaw: f64,
 }
 
+impl Pose {
+    /// The point `d` metres ahead along the heading: where an answer is placed.
+    pub fn ahead(&self, d: f64) -> [f64; 2] {
+        [self.x + d * self.yaw.cos(), self.y + d * self.yaw.sin()]
+    }
+}
+
 /// A camera frame: its time and image file.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Frame {
@@ -300,16 +307,9 @@ impl Trajectory {
     }
 }
 
-/// The frames to label: the first frame, then each first frame at least `spacing` metres
-/// of travel after the last one chosen, at its interpolated pose, the answer placed
-/// `look_ahead` metres ahead along the heading. A frame outside the poses' time range is
-/// an error naming it (before anything is sent).
-pub fn choose(
-    frames: &[Frame],
-    traj: &Trajectory,
-    spacing: f64,
-    look_ahead: f64,
-) -> Result<Vec<Chosen>> {
+/// The spacing must be a positive number of metres and the look-ahead a finite one (a
+/// labelling run's and the live camera loop's).
+pub(crate) fn check_spacing(spacing: f64, look_ahead: f64) -> Result<()> {
     if !(spacing > 0.0 && spacing.is_finite()) {
         return Err(Error::InvalidArgument(format!(
             "the spacing must be a positive number of metres, not {spacing}"
@@ -320,6 +320,20 @@ pub fn choose(
             "the look-ahead must be a finite number of metres, not {look_ahead}"
         )));
     }
+    Ok(())
+}
+
+/// The frames to label: the first frame, then each first frame at least `spacing` metres
+/// of travel after the last one chosen, at its interpolated pose, the answer placed
+/// `look_ahead` metres ahead along the heading. A frame outside the poses' time range is
+/// an error naming it (before anything is sent).
+pub fn choose(
+    frames: &[Frame],
+    traj: &Trajectory,
+    spacing: f64,
+    look_ahead: f64,
+) -> Result<Vec<Chosen>> {
+    check_spacing(spacing, look_ahead)?;
     let (t0, t1) = traj.span();
     let mut chosen: Vec<Chosen> = Vec::new();
     for f in frames {
@@ -335,14 +349,10 @@ pub fn choose(
         {
             continue;
         }
-        let at = [
-            pose.x + look_ahead * pose.yaw.cos(),
-            pose.y + look_ahead * pose.yaw.sin(),
-        ];
         chosen.push(Chosen {
             frame: f.clone(),
             pose,
-            at,
+            at: pose.ahead(look_ahead),
             travelled,
         });
     }

@@ -31,11 +31,7 @@ pub fn scene_image(
     let grid = prep.scene.spec();
     let occ = Some(&prep.scene.occupancy);
     let scale = Scale::for_grid(grid);
-    let (pw, ph) = (
-        scale.pixels(grid.width()) as u32,
-        scale.pixels(grid.height()) as u32,
-    );
-    let px_per_m = scale.up as f64 / scale.down as f64 / grid.resolution();
+    let (pw, ph, px_per_m) = scale.panel(grid);
     let ts = text_scale(2 * pw + GAP);
     let title_h = 9 * ts + 4;
     let legend_h = 4 * (9 * ts + 2) + 6;
