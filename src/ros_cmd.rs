@@ -256,6 +256,23 @@ pub(crate) fn run(args: &RosArgs) -> Result<()> {
     }
     let (session, layer, journal) = open_session(&args.live, "amg ros")?;
     let spec: GridSpec = *session.spec();
+    // The model flags are checked (and the cache opened) before DDS announces the node.
+    let mut camera = match args.vlm {
+        Some(vlm) => {
+            let v = &args.vlm_args;
+            let opts = CameraOptions {
+                spacing: v.spacing,
+                look_ahead: v.look_ahead,
+                max_side: v.max_side,
+                concurrency: v.concurrency,
+                cache: v.cache_path(),
+                retry_pause: v.policy()?.max_delay,
+                ..CameraOptions::default()
+            };
+            Some(CameraLoop::new(v.classifier(vlm)?, opts)?)
+        }
+        None => None,
+    };
     let context = Context::new().map_err(|e| anyhow!("cannot start DDS: {e:?}"))?;
     let node_name = NodeName::new("/", "amg").map_err(|e| anyhow!("node name: {e:?}"))?;
     let mut node = context
@@ -346,22 +363,6 @@ pub(crate) fn run(args: &RosArgs) -> Result<()> {
                 input(),
             )?,
         )),
-        None => None,
-    };
-    let mut camera = match args.vlm {
-        Some(vlm) => {
-            let v = &args.vlm_args;
-            let opts = CameraOptions {
-                spacing: v.spacing,
-                look_ahead: v.look_ahead,
-                max_side: v.max_side,
-                concurrency: v.concurrency,
-                cache: v.cache_path(),
-                retry_pause: v.policy()?.max_delay,
-                ..CameraOptions::default()
-            };
-            Some(CameraLoop::new(v.classifier(vlm)?, opts)?)
-        }
         None => None,
     };
     eprintln!(

@@ -370,3 +370,59 @@ fn the_camera_loop_asks_the_model_every_spacing_through_outages_and_bad_images()
     assert!(cell[1].as_i64() > cell[0].as_i64(), "{cell:?}");
     assert!(log.contains("amg ros: stopped, 6 answers held"), "{log}");
 }
+
+/// Bad flags are refused with a message naming the flag and a non-zero exit, before DDS
+/// announces the node (run in a namespace all the same).
+#[test]
+fn bad_flags_are_refused_before_the_node_starts() {
+    if !have_namespace() {
+        assert!(
+            !common::data_required(),
+            "AMG_REQUIRE_DATA=1 but `unshare -n` cannot make a network namespace here"
+        );
+        println!("skipped: `unshare -n` cannot make a network namespace here");
+        return;
+    }
+    let dir = tempfile::tempdir().expect("tempdir");
+    let map = common::write_yard(dir.path());
+    let m = map.to_string_lossy().into_owned();
+    let camera = ["--camera", "/camera/image/compressed"];
+    for (extra, want) in [
+        (vec![camera[0], camera[1]], "--vlm <VLM>"),
+        (vec!["--vlm", "openai"], "--camera <TOPIC>"),
+        (
+            vec![camera[0], camera[1], "--vlm", "openai", "--spacing", "0"],
+            "the spacing must be a positive number of metres, not 0",
+        ),
+        (
+            vec![camera[0], camera[1], "--vlm", "openai", "--max-side", "8"],
+            "--max-side must be at least 16 pixels, not 8",
+        ),
+        (
+            vec![camera[0], camera[1], "--vlm", "replay"],
+            "--vlm replay needs --replay LABELS.csv",
+        ),
+        (
+            vec![camera[0], camera[1], "--vlm", "openai", "--max-wait", "0"],
+            "--max-wait must be a positive number of seconds, not 0",
+        ),
+        (
+            vec!["--publish-rate", "0"],
+            "--publish-rate must be a positive number of Hz",
+        ),
+    ] {
+        let out = in_namespace()
+            .arg(env!("CARGO_BIN_EXE_amg"))
+            .args(["ros", "--map", &m])
+            .args(&extra)
+            .output()
+            .expect("amg runs");
+        let err = stderr(&out);
+        assert!(!out.status.success(), "{extra:?} was taken:\n{err}");
+        assert!(err.contains(want), "{extra:?}: no `{want}` in:\n{err}");
+        assert!(
+            !err.contains("node /amg"),
+            "{extra:?} started the node:\n{err}"
+        );
+    }
+}
