@@ -15,8 +15,21 @@
 //! untimed, with the answers so far), so the answers held grow by at most a sample's
 //! iterations.
 //!
+//! **The worst case** (`worst/…`): amg's live defaults (Gaussian ℓt 480 s, crowd weight 2),
+//! answers every 3 m and 3 s along both avenues, and after each new answer a route from a
+//! fixed start at the west end of the east–west avenue to its east end — a robot about to
+//! cross the campus, whose route runs past every change. At 1024²/300, 4096²/1000 and
+//! 8192²/1000, in-process (`worst/session`) and through `amg live` as a subprocess, one
+//! JSON line each way per request (`worst/amg_live`: the `observe` and the `plan` round
+//! trips). One session a row serves every sample (made once, untimed), so its answers grow
+//! by the row's iterations; after the row the bench prints where the time went (medians of
+//! the session's own report: fit, predict, fuse, plan; cells whose cost changed; cells the
+//! planner expanded).
+//!
 //! Run: `cargo bench --bench live` (`AMG_LIVE_SIZES=1024` for the smallest case only;
-//! `AMG_LIVE_GPU=1` to add the GPU rows, which on a software adapter take minutes).
+//! `AMG_LIVE_WORST=1024,4096,8192` for the worst case's sizes, `AMG_LIVE_CASES=worst` or
+//! `=loop` for one case alone; `AMG_LIVE_GPU=1` to add the GPU rows, which on a software
+//! adapter take minutes).
 
 mod common;
 
@@ -25,8 +38,10 @@ use amg_engine::costmap::{CostMap, Inflation};
 use amg_engine::gp::GpHyper;
 use amg_engine::kernel::TimeKernel;
 use amg_engine::observation::Observation;
-use amg_engine::session::{LayerSpec, Session, SessionParams};
+use amg_engine::session::{DEFAULT_CROWD_WEIGHT, LayerSpec, Session, SessionParams};
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
+use std::cell::RefCell;
+use std::io::{BufRead, BufReader, Write};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -67,11 +82,227 @@ fn session(
     s
 }
 
-fn bench(c: &mut Criterion) {
-    let sizes: Vec<usize> = std::env::var("AMG_LIVE_SIZES")
+fn sizes(var: &str, default: &[usize]) -> Vec<usize> {
+    std::env::var(var)
         .ok()
         .map(|v| v.split(',').filter_map(|s| s.trim().parse().ok()).collect())
-        .unwrap_or_else(|| vec![1024, 2048, 4096]);
+        .unwrap_or_else(|| default.to_vec())
+}
+
+fn case_on(name: &str) -> bool {
+    std::env::var("AMG_LIVE_CASES").map_or(true, |v| v.split(',').any(|c| c.trim() == name))
+}
+
+/// The worst case's answers: the loop of `benches/common` (both avenues), every 3 m and 3 s.
+fn worst_answers(n: usize, count: usize) -> (amg_engine::formats::OccupancyGrid, Vec<Observation>) {
+    let (occ, loop_points) = common::campus(n, RES);
+    let answers = (0..count)
+        .map(|i| {
+            let (p, crowd) = loop_points[i % loop_points.len()];
+            let mut o = Observation::new(p[0], p[1], f64::from(crowd));
+            o.t = Some(3.0 * i as f64);
+            o
+        })
+        .collect();
+    (occ, answers)
+}
+
+/// The fixed start (west end of the east–west avenue) and goal (its east end).
+fn worst_endpoints(n: usize) -> ([f64; 2], [f64; 2]) {
+    let side = n as f64 * RES;
+    ([0.03 * side, 0.5 * side], [0.97 * side, 0.5 * side])
+}
+
+/// amg live's defaults: the Gaussian time kernel at ℓt 480 s, crowd weight 2.
+fn live_layer() -> LayerSpec {
+    let mut spec = LayerSpec::new(
+        "crowd",
+        GpHyper {
+            time_kernel: amg_engine::gp::DEFAULT_TIME_KERNEL,
+            time_scale: amg_engine::gp::DEFAULT_TIME_SCALE,
+            ..GpHyper::default()
+        },
+    );
+    spec.weight = DEFAULT_CROWD_WEIGHT;
+    spec
+}
+
+/// Per answer: total, fit, predict, fuse, plan (ms), cells changed, cells expanded.
+#[derive(Default)]
+struct Stages(Vec<[f64; 7]>);
+
+impl Stages {
+    fn print(&self, row: &str) {
+        if self.0.is_empty() {
+            return;
+        }
+        let median = |k: usize| {
+            let mut v: Vec<f64> = self.0.iter().map(|s| s[k]).collect();
+            v.sort_by(f64::total_cmp);
+            v[v.len() / 2]
+        };
+        let p90 = {
+            let mut v: Vec<f64> = self.0.iter().map(|s| s[0]).collect();
+            v.sort_by(f64::total_cmp);
+            v[(v.len() * 9 / 10).min(v.len() - 1)]
+        };
+        println!(
+            "{row}: {} answers, median answer → route {:.2} ms (p90 {p90:.2}): fit {:.2}, predict {:.2}, fuse {:.2}, plan {:.2} ms; cells changed {:.0}, expanded {:.0}",
+            self.0.len(),
+            median(0),
+            median(1),
+            median(2),
+            median(3),
+            median(4),
+            median(5),
+            median(6),
+        );
+    }
+}
+
+fn worst_case(g: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>) {
+    for n in sizes("AMG_LIVE_WORST", &[1024, 4096, 8192]) {
+        let count = if n <= 1024 { 300 } else { 1000 };
+        let (occ, answers) = worst_answers(n, count + 2000);
+        let (start, goal) = worst_endpoints(n);
+        let label = format!("{n}x{n}/{count}answers");
+        g.throughput(Throughput::Elements((n * n) as u64));
+        // In-process.
+        let mut session =
+            Session::new(&occ, SessionParams::default(), Box::new(CpuBackend)).expect("session");
+        let layer = session.add_gp_layer(live_layer());
+        session
+            .observe(layer, answers[..count].to_vec())
+            .expect("answers");
+        let t = Instant::now();
+        session.plan(start, goal).expect("first route");
+        println!(
+            "worst/session {label}: first plan (batch fit, predict, fuse, plan) {:.0} ms",
+            t.elapsed().as_secs_f64() * 1e3
+        );
+        let session = RefCell::new(session);
+        let next = RefCell::new(count);
+        let stages = RefCell::new(Stages::default());
+        g.bench_function(BenchmarkId::new("worst/session", &label), |b| {
+            b.iter_custom(|iters| {
+                let mut s = session.borrow_mut();
+                let mut total = Duration::ZERO;
+                for _ in 0..iters {
+                    let mut k = next.borrow_mut();
+                    let a = answers[*k].clone();
+                    *k += 1;
+                    let t = Instant::now();
+                    s.observe(layer, vec![a]).expect("answer");
+                    let route = s.plan(start, goal).expect("route");
+                    let dt = t.elapsed();
+                    total += dt;
+                    let r = s.last_report();
+                    let l = &r.layers[0];
+                    let changed = route.work.changed.unwrap_or(0) as f64;
+                    let expanded = route.work.expanded.unwrap_or(0) as f64;
+                    let fused = r.fuse_ms;
+                    let plan = dt.as_secs_f64() * 1e3 - l.fit_ms - l.predict_ms - fused;
+                    stages.borrow_mut().0.push([
+                        dt.as_secs_f64() * 1e3,
+                        l.fit_ms,
+                        l.predict_ms,
+                        fused,
+                        plan,
+                        changed,
+                        expanded,
+                    ]);
+                }
+                total
+            })
+        });
+        stages.borrow().print(&format!("worst/session {label}"));
+        drop(session);
+        // Through `amg live`, a subprocess.
+        let dir = tempdir();
+        let yaml = dir.join("campus.yaml");
+        amg_engine::formats::map_server::write(
+            &yaml,
+            &amg_engine::formats::map_server::MapYaml::new(dir.join("campus.pgm"), RES, [0.0, 0.0]),
+            &occ,
+            "",
+        )
+        .expect("campus map");
+        let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_amg"))
+            .args(["live", "--map"])
+            .arg(&yaml)
+            .args(["--backend", "cpu"])
+            .stdin(std::process::Stdio::piped())
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .expect("amg live");
+        let mut stdin = child.stdin.take().expect("stdin");
+        let mut stdout = BufReader::new(child.stdout.take().expect("stdout"));
+        let mut id = 0u64;
+        let mut call = |method: &str, params: serde_json::Value| -> serde_json::Value {
+            id += 1;
+            let req =
+                serde_json::json!({"jsonrpc": "2.0", "id": id, "method": method, "params": params});
+            writeln!(stdin, "{req}").expect("request");
+            stdin.flush().expect("flush");
+            let mut line = String::new();
+            stdout.read_line(&mut line).expect("response");
+            let v: serde_json::Value = serde_json::from_str(&line).expect("JSON");
+            assert!(v.get("error").is_none(), "amg live: {v}");
+            v["result"].clone()
+        };
+        let wire = |a: &Observation| serde_json::json!({"x": a.x, "y": a.y, "label": if a.label.value() == Some(1.0) { "crowd" } else { "free" }, "t": a.t});
+        let first: Vec<serde_json::Value> = answers[..count].iter().map(wire).collect();
+        call("observe", serde_json::json!({ "answers": first }));
+        call("plan", serde_json::json!({"start": start, "goal": goal}));
+        let call = RefCell::new(call);
+        let next = RefCell::new(count);
+        let stages = RefCell::new(Stages::default());
+        g.bench_function(BenchmarkId::new("worst/amg_live", &label), |b| {
+            b.iter_custom(|iters| {
+                let mut call = call.borrow_mut();
+                let mut total = Duration::ZERO;
+                for _ in 0..iters {
+                    let mut k = next.borrow_mut();
+                    let a = wire(&answers[*k]);
+                    *k += 1;
+                    let t = Instant::now();
+                    call("observe", serde_json::json!({ "answers": [a] }));
+                    let r = call("plan", serde_json::json!({"start": start, "goal": goal}));
+                    let dt = t.elapsed();
+                    total += dt;
+                    let ms = &r["ms"];
+                    let f = |k: &str| ms[k].as_f64().unwrap_or(0.0);
+                    let w = |k: &str| r["work"][k].as_f64().unwrap_or(0.0);
+                    stages.borrow_mut().0.push([
+                        dt.as_secs_f64() * 1e3,
+                        f("fit"),
+                        f("predict"),
+                        f("fuse"),
+                        f("plan"),
+                        w("changed"),
+                        w("expanded"),
+                    ]);
+                }
+                total
+            })
+        });
+        stages.borrow().print(&format!("worst/amg_live {label}"));
+        let _ = child.kill();
+        let _ = child.wait();
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
+
+/// A fresh folder under the target directory for the subprocess's map.
+fn tempdir() -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("amg-bench-live-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    dir
+}
+
+fn bench(c: &mut Criterion) {
+    let sizes = sizes("AMG_LIVE_SIZES", &[1024, 2048, 4096]);
     let mut backends: Vec<(&str, Arc<dyn Backend>)> = vec![("cpu", Arc::new(CpuBackend))];
     if std::env::var("AMG_LIVE_GPU").is_ok_and(|v| v == "1")
         && let Some(gpu) = common::open_gpu("live")
@@ -82,6 +313,10 @@ fn bench(c: &mut Criterion) {
     g.sample_size(10)
         .warm_up_time(Duration::from_secs(1))
         .measurement_time(Duration::from_secs(4));
+    if case_on("worst") {
+        worst_case(&mut g);
+    }
+    let sizes = if case_on("loop") { sizes } else { Vec::new() };
     for n in sizes {
         let count = match n {
             ..=1024 => 300,

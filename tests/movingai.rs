@@ -59,16 +59,22 @@ fn scenarios(path: &Path) -> Vec<Scenario> {
         .collect()
 }
 
-fn check_map(dir: &Path, name: &str) {
+/// A map's cost map (occupied = lethal) and the benchmark's unit weights: the cost of a
+/// route is its length.
+fn unit_costs(dir: &Path, name: &str) -> (CostMap, PlanParams) {
     let occ = movingai::read(&dir.join(format!("{name}.map")), 1.0).unwrap();
-    let costs = CostMap::from_occupancy(&occ);
     let params = PlanParams {
         neutral: 1.0,
         factor: 0.0,
         ..PlanParams::default()
     };
+    (CostMap::from_occupancy(&occ), params)
+}
+
+fn check_map(dir: &Path, name: &str) {
+    let (costs, params) = unit_costs(dir, name);
+    let w = costs.spec().width();
     let planner = Planner::new(&costs, params).unwrap();
-    let w = occ.spec().width();
     let reference = common::Reference::new(&costs, &params);
     let reference = reference.grid();
     let scen = scenarios(&dir.join(format!("{name}.map.scen")));
@@ -98,6 +104,43 @@ fn check_map(dir: &Path, name: &str) {
         "{name}: {} scenarios, max |length − optimal| {worst:.2e}",
         scen.len()
     );
+}
+
+/// The incremental planner on the same scenarios, one kept planner answering them in
+/// order (a new goal starts a new search from it, backwards from the goal).
+fn check_map_replanned(dir: &Path, name: &str) {
+    let (costs, params) = unit_costs(dir, name);
+    let mut planner = Planner::new(&costs, params).unwrap();
+    let scen = scenarios(&dir.join(format!("{name}.map.scen")));
+    let mut worst = 0.0f64;
+    for s in &scen {
+        let route = planner.replan(s.start, s.goal).unwrap();
+        for (who, got) in [("replan cost", route.cost), ("replan length", route.length)] {
+            assert!(
+                (got - s.optimal).abs() <= LENGTH_TOL,
+                "{name}.map.scen line {}: {who} {got}, optimal {} (start {:?}, goal {:?})",
+                s.line,
+                s.optimal,
+                s.start,
+                s.goal
+            );
+        }
+        worst = worst.max((route.cost - s.optimal).abs());
+    }
+    println!(
+        "{name} replanned: {} scenarios, max |length − optimal| {worst:.2e}",
+        scen.len()
+    );
+}
+
+#[test]
+fn the_incremental_planner_matches_every_scenario_of_the_smaller_maps() {
+    let Some(dir) = common::shared_data("movingai") else {
+        return;
+    };
+    for name in ["den312d", "Paris_1_256"] {
+        check_map_replanned(&dir, name);
+    }
 }
 
 #[test]

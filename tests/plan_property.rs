@@ -50,15 +50,7 @@ fn astar_dijkstra_and_bellman_ford_agree_on_every_cell() {
         let mut r = rng(seed + 1);
         let (w, h) = (2 + (r() % 13) as usize, 2 + (r() % 11) as usize);
         let blocked_pct = r() % 35;
-        let costs: Vec<u8> = (0..w * h)
-            .map(|_| {
-                if r() % 100 < blocked_pct {
-                    LETHAL
-                } else {
-                    (r() % 253) as u8
-                }
-            })
-            .collect();
+        let costs = common::random_costs(&mut r, w * h, blocked_pct);
         let res = 0.05 + (r() % 100) as f64 / 100.0;
         let spec = GridSpec::new(w, h, res, [0.0, 0.0]).unwrap();
         let map = CostMap::new(spec, costs.clone()).unwrap();

@@ -51,8 +51,9 @@ impl LayerData {
 #[derive(Debug)]
 pub struct CostsData(CostsRepr);
 
-/// The planner made from a host cost map, for the parameters it was made with.
-type PlannerCache = Mutex<Option<(PlanParams, Arc<Planner>)>>;
+/// The planner made from a host cost map, for the parameters it was made with; it keeps
+/// its last search, which the next query repairs (`Planner::replan`).
+type PlannerCache = Mutex<Option<(PlanParams, Planner)>>;
 
 #[derive(Debug)]
 enum CostsRepr {
@@ -285,19 +286,24 @@ pub fn open(choice: BackendChoice) -> Result<(Box<dyn Backend>, Option<String>)>
 #[derive(Debug, Clone, Copy, Default)]
 pub struct CpuBackend;
 
-/// The planner for `costs` and `params`, made once per cost map and parameters.
-fn host_planner(map: &CostMap, cache: &PlannerCache, params: PlanParams) -> Result<Arc<Planner>> {
+/// Runs `query` on the planner for `map` and `params`, made once per cost map and
+/// parameters and kept (with its search) between queries.
+fn with_planner<T>(
+    map: &CostMap,
+    cache: &PlannerCache,
+    params: PlanParams,
+    query: impl FnOnce(&mut Planner) -> Result<T>,
+) -> Result<T> {
     let mut slot = cache
         .lock()
         .map_err(|_| Error::Numerical("a planner cache was poisoned".into()))?;
-    if let Some((p, planner)) = slot.as_ref()
-        && *p == params
-    {
-        return Ok(planner.clone());
+    if !matches!(slot.as_ref(), Some((p, _)) if *p == params) {
+        *slot = Some((params, Planner::new(map, params)?));
     }
-    let planner = Arc::new(Planner::new(map, params)?);
-    *slot = Some((params, planner.clone()));
-    Ok(planner)
+    match slot.as_mut() {
+        Some((_, planner)) => query(planner),
+        None => Err(Error::Numerical("a planner cache was emptied".into())),
+    }
 }
 
 fn host_layer(layer: &LayerData) -> Result<&GpLayer> {
@@ -407,12 +413,12 @@ impl Backend for CpuBackend {
         goal: Cell,
     ) -> Result<Route> {
         let (map, cache) = host_costs(costs)?;
-        host_planner(map, cache, params)?.route(start, goal)
+        with_planner(map, cache, params, |p| p.replan(start, goal))
     }
 
     fn field(&self, costs: &CostsData, params: PlanParams, start: Cell) -> Result<Vec<f64>> {
         let (map, cache) = host_costs(costs)?;
-        Ok(host_planner(map, cache, params)?.field(start)?.cost)
+        with_planner(map, cache, params, |p| Ok(p.field(start)?.cost))
     }
 
     fn extend_layer(
@@ -472,14 +478,15 @@ impl Backend for CpuBackend {
         };
         let w = map.spec().width();
         let [r0, r1, c0, c1] = window;
-        // Row by row in parallel: each row of the window is fused on its own.
-        let changed = map
+        // Row by row in parallel: each row of the window is fused on its own, listing the
+        // cells whose cost changed.
+        let changed: Vec<u32> = map
             .rows_mut(r0..r1)
             .par_iter_mut()
             .enumerate()
             .map(|(k, row)| {
                 let r = r0 + k;
-                let mut changed = false;
+                let mut changed = Vec::new();
                 for c in c0..c1 {
                     let i = r * w + c;
                     let sum: f64 = layers
@@ -489,22 +496,24 @@ impl Backend for CpuBackend {
                         })
                         .sum();
                     let v = costmap::fuse_cell(geo.data()[i], inputs.geometric_weight, total, sum);
-                    changed |= row[c] != v;
-                    row[c] = v;
+                    if row[c] != v {
+                        row[c] = v;
+                        changed.push(i as u32);
+                    }
                 }
                 changed
             })
-            .reduce(|| false, |a, b| a || b);
-        if changed {
-            // The planner patches its weights in the window (or is made again).
+            .reduce(Vec::new, |mut a, b| {
+                a.extend(b);
+                a
+            });
+        if !changed.is_empty() {
+            // Only the cells whose cost changed enter the planner (and its search's repair).
             let slot = cache
                 .get_mut()
                 .map_err(|_| Error::Numerical("a planner cache was poisoned".into()))?;
             if let Some((params, planner)) = slot {
-                match Arc::get_mut(planner) {
-                    Some(p) => p.update_window(map, *params, window),
-                    None => *slot = None,
-                }
+                planner.update_cells(map, *params, &changed);
             }
         }
         Ok(true)

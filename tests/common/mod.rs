@@ -240,6 +240,20 @@ impl Reference {
 }
 
 /// Checks a route: 8-connected, no blocked cell, no cut corner unless allowed.
+/// `n` random costs, about `blocked_pct` % of them lethal, the rest 0 … 252.
+#[allow(dead_code, reason = "each test uses what it needs")]
+pub fn random_costs(r: &mut impl FnMut() -> u64, n: usize, blocked_pct: u64) -> Vec<u8> {
+    (0..n)
+        .map(|_| {
+            if r() % 100 < blocked_pct {
+                amg_engine::costmap::LETHAL
+            } else {
+                (r() % 253) as u8
+            }
+        })
+        .collect()
+}
+
 pub fn check_route(
     cells: &[(usize, usize)],
     planner_costs: &[u8],

@@ -11,7 +11,9 @@
 use crate::costmap::{CostMap, INSCRIBED, LETHAL, MAX_NON_OBSTACLE, NO_INFORMATION};
 use crate::{Endpoint, Error, GridSpec, PlanFailure, Result};
 mod radix;
+mod replan;
 use radix::RadixHeap;
+pub use replan::RESTART_FRACTION;
 
 /// NavFn's `COST_NEUTRAL`: the weight of a free cell, so that cost adds to distance rather
 /// than replacing it.
@@ -108,6 +110,10 @@ pub struct PlanWork {
     /// Tiles dispatched over those passes.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub tile_visits: Option<u64>,
+    /// Cells whose cost changed since the last query that the search repaired from
+    /// (`None`: a search from scratch).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub changed: Option<usize>,
 }
 
 impl PlanWork {
@@ -123,9 +129,13 @@ impl PlanWork {
 impl std::fmt::Display for PlanWork {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match (self.expanded, self.passes, self.tile_visits) {
-            (Some(n), _, _) => write!(f, "{n} nodes expanded"),
-            (None, Some(p), t) => write!(f, "{p} device passes, {} tile visits", t.unwrap_or(0)),
-            _ => Ok(()),
+            (Some(n), _, _) => write!(f, "{n} nodes expanded")?,
+            (None, Some(p), t) => write!(f, "{p} device passes, {} tile visits", t.unwrap_or(0))?,
+            _ => {}
+        }
+        match self.changed {
+            Some(c) => write!(f, " (a repair after {c} cells changed)"),
+            None => Ok(()),
         }
     }
 }
@@ -142,22 +152,24 @@ pub struct Field {
     padded: Vec<f64>,
 }
 
-/// The 8 moves: (drow, dcol, diagonal).
-const MOVES: [(isize, isize, bool); 8] = [
-    (-1, 0, false),
-    (1, 0, false),
-    (0, -1, false),
-    (0, 1, false),
-    (-1, -1, true),
-    (-1, 1, true),
-    (1, -1, true),
-    (1, 1, true),
+/// The 8 moves, (drow, dcol), in the order every tie is broken by.
+const MOVES: [(isize, isize); 8] = [
+    (-1, 0),
+    (1, 0),
+    (0, -1),
+    (0, 1),
+    (-1, -1),
+    (-1, 1),
+    (1, -1),
+    (1, 1),
 ];
 
 const NONE: u32 = u32::MAX;
 
 /// A planner over one cost map: the weights of a padded grid (a blocked border spares the
 /// bounds checks), made once and reused for every query, with a pool of search buffers.
+/// [`Planner::route`] is A* from scratch; [`Planner::replan`] keeps its search (D* Lite,
+/// from the goal) and repairs it after [`Planner::update_cells`] (see `replan.rs`).
 ///
 /// # Example
 ///
@@ -192,6 +204,8 @@ pub struct Planner {
     min_weight: f64,
     corner_cutting: bool,
     scratch: std::sync::Mutex<Vec<Search>>,
+    /// The incremental search, kept between [`Planner::replan`] queries.
+    dstar: Option<Box<replan::DStar>>,
 }
 
 impl Planner {
@@ -249,6 +263,7 @@ impl Planner {
             min_weight,
             corner_cutting,
             scratch: Default::default(),
+            dstar: None,
         })
     }
 
@@ -265,26 +280,43 @@ impl Planner {
         let [r0, r1, c0, c1] = window;
         let (r1, c1) = (r1.min(self.spec.height()), c1.min(self.spec.width()));
         let pw = self.pw;
-        // Padded row r + 1 holds grid row r; rows in parallel.
-        let least = self.weights[(r0 + 1) * pw..(r1 + 1) * pw]
+        // Padded row r + 1 holds grid row r; rows in parallel, each listing what changed.
+        let (least, changed) = self.weights[(r0 + 1) * pw..(r1 + 1) * pw]
             .par_chunks_mut(pw)
             .enumerate()
             .map(|(k, row)| {
                 let r = r0 + k;
                 let mut least = f64::INFINITY;
+                let mut changed = Vec::new();
                 for c in c0..c1 {
                     let w = params.weight(costs.get(r, c)).unwrap_or(f64::INFINITY);
-                    row[c + 1] = w;
+                    if row[c + 1] != w {
+                        changed.push((((r + 1) * pw + c + 1) as u32, row[c + 1]));
+                        row[c + 1] = w;
+                    }
                     least = least.min(w);
                 }
-                least
+                (least, changed)
             })
-            .reduce(|| f64::INFINITY, f64::min);
+            .reduce(
+                || (f64::INFINITY, Vec::new()),
+                |(la, mut a), (lb, b)| {
+                    a.extend(b);
+                    (la.min(lb), a)
+                },
+            );
         self.min_weight = self.min_weight.min(least);
+        self.note_changes(&changed, least);
     }
 
     fn pad(&self, (r, c): Cell) -> usize {
         (r + 1) * self.pw + c + 1
+    }
+
+    /// Whether padded cell `i` is on the grid (not the blocked border).
+    fn on_grid(&self, i: usize) -> bool {
+        let (r, c) = (i / self.pw, i % self.pw);
+        (1..=self.spec.height()).contains(&r) && (1..=self.spec.width()).contains(&c)
     }
 
     fn unpad(&self, i: usize) -> Cell {
@@ -301,31 +333,39 @@ impl Planner {
         Ok(())
     }
 
+    /// The length in cells (1 or √2) of the step from padded cell `i` by `(dr, dc)`, or
+    /// `None` where the step is not allowed: its target is blocked, or it is a diagonal
+    /// past a blocked orthogonal neighbour without corner cutting.
+    #[inline]
+    fn step_length(&self, i: usize, dr: isize, dc: isize) -> Option<f64> {
+        let pw = self.pw as isize;
+        if !self.weights[(i as isize + dr * pw + dc) as usize].is_finite() {
+            return None;
+        }
+        if dr == 0 || dc == 0 {
+            return Some(1.0);
+        }
+        if !self.corner_cutting {
+            let a = (i as isize + dr * pw) as usize;
+            let b = (i as isize + dc) as usize;
+            if !(self.weights[a].is_finite() && self.weights[b].is_finite()) {
+                return None;
+            }
+        }
+        Some(std::f64::consts::SQRT_2)
+    }
+
     /// The step costs out of padded cell `i`, calling `visit(j, step_cost, step_length_cells)`.
     #[inline]
     fn for_each_step(&self, i: usize, mut visit: impl FnMut(usize, f64, f64)) {
         let pw = self.pw as isize;
         let wi = self.weights[i];
         let res = self.spec.resolution();
-        for (dr, dc, diagonal) in MOVES {
-            let j = (i as isize + dr * pw + dc) as usize;
-            let wj = self.weights[j];
-            if !wj.is_finite() {
-                continue;
+        for (dr, dc) in MOVES {
+            if let Some(d) = self.step_length(i, dr, dc) {
+                let j = (i as isize + dr * pw + dc) as usize;
+                visit(j, step_cost(d, res, wi, self.weights[j]), d);
             }
-            let d = if diagonal {
-                if !self.corner_cutting {
-                    let a = (i as isize + dr * pw) as usize;
-                    let b = (i as isize + dc) as usize;
-                    if !(self.weights[a].is_finite() && self.weights[b].is_finite()) {
-                        continue;
-                    }
-                }
-                std::f64::consts::SQRT_2
-            } else {
-                1.0
-            };
-            visit(j, step_cost(d, res, wi, wj), d);
         }
     }
 

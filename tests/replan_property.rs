@@ -1,0 +1,271 @@
+//! The incremental planner (`Planner::replan`, D* Lite from the goal) against the planner
+//! from scratch, plan after plan: random sequences of cost changes in windows (raised and
+//! lowered, to lethal and back), start moves and goal changes, on random grids and on
+//! Moving AI maps. Every plan must equal Dijkstra from the goal on the same cost map bit
+//! for bit (cost and cells: `Planner::route_from_goal`, a new planner each time), and
+//! Dijkstra from the start to [`REL_TOL`] (the same steps summed in the other order).
+
+#![allow(clippy::unwrap_used)] // a test that cannot unwrap has failed
+
+mod common;
+
+use amg_engine::costmap::{CostMap, LETHAL, NO_INFORMATION};
+use amg_engine::formats::movingai;
+use amg_engine::plan::{Cell, PlanParams, Planner};
+use amg_engine::{Error, GridSpec};
+use common::xorshift as rng;
+
+/// Dijkstra from the start sums the same steps in the other order: rounding only.
+const REL_TOL: f64 = 1e-12;
+
+/// How a sequence feeds changes to the planner.
+#[derive(Clone, Copy, Debug)]
+enum Feed {
+    /// The cells whose cost changed (what the session's fusion passes).
+    Cells,
+    /// The window the change was made in (`Planner::update_window`).
+    Window,
+}
+
+/// What a run of one sequence saw, for the summary line.
+#[derive(Default, Debug)]
+struct Tally {
+    plans: usize,
+    repairs: usize,
+    unreachable: usize,
+    repair_expanded: usize,
+    scratch_expanded: usize,
+}
+
+/// Runs `ops` random operations on `costs` (row-major over `spec`), planning after each
+/// with the kept planner and checking it against planners made from scratch.
+#[allow(clippy::too_many_arguments)]
+fn run_sequence(
+    what: &str,
+    spec: GridSpec,
+    mut costs: Vec<u8>,
+    params: PlanParams,
+    seed: u64,
+    ops: usize,
+    feed: Feed,
+    tally: &mut Tally,
+) {
+    let (w, h) = (spec.width(), spec.height());
+    let mut r = rng(seed);
+    let passable = |costs: &[u8], i: usize| params.weight(costs[i]).is_some();
+    let pick = |r: &mut dyn FnMut() -> u64, costs: &[u8]| -> Option<Cell> {
+        for _ in 0..200 {
+            let i = (r() % (w * h) as u64) as usize;
+            if passable(costs, i) {
+                return Some((i / w, i % w));
+            }
+        }
+        None
+    };
+    let Some(mut start) = pick(&mut r, &costs) else {
+        return;
+    };
+    let Some(mut goal) = pick(&mut r, &costs) else {
+        return;
+    };
+    let mut kept = Planner::new(&CostMap::new(spec, costs.clone()).unwrap(), params).unwrap();
+    for op in 0..ops {
+        // Apply one operation.
+        match r() % 10 {
+            0..=5 => {
+                // Costs changed in a window: raised, lowered, to lethal or back.
+                let (ww, wh) = (
+                    1 + (r() as usize % w.div_ceil(3)),
+                    1 + (r() as usize % h.div_ceil(3)),
+                );
+                let (c0, r0) = (r() as usize % w, r() as usize % h);
+                let (c1, r1) = ((c0 + ww).min(w), (r0 + wh).min(h));
+                let kind = r() % 5;
+                let mut changed = Vec::new();
+                for rr in r0..r1 {
+                    for cc in c0..c1 {
+                        let i = rr * w + cc;
+                        let old = costs[i];
+                        let new = match kind {
+                            0 => LETHAL,
+                            1 if old == LETHAL => (r() % 200) as u8,
+                            1 => old,
+                            2 => old.saturating_add((r() % 60) as u8).min(252),
+                            3 if old <= 252 => old.saturating_sub((r() % 60) as u8),
+                            3 => old,
+                            _ => (r() % 253) as u8,
+                        };
+                        // Now and then an unknown cell, blocked unless allowed.
+                        let new = if r().is_multiple_of(50) {
+                            NO_INFORMATION
+                        } else {
+                            new
+                        };
+                        if new != old {
+                            costs[i] = new;
+                            changed.push(i as u32);
+                        }
+                    }
+                }
+                let map = CostMap::new(spec, costs.clone()).unwrap();
+                match feed {
+                    Feed::Cells => kept.update_cells(&map, params, &changed),
+                    Feed::Window => kept.update_window(&map, params, [r0, r1, c0, c1]),
+                }
+            }
+            6..=7 => {
+                // The robot moved.
+                if let Some(s) = pick(&mut r, &costs) {
+                    start = s;
+                }
+            }
+            8 => {
+                // A step of the robot to a neighbour, as it follows its route.
+                let (sr, sc) = start;
+                let (nr, nc) = (
+                    (sr as i64 + (r() % 3) as i64 - 1).clamp(0, h as i64 - 1) as usize,
+                    (sc as i64 + (r() % 3) as i64 - 1).clamp(0, w as i64 - 1) as usize,
+                );
+                if passable(&costs, nr * w + nc) {
+                    start = (nr, nc);
+                }
+            }
+            _ => {
+                // A new goal.
+                if let Some(g) = pick(&mut r, &costs) {
+                    goal = g;
+                }
+            }
+        }
+        // Plan with the kept search and from scratch.
+        let at = format!("{what} op {op}: start {start:?} goal {goal:?}");
+        let fresh = Planner::new(&CostMap::new(spec, costs.clone()).unwrap(), params).unwrap();
+        let ours = kept.replan(start, goal);
+        let reference = fresh.route_from_goal(start, goal);
+        tally.plans += 1;
+        match (ours, reference) {
+            (Ok(a), Ok(b)) => {
+                assert_eq!(
+                    a.cost.to_bits(),
+                    b.cost.to_bits(),
+                    "{at}: repaired cost {} vs Dijkstra from the goal {} (Δ {:e})",
+                    a.cost,
+                    b.cost,
+                    a.cost - b.cost
+                );
+                assert_eq!(a.cells, b.cells, "{at}: the routes differ");
+                assert_eq!(a.length, b.length, "{at}: the lengths differ");
+                common::check_route(&a.cells, &costs, w, &params, &at);
+                assert_eq!(a.cells.first(), Some(&start), "{at}");
+                assert_eq!(a.cells.last(), Some(&goal), "{at}");
+                let forward = fresh.field(start).unwrap().cost[goal.0 * w + goal.1];
+                assert!(
+                    (a.cost - forward).abs() <= REL_TOL * forward.max(1.0),
+                    "{at}: repaired cost {} vs Dijkstra from the start {forward}",
+                    a.cost
+                );
+                if a.work.changed.is_some() {
+                    tally.repairs += 1;
+                    tally.repair_expanded += a.work.expanded.unwrap_or(0);
+                } else {
+                    tally.scratch_expanded += a.work.expanded.unwrap_or(0);
+                }
+            }
+            (Err(Error::Plan(a)), Err(Error::Plan(b))) => {
+                assert_eq!(a, b, "{at}: the failures differ");
+                tally.unreachable += 1;
+            }
+            (a, b) => panic!("{at}: repaired {a:?} vs from scratch {b:?}"),
+        }
+    }
+}
+
+#[test]
+fn repaired_plans_equal_plans_from_scratch_on_random_grids() {
+    let mut tally = Tally::default();
+    for seed in 0..60u64 {
+        let mut r = rng(seed + 101);
+        let (w, h) = (2 + (r() % 30) as usize, 2 + (r() % 25) as usize);
+        let blocked_pct = r() % 30;
+        let costs = common::random_costs(&mut r, w * h, blocked_pct);
+        let res = 0.05 + (r() % 100) as f64 / 100.0;
+        let spec = GridSpec::new(w, h, res, [0.0, 0.0]).unwrap();
+        for (corner_cutting, allow_unknown, neutral, factor) in [
+            (false, false, 50.0, 0.8),
+            (true, true, 1.0, 0.0),
+            (false, true, 3.0, 2.5),
+        ] {
+            let params = PlanParams {
+                corner_cutting,
+                allow_unknown,
+                neutral,
+                factor,
+            };
+            let feed = if seed % 2 == 0 {
+                Feed::Cells
+            } else {
+                Feed::Window
+            };
+            let what = format!("seed {seed} ({w}×{h}, {params:?}, {feed:?})");
+            run_sequence(
+                &what,
+                spec,
+                costs.clone(),
+                params,
+                seed,
+                40,
+                feed,
+                &mut tally,
+            );
+        }
+    }
+    println!("random grids: {tally:?}");
+    assert!(
+        tally.repairs > 1000,
+        "too few repairs were checked: {tally:?}"
+    );
+}
+
+/// On the Moving AI maps (their walls kept, costs changed in windows over them): the
+/// repaired route against the planner from scratch, with the benchmark's unit weights and
+/// with NavFn's.
+#[test]
+fn repaired_plans_equal_plans_from_scratch_on_moving_ai_maps() {
+    let Some(dir) = common::shared_data("movingai") else {
+        return;
+    };
+    for (name, ops) in [("den312d", 60), ("Paris_1_256", 30)] {
+        let occ = movingai::read(&dir.join(format!("{name}.map")), 1.0).unwrap();
+        let base = CostMap::from_occupancy(&occ);
+        let spec = *base.spec();
+        let mut tally = Tally::default();
+        for (k, params) in [
+            PlanParams {
+                neutral: 1.0,
+                factor: 0.0,
+                ..PlanParams::default()
+            },
+            PlanParams::default(),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            for seed in 0..3u64 {
+                let feed = if seed == 1 { Feed::Window } else { Feed::Cells };
+                let what = format!("{name} params {k} seed {seed}");
+                run_sequence(
+                    &what,
+                    spec,
+                    base.data().to_vec(),
+                    params,
+                    seed * 7 + 3,
+                    ops,
+                    feed,
+                    &mut tally,
+                );
+            }
+        }
+        println!("{name}: {tally:?}");
+        assert!(tally.repairs > ops, "{name}: too few repairs: {tally:?}");
+    }
+}
