@@ -38,6 +38,7 @@ use amg_engine::costmap::{CostMap, Inflation};
 use amg_engine::gp::GpHyper;
 use amg_engine::kernel::TimeKernel;
 use amg_engine::observation::Observation;
+use amg_engine::plan::Planner;
 use amg_engine::session::{DEFAULT_CROWD_WEIGHT, LayerSpec, Session, SessionParams};
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use std::cell::RefCell;
@@ -175,10 +176,11 @@ fn worst_case(g: &mut criterion::BenchmarkGroup<'_, criterion::measurement::Wall
             .observe(layer, answers[..count].to_vec())
             .expect("answers");
         let t = Instant::now();
-        session.plan(start, goal).expect("first route");
+        let first = session.plan(start, goal).expect("first route");
         println!(
-            "worst/session {label}: first plan (batch fit, predict, fuse, plan) {:.0} ms",
-            t.elapsed().as_secs_f64() * 1e3
+            "worst/session {label}: first plan (batch fit, predict, fuse, plan) {:.0} ms, {}",
+            t.elapsed().as_secs_f64() * 1e3,
+            first.work
         );
         let session = RefCell::new(session);
         let next = RefCell::new(count);
@@ -216,6 +218,65 @@ fn worst_case(g: &mut criterion::BenchmarkGroup<'_, criterion::measurement::Wall
             })
         });
         stages.borrow().print(&format!("worst/session {label}"));
+        // The planner alone, on the cost maps of the next answers, interleaved in one run:
+        // the kept planner's repair, against A* from scratch (`Planner::route`, what
+        // `Session::plan` ran before) and a new D* Lite search on a new planner.
+        let mut session = session.into_inner();
+        let from = next.into_inner();
+        let params = session.params().plan;
+        let mut prev = session.cost_map().expect("costs");
+        let mut kept = Planner::new(&prev, params).expect("planner");
+        // A* from scratch as `Session::plan` ran it before: its weights patched, its search
+        // buffers warm.
+        let mut astar_planner = Planner::new(&prev, params).expect("planner");
+        let (sc, gc) = (cell(&session, start), cell(&session, goal));
+        kept.replan(sc, gc).expect("route");
+        astar_planner.route(sc, gc).expect("route");
+        let mut rows: Vec<[f64; 5]> = Vec::new();
+        for a in &answers[from..from + 15] {
+            session.observe(layer, vec![a.clone()]).expect("answer");
+            let costs = session.cost_map().expect("costs");
+            // The cells whose cost changed, as the fusion lists them for the session's own.
+            let changed: Vec<u32> = (0..costs.data().len())
+                .filter(|&i| costs.data()[i] != prev.data()[i])
+                .map(|i| i as u32)
+                .collect();
+            kept.update_cells(&costs, params, &changed);
+            astar_planner.update_cells(&costs, params, &changed);
+            let t = Instant::now();
+            let repaired = kept.replan(sc, gc).expect("route");
+            let repair = t.elapsed().as_secs_f64() * 1e3;
+            let t = Instant::now();
+            let astar = astar_planner.route(sc, gc).expect("route");
+            let astar_ms = t.elapsed().as_secs_f64() * 1e3;
+            let mut fresh = Planner::new(&costs, params).expect("planner");
+            let t = Instant::now();
+            let dstar = fresh.replan(sc, gc).expect("route");
+            let dstar_ms = t.elapsed().as_secs_f64() * 1e3;
+            assert_eq!(repaired.cost, dstar.cost);
+            assert!((repaired.cost - astar.cost).abs() <= 1e-9 * astar.cost);
+            prev = costs;
+            rows.push([
+                repair,
+                astar_ms,
+                dstar_ms,
+                repaired.work.changed.unwrap_or(0) as f64,
+                repaired.work.expanded.unwrap_or(0) as f64,
+            ]);
+        }
+        let median = |i: usize| {
+            let mut v: Vec<f64> = rows.iter().map(|r| r[i]).collect();
+            v.sort_by(f64::total_cmp);
+            v[v.len() / 2]
+        };
+        println!(
+            "worst/planner {label}: median kept planner {:.2} ms ({:.0} cells changed, {:.0} expanded), A* from scratch (warm) {:.2} ms, a new planner's first D* Lite search {:.2} ms",
+            median(0),
+            median(3),
+            median(4),
+            median(1),
+            median(2)
+        );
         drop(session);
         // Through `amg live`, a subprocess.
         let dir = tempdir();
@@ -380,3 +441,11 @@ fn bench(c: &mut Criterion) {
 
 criterion_group!(benches, bench);
 criterion_main!(benches);
+
+/// The cell of a point on the session's grid.
+fn cell(session: &Session, p: [f64; 2]) -> (usize, usize) {
+    session
+        .spec()
+        .world_to_cell(p[0], p[1])
+        .expect("on the grid")
+}

@@ -37,6 +37,7 @@
 //! heuristic's, or a change to more than [`RESTART_FRACTION`] of the grid starts a new
 //! search instead.
 
+use super::radix::RadixHeap;
 use super::{Cell, Planner, Route};
 use crate::{Endpoint, Error, Result};
 use std::cmp::Reverse;
@@ -70,11 +71,11 @@ pub(crate) struct DStar {
     hscale: f64,
     /// The least weight the heuristic assumes; a lower one restarts the search.
     least: f64,
-    /// Validity stamps: a cell's g and rhs are its own only where `stamp == epoch`.
+    /// The search's epoch: a cell's g and rhs are its own only where its stamp is it, so a
+    /// new search clears nothing.
     epoch: u32,
-    stamp: Vec<u32>,
-    g: Vec<f64>,
-    rhs: Vec<f64>,
+    /// Per padded cell: (stamp, g, rhs), together so that a visit reads one cache line.
+    state: Vec<CellState>,
     heap: BinaryHeap<Entry>,
     /// Cells whose weight changed since the last repair (padded), with the weight they
     /// had when the search last saw them.
@@ -84,7 +85,18 @@ pub(crate) struct DStar {
     mark: Vec<u32>,
     /// Whether the next query must search anew.
     restart: bool,
+    /// Expansions of the last search from scratch, against which a repair is judged.
+    fresh_expanded: usize,
+    /// Queries left to answer by a new search before a repair is tried again, and the
+    /// length of that pause the next time a repair costs more than a new search.
+    skip: u32,
+    backoff: u32,
 }
+
+/// A cell's search state, `[stamp, g bits, rhs bits]`: its values are valid only where
+/// the stamp is the search's epoch. Plain words, so that a new state vector is zeroed
+/// memory the allocator maps lazily (stamp 0 is never an epoch).
+type CellState = [u64; 3];
 
 /// What one query did: cells expanded and cells whose cost changed since the last one.
 #[derive(Debug, Clone, Copy, Default)]
@@ -103,21 +115,23 @@ impl DStar {
             hscale: 0.0,
             least: 0.0,
             epoch: 0,
-            stamp: vec![0; n],
-            g: vec![NO_VALUE; n],
-            rhs: vec![NO_VALUE; n],
+            state: vec![[0; 3]; n],
             heap: BinaryHeap::new(),
             pending: Vec::new(),
             mark_epoch: 0,
             mark: vec![0; n],
             restart: true,
+            fresh_expanded: 0,
+            skip: 0,
+            backoff: 1,
         }
     }
 
     #[inline]
     fn g(&self, i: usize) -> f64 {
-        if self.stamp[i] == self.epoch {
-            self.g[i]
+        let c = &self.state[i];
+        if c[0] == u64::from(self.epoch) {
+            f64::from_bits(c[1])
         } else {
             NO_VALUE
         }
@@ -125,8 +139,9 @@ impl DStar {
 
     #[inline]
     fn rhs(&self, i: usize) -> f64 {
-        if self.stamp[i] == self.epoch {
-            self.rhs[i]
+        let c = &self.state[i];
+        if c[0] == u64::from(self.epoch) {
+            f64::from_bits(c[2])
         } else {
             NO_VALUE
         }
@@ -134,23 +149,23 @@ impl DStar {
 
     #[inline]
     fn touch(&mut self, i: usize) {
-        if self.stamp[i] != self.epoch {
-            self.stamp[i] = self.epoch;
-            self.g[i] = NO_VALUE;
-            self.rhs[i] = NO_VALUE;
+        let epoch = u64::from(self.epoch);
+        let c = &mut self.state[i];
+        if c[0] != epoch {
+            *c = [epoch, NO_VALUE.to_bits(), NO_VALUE.to_bits()];
         }
     }
 
     #[inline]
     fn set_g(&mut self, i: usize, v: f64) {
         self.touch(i);
-        self.g[i] = v;
+        self.state[i][1] = v.to_bits();
     }
 
     #[inline]
     fn set_rhs(&mut self, i: usize, v: f64) {
         self.touch(i);
-        self.rhs[i] = v;
+        self.state[i][2] = v.to_bits();
     }
 
     /// The heuristic from the current start to padded cell `i`.
@@ -177,7 +192,7 @@ impl DStar {
     fn begin(&mut self, p: &Planner, start: usize, goal: usize) {
         self.epoch = self.epoch.wrapping_add(1);
         if self.epoch == 0 {
-            self.stamp.iter_mut().for_each(|s| *s = 0);
+            self.state.iter_mut().for_each(|s| s[0] = 0);
             self.epoch = 1;
         }
         self.heap.clear();
@@ -291,6 +306,50 @@ impl DStar {
         pending.clear();
         self.pending = pending;
         n
+    }
+
+    /// The first ComputeShortestPath of a new search: every cell is reached from above
+    /// (g infinite, so only the lowering branch runs), which is A* backwards from the
+    /// goal, and its keys are monotone (the heuristic is consistent), so it runs on the
+    /// radix heap that `Planner::route` uses. It stops once the start is consistent and the
+    /// least k1 reaches the start's: every cell on an optimal route, and every neighbour
+    /// tying with one, has a k1 strictly below the start's (the heuristic's slack), so it
+    /// was expanded. What is left in the queue goes to the binary heap for the repairs.
+    fn compute_fresh(&mut self, p: &Planner) -> usize {
+        let pw = p.pw;
+        let (s, goal) = (self.start, self.goal);
+        let mut heap = RadixHeap::new();
+        for Reverse((k1, _, u)) in self.heap.drain() {
+            heap.push_clamped(k1, u);
+        }
+        let mut expanded = 0;
+        while let Some((k1, u)) = heap.pop() {
+            let u = u as usize;
+            let ru = self.rhs(u);
+            if self.g(u) == ru {
+                // Expanded already.
+                continue;
+            }
+            if k1 >= self.key(pw, s).0 && self.rhs(s) <= self.g(s) {
+                self.update_vertex(pw, u);
+                break;
+            }
+            expanded += 1;
+            self.set_g(u, ru);
+            p.for_each_step(u, |v, step, _| {
+                if v != goal {
+                    let nv = step + ru;
+                    if nv < self.rhs(v) {
+                        self.set_rhs(v, nv);
+                        heap.push_clamped(self.key(pw, v).0, v as u32);
+                    }
+                }
+            });
+        }
+        while let Some((_, v)) = heap.pop() {
+            self.update_vertex(pw, v as usize);
+        }
+        expanded
     }
 
     /// D* Lite's ComputeShortestPath; returns the cells expanded.
@@ -464,17 +523,34 @@ impl Planner {
             .take()
             .unwrap_or_else(|| Box::new(DStar::new(self.weights.len())));
         let mut work = RepairWork::default();
-        if d.restart || d.goal != g {
+        // A repair that cost more than a new search (the changes lay across the routes
+        // from the robot) makes the next queries with changes search anew, for a pause
+        // that doubles each time a repair does not pay and resets when one does.
+        let skip = !d.pending.is_empty() && d.skip > 0;
+        if d.restart || d.goal != g || skip {
+            d.skip = d.skip.saturating_sub(1);
             d.begin(self, s, g);
             work.fresh = true;
+            work.expanded = d.compute_fresh(self);
+            d.fresh_expanded = work.expanded;
         } else {
             if d.start != s {
                 d.km += octile(self.pw, d.start, s) * d.hscale;
                 d.start = s;
             }
             work.changed = d.apply_changes(self);
+            work.expanded = d.compute(self);
+            // A repair's expansion costs about twice a new search's (the binary heap, the
+            // raise branch's recomputations), and it also visited the changed cells.
+            if work.changed > 0 {
+                if 2 * work.expanded + work.changed > d.fresh_expanded {
+                    d.skip = d.backoff;
+                    d.backoff = (d.backoff * 2).min(64);
+                } else {
+                    d.backoff = 1;
+                }
+            }
         }
-        work.expanded = d.compute(self);
         let result = self.descend(s, g, |i| d.g(i), work);
         self.dstar = Some(d);
         result.ok_or_else(|| super::unreachable(start, goal))?
