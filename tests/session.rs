@@ -364,3 +364,63 @@ fn incremental_within_the_bound_compact_in_time() {
     assert_eq!(cost.data().len(), bc.data().len());
     check_costs(&mut s, &bc, &bm, 3.0 * tau, "gaussian compact");
 }
+
+/// The drift bound's tile skips (`HostLayer::advance_mean`): under the Gaussian kernel a
+/// new time moves the mean everywhere an answer reaches, yet the session predicts again
+/// only the tiles where a fused cost could change; after every answer its cost map must
+/// equal a batch computation's at the same time (but for cells within 3τ of a rounding
+/// edge), and over the drive it must have skipped most of what a full re-prediction of
+/// the reached tiles would do.
+#[test]
+fn tile_skips_keep_every_cost_map_equal_to_the_batch() {
+    let occ = yard(256, 0.25);
+    let obs = answers(240, 64.0, 21);
+    let tau = 1e-6;
+    let hyper = GpHyper {
+        time_kernel: TimeKernel::Gaussian,
+        time_scale: 120.0,
+        ..GpHyper::default()
+    };
+    let spec = LayerSpec {
+        mode: PredictMode::Compact { tolerance: tau },
+        ..LayerSpec::new("crowd", hyper)
+    };
+    let mut s = Session::new(&occ, SessionParams::default(), Box::new(CpuBackend)).unwrap();
+    let layer = s.add_gp_layer(spec);
+    let (mut predicted, mut reached) = (0u64, 0u64);
+    let cells = occ.spec().cells() as u64;
+    for (i, o) in obs.iter().enumerate() {
+        s.observe(layer, vec![o.clone()]).unwrap();
+        let r = s.update(None).unwrap().layers[0].clone();
+        if i < 40 {
+            continue;
+        }
+        predicted += r.predicted_cells;
+        reached += cells;
+        if i % 20 == 0 {
+            let at = s.at();
+            let live = s.cost_map().unwrap();
+            let (bm, _, bc, _) = batch(
+                &occ,
+                hyper,
+                PredictMode::Compact { tolerance: tau },
+                &obs[..=i],
+                at,
+            );
+            let geo = s.geometric().clone();
+            for (k, (a, b)) in live.data().iter().zip(bc.data()).enumerate() {
+                if a != b {
+                    let v = (geo.data()[k] as f64 + 252.0 * bm[k].clamp(0.0, 1.0)) / 2.0;
+                    let edge = (v - v.floor() - 0.5).abs();
+                    assert!(
+                        edge <= 126.0 * 3.0 * tau + 1e-12,
+                        "answer {i}: cell {k}: {a} vs batch {b}, batch value {v} is {edge:e} from a rounding edge"
+                    );
+                }
+            }
+        }
+    }
+    let share = predicted as f64 / reached as f64;
+    println!("tile skips: the mean predicted again on {share:.3} of the grid per answer");
+    assert!(share < 0.9, "the drift bound skipped too little: {share}");
+}

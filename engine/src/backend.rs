@@ -9,7 +9,7 @@
 //! ([`Backend::read_layer`], [`Backend::read_costs`]).
 
 use crate::costmap::{self, CostMap};
-use crate::gp::{Extension, GpLayer, GpModel, HostLayer, PredictMode, mode_tolerance};
+use crate::gp::{Extension, GpLayer, GpModel, HostLayer, PredictMode, TILE, mode_tolerance};
 use crate::gpu::fuse::DeviceCosts;
 use crate::gpu::rbf_predict::DeviceLayer;
 use crate::gpu::{BackendChoice, Gpu};
@@ -57,14 +57,15 @@ type PlannerCache = Mutex<Option<(PlanParams, Planner)>>;
 
 #[derive(Debug)]
 enum CostsRepr {
-    /// The map, and the planner made from it.
-    Host(CostMap, PlannerCache),
+    /// The map, the planner made from it, and per 32×32 tile the fusion's margins
+    /// (`Backend::fuse_margins`; empty for a map not fused here).
+    Host(CostMap, PlannerCache, Vec<f64>),
     Device(DeviceCosts),
 }
 
 impl CostsData {
     fn host(map: CostMap) -> Self {
-        CostsData(CostsRepr::Host(map, Mutex::new(None)))
+        CostsData(CostsRepr::Host(map, Mutex::new(None), Vec::new()))
     }
 }
 
@@ -134,16 +135,29 @@ pub trait Backend: std::fmt::Debug {
         Ok(None)
     }
 
-    /// Predicts `layer`'s mean again at `model`'s time, leaving its variance stale
-    /// (`LayerData::variance_stale`), and returns the windows that can have changed;
+    /// Brings `layer`'s mean to `model` (the model it followed less its `retired` oldest
+    /// answers, then new ones, at a new time), leaving its variance stale
+    /// (`LayerData::variance_stale`), and returns the windows predicted again: with
+    /// `allowance` (per 32×32 tile, how far the mean may move before a fused cost could
+    /// change) only the tiles whose drift bound reaches it (`HostLayer::advance_mean`).
     /// `None` where this backend cannot, and the caller re-predicts the whole layer.
     fn predict_mean(
         &self,
         _layer: &mut LayerData,
         _model: &GpModel,
         _grid: &GridSpec,
+        _retired: usize,
+        _allowance: Option<&[f64]>,
     ) -> Result<Option<Vec<[usize; 4]>>> {
         Ok(None)
+    }
+
+    /// Per 32×32 tile of a fused cost map (row-major), the least distance of a cell's
+    /// fused value (`252·(w_g·G + Σ wₖ·Lₖ)/(w_g + Σ wₖ)`, before rounding) from a rounding
+    /// edge, in cost units (infinite for a tile of obstacles alone); `None` where this
+    /// backend keeps no such margins.
+    fn fuse_margins<'a>(&self, _fused: &'a CostsData) -> Option<&'a [f64]> {
+        None
     }
 
     /// Moves `layer` to time `at` by the exponential kernel's Markov property (see
@@ -244,8 +258,13 @@ impl<B: Backend + ?Sized> Backend for Arc<B> {
         layer: &mut LayerData,
         model: &GpModel,
         grid: &GridSpec,
+        retired: usize,
+        allowance: Option<&[f64]>,
     ) -> Result<Option<Vec<[usize; 4]>>> {
-        (**self).predict_mean(layer, model, grid)
+        (**self).predict_mean(layer, model, grid, retired, allowance)
+    }
+    fn fuse_margins<'a>(&self, fused: &'a CostsData) -> Option<&'a [f64]> {
+        (**self).fuse_margins(fused)
     }
     fn refuse_window(
         &self,
@@ -317,7 +336,7 @@ fn host_layer(layer: &LayerData) -> Result<&GpLayer> {
 
 fn host_costs(costs: &CostsData) -> Result<(&CostMap, &PlannerCache)> {
     match &costs.0 {
-        CostsRepr::Host(m, c) => Ok((m, c)),
+        CostsRepr::Host(m, c, _) => Ok((m, c)),
         CostsRepr::Device(_) => Err(Error::InvalidArgument(
             "a device cost map was handed to the CPU backend".into(),
         )),
@@ -392,17 +411,23 @@ impl Backend for CpuBackend {
         layers: &[(&LayerData, f64)],
         risk: f64,
     ) -> Result<CostsData> {
+        // The geometric layer, fused over the whole grid in place (with the margins).
         let (geo, _) = host_costs(geometric)?;
-        let gp: Vec<(&GpLayer, f64)> = layers
-            .iter()
-            .map(|(l, w)| Ok((host_layer(l)?, *w)))
-            .collect::<Result<_>>()?;
-        Ok(CostsData::host(costmap::fuse_gp(
-            geo,
+        let spec = *geo.spec();
+        let tiles = spec.height().div_ceil(TILE) * spec.width().div_ceil(TILE);
+        let mut fused = CostsData(CostsRepr::Host(
+            geo.clone(),
+            Mutex::new(None),
+            vec![f64::INFINITY; tiles],
+        ));
+        let inputs = FuseInputs {
+            geometric,
             geometric_weight,
-            &gp,
+            layers,
             risk,
-        )?))
+        };
+        self.refuse_window(&mut fused, inputs, [0, spec.height(), 0, spec.width()])?;
+        Ok(fused)
     }
 
     fn route(
@@ -439,10 +464,19 @@ impl Backend for CpuBackend {
         layer: &mut LayerData,
         model: &GpModel,
         grid: &GridSpec,
+        retired: usize,
+        allowance: Option<&[f64]>,
     ) -> Result<Option<Vec<[usize; 4]>>> {
         match &mut layer.0 {
-            LayerRepr::Host(l) => Ok(Some(l.repredict_mean(model, grid)?)),
+            LayerRepr::Host(l) => Ok(Some(l.advance_mean(model, grid, retired, allowance)?)),
             LayerRepr::Device(_) => Ok(None),
+        }
+    }
+
+    fn fuse_margins<'a>(&self, fused: &'a CostsData) -> Option<&'a [f64]> {
+        match &fused.0 {
+            CostsRepr::Host(_, _, margins) if !margins.is_empty() => Some(margins),
+            _ => None,
         }
     }
 
@@ -473,40 +507,68 @@ impl Backend for CpuBackend {
             .collect::<Result<_>>()?;
         let weights: Vec<f64> = layers.iter().map(|l| l.1).collect();
         let total = costmap::fusion_total(inputs.geometric_weight, &weights)?;
-        let CostsRepr::Host(map, cache) = &mut fused.0 else {
+        let CostsRepr::Host(map, cache, margins) = &mut fused.0 else {
             return Ok(false);
         };
-        let w = map.spec().width();
+        let spec = *map.spec();
+        let (w, h) = (spec.width(), spec.height());
+        let tw = w.div_ceil(TILE);
+        if margins.len() != tw * h.div_ceil(TILE) {
+            *margins = vec![0.0; tw * h.div_ceil(TILE)];
+        }
+        // Whole tiles, so that each tile's margin is taken over all its cells.
         let [r0, r1, c0, c1] = window;
-        // Row by row in parallel: each row of the window is fused on its own, listing the
-        // cells whose cost changed.
-        let changed: Vec<u32> = map
+        let (r0, r1) = (
+            r0 / TILE * TILE,
+            r1.div_ceil(TILE).saturating_mul(TILE).min(h),
+        );
+        let (c0, c1) = (
+            c0 / TILE * TILE,
+            c1.div_ceil(TILE).saturating_mul(TILE).min(w),
+        );
+        let (tx0, tx1) = (c0 / TILE, c1.div_ceil(TILE));
+        // Bands of tile rows in parallel: each fuses its cells, listing those whose cost
+        // changed, and takes each tile's least distance from a rounding edge.
+        let results: Vec<(usize, Vec<u32>, Vec<f64>)> = map
             .rows_mut(r0..r1)
-            .par_iter_mut()
+            .par_chunks_mut(TILE)
             .enumerate()
-            .map(|(k, row)| {
-                let r = r0 + k;
+            .map(|(k, band)| {
+                let ty = r0 / TILE + k;
                 let mut changed = Vec::new();
-                for c in c0..c1 {
-                    let i = r * w + c;
-                    let sum: f64 = layers
-                        .iter()
-                        .map(|(l, wk)| {
-                            wk * costmap::gp_value(l.mean[i], l.variance[i], inputs.risk)
-                        })
-                        .sum();
-                    let v = costmap::fuse_cell(geo.data()[i], inputs.geometric_weight, total, sum);
-                    if row[c] != v {
-                        row[c] = v;
-                        changed.push(i as u32);
+                let mut least = vec![f64::INFINITY; tx1 - tx0];
+                for (rr, row) in band.iter_mut().enumerate() {
+                    let r = ty * TILE + rr;
+                    for c in c0..c1 {
+                        let i = r * w + c;
+                        let sum: f64 = layers
+                            .iter()
+                            .map(|(l, wk)| {
+                                wk * costmap::gp_value(l.mean[i], l.variance[i], inputs.risk)
+                            })
+                            .sum();
+                        let g = geo.data()[i];
+                        let Some(x) = costmap::fuse_value(g, inputs.geometric_weight, total, sum)
+                        else {
+                            continue;
+                        };
+                        let v = x.round() as u8;
+                        let m = &mut least[c / TILE - tx0];
+                        *m = m.min((x - x.floor() - 0.5).abs());
+                        if row[c] != v {
+                            row[c] = v;
+                            changed.push(i as u32);
+                        }
                     }
                 }
-                changed
+                (ty, changed, least)
             })
-            .reduce(Vec::new, |mut a, b| {
-                a.extend(b);
-                a
-            });
+            .collect();
+        let mut changed = Vec::new();
+        for (ty, c, least) in results {
+            changed.extend(c);
+            margins[ty * tw + tx0..ty * tw + tx1].copy_from_slice(&least);
+        }
         if !changed.is_empty() {
             // Only the cells whose cost changed enter the planner (and its search's repair).
             let slot = cache

@@ -332,13 +332,21 @@ pub fn fuse_gp(
 /// `Σ wₖ·Lₖ` as `layers`, the weights' sum `total`. Inscribed, lethal and unknown cells keep
 /// their cost.
 pub(crate) fn fuse_cell(g: u8, geometric_weight: f64, total: f64, layers: f64) -> u8 {
+    match fuse_value(g, geometric_weight, total, layers) {
+        Some(x) => x.round() as u8,
+        None => g,
+    }
+}
+
+/// [`fuse_cell`]'s value before rounding, `None` for the cells that keep their cost.
+pub(crate) fn fuse_value(g: u8, geometric_weight: f64, total: f64, layers: f64) -> Option<f64> {
     if g > MAX_NON_OBSTACLE {
-        return g;
+        return None;
     }
     // 252·(w_g·G + Σ wₖ·Lₖ) summed as w_g·cost + 252·Σ wₖ·Lₖ: integer costs and weights with
     // layers at 0 or 1 then sum exactly, so exact halves round up.
     let s = geometric_weight * g as f64 + MAX_NON_OBSTACLE as f64 * layers;
-    (s / total).round() as u8
+    Some(s / total)
 }
 
 /// Checks fusion weights (zero or positive, not all zero) and returns their sum.

@@ -178,6 +178,10 @@ pub struct LayerReport {
     pub fit_ms: f64,
     /// Milliseconds to predict.
     pub predict_ms: f64,
+    /// Cells whose mean (or mean and variance) this update predicted or updated again:
+    /// the whole grid after a refit, the tiles a new answer or time reached otherwise
+    /// (fewer where the drift bound showed a tile's fused costs could not change).
+    pub predicted_cells: u64,
     /// Whether the last update recomputed this layer.
     pub recomputed: bool,
 }
@@ -570,10 +574,11 @@ impl Session {
         }
         let at = self.at();
         let spec = *self.spec();
+        let allowances = self.allowances();
         let mut reports = Vec::new();
         let mut refuse = self.refuse.clone();
         let mut dirty: Option<[usize; 4]> = None;
-        for l in &mut self.layers {
+        for (li, l) in self.layers.iter_mut().enumerate() {
             let Source::Gp {
                 spec: ls,
                 answers,
@@ -593,7 +598,8 @@ impl Session {
                     data: &mut l.data,
                     data_at: &mut l.data_at,
                 };
-                let mean_only = self.params.risk == 0.0;
+                let mean_only = (self.params.risk == 0.0)
+                    .then(|| allowances.as_ref().map(|a| a[li].as_slice()));
                 let (change, r) = state.bring_up_to_date(
                     &*self.backend,
                     &spec,
@@ -687,6 +693,34 @@ impl Session {
         Ok(&self.report)
     }
 
+    /// Per GP layer, per 32×32 tile, how far its mean may drift before a fused cost could
+    /// round to another value: the fused map's margin there (cost units) turned into the
+    /// layer's μ (`× Σw / (252·wₖ)`) and shared evenly among the GP layers. `None` where
+    /// the fused map is to be made whole or the backend keeps no margins.
+    fn allowances(&self) -> Option<Vec<Vec<f64>>> {
+        if self.refuse == Refuse::All {
+            return None;
+        }
+        let margins = self.backend.fuse_margins(self.fused.as_ref()?)?;
+        let weights: Vec<f64> = self.layers.iter().map(Layer::weight).collect();
+        let total = crate::costmap::fusion_total(self.params.geometric_weight, &weights).ok()?;
+        let gp = self
+            .layers
+            .iter()
+            .filter(|l| matches!(l.source, Source::Gp { .. }))
+            .count()
+            .max(1) as f64;
+        Some(
+            self.layers
+                .iter()
+                .map(|l| {
+                    let scale = total / (crate::costmap::MAX_NON_OBSTACLE as f64 * l.weight() * gp);
+                    margins.iter().map(|m| m * scale).collect()
+                })
+                .collect(),
+        )
+    }
+
     /// The last update's report as it stands, without updating.
     pub fn last_report(&self) -> &UpdateReport {
         &self.report
@@ -711,6 +745,10 @@ impl Session {
             *data = self
                 .backend
                 .predict(model, self.geometric.spec(), spec.mode, None)?;
+            // The fused costs were rounded from the mean as it stood, which a tile skip may
+            // have left behind by its drift: fuse again from the mean just predicted, so
+            // that the drift bound starts afresh from the costs it protects.
+            self.refuse = Refuse::All;
         }
         self.backend.read_layer(data)
     }
@@ -894,6 +932,7 @@ fn new_report(ls: &LayerSpec, answers: &[Observation], hyper: GpHyper, at: f64) 
         mean_neighbours: 0.0,
         fit_ms: 0.0,
         predict_ms: 0.0,
+        predicted_cells: 0,
         recomputed: true,
     }
 }
@@ -909,7 +948,7 @@ impl GpState<'_> {
         ls: &LayerSpec,
         answers: &[Observation],
         at: f64,
-        mean_only: bool,
+        mean_only: Option<Option<&[f64]>>,
         progress: Option<&(dyn Fn(u64) + Sync)>,
     ) -> Result<(Refuse, LayerReport)> {
         if self.data.is_some()
@@ -923,7 +962,9 @@ impl GpState<'_> {
 
     /// The incremental path, or `None` where it does not apply (then the caller refits).
     /// With `mean_only` (a cost map of risk 0) a new time under the Gaussian kernel
-    /// re-predicts the mean alone, the variance left stale until it is read.
+    /// re-predicts the mean alone, the variance left stale until it is read; with an
+    /// allowance per tile in it (`Backend::predict_mean`), only in the tiles where the
+    /// mean's drift could move a fused cost.
     fn incremental(
         &mut self,
         backend: &dyn Backend,
@@ -931,7 +972,7 @@ impl GpState<'_> {
         ls: &LayerSpec,
         answers: &[Observation],
         at: f64,
-        mean_only: bool,
+        mean_only: Option<Option<&[f64]>>,
     ) -> Result<Option<(Refuse, LayerReport)>> {
         let (Some(model), Some(data)) = (self.model.as_mut(), self.data.as_mut()) else {
             return Ok(None);
@@ -957,7 +998,11 @@ impl GpState<'_> {
         let mut change = Refuse::Nothing;
         // What to predict again: nothing, the mean alone (where that is all the cost map
         // needs; the variance is left stale), or the whole layer.
-        let predict_again = if mean_only { Redo::Mean } else { Redo::All };
+        let predict_again = if mean_only.is_some() {
+            Redo::Mean
+        } else {
+            Redo::All
+        };
         let mut redo = Redo::Nothing;
         let mut retire_bound: Option<[f64; 2]> = None;
         for _ in 0..k {
@@ -1015,7 +1060,7 @@ impl GpState<'_> {
         let fit_ms = t_fit.elapsed().as_secs_f64() * 1e3 - t_predict;
         if redo == Redo::Mean {
             let t = Instant::now();
-            match backend.predict_mean(data, model, grid)? {
+            match backend.predict_mean(data, model, grid, k, mean_only.flatten())? {
                 Some(ws) => change = change.merge(Refuse::Windows(ws)),
                 None => redo = Redo::All,
             }
@@ -1040,6 +1085,14 @@ impl GpState<'_> {
         report.radius_m = radius.is_finite().then_some(radius);
         report.fit_ms = fit_ms;
         report.predict_ms = t_predict;
+        report.predicted_cells = match &change {
+            Refuse::All => grid.cells() as u64,
+            Refuse::Windows(ws) => ws
+                .iter()
+                .map(|w| ((w[1] - w[0]) * (w[3] - w[2])) as u64)
+                .sum(),
+            Refuse::Nothing => 0,
+        };
         Ok(Some((change, report)))
     }
 
@@ -1095,6 +1148,7 @@ impl GpState<'_> {
         let t_pred = Instant::now();
         let data = backend.predict(&model, grid, ls.mode, progress)?;
         report.predict_ms = t_pred.elapsed().as_secs_f64() * 1e3;
+        report.predicted_cells = grid.cells() as u64;
         report.mean_neighbours = data.mean_neighbours();
         let (_, radius) = model.mode_radii(ls.mode)?;
         report.used = window.len();

@@ -55,7 +55,7 @@ mod window;
 
 pub use hyperfit::{FitReport, HyperBounds, fit_hyper, lml_and_gradient};
 pub use incremental::Extension;
-pub use window::{HostLayer, mode_tolerance};
+pub use window::{DRIFT_ETA, HostLayer, mode_tolerance};
 
 use crate::kernel::{Rbf, TimeKernel};
 use crate::observation::Observation;
@@ -728,6 +728,18 @@ impl GpModel {
         mode: PredictMode,
         mean: &mut [f64],
     ) -> Result<Vec<bool>> {
+        self.predict_mean_tiles(grid, mode, mean, None)
+    }
+
+    /// [`GpModel::predict_mean_into`] on the tiles marked in `only` (row-major over the
+    /// 32×32 tiles; all of them for `None`), the other cells of `mean` left as they are.
+    pub(crate) fn predict_mean_tiles(
+        &self,
+        grid: &GridSpec,
+        mode: PredictMode,
+        mean: &mut [f64],
+        only: Option<&[bool]>,
+    ) -> Result<Vec<bool>> {
         if mean.len() != grid.cells() {
             return Err(Error::InvalidArgument(format!(
                 "{} means for a grid of {} cells",
@@ -757,6 +769,9 @@ impl GpModel {
                 let r1 = (r0 + TILE).min(h);
                 let (mut gx, mut gy) = (Vec::new(), Vec::new());
                 for (tx, near) in band_lists.iter().enumerate() {
+                    if only.is_some_and(|o| !o[ty * tw + tx]) {
+                        continue;
+                    }
                     let c0 = tx * TILE;
                     let c1 = (c0 + TILE).min(w);
                     for r in r0..r1 {

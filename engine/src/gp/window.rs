@@ -46,11 +46,39 @@ pub struct HostLayer {
     pub tolerance: f64,
     /// Per tile (row-major over ⌈h/32⌉ × ⌈w/32⌉): the μ and σ² bounds spent so far.
     spent: Vec<[f64; 2]>,
-    /// Whether `layer.variance` is behind `layer.mean` (after [`HostLayer::repredict_mean`]).
+    /// Whether `layer.variance` is behind `layer.mean` (after [`HostLayer::advance_mean`]).
     variance_stale: bool,
     /// Per tile: whether any answer reaches it (elsewhere the layer is the prior exactly,
     /// so time moving on changes nothing there).
     support: Vec<bool>,
+    /// Per answer of the model the mean was last brought to: its point and `σf²·αᵢ·wᵢ`,
+    /// its weight in the mean (`μ − m = Σᵢ σf²αᵢwᵢ·exp(−|q − xᵢ|²/2ℓ²)`).
+    account: Vec<([f64; 2], f64)>,
+    /// Per tile: a bound on how far the exact mean has moved since the tile's mean was
+    /// last predicted (see [`HostLayer::advance_mean`]).
+    drift: Vec<f64>,
+    /// What the drift leaves out at every cell, summed over the advances, and its value
+    /// when each tile was last predicted.
+    floor: f64,
+    floor_at: Vec<f64>,
+}
+
+/// The smallest term the drift bound carries, in μ: an answer's term `σf²·|δ|·k` below it
+/// is left out and counted in the floor instead (so each advance adds at most
+/// `answers × DRIFT_ETA` there, far below the compact path's τ = 1e-6).
+pub const DRIFT_ETA: f64 = 1e-13;
+
+/// Each answer's point and weight in the mean, `σf²·αᵢ·wᵢ`, for the drift bound.
+fn account_of(model: &GpModel) -> Vec<([f64; 2], f64)> {
+    let sf2 = model.hyper().signal_var;
+    model
+        .data()
+        .points()
+        .iter()
+        .zip(model.alpha())
+        .zip(model.time_weights())
+        .map(|((p, a), w)| (*p, sf2 * a * w))
+        .collect()
 }
 
 /// The windows `[row0, row1, col0, col1]` covering the marked tiles: per row of tiles,
@@ -134,6 +162,10 @@ impl HostLayer {
             spent: vec![[0.0; 2]; tiles],
             variance_stale: false,
             support,
+            account: account_of(model),
+            drift: vec![0.0; tiles],
+            floor: 0.0,
+            floor_at: vec![0.0; tiles],
         })
     }
 
@@ -147,6 +179,10 @@ impl HostLayer {
             spent: vec![[0.0; 2]; tiles],
             variance_stale: false,
             support: vec![true; tiles],
+            account: Vec::new(),
+            drift: vec![0.0; tiles],
+            floor: 0.0,
+            floor_at: vec![0.0; tiles],
         }
     }
 
@@ -240,6 +276,8 @@ impl HostLayer {
                 win[3] = win[3].max(cols.end);
             }
         }
+        // The mean now follows the extended model (within the budgets charged above).
+        self.account = account_of(model);
         if window.is_none() {
             return Ok(None);
         }
@@ -315,23 +353,84 @@ impl HostLayer {
         self.variance_stale
     }
 
-    /// Predicts the mean again at `model`'s time (the variance left behind, marked stale):
-    /// what a cost map of risk 0 needs when the time moved under the Gaussian kernel.
-    /// Returns the windows of tiles that can have changed: those any answer reached,
-    /// before or now (every other cell holds the prior mean, then and now).
-    pub fn repredict_mean(&mut self, model: &GpModel, grid: &GridSpec) -> Result<Vec<[usize; 4]>> {
-        let support =
-            model.predict_mean_into(grid, predict_mode(self.tolerance), &mut self.layer.mean)?;
-        let changed: Vec<bool> = support
-            .iter()
-            .zip(&self.support)
-            .map(|(a, b)| *a || *b)
-            .collect();
-        self.spent.iter_mut().for_each(|s| *s = [0.0; 2]);
+    /// Brings the mean to `model` (a new time, new answers, `retired` of the oldest gone:
+    /// the model this layer last followed, less its first `retired` answers, then new ones),
+    /// leaving the variance behind (marked stale): what a cost map of risk 0 needs. Returns
+    /// the windows of the tiles predicted again.
+    ///
+    /// # The drift bound
+    ///
+    /// The mean is `μ(q) − m = Σᵢ aᵢ·exp(−|q − xᵢ|²/2ℓ²)` with `aᵢ = σf²αᵢwᵢ`, so from the
+    /// model the layer last followed to this one it moves at any cell of a tile by at most
+    /// `Σᵢ |δaᵢ|·exp(−d(tile, xᵢ)²/2ℓ²)` (δaᵢ the change of aᵢ; a retired answer's whole
+    /// aᵢ, a new one's whole aᵢ): a bound per tile that costs O(answers × tiles they reach)
+    /// and no cell. Terms below [`DRIFT_ETA`] are left out and counted at every cell. A
+    /// tile's drift adds up over advances until the tile is predicted again.
+    ///
+    /// With `allowance` (per tile, in μ: how far this layer's mean may move before a cell's
+    /// fused cost could round to another value; the session derives it from the fused cost
+    /// map's margins), a tile is predicted again only where its drift, plus the budget its
+    /// extensions spent and twice τ (its own prediction's error and a batch's), reaches
+    /// the allowance; elsewhere its mean is left as it is (stale by at most the drift), its
+    /// fused cost provably what a batch computation gives. Without one, every tile that
+    /// any answer reaches, then or now, is predicted again.
+    pub fn advance_mean(
+        &mut self,
+        model: &GpModel,
+        grid: &GridSpec,
+        retired: usize,
+        allowance: Option<&[f64]>,
+    ) -> Result<Vec<[usize; 4]>> {
+        let now = account_of(model);
+        let old = &self.account;
+        let kept = old.len().saturating_sub(retired);
+        let aligned = retired <= old.len()
+            && kept <= now.len()
+            && (0..kept).all(|j| old[retired + j].0 == now[j].0);
+        let tiles = self.drift.len();
+        let update: Vec<bool> = match (allowance, aligned) {
+            (Some(allow), true) if allow.len() == tiles => {
+                let changes = old[..retired].iter().map(|(p, a)| (*p, a.abs())).chain(
+                    now.iter().enumerate().map(|(j, (p, a))| {
+                        let before = if j < kept { old[retired + j].1 } else { 0.0 };
+                        (*p, (a - before).abs())
+                    }),
+                );
+                self.floor += scatter_drift(&mut self.drift, grid, model, changes);
+                (0..tiles)
+                    .map(|t| {
+                        if self.drift[t] == 0.0 && !self.support[t] {
+                            // No answer reaches it: the prior, exactly, then and now.
+                            return false;
+                        }
+                        let err = self.drift[t]
+                            + (self.floor - self.floor_at[t])
+                            + self.spent[t][0]
+                            + 2.0 * self.tolerance;
+                        err >= allow[t]
+                    })
+                    .collect()
+            }
+            _ => vec![true; tiles],
+        };
+        let support = model.predict_mean_tiles(
+            grid,
+            predict_mode(self.tolerance),
+            &mut self.layer.mean,
+            Some(&update),
+        )?;
+        let mut changed = vec![false; tiles];
+        for t in (0..tiles).filter(|&t| update[t]) {
+            changed[t] = support[t] || self.support[t];
+            // The variance, when predicted again, is the prior wherever no answer reaches.
+            self.support[t] = changed[t];
+            self.drift[t] = 0.0;
+            self.floor_at[t] = self.floor;
+            self.spent[t] = [0.0; 2];
+        }
+        self.account = now;
         self.at = model.at();
         self.variance_stale = true;
-        // The variance, when predicted again, is the prior wherever no answer reaches.
-        self.support = changed.clone();
         Ok(tile_windows(&changed, grid))
     }
 
@@ -353,7 +452,47 @@ impl HostLayer {
             *s = [s[0] * f, s[1] * f * f];
         }
         self.at = at;
+        self.account = account_of(model);
         // The prior stays the prior: only the tiles an answer reached moved.
         tile_windows(&self.support, grid)
     }
+}
+
+/// Adds to each tile's drift `Σᵢ δᵢ·exp(−d(tile, xᵢ)²/2ℓ²)` over `changes` (point, δ ≥ 0),
+/// each answer reaching the tiles within the radius where its term falls to
+/// [`DRIFT_ETA`]; returns what was left out at any one cell (at most one η per answer).
+fn scatter_drift(
+    drift: &mut [f64],
+    grid: &GridSpec,
+    model: &GpModel,
+    changes: impl Iterator<Item = ([f64; 2], f64)>,
+) -> f64 {
+    let k = model.hyper().kernel();
+    let (w, h) = (grid.width(), grid.height());
+    let (tw, th) = (w.div_ceil(TILE), h.div_ceil(TILE));
+    let (o, res) = (grid.origin(), grid.resolution());
+    let tile_of_col = |x: f64| (((x - o[0]) / res).floor().max(0.0) as usize / TILE).min(tw - 1);
+    let tile_of_row = |y: f64| {
+        let r = h as f64 - 1.0 - ((y - o[1]) / res).floor();
+        (r.max(0.0) as usize / TILE).min(th - 1)
+    };
+    let mut left_out = 0.0;
+    for (p, d) in changes {
+        if d <= DRIFT_ETA {
+            left_out += d;
+            continue;
+        }
+        left_out += DRIFT_ETA;
+        let r = k.radius_for(DRIFT_ETA / d);
+        let (tx0, tx1) = (tile_of_col(p[0] - r), tile_of_col(p[0] + r));
+        let (ty0, ty1) = (tile_of_row(p[1] + r), tile_of_row(p[1] - r));
+        for ty in ty0..=ty1 {
+            let rows = ty * TILE..((ty + 1) * TILE).min(h);
+            for tx in tx0..=tx1 {
+                let tile = TileBox::new(grid, rows.clone(), tx * TILE..((tx + 1) * TILE).min(w));
+                drift[ty * tw + tx] += d * k.axis_factor(tile.distance(p));
+            }
+        }
+    }
+    left_out
 }
