@@ -1,7 +1,7 @@
 //! Criterion group `live`: one new answer → a new route, through the live session
 //! (`Session::observe` then `Session::plan`: the factor extended by one row, the layer
-//! updated in its dirty window, the cost map re-fused there, the planner's weights patched
-//! there, A* from the robot's position), beside the batch pipeline on the same inputs in
+//! updated in its dirty window, the cost map re-fused there, the cells whose cost changed
+//! into the planner, which repairs its last search from them: D* Lite), beside the batch pipeline on the same inputs in
 //! the same run (`batch`: a session made from scratch on the same answers: fit → predict
 //! → fuse → plan).
 //!
@@ -24,7 +24,10 @@
 //! trips). One session a row serves every sample (made once, untimed), so its answers grow
 //! by the row's iterations; after the row the bench prints where the time went (medians of
 //! the session's own report: fit, predict, fuse, plan; cells whose cost changed; cells the
-//! planner expanded).
+//! planner expanded). `worst/planner` then times the planner alone on the cost maps of the
+//! next 15 answers, interleaved in one run: the kept planner's repair, A* from scratch on
+//! a warm planner (what `Session::plan` ran before D* Lite) and a new planner's first
+//! search (a first plan).
 //!
 //! Run: `cargo bench --bench live` (`AMG_LIVE_SIZES=1024` for the smallest case only;
 //! `AMG_LIVE_WORST=1024,4096,8192` for the worst case's sizes, `AMG_LIVE_CASES=worst` or
