@@ -35,7 +35,7 @@ enum Command {
     Map(Box<map_cmd::MapArgs>),
     /// Fuse the geometric map and crowd layers, by weights, into a 0–255 cost map.
     Cost(Box<cost_cmd::CostArgs>),
-    /// Plan least-cost routes on a cost map (A* point to point, Dijkstra fields, batches).
+    /// Plan least-cost routes on a cost map (A* from the goal point to point, Dijkstra fields, batches).
     Plan(Box<plan_cmd::PlanArgs>),
     /// Keep a live crowd map and replan on it answer by answer (JSON-RPC 2.0 over stdio).
     Live(Box<live_cmd::LiveArgs>),

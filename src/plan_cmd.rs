@@ -16,8 +16,9 @@ use std::time::Instant;
 ///
 /// An 8-connected grid; a cell of cost c ≤ 252 weighs neutral + factor·c, 253 and 254 are
 /// blocked, 255 is blocked unless --allow-unknown; a step costs its length times the mean
-/// weight of its two cells. Point to point is A* (octile heuristic, exact); --field-out
-/// is Dijkstra to every cell.
+/// weight of its two cells. Point to point is A* run backwards from the goal (octile
+/// heuristic, exact; ties go to the first neighbour in a fixed move order), kept between
+/// the queries of a batch that share a goal; --field-out is Dijkstra to every cell.
 #[derive(Args, Debug)]
 #[command(group(ArgGroup::new("source").required(true).args(["map", "cost"])))]
 #[command(group(ArgGroup::new("queries").required(true).args(["start", "batch"])))]

@@ -284,3 +284,37 @@ fn bad_inputs_fail_clearly() {
         &["must be zero or positive"],
     );
 }
+
+/// The incremental planner's search state (28 bytes a cell beside the planner's 24) is
+/// checked against the memory available before it is allocated: with room for the
+/// planner but not for its search, `amg plan` fails naming it, with exit status 1.
+#[test]
+fn the_incremental_search_checks_memory_before_allocating() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // 1022² free cells: 1024² padded, 24 MiB for the planner, 28 MiB for its search.
+    let img = image::GrayImage::from_pixel(1022, 1022, image::Luma([254]));
+    img.save(d.join("big.pgm")).unwrap();
+    let yaml = d.join("big.yaml");
+    std::fs::write(&yaml, "image: big.pgm\nresolution: 0.1\norigin: [0.0, 0.0, 0.0]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.25\n").unwrap();
+    let run = |limit: &str| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_amg"))
+            .env("AMG_MEMORY_LIMIT_MIB", limit)
+            .args(["plan", "--backend", "cpu", "--map"])
+            .arg(&yaml)
+            .args(["--start", "1,1", "--goal", "50,50", "--out"])
+            .arg(d.join("p.csv"))
+            .output()
+            .unwrap()
+    };
+    let o = run("26");
+    let err = common::stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("the incremental planner's search on a 1022×1022 grid needs 28 MiB")
+            && err.contains("more than the 26 MiB available"),
+        "{err}"
+    );
+    let o = run("64");
+    assert!(o.status.success(), "{}", common::stderr(&o));
+}

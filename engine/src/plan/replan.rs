@@ -518,10 +518,22 @@ impl Planner {
         self.check_cell(start, Endpoint::Start)?;
         self.check_cell(goal, Endpoint::Goal)?;
         let (s, g) = (self.pad(start), self.pad(goal));
-        let mut d = self
-            .dstar
-            .take()
-            .unwrap_or_else(|| Box::new(DStar::new(self.weights.len())));
+        let mut d = match self.dstar.take() {
+            Some(d) => d,
+            None => {
+                // The search's state: g, rhs and a stamp (24 bytes) and a mark (4) a cell.
+                let n = self.weights.len();
+                crate::memory::check(
+                    format!(
+                        "the incremental planner's search on a {}×{} grid",
+                        self.spec.width(),
+                        self.spec.height()
+                    ),
+                    n as u128 * 28,
+                )?;
+                Box::new(DStar::new(n))
+            }
+        };
         let mut work = RepairWork::default();
         // A repair that cost more than a new search (the changes lay across the routes
         // from the robot) makes the next queries with changes search anew, for a pause
