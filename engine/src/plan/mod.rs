@@ -537,8 +537,10 @@ impl Search {
             epoch: 0,
             stamp: vec![0; n],
             closed: vec![0; n],
-            dist: vec![f64::INFINITY; n],
-            parent: vec![NONE; n],
+            // Read only where stamped (dist) or set (parent, along the route): zeroed memory,
+            // which the allocator maps lazily, so a first query pays for the cells it visits.
+            dist: vec![0.0; n],
+            parent: vec![0; n],
         }
     }
 
