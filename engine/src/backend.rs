@@ -414,12 +414,7 @@ impl Backend for CpuBackend {
         // The geometric layer, fused over the whole grid in place (with the margins).
         let (geo, _) = host_costs(geometric)?;
         let spec = *geo.spec();
-        let tiles = spec.height().div_ceil(TILE) * spec.width().div_ceil(TILE);
-        let mut fused = CostsData(CostsRepr::Host(
-            geo.clone(),
-            Mutex::new(None),
-            vec![f64::INFINITY; tiles],
-        ));
+        let mut fused = CostsData::host(geo.clone());
         let inputs = FuseInputs {
             geometric,
             geometric_weight,

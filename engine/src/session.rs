@@ -574,7 +574,12 @@ impl Session {
         }
         let at = self.at();
         let spec = *self.spec();
-        let allowances = self.allowances();
+        // Only a cost map of risk 0 takes the mean alone, which the allowances serve.
+        let allowances = if self.params.risk == 0.0 {
+            self.allowances()
+        } else {
+            None
+        };
         let mut reports = Vec::new();
         let mut refuse = self.refuse.clone();
         let mut dirty: Option<[usize; 4]> = None;

@@ -276,37 +276,13 @@ impl Planner {
     /// end exclusive) from `costs` again, as a cost map that changed there only. The
     /// heuristic's least weight only ever decreases, so it stays a lower bound.
     pub fn update_window(&mut self, costs: &CostMap, params: PlanParams, window: [usize; 4]) {
-        use rayon::prelude::*;
         let [r0, r1, c0, c1] = window;
         let (r1, c1) = (r1.min(self.spec.height()), c1.min(self.spec.width()));
-        let pw = self.pw;
-        // Padded row r + 1 holds grid row r; rows in parallel, each listing what changed.
-        let (least, changed) = self.weights[(r0 + 1) * pw..(r1 + 1) * pw]
-            .par_chunks_mut(pw)
-            .enumerate()
-            .map(|(k, row)| {
-                let r = r0 + k;
-                let mut least = f64::INFINITY;
-                let mut changed = Vec::new();
-                for c in c0..c1 {
-                    let w = params.weight(costs.get(r, c)).unwrap_or(f64::INFINITY);
-                    if row[c + 1] != w {
-                        changed.push((((r + 1) * pw + c + 1) as u32, row[c + 1]));
-                        row[c + 1] = w;
-                    }
-                    least = least.min(w);
-                }
-                (least, changed)
-            })
-            .reduce(
-                || (f64::INFINITY, Vec::new()),
-                |(la, mut a), (lb, b)| {
-                    a.extend(b);
-                    (la.min(lb), a)
-                },
-            );
-        self.min_weight = self.min_weight.min(least);
-        self.note_changes(&changed, least);
+        let w = self.spec.width();
+        let cells: Vec<u32> = (r0..r1)
+            .flat_map(|r| (c0..c1).map(move |c| (r * w + c) as u32))
+            .collect();
+        self.update_cells(costs, params, &cells);
     }
 
     fn pad(&self, (r, c): Cell) -> usize {

@@ -38,7 +38,7 @@
 //! search instead.
 
 use super::radix::RadixHeap;
-use super::{Cell, Planner, Route};
+use super::{Cell, MOVES, Planner, Route};
 use crate::{Endpoint, Error, Result};
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
@@ -236,7 +236,7 @@ impl DStar {
             self.mark_epoch = 1;
         }
         let pw = p.pw as isize;
-        let around = |x: usize, k: usize| (x as isize + AROUND[k].0 * pw + AROUND[k].1) as usize;
+        let step = |x: usize, (dr, dc): (isize, isize)| (x as isize + dr * pw + dc) as usize;
         // The cells whose rhs is recomputed whole, marked once each.
         let mut whole: Vec<usize> = Vec::with_capacity(pending.len());
         let mark = |d: &mut DStar, u: usize, whole: &mut Vec<usize>| {
@@ -249,8 +249,8 @@ impl DStar {
             let x = x as usize;
             mark(self, x, &mut whole);
             if old.is_finite() != p.weights[x].is_finite() {
-                for k in 1..AROUND.len() {
-                    mark(self, around(x, k), &mut whole);
+                for m in MOVES {
+                    mark(self, step(x, m), &mut whole);
                 }
             }
         }
@@ -263,8 +263,8 @@ impl DStar {
                 // blocked now has its neighbours recomputed whole.
                 continue;
             }
-            for (k, &(dr, dc)) in AROUND.iter().enumerate().skip(1) {
-                let u = around(x, k);
+            for (dr, dc) in MOVES {
+                let u = step(x, (dr, dc));
                 if self.mark[u] == self.mark_epoch || u == self.goal {
                     continue;
                 }
@@ -415,19 +415,6 @@ impl DStar {
     }
 }
 
-/// A cell and its eight neighbours, (drow, dcol).
-const AROUND: [(isize, isize); 9] = [
-    (0, 0),
-    (-1, 0),
-    (1, 0),
-    (0, -1),
-    (0, 1),
-    (-1, -1),
-    (-1, 1),
-    (1, -1),
-    (1, 1),
-];
-
 /// The octile distance between padded cells, in cells.
 #[inline]
 fn octile(pw: usize, a: usize, b: usize) -> f64 {
@@ -467,7 +454,7 @@ impl Planner {
 
     /// Records padded cells whose weight changed, with their old weights (the least new
     /// weight `least`), for the incremental search.
-    pub(super) fn note_changes(&mut self, changed: &[(u32, f64)], least: f64) {
+    fn note_changes(&mut self, changed: &[(u32, f64)], least: f64) {
         let limit = (RESTART_FRACTION * self.weights.len() as f64) as usize;
         let Some(d) = self.dstar.as_mut() else {
             return;
