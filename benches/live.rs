@@ -150,6 +150,14 @@ impl Stages {
             v.sort_by(f64::total_cmp);
             v[(v.len() * 9 / 10).min(v.len() - 1)]
         };
+        if std::env::var_os("AMG_LIVE_ROWS").is_some() {
+            for s in &self.0 {
+                println!(
+                    "{row}: answer → route {:.2} ms: fit {:.2}, predict {:.2}, fuse {:.2}, plan {:.2} ms; changed {}, expanded {}",
+                    s[0], s[1], s[2], s[3], s[4], s[5], s[6]
+                );
+            }
+        }
         println!(
             "{row}: {} answers, median answer → route {:.2} ms (p90 {p90:.2}): fit {:.2}, predict {:.2}, fuse {:.2}, plan {:.2} ms; cells changed {:.0}, expanded {:.0}",
             self.0.len(),

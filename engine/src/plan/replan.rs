@@ -1,7 +1,8 @@
-//! Replanning that costs what changed: D* Lite (Koenig & Likhachev, AAAI 2002, the
-//! optimised version of its Figure 4) behind [`Planner::replan`].
+//! Replanning that costs what changed: an incremental search from the goal (LPA* /
+//! D* Lite, Koenig & Likhachev, AAAI 2002) whose repairs withdraw invalidated costs at once
+//! (Ramalingam & Reps 1996), behind [`Planner::replan`].
 //!
-//! # Why D* Lite
+//! # Why a search from the goal
 //!
 //! The alternatives were (a) keeping the goal's whole distance field and repairing it with
 //! raise and lower waves from the changed cells, and (b) LPA* / D* Lite. (a) needs the
@@ -9,39 +10,55 @@
 //! the A* that answers the first query today — and its waves repair every cell behind a
 //! change, also those no route from the robot goes near. D* Lite searches from the goal
 //! towards the robot with a heuristic, so its first search is the A* of the same query run
-//! backwards (no slower), and a repair re-expands only the changed cells whose keys are
-//! below the robot's: changes far behind the robot or the goal cost one key computation.
-//! Searching from the goal makes the robot's own moves free: a new start only adds the
-//! heuristic's shift to `k_m`, and the g-values stay valid.
+//! backwards (no slower), and a repair expands only the cells whose keys are below the
+//! robot's. Searching from the goal makes the robot's own moves free: the g-values are
+//! costs to the goal and stay valid; only the keys' heuristic moves, and the queue (the
+//! search's frontier, small) is keyed anew at each query, so no `k_m` is needed.
+//!
+//! # How a repair runs
+//!
+//! D* Lite interleaves raises (a cell whose cost to the goal went up: its g withdrawn,
+//! its dependants recomputed) with lowers in key order, which needs a general priority
+//! queue and expands a raised cell twice; measured on the live worst case (changes across
+//! the route, 160k–190k cells re-expanded) its expansions cost ~1.9 µs against A*'s
+//! 0.25 µs. Here a repair first withdraws, at once and in any order, the g of every cell
+//! whose rhs rose above it and of every cell whose rhs went through a withdrawn one
+//! (Ramalingam & Reps' first phase; [`Planner::update_cells`]'s changed cells seed it),
+//! which leaves every inconsistency a `g > rhs`. What remains is A* resumed from the open
+//! list, every expansion lowering a g, its keys monotone: the radix heap of
+//! [`Planner::route`], as fast per cell as a search from scratch.
 //!
 //! # Exactness
 //!
 //! g-values are costs to the goal, summed from the goal outwards with the step rule of
 //! [`super::step_cost`] (symmetric: a step costs the same both ways, bit for bit). Every
-//! cell left consistent holds the fixed point of `g(i) = min_j fl(step(i, j) + g(j))`,
-//! `g(goal) = 0`, which is unique and is what Dijkstra from the goal computes
-//! ([`Planner::route_from_goal`]), so a route's cost equals Dijkstra's from scratch on the
-//! same cost map bit for bit, and against Dijkstra from the start to rounding (the same
-//! steps summed in the other order). The heuristic is the octile distance times the least
-//! traversal weight times `1 − HEURISTIC_SLACK`: consistent with room to spare for the
-//! rounding of the keys. The route is read by one rule for both: from the start, step to
-//! the first neighbour in the planner's move order minimising `step + g`, so where the optimum
-//! is unique the route is the same cell for cell.
+//! rhs is always the one-step lookahead `min_j fl(step(i, j) + g(j))` of the g-values, and
+//! no g is below its rhs after a repair's first phase, so no g is below the true cost (a
+//! chain of cells each below its true cost would descend strictly to the goal, whose g is
+//! 0). The search then makes consistent every cell whose key is below the start's: each
+//! holds the fixed point of `g(i) = min_j fl(step(i, j) + g(j))`, `g(goal) = 0`, which is
+//! unique and is what Dijkstra from the goal computes ([`Planner::route_from_goal`]), so a
+//! route's cost equals Dijkstra's from scratch on the same cost map bit for bit, and
+//! against Dijkstra from the start to rounding (the same steps summed in the other order).
+//! The heuristic is the octile distance times the least traversal weight times
+//! `1 − HEURISTIC_SLACK`: consistent with room to spare for the rounding of the keys. The
+//! route is read by one rule for both: from the start, step to the first neighbour in the
+//! planner's move order minimising `step + g`, so where the optimum is unique the route is
+//! the same cell for cell.
 //!
 //! # What a repair costs
 //!
 //! [`Planner::update_cells`] takes the cells whose cost changed (the fusion knows them);
 //! at the next [`Planner::replan`] each one and its eight neighbours (a changed cell moves
 //! the steps out of each, and without corner cutting the diagonals beside it) get their
-//! `rhs` recomputed and enter the queue if inconsistent. A new goal, a weight below the
-//! heuristic's, or a change to more than [`RESTART_FRACTION`] of the grid starts a new
-//! search instead.
+//! `rhs` recomputed, then the withdrawals and the search run. A new goal, a weight below
+//! the heuristic's, or a change to more than [`RESTART_FRACTION`] of the grid starts a new
+//! search instead, and so do the next queries after a repair that cost more than a new
+//! search would (a pause that doubles each time, up to 64 queries).
 
 use super::radix::RadixHeap;
 use super::{Cell, MOVES, Planner, Route};
 use crate::{Endpoint, Error, Result};
-use std::cmp::Reverse;
-use std::collections::BinaryHeap;
 
 /// What the heuristic gives up so that rounding in the keys (`fl(g + h + k_m)`, relative
 /// error ~1e-16 of values below ~1e7) never makes it inconsistent: a step of the least
@@ -54,19 +71,17 @@ pub const RESTART_FRACTION: f64 = 0.125;
 
 const NO_VALUE: f64 = f64::INFINITY;
 
-/// A queue entry: (k1, k2) as bit patterns of non-negative f64s (ordered as the values),
-/// then the padded cell.
-type Entry = Reverse<(u64, u64, u32)>;
-
 /// The state of the last search, kept for the next query (see the module docs).
 #[derive(Debug)]
 pub(crate) struct DStar {
     /// Padded goal.
     goal: usize,
-    /// Padded start of the last query (D* Lite's `s_last`).
+    /// Padded start of the last query.
     start: usize,
-    /// `k_m`: the heuristic's shift accumulated over the start's moves.
-    km: f64,
+    /// The start's (row, column) as floats, for the heuristic.
+    start_rc: (f64, f64),
+    /// `1 / padded width`, to find a cell's row without an integer division.
+    inv_pw: f64,
     /// The heuristic's cost per cell of octile distance.
     hscale: f64,
     /// The least weight the heuristic assumes; a lower one restarts the search.
@@ -76,7 +91,9 @@ pub(crate) struct DStar {
     epoch: u32,
     /// Per padded cell: (stamp, g, rhs), together so that a visit reads one cache line.
     state: Vec<CellState>,
-    heap: BinaryHeap<Entry>,
+    /// The cells left inconsistent (`g > rhs`, never the other way) when the last search
+    /// stopped, and those a repair made so: the next search's queue.
+    open: Vec<u32>,
     /// Cells whose weight changed since the last repair (padded), with the weight they
     /// had when the search last saw them.
     pending: Vec<(u32, f64)>,
@@ -85,7 +102,7 @@ pub(crate) struct DStar {
     mark: Vec<u32>,
     /// Whether the next query must search anew.
     restart: bool,
-    /// Expansions of the last search from scratch, against which a repair is judged.
+    /// Work (expansions) of the last search from scratch, against which a repair is judged.
     fresh_expanded: usize,
     /// Queries left to answer by a new search before a repair is tried again, and the
     /// length of that pause the next time a repair costs more than a new search.
@@ -98,7 +115,8 @@ pub(crate) struct DStar {
 /// memory the allocator maps lazily (stamp 0 is never an epoch).
 type CellState = [u64; 3];
 
-/// What one query did: cells expanded and cells whose cost changed since the last one.
+/// What one query did: cells expanded (and, in a repair, cells whose cost to the goal was
+/// withdrawn) and cells whose cost changed since the last one.
 #[derive(Debug, Clone, Copy, Default)]
 pub(crate) struct RepairWork {
     pub(crate) expanded: usize,
@@ -107,16 +125,17 @@ pub(crate) struct RepairWork {
 }
 
 impl DStar {
-    fn new(n: usize) -> Self {
+    fn new(n: usize, pw: usize) -> Self {
         DStar {
             goal: usize::MAX,
             start: usize::MAX,
-            km: 0.0,
+            start_rc: (0.0, 0.0),
+            inv_pw: 1.0 / pw as f64,
             hscale: 0.0,
             least: 0.0,
             epoch: 0,
             state: vec![[0; 3]; n],
-            heap: BinaryHeap::new(),
+            open: Vec::new(),
             pending: Vec::new(),
             mark_epoch: 0,
             mark: vec![0; n],
@@ -168,24 +187,28 @@ impl DStar {
         self.state[i][2] = v.to_bits();
     }
 
-    /// The heuristic from the current start to padded cell `i`.
+    /// A padded cell's (row, column), exactly: `(i + ½)/pw` is at least `½/pw` from an
+    /// integer, far beyond the product's rounding for any grid that fits in memory.
     #[inline]
-    fn h(&self, pw: usize, i: usize) -> f64 {
-        octile(pw, self.start, i) * self.hscale
+    fn row_col(&self, pw: usize, i: usize) -> (f64, f64) {
+        let r = ((i as f64 + 0.5) * self.inv_pw).floor();
+        (r, i as f64 - r * pw as f64)
     }
 
+    /// The search's key of padded cell `i`: its rhs (never above its g) plus the
+    /// heuristic from the start, as the bits of a non-negative f64.
     #[inline]
-    fn key(&self, pw: usize, i: usize) -> (u64, u64) {
-        let m = self.g(i).min(self.rhs(i));
-        ((m + self.h(pw, i) + self.km).to_bits(), m.to_bits())
+    fn key(&self, pw: usize, i: usize) -> u64 {
+        let (r, c) = self.row_col(pw, i);
+        let (dr, dc) = ((r - self.start_rc.0).abs(), (c - self.start_rc.1).abs());
+        let h = (dr.max(dc) + (std::f64::consts::SQRT_2 - 1.0) * dr.min(dc)) * self.hscale;
+        (self.rhs(i) + h).to_bits()
     }
 
-    #[inline]
-    fn update_vertex(&mut self, pw: usize, i: usize) {
-        if self.g(i) != self.rhs(i) {
-            let (k1, k2) = self.key(pw, i);
-            self.heap.push(Reverse((k1, k2, i as u32)));
-        }
+    /// Moves the start (the heuristic's origin) to padded `s`.
+    fn set_start(&mut self, pw: usize, s: usize) {
+        self.start = s;
+        self.start_rc = self.row_col(pw, s);
     }
 
     /// Starts a new search for `goal` from `start`.
@@ -195,11 +218,10 @@ impl DStar {
             self.state.iter_mut().for_each(|s| s[0] = 0);
             self.epoch = 1;
         }
-        self.heap.clear();
+        self.open.clear();
         self.pending.clear();
         self.goal = goal;
-        self.start = start;
-        self.km = 0.0;
+        self.set_start(p.pw, start);
         self.least = p.min_weight;
         self.hscale = p.min_weight * p.spec.resolution() * (1.0 - HEURISTIC_SLACK);
         if !self.hscale.is_finite() {
@@ -207,7 +229,7 @@ impl DStar {
         }
         self.restart = false;
         self.set_rhs(goal, 0.0);
-        self.update_vertex(p.pw, goal);
+        self.open.push(goal as u32);
     }
 
     /// `min_j step(i, j) + g(j)`.
@@ -222,35 +244,59 @@ impl DStar {
         best
     }
 
-    /// Takes the changed cells into the search. A changed cell's own steps all changed,
-    /// so its rhs is recomputed; a neighbour's changed in one step only, so it is updated
-    /// in O(1) (a cheaper step can only lower its rhs; a dearer one matters only where it
-    /// was the best), unless a cell turned blocked or passable, which also moves the
-    /// diagonals beside it (corner cutting): then its neighbours are recomputed too.
-    /// Returns how many cells had changed.
-    fn apply_changes(&mut self, p: &Planner) -> usize {
-        let mut pending = std::mem::take(&mut self.pending);
+    /// Marks padded cell `u` for this repair; false where it was marked already.
+    #[inline]
+    fn mark(&mut self, u: usize) -> bool {
+        if self.mark[u] == self.mark_epoch {
+            return false;
+        }
+        self.mark[u] = self.mark_epoch;
+        true
+    }
+
+    fn new_marks(&mut self) {
         self.mark_epoch = self.mark_epoch.wrapping_add(1);
         if self.mark_epoch == 0 {
             self.mark.iter_mut().for_each(|m| *m = 0);
             self.mark_epoch = 1;
         }
+    }
+
+    /// Takes the changed cells into the search, leaving every rhs the one-step lookahead
+    /// of the g-values (`rhs(i) = min_j step(i, j) + g(j)`) and no cell with `g < rhs`:
+    ///
+    /// 1. A changed cell's own steps all changed, so its rhs is recomputed; a neighbour's
+    ///    changed in one step only, so it is updated in O(1) (a cheaper step can only
+    ///    lower its rhs; a dearer one matters only where it was the best), unless a cell
+    ///    turned blocked or passable, which also moves the diagonals beside it (corner
+    ///    cutting): then its neighbours are recomputed too.
+    /// 2. A cell whose rhs rose above its g has lost the route its g was the cost of: its
+    ///    g is withdrawn (set infinite), and the cells whose rhs went through it are
+    ///    recomputed, and withdrawn in turn where theirs rose (Ramalingam & Reps' first
+    ///    phase, done at once rather than interleaved in key order as D* Lite does).
+    ///
+    /// Every cell left with `g > rhs` joins the open list. Returns (cells that had
+    /// changed, cells withdrawn).
+    fn apply_changes(&mut self, p: &Planner) -> (usize, usize) {
+        let mut pending = std::mem::take(&mut self.pending);
+        self.new_marks();
         let pw = p.pw as isize;
         let step = |x: usize, (dr, dc): (isize, isize)| (x as isize + dr * pw + dc) as usize;
         // The cells whose rhs is recomputed whole, marked once each.
         let mut whole: Vec<usize> = Vec::with_capacity(pending.len());
-        let mark = |d: &mut DStar, u: usize, whole: &mut Vec<usize>| {
-            if d.mark[u] != d.mark_epoch {
-                d.mark[u] = d.mark_epoch;
-                whole.push(u);
-            }
-        };
+        // The cells whose rhs moved, to be checked against their g.
+        let mut moved: Vec<usize> = Vec::with_capacity(pending.len());
         for &(x, old) in &pending {
             let x = x as usize;
-            mark(self, x, &mut whole);
+            if self.mark(x) {
+                whole.push(x);
+            }
             if old.is_finite() != p.weights[x].is_finite() {
                 for m in MOVES {
-                    mark(self, step(x, m), &mut whole);
+                    let u = step(x, m);
+                    if self.mark(u) {
+                        whole.push(u);
+                    }
                 }
             }
         }
@@ -283,14 +329,14 @@ impl DStar {
                     let v = new_step + gx;
                     if v < ru {
                         self.set_rhs(u, v);
-                        self.update_vertex(p.pw, u);
+                        moved.push(u);
                     }
-                } else if ru == old_step + gx {
-                    mark(self, u, &mut whole);
+                } else if ru == old_step + gx && self.mark(u) {
+                    whole.push(u);
                 }
             }
         }
-        for u in whole {
+        for &u in &whole {
             if u == self.goal || !p.on_grid(u) {
                 // The blocked border has no steps of its own (and no cells beyond it).
                 continue;
@@ -298,29 +344,72 @@ impl DStar {
             let r = self.best_rhs(p, u);
             if r != self.rhs(u) {
                 self.set_rhs(u, r);
-                self.update_vertex(p.pw, u);
+                moved.push(u);
+            }
+        }
+        // Withdraw the g of every cell whose rhs rose above it, and of those that depended
+        // on it.
+        let mut withdrawn = 0;
+        let mut stack: Vec<usize> = moved
+            .iter()
+            .copied()
+            .filter(|&u| self.rhs(u) > self.g(u))
+            .collect();
+        while let Some(u) = stack.pop() {
+            let gu = self.g(u);
+            if self.rhs(u) <= gu {
+                continue;
+            }
+            withdrawn += 1;
+            self.set_g(u, NO_VALUE);
+            moved.push(u);
+            let goal = self.goal;
+            let mut via: [(usize, f64); 8] = [(0, 0.0); 8];
+            let mut n = 0;
+            p.for_each_step(u, |v, step, _| {
+                via[n] = (v, step);
+                n += 1;
+            });
+            for &(v, step) in &via[..n] {
+                if v != goal && self.rhs(v) == step + gu {
+                    let r = self.best_rhs(p, v);
+                    self.set_rhs(v, r);
+                    moved.push(v);
+                    if r > self.g(v) {
+                        stack.push(v);
+                    }
+                }
+            }
+        }
+        for u in moved {
+            if self.g(u) > self.rhs(u) {
+                self.open.push(u as u32);
             }
         }
         let n = pending.len();
         // Keep the allocation for the next batch of changes.
         pending.clear();
         self.pending = pending;
-        n
+        (n, withdrawn)
     }
 
-    /// The first ComputeShortestPath of a new search: every cell is reached from above
-    /// (g infinite, so only the lowering branch runs), which is A* backwards from the
-    /// goal, and its keys are monotone (the heuristic is consistent), so it runs on the
-    /// radix heap that `Planner::route` uses. It stops once the start is consistent and the
-    /// least k1 reaches the start's: every cell on an optimal route, and every neighbour
-    /// tying with one, has a k1 strictly below the start's (the heuristic's slack), so it
-    /// was expanded. What is left in the queue goes to the binary heap for the repairs.
-    fn compute_fresh(&mut self, p: &Planner) -> usize {
+    /// The search: A* backwards from the goal, resumed from the open list. Every
+    /// inconsistency left is `g > rhs` (the repair withdrew the rest), so every expansion
+    /// lowers g to rhs and the keys pop in order (the heuristic is consistent): the radix
+    /// heap that `Planner::route` uses. It stops once the least key reaches the start's
+    /// rhs: every cell on an optimal route, and every neighbour tying with one, has a key
+    /// strictly below it (the heuristic's slack), so it was expanded. What is left goes
+    /// back to the open list.
+    fn search(&mut self, p: &Planner) -> usize {
         let pw = p.pw;
         let (s, goal) = (self.start, self.goal);
         let mut heap = RadixHeap::new();
-        for Reverse((k1, _, u)) in self.heap.drain() {
-            heap.push_clamped(k1, u);
+        let open = std::mem::take(&mut self.open);
+        for &u in &open {
+            let u = u as usize;
+            if self.g(u) > self.rhs(u) {
+                heap.push_clamped(self.key(pw, u), u as u32);
+            }
         }
         let mut expanded = 0;
         while let Some((k1, u)) = heap.pop() {
@@ -330,8 +419,8 @@ impl DStar {
                 // Expanded already.
                 continue;
             }
-            if k1 >= self.key(pw, s).0 && self.rhs(s) <= self.g(s) {
-                self.update_vertex(pw, u);
+            if k1 >= self.rhs(s).to_bits() {
+                heap.push_clamped(k1, u as u32);
                 break;
             }
             expanded += 1;
@@ -341,86 +430,24 @@ impl DStar {
                     let nv = step + ru;
                     if nv < self.rhs(v) {
                         self.set_rhs(v, nv);
-                        heap.push_clamped(self.key(pw, v).0, v as u32);
+                        heap.push_clamped(self.key(pw, v), v as u32);
                     }
                 }
             });
         }
+        // The queue's cells, once each, are the next search's open list.
+        let mut open = open;
+        open.clear();
+        self.new_marks();
         while let Some((_, v)) = heap.pop() {
-            self.update_vertex(pw, v as usize);
-        }
-        expanded
-    }
-
-    /// D* Lite's ComputeShortestPath; returns the cells expanded.
-    fn compute(&mut self, p: &Planner) -> usize {
-        let pw = p.pw;
-        let s = self.start;
-        let mut expanded = 0;
-        while let Some(&Reverse((k1, k2, u))) = self.heap.peek() {
-            if (k1, k2) >= self.key(pw, s) && self.rhs(s) <= self.g(s) {
-                break;
-            }
-            self.heap.pop();
-            let u = u as usize;
-            let (gu, ru) = (self.g(u), self.rhs(u));
-            if gu == ru {
-                // A stale entry of a cell made consistent since.
-                continue;
-            }
-            let knew = self.key(pw, u);
-            if (k1, k2) < knew {
-                self.heap.push(Reverse((knew.0, knew.1, u as u32)));
-                continue;
-            }
-            expanded += 1;
-            if gu > ru {
-                self.set_g(u, ru);
-                let goal = self.goal;
-                p.for_each_step(u, |v, step, _| {
-                    if v != goal {
-                        let nv = step + ru;
-                        if nv < self.rhs(v) {
-                            self.set_rhs(v, nv);
-                            self.update_vertex(pw, v);
-                        }
-                    }
-                });
-            } else {
-                self.set_g(u, NO_VALUE);
-                let goal = self.goal;
-                let mut via: [(usize, f64); 8] = [(0, 0.0); 8];
-                let mut n = 0;
-                p.for_each_step(u, |v, step, _| {
-                    via[n] = (v, step);
-                    n += 1;
-                });
-                for &(v, step) in &via[..n] {
-                    if v != goal && self.rhs(v) == step + gu {
-                        let r = self.best_rhs(p, v);
-                        if r != self.rhs(v) {
-                            self.set_rhs(v, r);
-                            self.update_vertex(pw, v);
-                        }
-                    }
-                }
-                if u != goal {
-                    let r = self.best_rhs(p, u);
-                    self.set_rhs(u, r);
-                }
-                self.update_vertex(pw, u);
+            let v = v as usize;
+            if self.g(v) > self.rhs(v) && self.mark(v) {
+                open.push(v as u32);
             }
         }
+        self.open = open;
         expanded
     }
-}
-
-/// The octile distance between padded cells, in cells.
-#[inline]
-fn octile(pw: usize, a: usize, b: usize) -> f64 {
-    let dr = (a / pw).abs_diff(b / pw) as f64;
-    let dc = (a % pw).abs_diff(b % pw) as f64;
-    dr.max(dc) + (std::f64::consts::SQRT_2 - 1.0) * dr.min(dc)
 }
 
 impl Planner {
@@ -518,7 +545,7 @@ impl Planner {
                     ),
                     n as u128 * 28,
                 )?;
-                Box::new(DStar::new(n))
+                Box::new(DStar::new(n, self.pw))
             }
         };
         let mut work = RepairWork::default();
@@ -530,19 +557,19 @@ impl Planner {
             d.skip = d.skip.saturating_sub(1);
             d.begin(self, s, g);
             work.fresh = true;
-            work.expanded = d.compute_fresh(self);
+            work.expanded = d.search(self);
             d.fresh_expanded = work.expanded;
         } else {
             if d.start != s {
-                d.km += octile(self.pw, d.start, s) * d.hscale;
-                d.start = s;
+                d.set_start(self.pw, s);
             }
-            work.changed = d.apply_changes(self);
-            work.expanded = d.compute(self);
-            // A repair's expansion costs about twice a new search's (the binary heap, the
-            // raise branch's recomputations), and it also visited the changed cells.
-            if work.changed > 0 {
-                if 2 * work.expanded + work.changed > d.fresh_expanded {
+            let (changed, withdrawn) = d.apply_changes(self);
+            work.changed = changed;
+            work.expanded = withdrawn + d.search(self);
+            // A withdrawn cell costs about what an expansion does, and is expanded again;
+            // a changed cell, the recomputation of its rhs.
+            if changed > 0 {
+                if work.expanded + withdrawn + changed > d.fresh_expanded {
                     d.skip = d.backoff;
                     d.backoff = (d.backoff * 2).min(64);
                 } else {
