@@ -131,9 +131,10 @@ fn live_layer() -> LayerSpec {
     spec
 }
 
-/// Per answer: total, fit, predict, fuse, plan (ms), cells changed, cells expanded.
+/// Per answer: total, fit, predict, fuse, plan (ms), cells changed, cells expanded, cells
+/// whose mean was predicted again (NaN where the reply does not say).
 #[derive(Default)]
-struct Stages(Vec<[f64; 7]>);
+struct Stages(Vec<[f64; 8]>);
 
 impl Stages {
     fn print(&self, row: &str) {
@@ -153,13 +154,13 @@ impl Stages {
         if std::env::var_os("AMG_LIVE_ROWS").is_some() {
             for s in &self.0 {
                 println!(
-                    "{row}: answer → route {:.2} ms: fit {:.2}, predict {:.2}, fuse {:.2}, plan {:.2} ms; changed {}, expanded {}",
-                    s[0], s[1], s[2], s[3], s[4], s[5], s[6]
+                    "{row}: answer → route {:.2} ms: fit {:.2}, predict {:.2}, fuse {:.2}, plan {:.2} ms; changed {}, expanded {}, predicted {}",
+                    s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7]
                 );
             }
         }
         println!(
-            "{row}: {} answers, median answer → route {:.2} ms (p90 {p90:.2}): fit {:.2}, predict {:.2}, fuse {:.2}, plan {:.2} ms; cells changed {:.0}, expanded {:.0}",
+            "{row}: {} answers, median answer → route {:.2} ms (p90 {p90:.2}): fit {:.2}, predict {:.2}, fuse {:.2}, plan {:.2} ms; cells changed {:.0}, expanded {:.0}, predicted {:.0}",
             self.0.len(),
             median(0),
             median(1),
@@ -168,6 +169,7 @@ impl Stages {
             median(4),
             median(5),
             median(6),
+            median(7),
         );
     }
 }
@@ -223,6 +225,7 @@ fn worst_case(g: &mut criterion::BenchmarkGroup<'_, criterion::measurement::Wall
                         plan,
                         changed,
                         expanded,
+                        l.predicted_cells as f64,
                     ]);
                 }
                 total
@@ -354,6 +357,7 @@ fn worst_case(g: &mut criterion::BenchmarkGroup<'_, criterion::measurement::Wall
                         f("plan"),
                         w("changed"),
                         w("expanded"),
+                        f64::NAN,
                     ]);
                 }
                 total

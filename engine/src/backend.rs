@@ -173,13 +173,13 @@ pub trait Backend: std::fmt::Debug {
         Ok(None)
     }
 
-    /// Re-fuses `fused` in the cells `window` (`[row0, row1, col0, col1]`) only;
+    /// Re-fuses `fused` in the cells of `windows` (each `[row0, row1, col0, col1]`) only;
     /// `false` where this backend cannot, and the caller fuses it whole.
-    fn refuse_window(
+    fn refuse_windows(
         &self,
         _fused: &mut CostsData,
         _inputs: FuseInputs<'_>,
-        _window: [usize; 4],
+        _windows: &[[usize; 4]],
     ) -> Result<bool> {
         Ok(false)
     }
@@ -266,13 +266,13 @@ impl<B: Backend + ?Sized> Backend for Arc<B> {
     fn fuse_margins<'a>(&self, fused: &'a CostsData) -> Option<&'a [f64]> {
         (**self).fuse_margins(fused)
     }
-    fn refuse_window(
+    fn refuse_windows(
         &self,
         fused: &mut CostsData,
         inputs: FuseInputs<'_>,
-        window: [usize; 4],
+        windows: &[[usize; 4]],
     ) -> Result<bool> {
-        (**self).refuse_window(fused, inputs, window)
+        (**self).refuse_windows(fused, inputs, windows)
     }
 }
 
@@ -355,6 +355,10 @@ fn check_layer_size(grid: &GridSpec, mean: &[f64], variance: &[f64]) -> Result<(
     Ok(())
 }
 
+/// What one band of tile rows of a re-fusion found: the cells whose cost changed, and
+/// (tile, least margin) for each of its tiles.
+type BandFuse = (Vec<u32>, Vec<(usize, f64)>);
+
 impl Backend for CpuBackend {
     fn name(&self) -> &'static str {
         "cpu"
@@ -421,7 +425,7 @@ impl Backend for CpuBackend {
             layers,
             risk,
         };
-        self.refuse_window(&mut fused, inputs, [0, spec.height(), 0, spec.width()])?;
+        self.refuse_windows(&mut fused, inputs, &[[0, spec.height(), 0, spec.width()]])?;
         Ok(fused)
     }
 
@@ -488,11 +492,11 @@ impl Backend for CpuBackend {
         }
     }
 
-    fn refuse_window(
+    fn refuse_windows(
         &self,
         fused: &mut CostsData,
         inputs: FuseInputs<'_>,
-        window: [usize; 4],
+        windows: &[[usize; 4]],
     ) -> Result<bool> {
         let (geo, _) = host_costs(inputs.geometric)?;
         let layers: Vec<(&GpLayer, f64)> = inputs
@@ -507,62 +511,88 @@ impl Backend for CpuBackend {
         };
         let spec = *map.spec();
         let (w, h) = (spec.width(), spec.height());
-        let tw = w.div_ceil(TILE);
-        if margins.len() != tw * h.div_ceil(TILE) {
-            *margins = vec![0.0; tw * h.div_ceil(TILE)];
+        let (tw, th) = (w.div_ceil(TILE), h.div_ceil(TILE));
+        if margins.len() != tw * th {
+            *margins = vec![0.0; tw * th];
         }
-        // Whole tiles, so that each tile's margin is taken over all its cells.
-        let [r0, r1, c0, c1] = window;
-        let (r0, r1) = (
-            r0 / TILE * TILE,
-            r1.div_ceil(TILE).saturating_mul(TILE).min(h),
-        );
-        let (c0, c1) = (
-            c0 / TILE * TILE,
-            c1.div_ceil(TILE).saturating_mul(TILE).min(w),
-        );
-        let (tx0, tx1) = (c0 / TILE, c1.div_ceil(TILE));
+        // Whole tiles, so that each tile's margin is taken over all its cells: per row of
+        // tiles, the runs of tile columns that some window covers.
+        let mut runs: Vec<Vec<(usize, usize)>> = vec![Vec::new(); th];
+        for &[r0, r1, c0, c1] in windows {
+            if r0 >= r1 || c0 >= c1 {
+                continue;
+            }
+            let (tx0, tx1) = (c0 / TILE, c1.div_ceil(TILE).min(tw));
+            for row in &mut runs[r0 / TILE..r1.div_ceil(TILE).min(th)] {
+                row.push((tx0, tx1));
+            }
+        }
+        for row in &mut runs {
+            row.sort_unstable();
+            let mut merged: Vec<(usize, usize)> = Vec::with_capacity(row.len());
+            for &(a, b) in row.iter() {
+                match merged.last_mut() {
+                    Some(last) if a <= last.1 => last.1 = last.1.max(b),
+                    _ => merged.push((a, b)),
+                }
+            }
+            *row = merged;
+        }
         // Bands of tile rows in parallel: each fuses its cells, listing those whose cost
         // changed, and takes each tile's least distance from a rounding edge.
-        let results: Vec<(usize, Vec<u32>, Vec<f64>)> = map
-            .rows_mut(r0..r1)
+        let results: Vec<BandFuse> = map
+            .rows_mut(0..h)
             .par_chunks_mut(TILE)
+            .zip(runs.par_iter())
             .enumerate()
-            .map(|(k, band)| {
-                let ty = r0 / TILE + k;
+            .filter(|(_, (_, runs))| !runs.is_empty())
+            .map(|(ty, (band, runs))| {
                 let mut changed = Vec::new();
-                let mut least = vec![f64::INFINITY; tx1 - tx0];
-                for (rr, row) in band.iter_mut().enumerate() {
-                    let r = ty * TILE + rr;
-                    for c in c0..c1 {
-                        let i = r * w + c;
-                        let sum: f64 = layers
-                            .iter()
-                            .map(|(l, wk)| {
-                                wk * costmap::gp_value(l.mean[i], l.variance[i], inputs.risk)
-                            })
-                            .sum();
-                        let g = geo.data()[i];
-                        let Some(x) = costmap::fuse_value(g, inputs.geometric_weight, total, sum)
-                        else {
-                            continue;
-                        };
-                        let v = x.round() as u8;
-                        let m = &mut least[c / TILE - tx0];
-                        *m = m.min((x - x.floor() - 0.5).abs());
-                        if row[c] != v {
-                            row[c] = v;
-                            changed.push(i as u32);
+                let mut least = Vec::new();
+                for &(tx0, tx1) in runs {
+                    let (c0, c1) = (tx0 * TILE, (tx1 * TILE).min(w));
+                    let mut tiles = vec![f64::INFINITY; tx1 - tx0];
+                    for (rr, row) in band.iter_mut().enumerate() {
+                        let r = ty * TILE + rr;
+                        for c in c0..c1 {
+                            let i = r * w + c;
+                            let sum: f64 = layers
+                                .iter()
+                                .map(|(l, wk)| {
+                                    wk * costmap::gp_value(l.mean[i], l.variance[i], inputs.risk)
+                                })
+                                .sum();
+                            let g = geo.data()[i];
+                            let Some(x) =
+                                costmap::fuse_value(g, inputs.geometric_weight, total, sum)
+                            else {
+                                continue;
+                            };
+                            let (v, margin) = costmap::round_with_margin(x);
+                            let m = &mut tiles[c / TILE - tx0];
+                            *m = m.min(margin);
+                            if row[c] != v {
+                                row[c] = v;
+                                changed.push(i as u32);
+                            }
                         }
                     }
+                    least.extend(
+                        tiles
+                            .into_iter()
+                            .enumerate()
+                            .map(|(k, m)| (ty * tw + tx0 + k, m)),
+                    );
                 }
-                (ty, changed, least)
+                (changed, least)
             })
             .collect();
         let mut changed = Vec::new();
-        for (ty, c, least) in results {
+        for (c, least) in results {
             changed.extend(c);
-            margins[ty * tw + tx0..ty * tw + tx1].copy_from_slice(&least);
+            for (t, m) in least {
+                margins[t] = m;
+            }
         }
         if !changed.is_empty() {
             // Only the cells whose cost changed enter the planner (and its search's repair).

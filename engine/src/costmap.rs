@@ -349,6 +349,21 @@ pub(crate) fn fuse_value(g: u8, geometric_weight: f64, total: f64, layers: f64) 
     Some(s / total)
 }
 
+/// A fused value `0 ≤ x ≤ 252` rounded as [`fuse_cell`] rounds it (`x.round()`, halves
+/// up), and its distance from a rounding edge, `|x − ⌊x⌋ − ½|`: exact (`x − ⌊x⌋` is, for
+/// these x) and without a call into libm, for the per-cell loop of a re-fusion.
+#[inline]
+pub(crate) fn round_with_margin(x: f64) -> (u8, f64) {
+    let floor = x as u8;
+    let frac = x - f64::from(floor);
+    let v = if frac >= 0.5 {
+        floor.saturating_add(1)
+    } else {
+        floor
+    };
+    (v, (frac - 0.5).abs())
+}
+
 /// Checks fusion weights (zero or positive, not all zero) and returns their sum.
 pub(crate) fn fusion_total(geometric_weight: f64, weights: &[f64]) -> Result<f64> {
     let total: f64 = geometric_weight + weights.iter().sum::<f64>();
@@ -438,5 +453,32 @@ impl CostMap {
         }
         let spec = GridSpec::new(w, h, meta.resolution, [meta.origin[0], meta.origin[1]])?;
         CostMap::new(spec, grey.into_raw().into_iter().map(|g| 255 - g).collect())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::round_with_margin;
+
+    /// The re-fusion's rounding is `f64::round` and its margin `|x − ⌊x⌋ − ½|`, exactly,
+    /// over the whole range of fused values, at the halves and one ulp either side.
+    #[test]
+    fn round_with_margin_is_round_and_the_distance_from_an_edge() {
+        let mut xs = vec![0.0, 252.0];
+        for k in 0..252 {
+            let half = k as f64 + 0.5;
+            xs.extend([
+                half,
+                half.next_up(),
+                half.next_down(),
+                k as f64 + 0.3,
+                k as f64 + 0.77,
+            ]);
+        }
+        for x in xs {
+            let (v, m) = round_with_margin(x);
+            assert_eq!(f64::from(v), x.round(), "{x}");
+            assert_eq!(m.to_bits(), (x - x.floor() - 0.5).abs().to_bits(), "{x}");
+        }
     }
 }

@@ -57,6 +57,31 @@ impl Rbf {
         (-d * d * self.inv_two_l2).exp()
     }
 
+    /// [`Rbf::axis_factor`] at the `n` distances `d0 + k·h` (`k = 0..n`, a row or column
+    /// of cells), into `out`, by the recurrence `f(k+1) = f(k)·r(k)`, `r(k+1) = r(k)·q`
+    /// (`r(k) = exp(−(2·dₖ·h + h²)/2ℓ²)`, `q = exp(−h²/ℓ²)`), restarted from the
+    /// exponential every [`AXIS_RESTART`] terms: three exponentials per restart instead of
+    /// one a cell, each value within ~40 ulps (`AXIS_RESTART²/2` roundings) of
+    /// [`Rbf::axis_factor`]'s.
+    pub fn axis_factors(&self, d0: f64, h: f64, n: usize, out: &mut Vec<f64>) {
+        out.clear();
+        let c = self.inv_two_l2;
+        let q = (-2.0 * h * h * c).exp();
+        let mut k = 0;
+        while k < n {
+            let d = d0 + k as f64 * h;
+            let mut f = (-d * d * c).exp();
+            let mut r = (-(2.0 * d * h + h * h) * c).exp();
+            let end = (k + AXIS_RESTART).min(n);
+            for _ in k..end {
+                out.push(f);
+                f *= r;
+                r *= q;
+            }
+            k = end;
+        }
+    }
+
     /// The distance beyond which the kernel is below `eps·σf²`: `ℓ·√(2 ln(1/eps))`.
     pub fn radius_for(&self, eps: f64) -> f64 {
         if eps >= 1.0 {
@@ -66,6 +91,9 @@ impl Rbf {
         }
     }
 }
+
+/// How many consecutive [`Rbf::axis_factors`] one exponential starts.
+pub const AXIS_RESTART: usize = 8;
 
 /// The time factor `kt(Δt)` of the space-time kernel.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]

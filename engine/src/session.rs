@@ -662,13 +662,9 @@ impl Session {
             let whole = [0, spec.height(), 0, spec.width()];
             let windowed = match (&mut self.fused, &refuse) {
                 (Some(f), Refuse::Windows(ws)) => {
-                    let mut all = true;
-                    for w in ws {
-                        all &= self.backend.refuse_window(f, fuse_inputs, *w)?;
-                    }
-                    all
+                    self.backend.refuse_windows(f, fuse_inputs, ws)?
                 }
-                (Some(f), Refuse::All) => self.backend.refuse_window(f, fuse_inputs, whole)?,
+                (Some(f), Refuse::All) => self.backend.refuse_windows(f, fuse_inputs, &[whole])?,
                 _ => false,
             };
             if !windowed {

@@ -19,6 +19,7 @@
 use super::{GpModel, time_weights};
 use crate::{Error, Result};
 use faer::Mat;
+use rayon::prelude::*;
 
 /// What extending a model by one answer changed: enough to update a predicted layer
 /// without re-predicting it (see the module documentation).
@@ -90,19 +91,25 @@ impl GpModel {
         let r = target - h.prior_mean;
         let c = (r - k.iter().zip(&self.alpha).map(|(x, y)| x * y).sum::<f64>()) / s;
         let d = s.sqrt();
-        let (old_l, old_b) = (&self.chol, &self.inverse);
-        self.chol = Mat::from_fn(n + 1, n + 1, |i, j| match (i < n, j < n) {
-            (true, true) => old_l[(i, j)],
-            (false, true) => l[j],
-            (false, false) => d,
-            (true, false) => 0.0,
-        });
-        self.inverse = Mat::from_fn(n + 1, n + 1, |i, j| match (i < n, j < n) {
-            (true, true) => old_b[(i, j)] + b[i] * b[j] / s,
-            (true, false) => -b[i] / s,
-            (false, true) => -b[j] / s,
-            (false, false) => 1.0 / s,
-        });
+        // In place: the factor gains a row, the inverse a rank-one term and a row and a
+        // column (room for 64 more answers is kept, so that an answer copies nothing).
+        let cap = (n + 1).next_multiple_of(64);
+        self.chol.reserve(cap, cap);
+        self.inverse.reserve(cap, cap);
+        self.chol
+            .resize_with(n + 1, n + 1, |i, j| match (i < n, j < n) {
+                (false, true) => l[j],
+                (false, false) => d,
+                _ => 0.0,
+            });
+        let inv_s = 1.0 / s;
+        rank_one(&mut self.inverse, &b, &b, |v, bb| v + bb * inv_s);
+        self.inverse
+            .resize_with(n + 1, n + 1, |i, j| match (i < n, j < n) {
+                (true, false) => -b[i] * inv_s,
+                (false, true) => -b[j] * inv_s,
+                _ => inv_s,
+            });
         for (ai, bi) in self.alpha.iter_mut().zip(&b) {
             *ai -= c * bi;
         }
@@ -123,29 +130,30 @@ impl GpModel {
                 "cannot retire the only answer of a model".into(),
             ));
         }
-        // L₂₂ updated by x = l₂₁.
+        // In place: both matrices lose their first row and column (each column moves one
+        // to the left and one up), then L₂₂ is updated by x = l₂₁ and B₂₂ by −B₂₁B₁₂/B₁₁.
         let mut x: Vec<f64> = (1..n).map(|i| self.chol[(i, 0)]).collect();
-        let mut l22 = Mat::from_fn(n - 1, n - 1, |i, j| self.chol[(i + 1, j + 1)]);
+        let b21: Vec<f64> = (1..n).map(|i| self.inverse[(i, 0)]).collect();
+        let b12: Vec<f64> = (1..n).map(|j| self.inverse[(0, j)]).collect();
+        let b11 = self.inverse[(0, 0)];
+        shift_up_left(&mut self.chol);
+        shift_up_left(&mut self.inverse);
+        let l22 = &mut self.chol;
         for k in 0..n - 1 {
             let lkk = l22[(k, k)];
             let r = lkk.hypot(x[k]);
             let (c, s) = (r / lkk, x[k] / lkk);
-            l22[(k, k)] = r;
+            let col = l22.col_as_slice_mut(k);
+            col[k] = r;
             for i in k + 1..n - 1 {
-                let v = (l22[(i, k)] + s * x[i]) / c;
-                l22[(i, k)] = v;
+                let v = (col[i] + s * x[i]) / c;
+                col[i] = v;
                 x[i] = c * x[i] - s * v;
             }
         }
-        let b11 = self.inverse[(0, 0)];
-        let old = &self.inverse;
-        let inverse = Mat::from_fn(n - 1, n - 1, |i, j| {
-            old[(i + 1, j + 1)] - old[(i + 1, 0)] * old[(0, j + 1)] / b11
-        });
+        rank_one(&mut self.inverse, &b21, &b12, |v, bb| v - bb / b11);
         let a1 = self.alpha[0] / b11;
-        let alpha: Vec<f64> = (1..n).map(|i| self.alpha[i] - a1 * old[(i, 0)]).collect();
-        self.chol = l22;
-        self.inverse = inverse;
+        let alpha: Vec<f64> = (1..n).map(|i| self.alpha[i] - a1 * b21[i - 1]).collect();
         self.alpha = alpha;
         self.log_det_half = (0..n - 1).map(|i| self.chol[(i, i)].ln()).sum();
         self.data.remove_first();
@@ -158,6 +166,33 @@ impl GpModel {
         self.time_weights = time_weights(&self.hyper, self.data.times(), self.at);
         Ok(())
     }
+}
+
+/// `m[i, j] = op(m[i, j], x[i]·y[j])` over the square matrix `m`, its columns in parallel.
+fn rank_one(m: &mut Mat<f64>, x: &[f64], y: &[f64], op: impl Fn(f64, f64) -> f64 + Sync) {
+    m.as_mut()
+        .par_col_iter_mut()
+        .zip(y.par_iter())
+        .for_each(|(col, &yj)| {
+            let col = col
+                .try_as_col_major_mut()
+                .expect("a column of an owned matrix");
+            for (v, xi) in col.as_slice_mut().iter_mut().zip(x) {
+                *v = op(*v, xi * yj);
+            }
+        });
+}
+
+/// Drops the first row and column of a square matrix in place: column j + 1's rows 1.. become
+/// column j's rows 0.. (reading ahead of every write, in column-major order).
+fn shift_up_left(m: &mut Mat<f64>) {
+    let n = m.nrows();
+    let mut col = vec![0.0; n.saturating_sub(1)];
+    for j in 0..n.saturating_sub(1) {
+        col.copy_from_slice(&m.col_as_slice(j + 1)[1..]);
+        m.col_as_slice_mut(j)[..n - 1].copy_from_slice(&col);
+    }
+    m.truncate(n.saturating_sub(1), n.saturating_sub(1));
 }
 
 #[cfg(test)]

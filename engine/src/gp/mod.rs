@@ -760,36 +760,80 @@ impl GpModel {
         let hyper = &self.hyper;
         let k = hyper.kernel();
         let pts = &self.data.points;
-        let lists = tile_lists(grid, pts, &radii);
+        let lists = tile_lists(grid, pts, &radii, only);
+        let marked = |t: usize| only.is_none_or(|o| o[t]);
+        // Each answer that reaches a tile to predict: its kernel's axis factors over the
+        // columns and rows of every tile it reaches, computed once (not once a tile).
+        let mut needed = vec![false; pts.len()];
+        for (t, l) in lists.iter().enumerate() {
+            if marked(t) {
+                for &i in l {
+                    needed[i as usize] = true;
+                }
+            }
+        }
+        let tables: Vec<Option<AxisTable>> = (0..pts.len())
+            .into_par_iter()
+            .map(|i| needed[i].then(|| AxisTable::new(grid, &k, pts[i], radii[i])))
+            .collect();
         mean.par_chunks_mut(TILE * w)
             .zip(lists.par_chunks(tw))
             .enumerate()
             .for_each(|(ty, (band, band_lists))| {
                 let r0 = ty * TILE;
                 let r1 = (r0 + TILE).min(h);
-                let (mut gx, mut gy) = (Vec::new(), Vec::new());
+                let nr = r1 - r0;
+                // Scratch kept across the band's tiles (each use overwrites what it reads).
+                let (mut gx, mut gy, mut out) =
+                    (Mat::<f64>::new(), Mat::<f64>::new(), Mat::<f64>::new());
                 for (tx, near) in band_lists.iter().enumerate() {
-                    if only.is_some_and(|o| !o[ty * tw + tx]) {
+                    if !marked(ty * tw + tx) {
                         continue;
                     }
                     let c0 = tx * TILE;
                     let c1 = (c0 + TILE).min(w);
-                    for r in r0..r1 {
-                        band[(r - r0) * w + c0..(r - r0) * w + c1].fill(hyper.prior_mean);
-                    }
-                    for &i in near {
+                    let nc = c1 - c0;
+                    let ns = near.len();
+                    // The tile's μ − m = Σᵢ aᵢ·gxᵢ·gyᵢᵀ, transposed (one column a tile row):
+                    // one product (columns × answers) · (answers × rows).
+                    gx.resize_with(nc, ns, |_, _| 0.0);
+                    gy.resize_with(nr, ns, |_, _| 0.0);
+                    for (j, &i) in near.iter().enumerate() {
                         let i = i as usize;
-                        let p = pts[i];
+                        // Every answer of a tile to predict has its table.
+                        let Some(t) = tables[i].as_ref() else {
+                            gx.col_as_slice_mut(j).fill(0.0);
+                            continue;
+                        };
                         let a = self.alpha[i] * hyper.signal_var * self.time_weights[i];
-                        gx.clear();
-                        gx.extend((c0..c1).map(|c| k.axis_factor(grid.col_x(c) - p[0])));
-                        gy.clear();
-                        gy.extend((r0..r1).map(|r| a * k.axis_factor(grid.row_y(r) - p[1])));
-                        for (rr, g) in gy.iter().enumerate() {
-                            let row = &mut band[rr * w + c0..rr * w + c1];
-                            for (m, x) in row.iter_mut().zip(&gx) {
-                                *m += g * x;
-                            }
+                        gx.col_as_slice_mut(j)
+                            .copy_from_slice(&t.x[c0 - t.c0..c1 - t.c0]);
+                        for (d, y) in gy
+                            .col_as_slice_mut(j)
+                            .iter_mut()
+                            .zip(&t.y[r0 - t.r0..r1 - t.r0])
+                        {
+                            *d = a * y;
+                        }
+                    }
+                    out.resize_with(nc, nr, |_, _| 0.0);
+                    if ns == 0 {
+                        out.fill(0.0);
+                    } else {
+                        faer::linalg::matmul::matmul(
+                            out.as_mut(),
+                            Accum::Replace,
+                            gx.as_ref(),
+                            gy.as_ref().transpose(),
+                            1.0,
+                            Par::Seq,
+                        );
+                        crate::simd::clear_upper_vector_state();
+                    }
+                    for rr in 0..nr {
+                        let row = &mut band[rr * w + c0..rr * w + c1];
+                        for (v, d) in row.iter_mut().zip(out.col_as_slice(rr)) {
+                            *v = hyper.prior_mean + d;
                         }
                     }
                 }
@@ -884,6 +928,7 @@ impl GpModel {
             return 0;
         }
         let pts = &self.data.points;
+        let res = grid.resolution();
         let nt = nr * nc;
         // k* for every cell of the tile, one column per observation. The kernel is
         // separable, so a column costs one exponential per tile row and per tile column.
@@ -891,11 +936,11 @@ impl GpModel {
         for (j, &i) in s.near.iter().enumerate() {
             let p = pts[i];
             let sw = hyper.signal_var * self.time_weights[i];
-            s.gx.clear();
-            s.gx.extend((0..nc).map(|cc| k.axis_factor(grid.col_x(cols.start + cc) - p[0])));
+            k.axis_factors(grid.col_x(cols.start) - p[0], res, nc, &mut s.gx);
+            k.axis_factors(grid.row_y(rows.start) - p[1], -res, nr, &mut s.gy);
             let col = kt.col_as_slice_mut(j);
             for rr in 0..nr {
-                let gy = sw * k.axis_factor(grid.row_y(rows.start + rr) - p[1]);
+                let gy = sw * s.gy[rr];
                 for (d, gx) in col[rr * nc..(rr + 1) * nc].iter_mut().zip(&s.gx) {
                     *d = gy * gx;
                 }
@@ -992,35 +1037,27 @@ fn check_tolerance(tolerance: f64) -> Result<()> {
 /// For every 32×32 tile of `grid` (row-major), the points (indices, ascending) within
 /// their own radius of the tile (`TileBox::within`; a negative radius reaches none), found
 /// from each point's box of tiles: linear in the points and the tiles they reach, not in
-/// points × tiles.
-pub(crate) fn tile_lists(grid: &GridSpec, points: &[[f64; 2]], radii: &[f64]) -> Vec<Vec<u32>> {
+/// points × tiles. With `only`, the tiles not marked there keep empty lists.
+pub(crate) fn tile_lists(
+    grid: &GridSpec,
+    points: &[[f64; 2]],
+    radii: &[f64],
+    only: Option<&[bool]>,
+) -> Vec<Vec<u32>> {
     let (w, h) = (grid.width(), grid.height());
     let (tw, th) = (w.div_ceil(TILE), h.div_ceil(TILE));
     let mut lists: Vec<Vec<u32>> = vec![Vec::new(); tw * th];
-    let (o, res) = (grid.origin(), grid.resolution());
-    let tile_of_col = |x: f64| (((x - o[0]) / res).floor().max(0.0) as usize / TILE).min(tw - 1);
-    let tile_of_row = |y: f64| {
-        let r = h as f64 - 1.0 - ((y - o[1]) / res).floor();
-        (r.max(0.0) as usize / TILE).min(th - 1)
-    };
     for (i, p) in points.iter().enumerate() {
         let r = radii[i];
-        if r < 0.0 {
+        let Some((tx0, tx1, ty0, ty1)) = answer_tiles(grid, *p, r) else {
             continue;
-        }
-        let (tx0, tx1, ty0, ty1) = if r.is_finite() {
-            (
-                tile_of_col(p[0] - r),
-                tile_of_col(p[0] + r),
-                tile_of_row(p[1] + r),
-                tile_of_row(p[1] - r),
-            )
-        } else {
-            (0, tw - 1, 0, th - 1)
         };
         for ty in ty0..=ty1 {
             let rows = ty * TILE..((ty + 1) * TILE).min(h);
             for tx in tx0..=tx1 {
+                if only.is_some_and(|o| !o[ty * tw + tx]) {
+                    continue;
+                }
                 let tile = TileBox::new(grid, rows.clone(), tx * TILE..((tx + 1) * TILE).min(w));
                 if tile.within(*p, r) {
                     lists[ty * tw + tx].push(i as u32);
@@ -1029,6 +1066,57 @@ pub(crate) fn tile_lists(grid: &GridSpec, points: &[[f64; 2]], radii: &[f64]) ->
         }
     }
     lists
+}
+
+/// The tiles an answer at `p` with radius `r` may reach, `(tx0, tx1, ty0, ty1)` inclusive
+/// (every tile for an infinite radius); `None` for a negative radius.
+pub(crate) fn answer_tiles(
+    grid: &GridSpec,
+    p: [f64; 2],
+    r: f64,
+) -> Option<(usize, usize, usize, usize)> {
+    let (w, h) = (grid.width(), grid.height());
+    let (tw, th) = (w.div_ceil(TILE), h.div_ceil(TILE));
+    let (o, res) = (grid.origin(), grid.resolution());
+    let tile_of_col = |x: f64| (((x - o[0]) / res).floor().max(0.0) as usize / TILE).min(tw - 1);
+    let tile_of_row = |y: f64| {
+        let r = h as f64 - 1.0 - ((y - o[1]) / res).floor();
+        (r.max(0.0) as usize / TILE).min(th - 1)
+    };
+    if r < 0.0 {
+        None
+    } else if r.is_finite() {
+        Some((
+            tile_of_col(p[0] - r),
+            tile_of_col(p[0] + r),
+            tile_of_row(p[1] + r),
+            tile_of_row(p[1] - r),
+        ))
+    } else {
+        Some((0, tw - 1, 0, th - 1))
+    }
+}
+
+/// One answer's kernel axis factors ([`Rbf::axis_factors`]) over the columns and the rows
+/// of the tiles it reaches.
+struct AxisTable {
+    c0: usize,
+    x: Vec<f64>,
+    r0: usize,
+    y: Vec<f64>,
+}
+
+impl AxisTable {
+    fn new(grid: &GridSpec, k: &Rbf, p: [f64; 2], radius: f64) -> Self {
+        let (w, h, res) = (grid.width(), grid.height(), grid.resolution());
+        let (tx0, tx1, ty0, ty1) = answer_tiles(grid, p, radius).unwrap_or((0, 0, 0, 0));
+        let (c0, c1) = (tx0 * TILE, ((tx1 + 1) * TILE).min(w));
+        let (r0, r1) = (ty0 * TILE, ((ty1 + 1) * TILE).min(h));
+        let (mut x, mut y) = (Vec::new(), Vec::new());
+        k.axis_factors(grid.col_x(c0) - p[0], res, c1 - c0, &mut x);
+        k.axis_factors(grid.row_y(r0) - p[1], -res, r1 - r0, &mut y);
+        AxisTable { c0, x, r0, y }
+    }
 }
 
 /// `kt(at − tᵢ)` for every time.
@@ -1087,6 +1175,7 @@ struct TileScratch {
     block: Mat<f64>,
     factored: bool,
     gx: Vec<f64>,
+    gy: Vec<f64>,
     mu: Vec<f64>,
     quad: Vec<f64>,
 }
@@ -1099,6 +1188,7 @@ impl TileScratch {
             block: Mat::new(),
             factored: false,
             gx: Vec::new(),
+            gy: Vec::new(),
             mu: Vec::new(),
             quad: Vec::new(),
         }

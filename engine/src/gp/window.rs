@@ -237,7 +237,7 @@ impl HostLayer {
         // First the decisions, tile by tile (cheap); then the work, bands of tiles in
         // parallel.
         let mut actions: Vec<Action> = Vec::with_capacity(tw * th);
-        let lists = super::tile_lists(grid, pts, &radius);
+        let lists = super::tile_lists(grid, pts, &radius, None);
         for ty in 0..th {
             let rows = ty * TILE..((ty + 1) * TILE).min(gh);
             for tx in 0..tw {
@@ -469,28 +469,37 @@ fn scatter_drift(
 ) -> f64 {
     let k = model.hyper().kernel();
     let (w, h) = (grid.width(), grid.height());
-    let (tw, th) = (w.div_ceil(TILE), h.div_ceil(TILE));
-    let (o, res) = (grid.origin(), grid.resolution());
-    let tile_of_col = |x: f64| (((x - o[0]) / res).floor().max(0.0) as usize / TILE).min(tw - 1);
-    let tile_of_row = |y: f64| {
-        let r = h as f64 - 1.0 - ((y - o[1]) / res).floor();
-        (r.max(0.0) as usize / TILE).min(th - 1)
-    };
+    let tw = w.div_ceil(TILE);
     let mut left_out = 0.0;
+    let mut fx = Vec::new();
     for (p, d) in changes {
         if d <= DRIFT_ETA {
             left_out += d;
             continue;
         }
         left_out += DRIFT_ETA;
-        let r = k.radius_for(DRIFT_ETA / d);
-        let (tx0, tx1) = (tile_of_col(p[0] - r), tile_of_col(p[0] + r));
-        let (ty0, ty1) = (tile_of_row(p[1] + r), tile_of_row(p[1] - r));
+        let Some((tx0, tx1, ty0, ty1)) = super::answer_tiles(grid, p, k.radius_for(DRIFT_ETA / d))
+        else {
+            continue;
+        };
+        // exp(−d(tile, p)²/2ℓ²) is the product of the x and y factors of the distances
+        // to the tile's column and row spans: one exponential a tile column and a tile row.
+        fx.clear();
+        fx.extend((tx0..=tx1).map(|tx| {
+            let (a, b) = (
+                grid.col_x(tx * TILE),
+                grid.col_x(((tx + 1) * TILE).min(w) - 1),
+            );
+            k.axis_factor((a - p[0]).max(p[0] - b).max(0.0))
+        }));
         for ty in ty0..=ty1 {
-            let rows = ty * TILE..((ty + 1) * TILE).min(h);
-            for tx in tx0..=tx1 {
-                let tile = TileBox::new(grid, rows.clone(), tx * TILE..((tx + 1) * TILE).min(w));
-                drift[ty * tw + tx] += d * k.axis_factor(tile.distance(p));
+            let (a, b) = (
+                grid.row_y(((ty + 1) * TILE).min(h) - 1),
+                grid.row_y(ty * TILE),
+            );
+            let fy = d * k.axis_factor((a - p[1]).max(p[1] - b).max(0.0));
+            for (t, f) in drift[ty * tw + tx0..=ty * tw + tx1].iter_mut().zip(&fx) {
+                *t += fy * f;
             }
         }
     }

@@ -402,6 +402,7 @@ impl DStar {
     /// back to the open list.
     fn search(&mut self, p: &Planner) -> usize {
         let pw = p.pw;
+        let res = p.spec.resolution();
         let (s, goal) = (self.start, self.goal);
         let mut heap = RadixHeap::new();
         let open = std::mem::take(&mut self.open);
@@ -425,15 +426,26 @@ impl DStar {
             }
             expanded += 1;
             self.set_g(u, ru);
-            p.for_each_step(u, |v, step, _| {
-                if v != goal {
-                    let nv = step + ru;
-                    if nv < self.rhs(v) {
-                        self.set_rhs(v, nv);
-                        heap.push_clamped(self.key(pw, v), v as u32);
-                    }
+            // The neighbours' heuristics from u's row and column (the key is rhs + h).
+            let (r, c) = self.row_col(pw, u);
+            let (dr0, dc0) = (r - self.start_rc.0, c - self.start_rc.1);
+            let wu = p.weights[u];
+            for (dr, dc) in MOVES {
+                let Some(d) = p.step_length(u, dr, dc) else {
+                    continue;
+                };
+                let v = (u as isize + dr * pw as isize + dc) as usize;
+                if v == goal {
+                    continue;
                 }
-            });
+                let nv = super::step_cost(d, res, wu, p.weights[v]) + ru;
+                if nv < self.rhs(v) {
+                    self.set_rhs(v, nv);
+                    let (a, b) = ((dr0 + dr as f64).abs(), (dc0 + dc as f64).abs());
+                    let h = (a.max(b) + (std::f64::consts::SQRT_2 - 1.0) * a.min(b)) * self.hscale;
+                    heap.push_clamped((nv + h).to_bits(), v as u32);
+                }
+            }
         }
         // The queue's cells, once each, are the next search's open list.
         let mut open = open;
