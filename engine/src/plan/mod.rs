@@ -168,8 +168,9 @@ const NONE: u32 = u32::MAX;
 
 /// A planner over one cost map: the weights of a padded grid (a blocked border spares the
 /// bounds checks), made once and reused for every query, with a pool of search buffers.
-/// [`Planner::route`] is A* from scratch; [`Planner::replan`] keeps its search (D* Lite,
-/// from the goal) and repairs it after [`Planner::update_cells`] (see `replan.rs`).
+/// [`Planner::route`] is A* from scratch; [`Planner::replan`] keeps its search (LPA* /
+/// D* Lite from the goal, its repairs withdrawing invalidated costs first) and repairs it
+/// after [`Planner::update_cells`] (see `replan.rs`).
 ///
 /// # Example
 ///
