@@ -732,7 +732,8 @@ impl GpModel {
     }
 
     /// [`GpModel::predict_mean_into`] on the tiles marked in `only` (row-major over the
-    /// 32×32 tiles; all of them for `None`), the other cells of `mean` left as they are.
+    /// 32×32 tiles; all of them for `None`), the other cells of `mean` left as they are
+    /// (and reported as reached by no answer).
     pub(crate) fn predict_mean_tiles(
         &self,
         grid: &GridSpec,

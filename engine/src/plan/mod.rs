@@ -101,7 +101,8 @@ pub struct Route {
 /// relaxation passes and tiles dispatched on the GPU (the other fields absent).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
 pub struct PlanWork {
-    /// Cells taken off the queue (A*, Dijkstra).
+    /// Cells taken off the queue (A*, Dijkstra); in a repair of the incremental planner,
+    /// also the cells whose cost to the goal it withdrew first (each is expanded again).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub expanded: Option<usize>,
     /// Global relaxation passes of the device field.
