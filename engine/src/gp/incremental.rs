@@ -130,28 +130,42 @@ impl GpModel {
                 "cannot retire the only answer of a model".into(),
             ));
         }
-        // In place: both matrices lose their first row and column (each column moves one
-        // to the left and one up), then L₂₂ is updated by x = l₂₁ and B₂₂ by −B₂₁B₁₂/B₁₁.
+        // In place, one pass each: both matrices lose their first row and column (each
+        // column moves one to the left and one up) as L₂₂ is updated by x = l₂₁ and B₂₂ by
+        // −B₂₁B₁₂/B₁₁.
+        let m = n - 1;
         let mut x: Vec<f64> = (1..n).map(|i| self.chol[(i, 0)]).collect();
         let b21: Vec<f64> = (1..n).map(|i| self.inverse[(i, 0)]).collect();
         let b12: Vec<f64> = (1..n).map(|j| self.inverse[(0, j)]).collect();
         let b11 = self.inverse[(0, 0)];
-        shift_up_left(&mut self.chol);
-        shift_up_left(&mut self.inverse);
-        let l22 = &mut self.chol;
-        for k in 0..n - 1 {
-            let lkk = l22[(k, k)];
+        let mut col = vec![0.0; m];
+        for k in 0..m {
+            // Column k of L₂₂: old column k + 1 from its diagonal down (above it both are
+            // the zeros of a lower factor), rotated.
+            col[k..].copy_from_slice(&self.chol.col_as_slice(k + 1)[k + 1..]);
+            let lkk = col[k];
             let r = lkk.hypot(x[k]);
             let (c, s) = (r / lkk, x[k] / lkk);
-            let col = l22.col_as_slice_mut(k);
             col[k] = r;
-            for i in k + 1..n - 1 {
+            for i in k + 1..m {
                 let v = (col[i] + s * x[i]) / c;
                 col[i] = v;
                 x[i] = c * x[i] - s * v;
             }
+            self.chol.col_as_slice_mut(k)[k..m].copy_from_slice(&col[k..]);
         }
-        rank_one(&mut self.inverse, &b21, &b12, |v, bb| v - bb / b11);
+        self.chol.truncate(m, m);
+        for (j, &bj) in b12.iter().enumerate() {
+            for ((t, v), bi) in col
+                .iter_mut()
+                .zip(&self.inverse.col_as_slice(j + 1)[1..])
+                .zip(&b21)
+            {
+                *t = v - bi * bj / b11;
+            }
+            self.inverse.col_as_slice_mut(j)[..m].copy_from_slice(&col);
+        }
+        self.inverse.truncate(m, m);
         let a1 = self.alpha[0] / b11;
         let alpha: Vec<f64> = (1..n).map(|i| self.alpha[i] - a1 * b21[i - 1]).collect();
         self.alpha = alpha;
@@ -181,18 +195,6 @@ fn rank_one(m: &mut Mat<f64>, x: &[f64], y: &[f64], op: impl Fn(f64, f64) -> f64
                 *v = op(*v, xi * yj);
             }
         });
-}
-
-/// Drops the first row and column of a square matrix in place: column j + 1's rows 1.. become
-/// column j's rows 0.. (reading ahead of every write, in column-major order).
-fn shift_up_left(m: &mut Mat<f64>) {
-    let n = m.nrows();
-    let mut col = vec![0.0; n.saturating_sub(1)];
-    for j in 0..n.saturating_sub(1) {
-        col.copy_from_slice(&m.col_as_slice(j + 1)[1..]);
-        m.col_as_slice_mut(j)[..n - 1].copy_from_slice(&col);
-    }
-    m.truncate(n.saturating_sub(1), n.saturating_sub(1));
 }
 
 #[cfg(test)]
