@@ -60,8 +60,8 @@ impl Rbf {
     /// [`Rbf::axis_factor`] at the `n` distances `d0 + k·h` (`k = 0..n`, a row or column
     /// of cells), into `out`, by the recurrence `f(k+1) = f(k)·r(k)`, `r(k+1) = r(k)·q`
     /// (`r(k) = exp(−(2·dₖ·h + h²)/2ℓ²)`, `q = exp(−h²/ℓ²)`), restarted from the
-    /// exponential every [`AXIS_RESTART`] terms: three exponentials per restart instead of
-    /// one a cell, each value within ~40 ulps (`AXIS_RESTART²/2` roundings) of
+    /// exponential every [`AXIS_RESTART`] terms: two exponentials a restart and one for `q`
+    /// instead of one a cell, each value within ~40 ulps (`AXIS_RESTART²/2` roundings) of
     /// [`Rbf::axis_factor`]'s.
     pub fn axis_factors(&self, d0: f64, h: f64, n: usize, out: &mut Vec<f64>) {
         out.clear();

@@ -801,11 +801,9 @@ impl GpModel {
                     gy.resize_with(nr, ns, |_, _| 0.0);
                     for (j, &i) in near.iter().enumerate() {
                         let i = i as usize;
-                        // Every answer of a tile to predict has its table.
-                        let Some(t) = tables[i].as_ref() else {
-                            gx.col_as_slice_mut(j).fill(0.0);
-                            continue;
-                        };
+                        let t = tables[i]
+                            .as_ref()
+                            .expect("every answer of a tile to predict has its table");
                         let a = self.alpha[i] * hyper.signal_var * self.time_weights[i];
                         gx.col_as_slice_mut(j)
                             .copy_from_slice(&t.x[c0 - t.c0..c1 - t.c0]);
@@ -1151,8 +1149,8 @@ impl TileBox {
 
     /// The distance from `p` to the box, metres (0 inside).
     pub(crate) fn distance(&self, p: [f64; 2]) -> f64 {
-        let dx = (self.x[0] - p[0]).max(p[0] - self.x[1]).max(0.0);
-        let dy = (self.y[0] - p[1]).max(p[1] - self.y[1]).max(0.0);
+        let dx = gap(self.x, p[0]);
+        let dy = gap(self.y, p[1]);
         dx.hypot(dy)
     }
 
@@ -1161,10 +1159,16 @@ impl TileBox {
         if radius < 0.0 {
             return false;
         }
-        let dx = (self.x[0] - p[0]).max(p[0] - self.x[1]).max(0.0);
-        let dy = (self.y[0] - p[1]).max(p[1] - self.y[1]).max(0.0);
+        let dx = gap(self.x, p[0]);
+        let dy = gap(self.y, p[1]);
         dx * dx + dy * dy <= radius * radius
     }
+}
+
+/// The distance from `v` to the interval `[span[0], span[1]]` (0 inside).
+#[inline]
+pub(crate) fn gap(span: [f64; 2], v: f64) -> f64 {
+    (span[0] - v).max(v - span[1]).max(0.0)
 }
 
 /// Buffers reused from tile to tile within one band.

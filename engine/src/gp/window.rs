@@ -486,18 +486,18 @@ fn scatter_drift(
         // to the tile's column and row spans: one exponential a tile column and a tile row.
         fx.clear();
         fx.extend((tx0..=tx1).map(|tx| {
-            let (a, b) = (
+            let span = [
                 grid.col_x(tx * TILE),
                 grid.col_x(((tx + 1) * TILE).min(w) - 1),
-            );
-            k.axis_factor((a - p[0]).max(p[0] - b).max(0.0))
+            ];
+            k.axis_factor(super::gap(span, p[0]))
         }));
         for ty in ty0..=ty1 {
-            let (a, b) = (
+            let span = [
                 grid.row_y(((ty + 1) * TILE).min(h) - 1),
                 grid.row_y(ty * TILE),
-            );
-            let fy = d * k.axis_factor((a - p[1]).max(p[1] - b).max(0.0));
+            ];
+            let fy = d * k.axis_factor(super::gap(span, p[1]));
             for (t, f) in drift[ty * tw + tx0..=ty * tw + tx1].iter_mut().zip(&fx) {
                 *t += fy * f;
             }

@@ -200,9 +200,15 @@ impl DStar {
     #[inline]
     fn key(&self, pw: usize, i: usize) -> u64 {
         let (r, c) = self.row_col(pw, i);
-        let (dr, dc) = ((r - self.start_rc.0).abs(), (c - self.start_rc.1).abs());
-        let h = (dr.max(dc) + (std::f64::consts::SQRT_2 - 1.0) * dr.min(dc)) * self.hscale;
-        (self.rhs(i) + h).to_bits()
+        (self.rhs(i) + self.h(r - self.start_rc.0, c - self.start_rc.1)).to_bits()
+    }
+
+    /// The heuristic of a cell `dr` rows and `dc` columns from the start: the octile
+    /// distance times the heuristic's cost per cell.
+    #[inline]
+    fn h(&self, dr: f64, dc: f64) -> f64 {
+        let (a, b) = (dr.abs(), dc.abs());
+        (a.max(b) + (std::f64::consts::SQRT_2 - 1.0) * a.min(b)) * self.hscale
     }
 
     /// Moves the start (the heuristic's origin) to padded `s`.
@@ -350,6 +356,7 @@ impl DStar {
         // Withdraw the g of every cell whose rhs rose above it, and of those that depended
         // on it.
         let mut withdrawn = 0;
+        let goal = self.goal;
         let mut stack: Vec<usize> = moved
             .iter()
             .copied()
@@ -363,7 +370,6 @@ impl DStar {
             withdrawn += 1;
             self.set_g(u, NO_VALUE);
             moved.push(u);
-            let goal = self.goal;
             let mut via: [(usize, f64); 8] = [(0, 0.0); 8];
             let mut n = 0;
             p.for_each_step(u, |v, step, _| {
@@ -441,8 +447,7 @@ impl DStar {
                 let nv = super::step_cost(d, res, wu, p.weights[v]) + ru;
                 if nv < self.rhs(v) {
                     self.set_rhs(v, nv);
-                    let (a, b) = ((dr0 + dr as f64).abs(), (dc0 + dc as f64).abs());
-                    let h = (a.max(b) + (std::f64::consts::SQRT_2 - 1.0) * a.min(b)) * self.hscale;
+                    let h = self.h(dr0 + dr as f64, dc0 + dc as f64);
                     heap.push_clamped((nv + h).to_bits(), v as u32);
                 }
             }
