@@ -1,9 +1,11 @@
-// path_route: the route from the field, by steepest descent from the goal on the device,
-// so only the route comes back to the host, never the field. One invocation walks: from
-// each cell it steps to the passable neighbour (corner rule as in path_field) that
-// minimises field + step cost among those with a strictly smaller field, which exists
-// at every reached cell but the start, so the walk ends. Every route cell is written with
-// its cost byte, so the host sums the route's cost in f64.
+// path_route: the route down the field on the device, so only the route comes back to the
+// host, never the field. One invocation walks from `p.origin` to the field's source
+// `p.source`: at each cell it steps to the first neighbour, in the CPU planner's move order
+// (N, S, W, E, NW, NE, SW, SE), that minimises step cost + field among the passable ones
+// (corner rule as in path_field) with a strictly smaller field: the CPU planner's rule
+// (`Planner::replan`), so both backends pick the same route among routes of equal cost.
+// Such a neighbour exists at every reached cell but the source, so the walk ends. Every
+// route cell is written with its cost byte, so the host sums the route's cost in f64.
 
 // Params, p, costs, cost_of, weight and the fixed-point helpers: shared/field_common.wgsl.
 
@@ -26,11 +28,11 @@ fn field_at(cell: u32) -> vec2<u32> {
 // Keep in sync with engine/src/gpu/path_field.rs `RouteStatus`.
 struct RouteStatus {
     cells: u32,  // cells written
-    status: u32, // 0 reached the start, 1 unreachable goal, 2 stuck, 3 stopped after
+    status: u32, // 0 reached the source, 1 `origin` unreached, 2 stuck, 3 stopped after
                  // max_route cells (the host goes on from the last)
 }
 
-// The status, then (cell, cost) pairs from the goal back to the start.
+// The status, then (cell, cost) pairs from `origin` to the source.
 struct Route {
     head: RouteStatus,
     steps: array<vec2<u32>>,
@@ -70,13 +72,13 @@ fn consider(b: ptr<function, Best>, cur: u32, r: i32, c: i32, wc: f32, dr: i32, 
     }
 }
 
-// Walks from `p.goal` (the goal, or where the last dispatch stopped) for at most
+// Walks from `p.origin` (the route's origin, or where the last dispatch stopped) for at most
 // `p.max_route` cells. The 8 steps are written out, not looped: the software adapter
 // allows an invocation 65,535 loop iterations a dispatch in all, so there one iteration a
 // cell lets a dispatch walk ~65,000 cells (the host asks for fewer and goes on).
 @compute @workgroup_size(1, 1, 1)
 fn main() {
-    var cur = p.goal;
+    var cur = p.origin;
     var n = 0u;
     route.head.status = 0u;
     if !reached(field_at(cur)) {
@@ -91,20 +93,22 @@ fn main() {
         }
         route.steps[n] = vec2<u32>(cur, cost_of(cur));
         n++;
-        if cur == p.start {
+        if cur == p.source {
             break;
         }
         let r = i32(cur / p.width);
         let c = i32(cur % p.width);
         let wc = weight(cur);
         var b = Best(cur, vec2<u32>(0u, 0u));
-        consider(&b, cur, r, c, wc, -1, -1);
+        // The CPU planner's move order (`plan::MOVES`); a later neighbour must be strictly
+        // better to be taken.
         consider(&b, cur, r, c, wc, -1, 0);
-        consider(&b, cur, r, c, wc, -1, 1);
+        consider(&b, cur, r, c, wc, 1, 0);
         consider(&b, cur, r, c, wc, 0, -1);
         consider(&b, cur, r, c, wc, 0, 1);
+        consider(&b, cur, r, c, wc, -1, -1);
+        consider(&b, cur, r, c, wc, -1, 1);
         consider(&b, cur, r, c, wc, 1, -1);
-        consider(&b, cur, r, c, wc, 1, 0);
         consider(&b, cur, r, c, wc, 1, 1);
         if b.next == cur {
             route.head.status = 2u;

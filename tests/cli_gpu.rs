@@ -288,3 +288,30 @@ fn no_foreign_messages_without_a_display() {
         }
     }
 }
+
+/// One tie-break rule: `amg demo` walks the same routes on both backends, so its table is
+/// the same to the last digit (before, the GPU's field from the start and descent from the
+/// goal took another route of equal length for trial1 1:1: trial2 exposure 7.52 vs 5.53).
+#[test]
+fn the_demo_walks_the_same_routes_on_both_backends() {
+    if gpu().is_none() {
+        return;
+    }
+    let tables: Vec<String> = ["cpu", "gpu"]
+        .iter()
+        .map(|b| {
+            let dir = tempfile::tempdir().unwrap();
+            let o = ok(&["demo", "--out", s(dir.path()), "-q", "--backend", b]);
+            // The table, less the line that names the (temporary) output folder.
+            String::from_utf8(o.stdout)
+                .unwrap()
+                .lines()
+                .filter(|l| !l.starts_with("amg demo:"))
+                .collect::<Vec<_>>()
+                .join("\n")
+        })
+        .collect();
+    println!("{}", tables[1]);
+    assert!(tables[0].lines().count() >= 7, "{}", tables[0]);
+    assert_eq!(tables[0], tables[1], "the CPU's table, then the GPU's");
+}

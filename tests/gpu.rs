@@ -355,10 +355,11 @@ fn check_field(
     }
     for &goal in goals {
         let gi = goal.0 * w + goal.1;
+        // The descent from each goal down the start's field (steps cost the same both ways).
         match gpu.route_on_device(costs, field, params, goal) {
             Ok(route) => {
-                assert_eq!(route.cells.first(), Some(&start));
-                assert_eq!(route.cells.last(), Some(&goal));
+                assert_eq!(route.cells.first(), Some(&goal));
+                assert_eq!(route.cells.last(), Some(&start));
                 common::check_route(&route.cells, map.data(), w, &params, what);
                 let rel = (route.cost - dj[gi]).abs() / dj[gi].max(1e-30);
                 assert!(
@@ -472,9 +473,9 @@ fn path_route_descends_a_long_route_whole() {
     // 201 corridors; the last is entered from column 0.
     let goal = (h - 1, w - 1);
     let costs = gpu.upload_costs(&map).unwrap();
-    let field = gpu.field_on_device(&costs, UNIT_STEPS, (0, 0)).unwrap();
+    let field = gpu.field_on_device(&costs, UNIT_STEPS, goal).unwrap();
     let route = gpu
-        .route_on_device(&costs, &field, UNIT_STEPS, goal)
+        .route_on_device(&costs, &field, UNIT_STEPS, (0, 0))
         .unwrap();
     assert_eq!(route.cells.first(), Some(&(0, 0)));
     assert_eq!(route.cells.last(), Some(&goal));

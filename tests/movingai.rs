@@ -178,10 +178,10 @@ fn gpu_backend_matches_every_scenario_of_the_smaller_maps() {
         let scen = scenarios(&dir.join(format!("{name}.map.scen")));
         let (mut worst, mut passes) = (0.0f64, 0u32);
         for s in &scen {
-            let field = gpu.field_on_device(&device, params, s.start).unwrap();
+            let field = gpu.field_on_device(&device, params, s.goal).unwrap();
             passes = passes.max(field.passes);
             let route = gpu
-                .route_on_device(&device, &field, params, s.goal)
+                .route_on_device(&device, &field, params, s.start)
                 .unwrap();
             let tol = LENGTH_TOL.max(common::GPU_FIELD_TOL * s.optimal);
             assert!(

@@ -9,8 +9,8 @@ struct Params {
     tiles: u32,
     corner_cutting: u32,
     allow_unknown: u32,
-    start: u32,        // the start cell (row-major index)
-    goal: u32,         // the goal cell, for path_route
+    source: u32,       // the field's source cell (row-major index), value 0
+    origin: u32,       // where path_route's walk starts
     neutral: f32,
     factor: f32,
     step_scale: f32,   // metres per cell / the fixed-point unit
@@ -33,7 +33,7 @@ const BLOCKED: u32 = 0xffffffffu;
 // has 24): sums are exact, so a route of a million steps is as accurate as one step
 // (~3e-8 relative), which neither f32 (2e-4 on a 1024² maze) nor a double-float (whose
 // two-sum the shader compiler may simplify away) gives. They carry a bias of one unit, so
-// a cleared buffer (0, 0) means unreached and the start holds (1, 0).
+// a cleared buffer (0, 0) means unreached and the source holds (1, 0).
 fn reached(a: vec2<u32>) -> bool {
     return a.x != 0u || a.y != 0u;
 }

@@ -14,9 +14,10 @@
 //! following small lists within the same dispatch (1024² random: 8.1× CPU Dijkstra's time
 //! against 11.9× for the hardware path on the same adapter; see BENCHMARKS.md).
 //!
-//! The route is read off the field on the device (`path_route.wgsl`, steepest descent
-//! from the goal): a descent is one short sequential walk, so one invocation does it where
-//! the field already is, and only the route's cells come back, never the field. The host
+//! The route is read off the goal's field on the device (`path_route.wgsl`, a descent from
+//! the start by the CPU planner's rule, so that both backends pick the same route among
+//! routes of equal cost): a descent is one short sequential walk, so one invocation does it
+//! where the field already is, and only the route's cells come back, never the field. The host
 //! sums the route's cost in f64 from the cost bytes written beside each cell. On software
 //! adapters a dispatch walks at most 60,000 cells (their loop limiter) and the host goes
 //! on from the last.
@@ -71,8 +72,8 @@ pub(crate) struct FieldParams {
     tiles: u32,
     corner_cutting: u32,
     allow_unknown: u32,
-    start: u32,
-    goal: u32,
+    source: u32,
+    origin: u32,
     neutral: f32,
     factor: f32,
     step_scale: f32,
@@ -87,7 +88,7 @@ pub(crate) struct FieldParams {
 pub(crate) struct RouteStatus {
     /// Cells written.
     cells: u32,
-    /// 0 reached the start, 1 unreachable goal, 2 stuck, 3 stopped after `max_route`.
+    /// 0 reached the source, 1 `origin` unreached, 2 stuck, 3 stopped after `max_route`.
     status: u32,
 }
 
@@ -99,7 +100,7 @@ pub struct DeviceField {
     unit: f64,
     /// The values, in bands of `params.band_cells` cells (one band where they fit a binding).
     dist: Vec<super::Pooled>,
-    start: Cell,
+    source: Cell,
     /// Global passes that dispatched at least one tile.
     pub passes: u32,
     /// Tiles dispatched over all passes (the grid has `⌈w/16⌉·⌈h/16⌉`).
@@ -142,8 +143,10 @@ impl Gpu {
         spec.cells() as u64 <= FIELD_BANDS * self.field_band_cells()
     }
 
-    /// The least-cost route from `start` to `goal`: the field and the descent on the
-    /// device, only the route read back.
+    /// The least-cost route from `start` to `goal`: the goal's field and the descent from
+    /// the start on the device, only the route read back. The field is the goal's, as the
+    /// CPU planner's search is, and the descent takes the CPU planner's rule, so both
+    /// backends pick the same route among routes of equal cost.
     pub fn plan(
         &self,
         costs: &DeviceCosts,
@@ -151,18 +154,21 @@ impl Gpu {
         start: Cell,
         goal: Cell,
     ) -> Result<Route> {
-        let field = self.field_on_device(costs, params, start)?;
-        self.route_on_device(costs, &field, params, goal)
+        crate::plan::check_on_grid(&costs.spec, start, crate::Endpoint::Start)?;
+        crate::plan::check_on_grid(&costs.spec, goal, crate::Endpoint::Goal)?;
+        let field = self.field_on_device(costs, params, goal)?;
+        self.route_on_device(costs, &field, params, start)
     }
 
-    /// The cost-to-go field from `start` over `costs`, left on the device.
+    /// The cost-to-go field from `source` over `costs` (steps cost the same both ways, so
+    /// also the cost from every cell to `source`), left on the device.
     pub fn field_on_device(
         &self,
         costs: &DeviceCosts,
         params: PlanParams,
-        start: Cell,
+        source: Cell,
     ) -> Result<DeviceField> {
-        self.field_with(costs, params, start, self.field_solver)
+        self.field_with(costs, params, source, self.field_solver)
     }
 
     /// [`Gpu::field_on_device`] with the tile solver chosen (tests and benches run both).
@@ -170,12 +176,12 @@ impl Gpu {
         &self,
         costs: &DeviceCosts,
         params: PlanParams,
-        start: Cell,
+        source: Cell,
         solver: super::FieldSolver,
     ) -> Result<DeviceField> {
         let spec = costs.spec;
         let (w, h) = (spec.width(), spec.height());
-        crate::plan::check_on_grid(&spec, start, crate::Endpoint::Start)?;
+        crate::plan::check_on_grid(&spec, source, crate::Endpoint::Start)?;
         let tiles_x = w.div_ceil(TILE);
         let tiles = tiles_x * h.div_ceil(TILE);
         let unit = fixed_point_unit(spec.resolution(), params)?;
@@ -186,8 +192,8 @@ impl Gpu {
             tiles: tiles as u32,
             corner_cutting: params.corner_cutting as u32,
             allow_unknown: params.allow_unknown as u32,
-            start: spec.index(start.0, start.1) as u32,
-            goal: 0,
+            source: spec.index(source.0, source.1) as u32,
+            origin: 0,
             neutral: params.neutral as f32,
             factor: params.factor as f32,
             step_scale: (spec.resolution() / unit) as f32,
@@ -212,23 +218,23 @@ impl Gpu {
             dist.push(self.storage("field", n * FIELD_BYTES, wgpu::BufferUsages::empty())?);
             check.push(self.storage("field checks", n * 4, wgpu::BufferUsages::empty())?);
         }
-        // (0, 0) is unreached; the start holds the bias (1, 0).
+        // (0, 0) is unreached; the source holds the bias (1, 0).
         let mut enc = self.device.create_command_encoder(&Default::default());
         for d in &dist {
             enc.clear_buffer(d, 0, None);
         }
         self.queue.submit([enc.finish()]);
         let (sb, si) = (
-            (fp.start as u64 / band_cells) as usize,
-            fp.start as u64 % band_cells,
+            (fp.source as u64 / band_cells) as usize,
+            fp.source as u64 % band_cells,
         );
         self.queue
             .write_buffer(&dist[sb], si * 8, bytemuck::cast_slice(&[1u32, 0]));
         self.queue
             .write_buffer(&check[sb], si * 4, bytemuck::bytes_of(&fx_check([1, 0])));
         let mut state = vec![0u32; HEADER + 4 * tiles];
-        let start_tile = (start.0 / TILE) * tiles_x + start.1 / TILE;
-        // List 0, current, holds the start tile: one pass and one visit so far.
+        let start_tile = (source.0 / TILE) * tiles_x + source.1 / TILE;
+        // List 0, current, holds the source's tile: one pass and one visit so far.
         let head = FieldHeader {
             lengths: [1, 0],
             passes: 1,
@@ -296,7 +302,7 @@ impl Gpu {
                     params: fp,
                     unit,
                     dist,
-                    start,
+                    source,
                     passes: head.passes,
                     tile_visits: head.tile_visits as u64,
                     sweeps: head.sweeps as u64,
@@ -312,7 +318,8 @@ impl Gpu {
         }
     }
 
-    /// Reads a device field back: cost from the start at every cell, infinite where unreachable.
+    /// Reads a device field back: cost from the source at every cell, infinite where
+    /// unreachable.
     pub fn read_field(&self, field: &DeviceField) -> Result<Vec<f64>> {
         let cells = field.params.width as u64 * field.params.height as u64;
         let band_cells = field.params.band_cells as u64;
@@ -331,18 +338,20 @@ impl Gpu {
             .collect())
     }
 
-    /// The route from the field's start to `goal`, by descent on the device. The cost is
-    /// summed in f64 with `params` (those the field was made with).
+    /// The route from `from` to the field's source, by descent on the device (the CPU
+    /// planner's rule: see `path_route.wgsl`), its cells from `from` to the source. The cost
+    /// is summed in f64 with `params` (those the field was made with), from the source
+    /// outwards as the CPU planner sums its costs to the goal.
     pub fn route_on_device(
         &self,
         costs: &DeviceCosts,
         field: &DeviceField,
         params: PlanParams,
-        goal: Cell,
+        from: Cell,
     ) -> Result<Route> {
         let spec = costs.spec;
         let w = spec.width();
-        crate::plan::check_on_grid(&spec, goal, crate::Endpoint::Goal)?;
+        crate::plan::check_on_grid(&spec, from, crate::Endpoint::Start)?;
         // Cells one dispatch may walk: on a software adapter fewer than its loop limiter
         // allows an invocation (path_route.wgsl), elsewhere the whole route.
         let cap = (spec.cells() as u64).min((self.binding_limit / 8).saturating_sub(1)) as u32;
@@ -352,7 +361,7 @@ impl Gpu {
             cap
         };
         let mut fp = field.params;
-        fp.goal = spec.index(goal.0, goal.1) as u32;
+        fp.origin = spec.index(from.0, from.1) as u32;
         fp.max_route = per_dispatch;
         let uni = self.uniform("route params", &fp);
         let out = self.storage(
@@ -388,61 +397,54 @@ impl Gpu {
             let head: Vec<RouteStatus> = self.read(&out, 0, 8)?;
             let (n, status) = (head[0].cells as usize, head[0].status);
             if status == 1 {
-                return Err(crate::plan::unreachable(field.start, goal));
+                return Err(crate::plan::unreachable(from, field.source));
             }
             let walked: Vec<[u32; 2]> = self.read(&out, 8, n as u64 * 8)?;
             // A dispatch after the first starts where the last stopped: that cell once.
             let skip = usize::from(!pairs.is_empty());
             pairs.extend_from_slice(walked.get(skip..).unwrap_or_default());
-            let last = pairs.last().map_or(fp.goal, |p| p[0]);
+            let last = pairs.last().map_or(fp.origin, |p| p[0]);
             match status {
-                0 if last == fp.start => break,
+                0 if last == fp.source => break,
                 3 if (pairs.len() as u64) < spec.cells() as u64 => {
-                    fp.goal = last;
+                    fp.origin = last;
                     self.queue.write_buffer(&uni, 0, bytemuck::bytes_of(&fp));
                 }
                 _ => {
                     let (r, c) = at(last);
                     return Err(Error::Numerical(format!(
-                        "the descent from the goal (row {}, col {}) {} at (row {r}, col {c}) after {} cells",
-                        goal.0,
-                        goal.1,
+                        "the descent from (row {}, col {}) {} at (row {r}, col {c}) after {} cells",
+                        from.0,
+                        from.1,
                         match status {
                             2 => "found no lower neighbour",
                             3 => "grew longer than the grid",
-                            _ => "stopped short of the start",
+                            _ => "stopped short of the field's source",
                         },
                         pairs.len()
                     )));
                 }
             }
         }
-        let n = pairs.len();
-        let mut cells = Vec::with_capacity(n);
+        let cells: Vec<Cell> = pairs.iter().map(|p| at(p[0])).collect();
         let mut cost = 0.0;
         let mut length = 0.0;
         let res = spec.resolution();
-        for (k, [cell, c]) in pairs.iter().enumerate().rev() {
-            let here = (*cell as usize / w, *cell as usize % w);
-            if k + 1 < n {
-                let [prev, pc] = pairs[k + 1];
-                let prev = (prev as usize / w, prev as usize % w);
-                let d = if prev.0 != here.0 && prev.1 != here.1 {
-                    std::f64::consts::SQRT_2
-                } else {
-                    1.0
-                };
-                let (wa, wb) = (params.weight(pc as u8), params.weight(*c as u8));
-                let (Some(wa), Some(wb)) = (wa, wb) else {
-                    return Err(Error::Numerical(format!(
-                        "the device route crosses a blocked cell at (row {}, col {})",
-                        here.0, here.1
-                    )));
-                };
-                cost += crate::plan::step_cost(d, res, wa, wb);
-                length += d * res;
-            }
-            cells.push(here);
+        for k in (1..pairs.len()).rev() {
+            let ((a, ca), (b, cb)) = ((cells[k], pairs[k][1]), (cells[k - 1], pairs[k - 1][1]));
+            let d = if a.0 != b.0 && a.1 != b.1 {
+                std::f64::consts::SQRT_2
+            } else {
+                1.0
+            };
+            let (Some(wa), Some(wb)) = (params.weight(ca as u8), params.weight(cb as u8)) else {
+                return Err(Error::Numerical(format!(
+                    "the device route crosses a blocked cell at (row {}, col {})",
+                    b.0, b.1
+                )));
+            };
+            cost += crate::plan::step_cost(d, res, wb, wa);
+            length += d * res;
         }
         Ok(Route {
             cells,
