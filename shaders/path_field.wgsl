@@ -40,10 +40,10 @@ struct FieldHeader {
     tile_visits: atomic<u32>,       // tiles dispatched over those passes
     sweeps: atomic<u32>,            // relaxation sweeps over those tile visits
     finished: atomic<u32>,          // workgroups finished in this pass
-    pad: u32,
+    changed: atomic<u32>,           // cells whose cost changed (diff_costs)
 }
 
-// The header, then flags[2][tiles] and lists[2][tiles].
+// The header, then flags[2][tiles], lists[2][tiles] and dirty[tiles] (the repair's).
 struct FieldState {
     head: FieldHeader,
     tiles: array<atomic<u32>>,
@@ -130,15 +130,18 @@ fn list_at(par: u32, slot: u32) -> u32 {
     return 2u * p.tiles + par * p.tiles + slot;
 }
 
-fn activate(tx: i32, ty: i32, par: u32) {
+// Puts a tile on list `par` unless it is there already; whether it was put there.
+fn activate(tx: i32, ty: i32, par: u32) -> bool {
     if tx < 0 || ty < 0 || u32(tx) >= p.tiles_x || u32(ty) * p.tiles_x >= p.tiles {
-        return;
+        return false;
     }
     let tile = u32(ty) * p.tiles_x + u32(tx);
     if atomicExchange(&state.tiles[flag_at(par, tile)], 1u) == 0u {
         let slot = atomicAdd(&state.head.lengths[par], 1u);
         atomicStore(&state.tiles[list_at(par, slot)], tile);
+        return true;
     }
+    return false;
 }
 
 // The 8 neighbours of a cell in halo coordinates and the step costs to them (the same both
@@ -253,7 +256,7 @@ fn write_back(tx: u32, ty: u32, lid: vec3<u32>, li: u32, v: vec2<u32>, old: vec2
     }
     workgroupBarrier();
     if li < 9u && li != 4u && ((atomicLoad(&sh_dirs) >> li) & 1u) == 1u {
-        activate(i32(tx) + i32(li % 3u) - 1, i32(ty) + i32(li / 3u) - 1, 1u - par);
+        _ = activate(i32(tx) + i32(li % 3u) - 1, i32(ty) + i32(li / 3u) - 1, 1u - par);
     }
 }
 
@@ -383,13 +386,9 @@ fn finish_list(par: u32) {
     }
 }
 
-@compute @workgroup_size(16, 16, 1)
-fn main(
-    @builtin(workgroup_id) wid: vec3<u32>,
-    @builtin(num_workgroups) nwg: vec3<u32>,
-    @builtin(local_invocation_id) lid: vec3<u32>,
-    @builtin(local_invocation_index) li: u32,
-) {
+// One pass over the current worklist by this workgroup, `withdraw` choosing the visit (the
+// relaxation, or a repair's withdrawal); whether this workgroup retired the list.
+fn pass_over_list(wid: vec3<u32>, nwg: vec3<u32>, lid: vec3<u32>, li: u32, withdraw: bool) -> bool {
     if li == 0u {
         let par = atomicLoad(&state.head.current);
         sh_par = par;
@@ -402,7 +401,7 @@ fn main(
     let count = workgroupUniformLoad(&sh_count);
     let groups = nwg.x * nwg.y;
     for (var slot = wid.y * nwg.x + wid.x; slot < count; slot += groups) {
-        take_and_visit(par, slot, lid, li);
+        take_and_visit(par, slot, lid, li, withdraw);
     }
     // Every activation of this workgroup is done before it counts itself finished; the
     // last workgroup to finish retires the list just processed and makes the next current.
@@ -416,19 +415,32 @@ fn main(
             sh_last = 1u;
         }
     }
-    if persist_small_lists && workgroupUniformLoad(&sh_last) == 1u {
+    return workgroupUniformLoad(&sh_last) == 1u;
+}
+
+@compute @workgroup_size(16, 16, 1)
+fn main(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_id) lid: vec3<u32>,
+    @builtin(local_invocation_index) li: u32,
+) {
+    let last = pass_over_list(wid, nwg, lid, li, false);
+    if persist_small_lists && last {
         run_small_lists(lid, li);
     }
 }
 
-fn take_and_visit(par: u32, slot: u32, lid: vec3<u32>, li: u32) {
+fn take_and_visit(par: u32, slot: u32, lid: vec3<u32>, li: u32, withdraw: bool) {
     if li == 0u {
         let tile = atomicLoad(&state.tiles[list_at(par, slot)]);
         atomicStore(&state.tiles[flag_at(par, tile)], 0u);
         sh_tile = tile;
     }
     let tile = workgroupUniformLoad(&sh_tile);
-    if ordered_sweeps {
+    if withdraw {
+        visit_withdraw(tile, par, lid, li);
+    } else if ordered_sweeps {
         visit_ordered(tile, par, lid, li);
     } else {
         visit(tile, par, lid, li);
@@ -464,7 +476,7 @@ fn run_small_lists(lid: vec3<u32>, li: u32) {
             break;
         }
         for (var slot = 0u; slot < count; slot++) {
-            take_and_visit(par, slot, lid, li);
+            take_and_visit(par, slot, lid, li, false);
         }
         visits += count;
         storageBarrier();
@@ -472,5 +484,185 @@ fn run_small_lists(lid: vec3<u32>, li: u32) {
         if li == 0u {
             finish_list(par);
         }
+    }
+}
+
+// ---- Repair: the kept field after the cost map changed (`Gpu::plan`) ----
+//
+// The field of the last plan is kept with a copy of the cost map it was made on
+// (`old_costs`). After the map changes, `diff_costs` puts on the current worklist, and marks
+// dirty, every tile holding a changed cell or one of its neighbours (a step's cost is both
+// cells' weights). `withdraw` passes then set unreached every value below its lookahead
+// over the new steps (`v < min_j step + v(j)`: the route it was the cost of got dearer or
+// blocked), tile by tile to convergence, putting the tiles beside a withdrawn border cell on
+// the next list and marking its own tile dirty. What is left is an upper bound everywhere
+// (every finite value has a neighbour at least one step cheaper, down to the source), so
+// the relaxation (`main`) from the dirty tiles (`collect_dirty` makes them the worklist)
+// lowers it to the one fixed point, the field the same map gives from scratch, bit for bit.
+// Withdrawing a value by mistake (a torn read seen as unreached) only costs work.
+
+@group(0) @binding(9) var<storage, read> old_costs: array<u32>;
+
+fn dirty_at(tile: u32) -> u32 {
+    return 4u * p.tiles + tile;
+}
+
+var<workgroup> sh_near: atomic<u32>;
+var<workgroup> sh_cells: atomic<u32>;
+
+// The bits (dy + 1)·3 + dx + 1 of the tiles that hold a neighbour of the tile cell at
+// (lr, lc), itself excluded.
+fn border_bits(lr: u32, lc: u32) -> u32 {
+    let up = lr == 0u;
+    let down = lr == T - 1u;
+    let left = lc == 0u;
+    let right = lc == T - 1u;
+    var bits = 0u;
+    bits |= select(0u, 1u << 1u, up);
+    bits |= select(0u, 1u << 7u, down);
+    bits |= select(0u, 1u << 3u, left);
+    bits |= select(0u, 1u << 5u, right);
+    bits |= select(0u, 1u, up && left);
+    bits |= select(0u, 1u << 2u, up && right);
+    bits |= select(0u, 1u << 6u, down && left);
+    bits |= select(0u, 1u << 8u, down && right);
+    return bits;
+}
+
+fn mark_dirty(tx: i32, ty: i32) {
+    if tx < 0 || ty < 0 || u32(tx) >= p.tiles_x || u32(ty) * p.tiles_x >= p.tiles {
+        return;
+    }
+    atomicStore(&state.tiles[dirty_at(u32(ty) * p.tiles_x + u32(tx))], 1u);
+}
+
+// One workgroup per tile, an invocation per cell: the tiles around changed cells go on
+// list 0 (the first withdrawal pass's) and are marked dirty.
+@compute @workgroup_size(16, 16, 1)
+fn diff_costs(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(local_invocation_id) lid: vec3<u32>,
+    @builtin(local_invocation_index) li: u32,
+) {
+    if li == 0u {
+        atomicStore(&sh_near, 0u);
+        atomicStore(&sh_cells, 0u);
+    }
+    workgroupBarrier();
+    let r = wid.y * T + lid.y;
+    let c = wid.x * T + lid.x;
+    if r < p.height && c < p.width {
+        let cell = r * p.width + c;
+        let old = (old_costs[cell / 4u] >> (8u * (cell % 4u))) & 0xffu;
+        if old != cost_of(cell) {
+            atomicOr(&sh_near, border_bits(lid.y, lid.x) | (1u << 4u));
+            atomicAdd(&sh_cells, 1u);
+        }
+    }
+    workgroupBarrier();
+    let near = atomicLoad(&sh_near);
+    if li < 9u && ((near >> li) & 1u) == 1u {
+        let tx = i32(wid.x) + i32(li % 3u) - 1;
+        let ty = i32(wid.y) + i32(li / 3u) - 1;
+        mark_dirty(tx, ty);
+        if activate(tx, ty, 0u) {
+            atomicAdd(&state.head.tile_visits, 1u);
+        }
+    }
+    if li == 0u && near != 0u {
+        atomicAdd(&state.head.changed, atomicLoad(&sh_cells));
+    }
+}
+
+// The least of a cell's neighbours' values (as held in copy 0) plus the step, over the
+// steps allowed (a step not allowed points at the cell itself: skipped).
+fn lookahead(me: u32, st: Steps) -> vec2<u32> {
+    let none = vec2<u32>(0xffffffffu, 0xffffffffu);
+    var best = none;
+    best = fx_min(best, select(none, fx_add(sd[0][st.nb[0]], st.ec[0]), st.nb[0] != me));
+    best = fx_min(best, select(none, fx_add(sd[0][st.nb[1]], st.ec[1]), st.nb[1] != me));
+    best = fx_min(best, select(none, fx_add(sd[0][st.nb[2]], st.ec[2]), st.nb[2] != me));
+    best = fx_min(best, select(none, fx_add(sd[0][st.nb[3]], st.ec[3]), st.nb[3] != me));
+    best = fx_min(best, select(none, fx_add(sd[0][st.nb[4]], st.ec[4]), st.nb[4] != me));
+    best = fx_min(best, select(none, fx_add(sd[0][st.nb[5]], st.ec[5]), st.nb[5] != me));
+    best = fx_min(best, select(none, fx_add(sd[0][st.nb[6]], st.ec[6]), st.nb[6] != me));
+    return fx_min(best, select(none, fx_add(sd[0][st.nb[7]], st.ec[7]), st.nb[7] != me));
+}
+
+// Withdraws, in place until the tile no longer changes, every value of the tile below its
+// lookahead (the source's excepted); writes the withdrawn cells back as unreached, marks
+// the tile dirty and puts the tiles beside its withdrawn border cells on the next list.
+fn visit_withdraw(tile: u32, par: u32, lid: vec3<u32>, li: u32) {
+    let tx = tile % p.tiles_x;
+    let ty = tile / p.tiles_x;
+    load_tile(tx, ty, li);
+    workgroupBarrier();
+    let me = (lid.y + 1u) * H + lid.x + 1u;
+    let r = ty * T + lid.y;
+    let c = tx * T + lid.x;
+    let cell = r * p.width + c;
+    let mine = r < p.height && c < p.width && cell != p.source;
+    let st = steps_of(me);
+    let old = sd[0][me];
+    var it = 0u;
+    loop {
+        if li == 0u {
+            sh_changed[(it + 1u) % 3u] = 0u;
+        }
+        let v = sd[0][me];
+        if mine && fx_below(v, FAR) && fx_below(v, lookahead(me, st)) {
+            sd[0][me] = FAR;
+            sh_changed[it % 3u] = 1u;
+        }
+        it++;
+        if workgroupUniformLoad(&sh_changed[(it - 1u) % 3u]) == 0u {
+            break;
+        }
+    }
+    if li == 0u {
+        atomicAdd(&state.head.sweeps, it);
+    }
+    if mine && fx_below(old, FAR) && !fx_below(sd[0][me], FAR) {
+        field_store(cell, vec2<u32>(0u, 0u));
+        atomicOr(&sh_dirs, border_bits(lid.y, lid.x) | (1u << 4u));
+    }
+    workgroupBarrier();
+    let dirs = atomicLoad(&sh_dirs);
+    if li == 4u && ((dirs >> 4u) & 1u) == 1u {
+        mark_dirty(i32(tx), i32(ty));
+    }
+    if li < 9u && li != 4u && ((dirs >> li) & 1u) == 1u {
+        _ = activate(i32(tx) + i32(li % 3u) - 1, i32(ty) + i32(li / 3u) - 1, 1u - par);
+    }
+    // The next visit overwrites the workgroup arrays.
+    workgroupBarrier();
+}
+
+@compute @workgroup_size(16, 16, 1)
+fn withdraw(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_id) lid: vec3<u32>,
+    @builtin(local_invocation_index) li: u32,
+) {
+    _ = pass_over_list(wid, nwg, lid, li, true);
+}
+
+// An invocation per tile: every dirty tile goes on the current list (empty once the
+// withdrawal has converged), for the relaxation, and is clean again.
+@compute @workgroup_size(64, 1, 1)
+fn collect_dirty(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let t = gid.x;
+    if t >= p.tiles {
+        return;
+    }
+    if atomicLoad(&state.tiles[dirty_at(t)]) == 1u {
+        atomicStore(&state.tiles[dirty_at(t)], 0u);
+        if activate(i32(t % p.tiles_x), i32(t / p.tiles_x), atomicLoad(&state.head.current)) {
+            atomicAdd(&state.head.tile_visits, 1u);
+        }
+    }
+    if t == 0u {
+        atomicAdd(&state.head.passes, 1u);
     }
 }

@@ -552,18 +552,33 @@ fn a_replan_reuses_pooled_buffers() {
         return;
     };
     let gpu = &gpu;
+    // The serpentine, and the same with a wall opened: replans alternate between them, so
+    // that each repairs the kept field.
     let map = serpentine(70, 45, 4);
-    let plan = || {
-        let costs = gpu.upload_costs(&map).unwrap();
+    let mut opened = map.data().to_vec();
+    for r in 0..45 {
+        if opened[r * 70 + 30] == LETHAL {
+            opened[r * 70 + 30] = 0;
+        }
+    }
+    let opened = CostMap::new(*map.spec(), opened).unwrap();
+    let plan = |m: &CostMap| {
+        let costs = gpu.upload_costs(m).unwrap();
         gpu.plan(&costs, UNIT_STEPS, (0, 0), (44, 69)).unwrap()
     };
-    let first = plan();
+    let first = plan(&map);
+    let open = plan(&opened);
+    assert!(open.work.changed.unwrap() > 0, "{:?}", open.work);
+    assert!(open.cost < first.cost);
     let pooled = gpu.pooled_bytes();
-    assert!(pooled > 70 * 45 * 8, "{pooled} bytes pooled after a plan");
+    assert!(pooled > 0, "nothing pooled after a plan");
     for _ in 0..3 {
-        let again = plan();
+        let again = plan(&map);
         assert_eq!(again.cells, first.cells);
         assert_eq!(again.cost, first.cost);
+        let again = plan(&opened);
+        assert_eq!(again.cells, open.cells);
+        assert_eq!(again.cost, open.cost);
     }
     assert_eq!(
         gpu.pooled_bytes(),
@@ -635,5 +650,108 @@ fn the_stages_chain_on_the_device() {
     );
     if off == 0 {
         assert!((route.cost - cpu_route.cost).abs() <= GPU_FIELD_TOL * cpu_route.cost);
+    }
+}
+
+/// The kept field is repaired when the cost map changes under plans to the same goal:
+/// random windows raised, lowered, made lethal and given back, the start moving and now and
+/// then a new goal. After each plan the kept field equals a field made from scratch on the
+/// same map bit for bit, the route is that field's, cell for cell and cost, and its cost is
+/// Dijkstra's on the CPU within the GPU tolerance.
+#[test]
+fn a_replan_repairs_the_kept_field() {
+    // A device of its own, so that no test beside takes its kept field between plans.
+    let Some(gpu) = common::own_gpu() else {
+        return;
+    };
+    for (seed, (w, h)) in [(901u64, (90usize, 70usize)), (902, (37, 120))] {
+        let mut r = xorshift(seed);
+        let spec = GridSpec::new(w, h, 0.1, [0.0, 0.0]).unwrap();
+        let original = random_costs(&mut r, w * h, 12);
+        let mut costs = original.clone();
+        let params = PlanParams::default();
+        let free = |costs: &[u8], r: &mut dyn FnMut() -> u64| loop {
+            let i = (r() % (w * h) as u64) as usize;
+            if costs[i] <= 252 {
+                break (i / w, i % w);
+            }
+        };
+        let mut goal = free(&original, &mut r);
+        let mut start = free(&original, &mut r);
+        let (mut repairs, mut changed_total) = (0, 0);
+        for step in 0..24 {
+            let (r0, c0) = ((r() % h as u64) as usize, (r() % w as u64) as usize);
+            let (r1, c1) = (
+                (r0 + 1 + (r() % 10) as usize).min(h),
+                (c0 + 1 + (r() % 10) as usize).min(w),
+            );
+            let mode = r() % 4;
+            for rr in r0..r1 {
+                for cc in c0..c1 {
+                    let i = rr * w + cc;
+                    // The endpoints stay passable (their costs may move).
+                    if mode >= 2 && ((rr, cc) == start || (rr, cc) == goal) {
+                        continue;
+                    }
+                    costs[i] = match mode {
+                        0 => (costs[i] as u64 + 1 + r() % 120).min(252) as u8,
+                        1 if costs[i] <= 252 => {
+                            (costs[i] as u64).saturating_sub(1 + r() % 120) as u8
+                        }
+                        2 => LETHAL,
+                        _ => original[i],
+                    };
+                }
+            }
+            if step % 3 == 1 {
+                start = free(&costs, &mut r);
+            }
+            if step % 8 == 7 {
+                goal = free(&costs, &mut r);
+            }
+            let map = CostMap::new(spec, costs.clone()).unwrap();
+            let dev = gpu.upload_costs(&map).unwrap();
+            let what =
+                format!("seed {seed} step {step} (mode {mode}, window {r0}..{r1} × {c0}..{c1})");
+            let kept = gpu.plan(&dev, params, start, goal);
+            let fresh_field = gpu.field_on_device(&dev, params, goal).unwrap();
+            let fresh_values = gpu.read_field(&fresh_field).unwrap();
+            let kept_values = gpu.read_kept_field().unwrap().unwrap();
+            let off = (0..w * h)
+                .filter(|&i| kept_values[i].to_bits() != fresh_values[i].to_bits())
+                .count();
+            assert_eq!(
+                off, 0,
+                "{what}: {off} cells of the kept field differ from a new field"
+            );
+            let dj = Planner::new(&map, params)
+                .unwrap()
+                .field(goal)
+                .unwrap()
+                .cost;
+            let best = dj[start.0 * w + start.1];
+            match (kept, gpu.route_on_device(&dev, &fresh_field, params, start)) {
+                (Ok(a), Ok(b)) => {
+                    assert_eq!((&a.cells, a.cost), (&b.cells, b.cost), "{what}");
+                    assert!(
+                        (a.cost - best).abs() <= GPU_FIELD_TOL * best,
+                        "{what}: {} vs Dijkstra {best}",
+                        a.cost
+                    );
+                    if let Some(n) = a.work.changed {
+                        repairs += 1;
+                        changed_total += n;
+                    }
+                }
+                (Err(_), Err(_)) => {
+                    assert!(best.is_infinite(), "{what}: no route, Dijkstra {best}")
+                }
+                (a, b) => panic!("{what}: kept {a:?} vs fresh {b:?}"),
+            }
+        }
+        println!(
+            "{w}×{h}: {repairs} of 24 plans repaired the kept field, {changed_total} cells changed in all"
+        );
+        assert!(repairs >= 15, "{repairs} repairs");
     }
 }

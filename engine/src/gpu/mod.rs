@@ -138,6 +138,8 @@ pub struct Gpu {
     /// How path_field settles a tile.
     field_solver: FieldSolver,
     pipelines: Pipelines,
+    /// The field of the last plan, which the next plan to the same goal repairs.
+    field_cache: Mutex<Option<path_field::FieldCache>>,
     pool: Arc<Mutex<Pool>>,
     /// The first error the device reported since the last wait (wgpu's default is to
     /// panic); returned by the next [`Gpu::finish`] or readback.
@@ -229,6 +231,11 @@ struct Pipelines {
     fuse: wgpu::ComputePipeline,
     path_field: wgpu::ComputePipeline,
     path_field_ordered: wgpu::ComputePipeline,
+    /// The repair's kernels (`path_field.wgsl`'s entry points `diff_costs`, `withdraw` and
+    /// `collect_dirty`).
+    path_diff: wgpu::ComputePipeline,
+    path_withdraw: wgpu::ComputePipeline,
+    path_collect: wgpu::ComputePipeline,
     path_route: wgpu::ComputePipeline,
 }
 
@@ -320,26 +327,28 @@ impl Gpu {
         // Every kernel writes its workgroup memory before reading it, so wgpu's zeroing of
         // it at each workgroup's start is left out (on the software adapter it is a loop
         // and a barrier per workgroup, per pass of the field).
-        let make_with = |name: &str, constants: &[(&str, f64)]| -> Result<wgpu::ComputePipeline> {
-            let src = shader_source(name)?;
-            let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-                label: Some(name),
-                source: wgpu::ShaderSource::Wgsl(src.into()),
-            });
-            Ok(
-                device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+        let make_entry =
+            |name: &str, entry: &str, constants: &[(&str, f64)]| -> Result<wgpu::ComputePipeline> {
+                let src = shader_source(name)?;
+                let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
                     label: Some(name),
-                    layout: None,
-                    module: &module,
-                    entry_point: Some("main"),
-                    compilation_options: wgpu::PipelineCompilationOptions {
-                        constants,
-                        zero_initialize_workgroup_memory: false,
-                    },
-                    cache: None,
-                }),
-            )
-        };
+                    source: wgpu::ShaderSource::Wgsl(src.into()),
+                });
+                Ok(
+                    device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                        label: Some(name),
+                        layout: None,
+                        module: &module,
+                        entry_point: Some(entry),
+                        compilation_options: wgpu::PipelineCompilationOptions {
+                            constants,
+                            zero_initialize_workgroup_memory: false,
+                        },
+                        cache: None,
+                    }),
+                )
+            };
+        let make_with = |name: &str, constants: &[(&str, f64)]| make_entry(name, "main", constants);
         let make = |name: &str| make_with(name, &[]);
         let pipelines = Pipelines {
             rbf_predict: make("rbf_predict")?,
@@ -349,6 +358,9 @@ impl Gpu {
                 "path_field",
                 &[("ordered_sweeps", 1.0), ("persist_small_lists", 1.0)],
             )?,
+            path_diff: make_entry("path_field", "diff_costs", &[])?,
+            path_withdraw: make_entry("path_field", "withdraw", &[])?,
+            path_collect: make_entry("path_field", "collect_dirty", &[])?,
             path_route: make("path_route")?,
         };
         Ok(Some(Gpu {
@@ -361,6 +373,7 @@ impl Gpu {
             rbf_pairs_per_dispatch,
             field_solver,
             pipelines,
+            field_cache: Mutex::new(None),
             pool: Arc::default(),
             errors,
         }))
@@ -480,12 +493,26 @@ impl Gpu {
     }
 
     fn bind(&self, pipeline: &wgpu::ComputePipeline, buffers: &[&wgpu::Buffer]) -> wgpu::BindGroup {
+        let numbered: Vec<(u32, &wgpu::Buffer)> = buffers
+            .iter()
+            .enumerate()
+            .map(|(i, b)| (i as u32, *b))
+            .collect();
+        self.bind_at(pipeline, &numbered)
+    }
+
+    /// A bind group of `buffers` at the binding numbers given (a kernel that uses only some
+    /// of its module's bindings has only those in its layout).
+    fn bind_at(
+        &self,
+        pipeline: &wgpu::ComputePipeline,
+        buffers: &[(u32, &wgpu::Buffer)],
+    ) -> wgpu::BindGroup {
         let layout = pipeline.get_bind_group_layout(0);
         let entries: Vec<wgpu::BindGroupEntry> = buffers
             .iter()
-            .enumerate()
             .map(|(i, b)| wgpu::BindGroupEntry {
-                binding: i as u32,
+                binding: *i,
                 resource: b.as_entire_binding(),
             })
             .collect();

@@ -56,11 +56,42 @@ struct FieldHeader {
     tile_visits: u32,
     sweeps: u32,
     finished: u32,
-    pad: u32,
+    changed: u32,
 }
 
 /// Words of the header in the state buffer.
 const HEADER: usize = std::mem::size_of::<FieldHeader>() / 4;
+
+/// Above this fraction of the grid's tiles touched by changed cells, a new field is made
+/// instead of a repair (which withdraws and relaxes from each of them).
+pub const REPAIR_FRACTION: f64 = 0.25;
+
+/// The field of the last [`Gpu::plan`], with what it was made for and a copy of the cost
+/// map it holds the field of (the next plan's repair finds the changed cells against it).
+#[derive(Debug)]
+pub(crate) struct FieldCache {
+    spec: crate::GridSpec,
+    params: PlanParams,
+    solver: super::FieldSolver,
+    field: DeviceField,
+    costs: super::Pooled,
+}
+
+impl FieldCache {
+    fn serves(
+        &self,
+        costs: &DeviceCosts,
+        params: PlanParams,
+        goal: Cell,
+        solver: super::FieldSolver,
+    ) -> bool {
+        self.spec == costs.spec
+            && self.params == params
+            && self.field.source == goal
+            && self.solver == solver
+            && self.costs.size() == costs.buffer.size()
+    }
+}
 
 /// Keep in sync with `shaders/path_field.wgsl` and `shaders/path_route.wgsl` `Params`.
 #[repr(C)]
@@ -100,6 +131,10 @@ pub struct DeviceField {
     unit: f64,
     /// The values, in bands of `params.band_cells` cells (one band where they fit a binding).
     dist: Vec<super::Pooled>,
+    /// Each value's check word, in the same bands.
+    check: Vec<super::Pooled>,
+    /// The worklists' header, flags and lists, and the repair's dirty tiles.
+    state: super::Pooled,
     source: Cell,
     /// Global passes that dispatched at least one tile.
     pub passes: u32,
@@ -147,6 +182,11 @@ impl Gpu {
     /// the start on the device, only the route read back. The field is the goal's, as the
     /// CPU planner's search is, and the descent takes the CPU planner's rule, so both
     /// backends pick the same route among routes of equal cost.
+    ///
+    /// The field is kept for the next plan: one to the same goal with the same parameters
+    /// repairs it from the cells whose cost changed since (see `path_field.wgsl`'s repair;
+    /// the route's [`crate::plan::PlanWork::changed`] says how many), which leaves it equal
+    /// to the field made from scratch bit for bit, so a moving start costs no field at all.
     pub fn plan(
         &self,
         costs: &DeviceCosts,
@@ -156,8 +196,45 @@ impl Gpu {
     ) -> Result<Route> {
         crate::plan::check_on_grid(&costs.spec, start, crate::Endpoint::Start)?;
         crate::plan::check_on_grid(&costs.spec, goal, crate::Endpoint::Goal)?;
-        let field = self.field_on_device(costs, params, goal)?;
-        self.route_on_device(costs, &field, params, start)
+        let solver = self.field_solver;
+        // Out of the slot while it is worked on: a failure leaves no half-repaired field.
+        let kept = self
+            .field_cache
+            .lock()
+            .map_err(|_| Error::Numerical("the device field cache was poisoned".into()))?
+            .take();
+        let mut changed = None;
+        let repaired = match kept {
+            Some(mut c) if c.serves(costs, params, goal, solver) => {
+                changed = self.repair(costs, &mut c.field, &c.costs, solver)?;
+                changed.is_some().then_some(c)
+            }
+            _ => None,
+        };
+        let cache = match repaired {
+            Some(c) => c,
+            None => FieldCache {
+                spec: costs.spec,
+                params,
+                solver,
+                field: self.field_with(costs, params, goal, solver)?,
+                costs: self.storage(
+                    "field's cost map",
+                    costs.buffer.size(),
+                    wgpu::BufferUsages::empty(),
+                )?,
+            },
+        };
+        let mut enc = self.device.create_command_encoder(&Default::default());
+        enc.copy_buffer_to_buffer(&costs.buffer, 0, &cache.costs, 0, costs.buffer.size());
+        self.queue.submit([enc.finish()]);
+        let route = self.route_on_device(costs, &cache.field, params, start);
+        if let Ok(mut slot) = self.field_cache.lock() {
+            *slot = Some(cache);
+        }
+        let mut route = route?;
+        route.work.changed = changed.map(|n| n as usize);
+        Ok(route)
     }
 
     /// The cost-to-go field from `source` over `costs` (steps cost the same both ways, so
@@ -232,7 +309,8 @@ impl Gpu {
             .write_buffer(&dist[sb], si * 8, bytemuck::cast_slice(&[1u32, 0]));
         self.queue
             .write_buffer(&check[sb], si * 4, bytemuck::bytes_of(&fx_check([1, 0])));
-        let mut state = vec![0u32; HEADER + 4 * tiles];
+        // The header, flags[2][tiles], lists[2][tiles] and the repair's dirty[tiles].
+        let mut state = vec![0u32; HEADER + 5 * tiles];
         let start_tile = (source.0 / TILE) * tiles_x + source.1 / TILE;
         // List 0, current, holds the source's tile: one pass and one visit so far.
         let head = FieldHeader {
@@ -251,62 +329,71 @@ impl Gpu {
         )?;
         self.queue
             .write_buffer(&state_buf, 0, bytemuck::cast_slice(&state));
-        let uni = self.uniform("field params", &fp);
-        let pipeline = match solver {
+        let mut field = DeviceField {
+            params: fp,
+            unit,
+            dist,
+            check,
+            state: state_buf,
+            source,
+            passes: 0,
+            tile_visits: 0,
+            sweeps: 0,
+        };
+        let head = self.run_passes(costs, &field, self.relaxation(solver))?;
+        field.passes = head.passes;
+        field.tile_visits = head.tile_visits as u64;
+        field.sweeps = head.sweeps as u64;
+        Ok(field)
+    }
+
+    fn relaxation(&self, solver: super::FieldSolver) -> &wgpu::ComputePipeline {
+        match solver {
             super::FieldSolver::Sweeps => &self.pipelines.path_field,
             super::FieldSolver::Ordered => &self.pipelines.path_field_ordered,
-        };
-        let relax = self.bind(
+        }
+    }
+
+    /// Runs passes of `pipeline` (the relaxation, or the repair's withdrawal) over the
+    /// field's worklists until the current one runs dry; the header then.
+    fn run_passes(
+        &self,
+        costs: &DeviceCosts,
+        field: &DeviceField,
+        pipeline: &wgpu::ComputePipeline,
+    ) -> Result<FieldHeader> {
+        let tiles = field.params.tiles;
+        let uni = self.uniform("field params", &field.params);
+        let bg = self.bind(
             pipeline,
             &[
                 &uni,
                 &costs.buffer,
-                &dist[0],
-                &state_buf,
-                &check[0],
-                &dist[1],
-                &dist[2],
-                &check[1],
-                &check[2],
+                &field.dist[0],
+                &field.state,
+                &field.check[0],
+                &field.dist[1],
+                &field.dist[2],
+                &field.check[1],
+                &field.check[2],
             ],
         );
         // On a software adapter each idle workgroup of a pass costs ~40 µs, but each
         // invocation may loop only 65,535 times a dispatch: few workgroups on small grids
         // (whose passes are many and light), more as the grid, and a pass's share, grows.
         let groups = if self.summary.is_software() {
-            (tiles as u32 / 512).clamp(8, self.field_workgroups)
+            (tiles / 512).clamp(8, self.field_workgroups)
         } else {
             self.field_workgroups
         }
-        .min(tiles as u32)
+        .min(tiles)
         .max(1);
         let mut batch = 8;
         let mut queued = 0u64;
         loop {
-            let mut enc = self.device.create_command_encoder(&Default::default());
-            {
-                let mut pass = enc.begin_compute_pass(&Default::default());
-                pass.set_pipeline(pipeline);
-                pass.set_bind_group(0, &relax, &[]);
-                for _ in 0..batch {
-                    pass.dispatch_workgroups(groups, 1, 1);
-                }
-            }
-            self.queue.submit([enc.finish()]);
-            queued += batch as u64;
-            let head: Vec<FieldHeader> =
-                self.read(&state_buf, 0, std::mem::size_of::<FieldHeader>() as u64)?;
-            let head = head[0];
+            let head = self.read_header(field)?;
             if head.lengths[head.current as usize % 2] == 0 {
-                return Ok(DeviceField {
-                    params: fp,
-                    unit,
-                    dist,
-                    source,
-                    passes: head.passes,
-                    tile_visits: head.tile_visits as u64,
-                    sweeps: head.sweeps as u64,
-                });
+                return Ok(head);
             }
             // Every pass settles at least one tile for good, so this bounds the work.
             if queued > 64 + 4 * tiles as u64 * tiles as u64 {
@@ -314,8 +401,98 @@ impl Gpu {
                     "the device field did not converge after {queued} passes"
                 )));
             }
+            let mut enc = self.device.create_command_encoder(&Default::default());
+            {
+                let mut pass = enc.begin_compute_pass(&Default::default());
+                pass.set_pipeline(pipeline);
+                pass.set_bind_group(0, &bg, &[]);
+                for _ in 0..batch {
+                    pass.dispatch_workgroups(groups, 1, 1);
+                }
+            }
+            self.queue.submit([enc.finish()]);
+            queued += batch as u64;
             batch = (batch * 2).min(64);
         }
+    }
+
+    fn read_header(&self, field: &DeviceField) -> Result<FieldHeader> {
+        let head: Vec<FieldHeader> =
+            self.read(&field.state, 0, std::mem::size_of::<FieldHeader>() as u64)?;
+        Ok(head[0])
+    }
+
+    /// Repairs `field`, made on the cost map `old`, for `costs`: the cells whose cost
+    /// changed, then the withdrawal of the values they invalidated and the relaxation from
+    /// the tiles touched (`path_field.wgsl`'s repair). The number of cells changed, or
+    /// `None` where they reach more than [`REPAIR_FRACTION`] of the tiles (a new field is
+    /// then cheaper, and the caller makes one; `field` is left unusable).
+    fn repair(
+        &self,
+        costs: &DeviceCosts,
+        field: &mut DeviceField,
+        old: &super::Pooled,
+        solver: super::FieldSolver,
+    ) -> Result<Option<u32>> {
+        let (tiles_x, tiles) = (field.params.tiles_x, field.params.tiles);
+        let head = FieldHeader {
+            passes: 1,
+            ..Default::default()
+        };
+        self.queue
+            .write_buffer(&field.state, 0, bytemuck::bytes_of(&head));
+        let uni = self.uniform("field params", &field.params);
+        let diff = self.bind_at(
+            &self.pipelines.path_diff,
+            &[(0, &uni), (1, &costs.buffer), (3, &field.state), (9, old)],
+        );
+        let mut enc = self.device.create_command_encoder(&Default::default());
+        {
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            pass.set_pipeline(&self.pipelines.path_diff);
+            pass.set_bind_group(0, &diff, &[]);
+            pass.dispatch_workgroups(tiles_x, tiles / tiles_x, 1);
+        }
+        self.queue.submit([enc.finish()]);
+        let seeded = self.read_header(field)?;
+        let changed = seeded.changed;
+        if seeded.lengths[0] == 0 {
+            field.passes = 0;
+            field.tile_visits = 0;
+            field.sweeps = 0;
+            return Ok(Some(0));
+        }
+        if seeded.lengths[0] as f64 > REPAIR_FRACTION * tiles as f64 {
+            return Ok(None);
+        }
+        self.run_passes(costs, field, &self.pipelines.path_withdraw)?;
+        let collect = self.bind_at(
+            &self.pipelines.path_collect,
+            &[(0, &uni), (3, &field.state)],
+        );
+        let mut enc = self.device.create_command_encoder(&Default::default());
+        {
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            pass.set_pipeline(&self.pipelines.path_collect);
+            pass.set_bind_group(0, &collect, &[]);
+            pass.dispatch_workgroups(tiles.div_ceil(64), 1, 1);
+        }
+        self.queue.submit([enc.finish()]);
+        let relaxed = self.run_passes(costs, field, self.relaxation(solver))?;
+        field.passes = relaxed.passes;
+        field.tile_visits = relaxed.tile_visits as u64;
+        field.sweeps = relaxed.sweeps as u64;
+        Ok(Some(changed))
+    }
+
+    /// The field the next [`Gpu::plan`] to the same goal repairs (the last plan's), read
+    /// back as [`Gpu::read_field`] reads one; `None` where none is kept.
+    pub fn read_kept_field(&self) -> Result<Option<Vec<f64>>> {
+        let slot = self
+            .field_cache
+            .lock()
+            .map_err(|_| Error::Numerical("the device field cache was poisoned".into()))?;
+        slot.as_ref().map(|c| self.read_field(&c.field)).transpose()
     }
 
     /// Reads a device field back: cost from the source at every cell, infinite where
