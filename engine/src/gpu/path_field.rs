@@ -22,6 +22,13 @@
 //! adapters a dispatch walks at most 60,000 cells (their loop limiter) and the host goes
 //! on from the last.
 //!
+//! [`Gpu::plan`] keeps the goal's field for the next plan (the live case: the same goal,
+//! the cost map changed in a few cells, the robot moved): the next plan to that goal
+//! repairs it on the device from the cells whose cost changed — a diff against the copy of
+//! the map the field was made on, a withdrawal of the values that lost their route
+//! (raise), and the relaxation restarted from the tiles touched only (lower) — which
+//! leaves the field a new search would make, bit for bit.
+//!
 //! A field larger than one storage binding is held in up to three bands of cells, each a
 //! binding of its own (values and check words alike), which the kernels address by cell.
 //!
