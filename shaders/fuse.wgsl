@@ -8,14 +8,16 @@
 // clamped ends 0 and 1 sum exactly in f32 and exact halves round up as on the CPU.
 //
 // A fusion runs band by band of rows: `mode` 0 starts the band's accumulator from the
-// geometric layer, mode 1 adds one layer (μ, σ²) with its weight, mode 2 writes the costs.
+// geometric layer, mode 1 adds one layer (μ, σ²) with its weight, mode 2 writes the costs;
+// a dispatch covers `cells` cells from word `word0` on (a whole band, or some of its rows:
+// a re-fusion in place).
 
 // Keep in sync with engine/src/gpu/fuse.rs `FuseParams`.
 struct Params {
     cells: u32,      // cells in this band
     word0: u32,      // the band's first word in `geo` and `out` (its first cell / 4)
     mode: u32,       // 0 init, 1 add a layer, 2 finish
-    pad0: u32,
+    cell0: u32,      // the first cell's index in the band's layer buffers
     weight: f32,     // wₖ of the layer (mode 1) or w_g (mode 0)
     risk: f32,       // κ
     total: f32,      // w_g + Σ wₖ
@@ -51,7 +53,7 @@ fn main(
         if p.mode == 0u {
             acc[cell] = p.weight * f32(min(gk, MAX_NON_OBSTACLE));
         } else if p.mode == 1u {
-            let l = layer[cell];
+            let l = layer[p.cell0 + cell];
             let v = clamp(l.x + p.risk * sqrt(max(l.y, 0.0)), 0.0, 1.0);
             acc[cell] = acc[cell] + p.weight * 252.0 * v;
         } else {

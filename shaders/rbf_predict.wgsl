@@ -32,6 +32,10 @@ struct Params {
     sf2: f32,        // σf²
     inv_two_l2: f32, // 1 / (2ℓ²)
     prior_mean: f32, // m
+    listed: u32,     // 1: only the band's tiles in `list`, workgroup k doing list[k]
+    mean_only: u32,  // 1: the mean alone, the variance in `out` left as it was
+    pad0: u32,
+    pad1: u32,
 }
 
 @group(0) @binding(0) var<uniform> p: Params;
@@ -45,6 +49,9 @@ struct Params {
 @group(0) @binding(3) var<storage, read> nbr: array<u32>;
 // μ, σ² per cell of the band, row-major.
 @group(0) @binding(4) var<storage, read_write> out: array<vec2<f32>>;
+// With `listed`: the band's tiles (row-major tile indices) to predict, and in the compact
+// mode `nbr` holds the neighbour lists of these tiles alone, in this order.
+@group(0) @binding(5) var<storage, read> list: array<u32>;
 
 const T: u32 = 16u;
 const C: u32 = 32u;
@@ -102,34 +109,52 @@ fn factors(id: u32, k: u32, c0: f32, r0: f32) -> vec2<f32> {
 @compute @workgroup_size(16, 16, 1)
 fn main(
     @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(local_invocation_index) li: u32,
 ) {
+    // The tile, and its entry in the neighbour lists.
+    let slot = wid.y * nwg.x + wid.x;
+    var tile = wid.y * p.tiles_x + wid.x;
+    var entry = tile;
+    var entries = p.tiles_x * ((p.rows + T - 1u) / T);
+    if p.listed == 1u {
+        entries = arrayLength(&list);
+        if slot >= entries {
+            return;
+        }
+        tile = list[slot];
+        entry = slot;
+    }
+    let tx = tile % p.tiles_x;
+    let ty = tile / p.tiles_x;
     if li == 0u {
         if p.exact == 1u {
             sh_start = 0u;
             sh_count = p.n;
         } else {
-            let tiles = p.tiles_x * ((p.rows + T - 1u) / T);
-            let tile = wid.y * p.tiles_x + wid.x;
-            let a = nbr[tile];
-            let b = nbr[tile + 1u];
-            sh_start = tiles + 1u + a;
+            let a = nbr[entry];
+            let b = nbr[entry + 1u];
+            sh_start = entries + 1u + a;
             sh_count = b - a;
         }
     }
     let start = workgroupUniformLoad(&sh_start);
     let count = workgroupUniformLoad(&sh_count);
     let chunks = (count + C - 1u) / C;
-    let c0 = f32(wid.x * T);
-    let r0 = f32(p.row0 + wid.y * T);
+    let c0 = f32(tx * T);
+    let r0 = f32(p.row0 + ty * T);
+    if p.mean_only == 1u {
+        mean_of_tile(tx, ty, lid, li, start, count, c0, r0);
+        return;
+    }
     // The chunk pairs (ci, cj ≥ ci) in one flat loop: (0,0), (0,1), …, (1,1), ….
     let pairs = chunks * (chunks + 1u) / 2u;
     if p.pair0 > 0u && pairs <= p.pair0 {
         return; // finished by an earlier dispatch
     }
-    let col = wid.x * T + lid.x;
-    let row = wid.y * T + lid.y;
+    let col = tx * T + lid.x;
+    let row = ty * T + lid.y;
     let valid = col < p.width && row < p.rows;
     let cell = row * p.width + col;
     var mu = vec2<f32>(0.0, 0.0);
@@ -225,5 +250,38 @@ fn main(
         } else {
             out[cell] = vec2<f32>(mu.x - mu.y, quad.x - quad.y);
         }
+    }
+}
+
+// The mean alone of tile (tx, ty) (`mean_only`): the chunks' kernel factors as above,
+// μ = m + Σᵢ αᵢ kᵢ; the cell's variance is left as it was.
+fn mean_of_tile(tx: u32, ty: u32, lid: vec3<u32>, li: u32, start: u32, count: u32, c0: f32, r0: f32) {
+    let col = tx * T + lid.x;
+    let row = ty * T + lid.y;
+    let valid = col < p.width && row < p.rows;
+    let cell = row * p.width + col;
+    var mu = vec2<f32>(0.0, 0.0);
+    let chunks = (count + C - 1u) / C;
+    for (var ci = 0u; ci < chunks; ci++) {
+        workgroupBarrier();
+        if li < C {
+            let id = obs_index(ci * C + li, start, count);
+            idx_i[li] = id;
+            alpha_i[li] = select(0.0, obs[min(id, p.n - 1u)].z, id != NONE);
+        }
+        workgroupBarrier();
+        for (var e = li; e < C * T; e += T * T) {
+            let f = factors(idx_i[e / T], e % T, c0, r0);
+            gx_i[e] = f.x;
+            gy_i[e] = f.y;
+        }
+        workgroupBarrier();
+        let ni = min(C, count - ci * C);
+        for (var a = 0u; a < ni; a++) {
+            mu = kahan(mu, alpha_i[a] * p.sf2 * gx_i[a * T + lid.x] * gy_i[a * T + lid.y]);
+        }
+    }
+    if valid {
+        out[cell] = vec2<f32>(p.prior_mean + (mu.x - mu.y), out[cell].y);
     }
 }

@@ -16,7 +16,7 @@ use amg_engine::kernel::TimeKernel;
 use amg_engine::observation::Observation;
 use amg_engine::plan::{PlanParams, Planner};
 use amg_engine::session::{LayerSpec, Session, SessionParams};
-use common::{GPU_GP_TOL, max_abs_diff};
+use common::{GPU_FIELD_TOL, GPU_GP_TOL, max_abs_diff};
 
 /// The session's agreement with a batch computation in the exact mode: rounding only.
 const EXACT_TOL: f64 = 1e-9;
@@ -298,8 +298,23 @@ fn incremental_on_the_gpu_equals_batch() {
         &obs,
         50,
     );
-    let layer = s.layer(0).unwrap();
     let (bm, bv, bc, _) = batch(&occ, hyper, PredictMode::default(), &obs, s.at());
+    // The cost map as the answers left it (means re-predicted on the device at each new
+    // time, fused again in place), before reading the layer predicts its variance anew.
+    let kept = s.cost_map().unwrap();
+    let kept_off = kept
+        .data()
+        .iter()
+        .zip(bc.data())
+        .filter(|(a, b)| a != b)
+        .inspect(|(a, b)| assert_eq!(a.abs_diff(**b), 1))
+        .count();
+    println!(
+        "gpu, as kept: {kept_off} of {} cells one level off",
+        kept.data().len()
+    );
+    assert!(kept_off as f64 <= 0.001 * kept.data().len() as f64);
+    let layer = s.layer(0).unwrap();
     let (dm, dv) = (
         max_abs_diff(&layer.mean, &bm),
         max_abs_diff(&layer.variance, &bv),
@@ -319,6 +334,71 @@ fn incremental_on_the_gpu_equals_batch() {
         .count();
     println!("gpu: {off} of {} cells one level off", live.data().len());
     assert!(off as f64 <= 0.001 * live.data().len() as f64);
+}
+
+/// The paper's static kernel on the GPU backend: each answer's extension predicted again
+/// on the device in the tiles it reaches (mean and variance), the rows fused again in
+/// place, the kept field repaired: the layer equals the CPU batch within the GPU
+/// tolerances, the cost map within a level on ≤ 0.1% of cells, and the routes are the
+/// optimum of the session's own cost map.
+#[test]
+fn incremental_static_on_the_gpu_equals_batch() {
+    let Some(_) = common::gpu() else { return };
+    let gpu = common::own_gpu().unwrap();
+    // 256² cells of 0.3125 m (80 m), 256 tiles of the device field: an answer touches a
+    // few of them.
+    let occ = yard(256, 0.3125);
+    let obs = answers(120, 80.0, 12);
+    let hyper = GpHyper::default();
+    let mut s = Session::new(&occ, SessionParams::default(), Box::new(gpu)).unwrap();
+    let layer = s.add_gp_layer(LayerSpec::new("crowd", hyper));
+    let (start, goal) = ([2.0, 40.0], [78.0, 40.0]);
+    let mut repaired = 0;
+    for (i, o) in obs.iter().enumerate() {
+        s.observe(layer, vec![o.clone()]).unwrap();
+        if i % 4 == 3 {
+            let route = s.plan(start, goal).unwrap();
+            repaired += usize::from(route.work.changed.is_some());
+            let costs = s.cost_map().unwrap();
+            let planner = Planner::new(&costs, PlanParams::default()).unwrap();
+            let (sc, gc) = (
+                costs.spec().world_to_cell(start[0], start[1]).unwrap(),
+                costs.spec().world_to_cell(goal[0], goal[1]).unwrap(),
+            );
+            let optimum = planner.field(gc).unwrap().cost[costs.spec().index(sc.0, sc.1)];
+            assert!(
+                (route.cost - optimum).abs() <= GPU_FIELD_TOL * optimum,
+                "answer {i}: route {} vs optimum {optimum}",
+                route.cost
+            );
+        }
+    }
+    println!("gpu static: {repaired} of 30 plans repaired the kept field");
+    assert!(
+        repaired >= 15,
+        "{repaired} of 30 plans repaired the kept field"
+    );
+    let (bm, bv, bc, _) = batch(&occ, hyper, PredictMode::default(), &obs, s.at());
+    let kept = s.cost_map().unwrap();
+    let off = kept
+        .data()
+        .iter()
+        .zip(bc.data())
+        .filter(|(a, b)| a != b)
+        .inspect(|(a, b)| assert_eq!(a.abs_diff(**b), 1))
+        .count();
+    println!(
+        "gpu static: {off} of {} cells one level off",
+        kept.data().len()
+    );
+    assert!(off as f64 <= 0.001 * kept.data().len() as f64);
+    let l = s.layer(0).unwrap();
+    let (dm, dv) = (max_abs_diff(&l.mean, &bm), max_abs_diff(&l.variance, &bv));
+    println!("gpu static, 120 answers: |Δμ| {dm:.2e}, |Δσ²| {dv:.2e}");
+    assert!(
+        dm <= GPU_GP_TOL && dv <= GPU_GP_TOL,
+        "|Δμ| {dm:e} |Δσ²| {dv:e}"
+    );
 }
 
 /// The compact mode under the Gaussian kernel, where the time moving re-predicts the mean

@@ -34,7 +34,7 @@ impl LayerData {
     pub fn variance_stale(&self) -> bool {
         match &self.0 {
             LayerRepr::Host(l) => l.variance_stale(),
-            LayerRepr::Device(_) => false,
+            LayerRepr::Device(d) => d.variance_stale,
         }
     }
 
@@ -617,6 +617,15 @@ impl Gpu {
         }
     }
 
+    fn device_layer_mut<'a>(&self, layer: &'a mut LayerData) -> Result<&'a mut DeviceLayer> {
+        match &mut layer.0 {
+            LayerRepr::Device(d) => Ok(d),
+            LayerRepr::Host(_) => Err(Error::InvalidArgument(
+                "a host layer was handed to the GPU backend".into(),
+            )),
+        }
+    }
+
     fn device_costs<'a>(&self, costs: &'a CostsData) -> Result<&'a DeviceCosts> {
         match &costs.0 {
             CostsRepr::Device(d) => Ok(d),
@@ -667,6 +676,63 @@ impl Backend for Gpu {
 
     fn read_costs(&self, costs: &CostsData) -> Result<CostMap> {
         Gpu::read_costs(self, self.device_costs(costs)?)
+    }
+
+    /// On the device: the tiles the host's layer would touch are predicted again there.
+    fn extend_layer(
+        &self,
+        layer: &mut LayerData,
+        model: &GpModel,
+        ext: &Extension,
+        grid: &GridSpec,
+    ) -> Result<Option<Option<[usize; 4]>>> {
+        let d = self.device_layer_mut(layer)?;
+        if d.variance_stale || d.spec != *grid {
+            return Ok(None);
+        }
+        Ok(Some(self.extend_on_device(d, model, ext)?))
+    }
+
+    /// On the device, the mean of every tile an answer reaches (the GPU keeps no fusion
+    /// margins, so no allowance comes).
+    fn predict_mean(
+        &self,
+        layer: &mut LayerData,
+        model: &GpModel,
+        grid: &GridSpec,
+        _retired: usize,
+        _allowance: Option<&[f64]>,
+    ) -> Result<Option<Vec<[usize; 4]>>> {
+        let d = self.device_layer_mut(layer)?;
+        if d.spec != *grid {
+            return Ok(None);
+        }
+        Ok(Some(self.advance_mean_on_device(d, model)?))
+    }
+
+    /// In place on the device, whole rows of the windows.
+    fn refuse_windows(
+        &self,
+        fused: &mut CostsData,
+        inputs: FuseInputs<'_>,
+        windows: &[[usize; 4]],
+    ) -> Result<bool> {
+        let refs: Vec<(&DeviceLayer, f64)> = inputs
+            .layers
+            .iter()
+            .map(|(l, w)| Ok((self.device_layer(l)?, *w)))
+            .collect::<Result<_>>()?;
+        let geometric = self.device_costs(inputs.geometric)?;
+        let out = self.device_costs(fused)?;
+        self.refuse_rows_on_device(
+            out,
+            geometric,
+            inputs.geometric_weight,
+            &refs,
+            inputs.risk,
+            windows,
+        )?;
+        Ok(true)
     }
 
     fn fuse(

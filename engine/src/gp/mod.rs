@@ -55,6 +55,7 @@ mod window;
 
 pub use hyperfit::{FitReport, HyperBounds, fit_hyper, lml_and_gradient};
 pub use incremental::Extension;
+pub(crate) use window::{Action, plan_extension, tile_windows};
 pub use window::{DRIFT_ETA, HostLayer, mode_tolerance};
 
 use crate::kernel::{Rbf, TimeKernel};

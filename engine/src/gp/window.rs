@@ -26,7 +26,7 @@ use crate::{GridSpec, Result};
 use rayon::prelude::*;
 
 /// What an update does to a tile.
-enum Action {
+pub(crate) enum Action {
     /// Nothing: what the update would change is charged to the tile's budget.
     Skip,
     /// The change, from the answers (indices) whose terms reach the tile.
@@ -83,7 +83,7 @@ fn account_of(model: &GpModel) -> Vec<([f64; 2], f64)> {
 
 /// The windows `[row0, row1, col0, col1]` covering the marked tiles: per row of tiles,
 /// one window per run of marked tiles.
-fn tile_windows(marked: &[bool], grid: &GridSpec) -> Vec<[usize; 4]> {
+pub(crate) fn tile_windows(marked: &[bool], grid: &GridSpec) -> Vec<[usize; 4]> {
     let (w, h) = (grid.width(), grid.height());
     let tw = w.div_ceil(TILE);
     let mut out = Vec::new();
@@ -203,79 +203,19 @@ impl HostLayer {
         let h = model.hyper();
         let sf2 = h.signal_var;
         let k = h.kernel();
-        let n = model.data().len();
-        let w = model.time_weights();
         let pts = model.data().points();
-        // γ over every answer, the new one last.
-        let gamma: Vec<f64> = (0..n)
-            .map(|i| if i + 1 == n { w[i] } else { -ext.b[i] * w[i] })
-            .collect();
-        let budget = self.tolerance;
-        let eta = if self.tolerance > 0.0 {
-            self.tolerance / (1e6 * (n + 1) as f64)
-        } else {
-            0.0
-        };
-        // Each answer's radius: beyond it its term is below η.
-        let radius: Vec<f64> = gamma
-            .iter()
-            .map(|g| {
-                let a = sf2 * g.abs();
-                if eta == 0.0 {
-                    if a > 0.0 { f64::INFINITY } else { -1.0 }
-                } else if a > eta {
-                    k.radius_for(eta / a)
-                } else {
-                    -1.0
-                }
-            })
-            .collect();
         let (gw, gh) = (grid.width(), grid.height());
-        let (tw, th) = (gw.div_ceil(TILE), gh.div_ceil(TILE));
-        let left_out = (n + 1) as f64 * eta;
-        let mut window: Option<[usize; 4]> = None;
-        // First the decisions, tile by tile (cheap); then the work, bands of tiles in
-        // parallel.
-        let mut actions: Vec<Action> = Vec::with_capacity(tw * th);
-        let lists = super::tile_lists(grid, pts, &radius, None);
-        for ty in 0..th {
-            let rows = ty * TILE..((ty + 1) * TILE).min(gh);
-            for tx in 0..tw {
-                let cols = tx * TILE..((tx + 1) * TILE).min(gw);
-                let tile = TileBox::new(grid, rows.clone(), cols.clone());
-                let t = ty * tw + tx;
-                let near: Vec<usize> = lists[t].iter().map(|&i| i as usize).collect();
-                let mut u = left_out;
-                for &i in &near {
-                    u += sf2 * gamma[i].abs() * k.axis_factor(tile.distance(pts[i]));
-                }
-                let (du, dv) = (ext.c.abs() * u, u * u / ext.s);
-                let [sm, sv] = self.spent[t];
-                if sm + du <= budget && sv + dv <= budget {
-                    self.spent[t] = [sm + du, sv + dv];
-                    actions.push(Action::Skip);
-                    continue;
-                }
-                // The cells get the terms that reach the tile; what is left out is charged.
-                let (em, ev) = (
-                    ext.c.abs() * left_out,
-                    (2.0 * u + left_out) * left_out / ext.s,
-                );
-                if sm + em > budget || sv + ev > budget {
-                    self.spent[t] = [0.0; 2];
-                    actions.push(Action::Repredict);
-                } else {
-                    self.spent[t] = [sm + em, sv + ev];
-                    actions.push(Action::Update(near));
-                }
-                self.support[t] = true;
-                let win = window.get_or_insert([rows.start, rows.end, cols.start, cols.end]);
-                win[0] = win[0].min(rows.start);
-                win[1] = win[1].max(rows.end);
-                win[2] = win[2].min(cols.start);
-                win[3] = win[3].max(cols.end);
-            }
-        }
+        let tw = gw.div_ceil(TILE);
+        let plan = plan_extension(
+            model,
+            ext,
+            grid,
+            self.tolerance,
+            &mut self.spent,
+            &mut self.support,
+            true,
+        );
+        let (actions, window, gamma) = (plan.actions, plan.window, plan.gamma);
         // The mean now follows the extended model (within the budgets charged above).
         self.account = account_of(model);
         if window.is_none() {
@@ -455,6 +395,108 @@ impl HostLayer {
         self.account = account_of(model);
         // The prior stays the prior: only the tiles an answer reached moved.
         tile_windows(&self.support, grid)
+    }
+}
+
+/// What an extension does to each 32×32 tile of a layer, decided from the tiles' budgets
+/// (see the module docs), and the window of the tiles it changes.
+pub(crate) struct ExtensionPlan {
+    pub(crate) actions: Vec<Action>,
+    pub(crate) window: Option<[usize; 4]>,
+    /// γ over every answer, the new one last.
+    pub(crate) gamma: Vec<f64>,
+}
+
+/// Decides, tile by tile, what the extension `ext` that `model` has just made does to a
+/// layer kept within `tolerance`, charging `spent` and marking `support`. With `updates`
+/// false (a layer that can only be predicted again, the GPU's), a tile the host would
+/// update cell by cell is predicted again instead.
+pub(crate) fn plan_extension(
+    model: &GpModel,
+    ext: &Extension,
+    grid: &GridSpec,
+    tolerance: f64,
+    spent: &mut [[f64; 2]],
+    support: &mut [bool],
+    updates: bool,
+) -> ExtensionPlan {
+    let h = model.hyper();
+    let sf2 = h.signal_var;
+    let k = h.kernel();
+    let n = model.data().len();
+    let w = model.time_weights();
+    let pts = model.data().points();
+    let gamma: Vec<f64> = (0..n)
+        .map(|i| if i + 1 == n { w[i] } else { -ext.b[i] * w[i] })
+        .collect();
+    let budget = tolerance;
+    let eta = if tolerance > 0.0 {
+        tolerance / (1e6 * (n + 1) as f64)
+    } else {
+        0.0
+    };
+    // Each answer's radius: beyond it its term is below η.
+    let radius: Vec<f64> = gamma
+        .iter()
+        .map(|g| {
+            let a = sf2 * g.abs();
+            if eta == 0.0 {
+                if a > 0.0 { f64::INFINITY } else { -1.0 }
+            } else if a > eta {
+                k.radius_for(eta / a)
+            } else {
+                -1.0
+            }
+        })
+        .collect();
+    let (gw, gh) = (grid.width(), grid.height());
+    let (tw, th) = (gw.div_ceil(TILE), gh.div_ceil(TILE));
+    let left_out = (n + 1) as f64 * eta;
+    let mut window: Option<[usize; 4]> = None;
+    let mut actions: Vec<Action> = Vec::with_capacity(tw * th);
+    let lists = super::tile_lists(grid, pts, &radius, None);
+    for ty in 0..th {
+        let rows = ty * TILE..((ty + 1) * TILE).min(gh);
+        for tx in 0..tw {
+            let cols = tx * TILE..((tx + 1) * TILE).min(gw);
+            let tile = TileBox::new(grid, rows.clone(), cols.clone());
+            let t = ty * tw + tx;
+            let near: Vec<usize> = lists[t].iter().map(|&i| i as usize).collect();
+            let mut u = left_out;
+            for &i in &near {
+                u += sf2 * gamma[i].abs() * k.axis_factor(tile.distance(pts[i]));
+            }
+            let (du, dv) = (ext.c.abs() * u, u * u / ext.s);
+            let [sm, sv] = spent[t];
+            if sm + du <= budget && sv + dv <= budget {
+                spent[t] = [sm + du, sv + dv];
+                actions.push(Action::Skip);
+                continue;
+            }
+            // The cells get the terms that reach the tile; what is left out is charged.
+            let (em, ev) = (
+                ext.c.abs() * left_out,
+                (2.0 * u + left_out) * left_out / ext.s,
+            );
+            if !updates || sm + em > budget || sv + ev > budget {
+                spent[t] = [0.0; 2];
+                actions.push(Action::Repredict);
+            } else {
+                spent[t] = [sm + em, sv + ev];
+                actions.push(Action::Update(near));
+            }
+            support[t] = true;
+            let win = window.get_or_insert([rows.start, rows.end, cols.start, cols.end]);
+            win[0] = win[0].min(rows.start);
+            win[1] = win[1].max(rows.end);
+            win[2] = win[2].min(cols.start);
+            win[3] = win[3].max(cols.end);
+        }
+    }
+    ExtensionPlan {
+        actions,
+        window,
+        gamma,
     }
 }
 

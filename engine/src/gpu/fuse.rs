@@ -15,7 +15,7 @@ pub(crate) struct FuseParams {
     cells: u32,
     word0: u32,
     mode: u32,
-    pad0: u32,
+    cell0: u32,
     weight: f32,
     risk: f32,
     total: f32,
@@ -120,6 +120,69 @@ impl Gpu {
         layers: &[(&DeviceLayer, f64)],
         risk: f64,
     ) -> Result<DeviceCosts> {
+        let spec = geometric.spec;
+        let out = self.storage(
+            "fused costs",
+            spec.cells().div_ceil(4) as u64 * 4,
+            wgpu::BufferUsages::empty(),
+        )?;
+        if self.poison {
+            self.fill(&out, super::POISON);
+        }
+        self.fuse_rows(&out, geometric, geometric_weight, layers, risk, None)?;
+        Ok(DeviceCosts { spec, buffer: out })
+    }
+
+    /// Fuses `fused` again in place in the rows of `windows` (`[row0, row1, col0, col1]`;
+    /// whole rows are fused, every cell the value a whole fusion gives).
+    pub(crate) fn refuse_rows_on_device(
+        &self,
+        fused: &DeviceCosts,
+        geometric: &DeviceCosts,
+        geometric_weight: f64,
+        layers: &[(&DeviceLayer, f64)],
+        risk: f64,
+        windows: &[[usize; 4]],
+    ) -> Result<()> {
+        let mut rows: Vec<(usize, usize)> = windows
+            .iter()
+            .filter(|w| w[0] < w[1] && w[2] < w[3])
+            .map(|w| (w[0], w[1].min(fused.spec.height())))
+            .collect();
+        rows.sort_unstable();
+        let mut merged: Vec<(usize, usize)> = Vec::with_capacity(rows.len());
+        for (a, b) in rows {
+            match merged.last_mut() {
+                Some(last) if a <= last.1 => last.1 = last.1.max(b),
+                _ => merged.push((a, b)),
+            }
+        }
+        if geometric.spec != fused.spec {
+            return Err(Error::InvalidArgument(
+                "a fused cost map is not on the geometric layer's grid".into(),
+            ));
+        }
+        self.fuse_rows(
+            &fused.buffer,
+            geometric,
+            geometric_weight,
+            layers,
+            risk,
+            Some(&merged),
+        )
+    }
+
+    /// The fusion into `out`, band by band: every row, or the row ranges given (sorted,
+    /// disjoint).
+    fn fuse_rows(
+        &self,
+        out: &wgpu::Buffer,
+        geometric: &DeviceCosts,
+        geometric_weight: f64,
+        layers: &[(&DeviceLayer, f64)],
+        risk: f64,
+        ranges: Option<&[(usize, usize)]>,
+    ) -> Result<()> {
         let weights: Vec<f64> = layers.iter().map(|l| l.1).collect();
         let total = fusion_total(geometric_weight, &weights)?;
         let spec = geometric.spec;
@@ -138,24 +201,31 @@ impl Gpu {
                 ));
             }
         }
-        let out = self.storage(
-            "fused costs",
-            spec.cells().div_ceil(4) as u64 * 4,
-            wgpu::BufferUsages::empty(),
-        )?;
-        if self.poison {
-            self.fill(&out, super::POISON);
-        }
         let placeholder = self.upload("no layer", &[0.0f32; 2]);
         let mut enc = self.device.create_command_encoder(&Default::default());
         for row0 in (0..spec.height()).step_by(rows_per_band) {
             let rows = rows_per_band.min(spec.height() - row0);
-            let cells = rows * w;
-            let acc = self.storage(
-                "fuse accumulator",
-                cells as u64 * 4,
-                wgpu::BufferUsages::empty(),
-            )?;
+            let band_end = (row0 + rows) * w;
+            // The band's cells to fuse: whole, or the words over each range's rows (a
+            // band starts on a word: its first row is a multiple of 16).
+            let spans: Vec<(usize, usize)> = match ranges {
+                None => vec![(row0 * w, band_end)],
+                Some(rs) => rs
+                    .iter()
+                    .filter(|(a, b)| *a < row0 + rows && *b > row0)
+                    .map(|&(a, b)| {
+                        // Whole words: the mode-2 pass writes every cell of each word.
+                        let first = (a.max(row0) * w) / 4 * 4;
+                        (
+                            first,
+                            (b.min(row0 + rows) * w)
+                                .div_ceil(4)
+                                .saturating_mul(4)
+                                .min(band_end),
+                        )
+                    })
+                    .collect(),
+            };
             let band_index = row0 / rows_per_band;
             // Mode 0 and 2 bind some layer buffer too (the layout asks for one); a fusion
             // with no layers binds a placeholder.
@@ -163,13 +233,22 @@ impl Gpu {
                 .first()
                 .map(|(l, _)| &*l.bands[band_index].buffer)
                 .unwrap_or(&placeholder);
-            let run =
-                |enc: &mut wgpu::CommandEncoder, mode: u32, weight: f64, layer: &wgpu::Buffer| {
+            for (first, end) in spans {
+                let cells = end - first;
+                let acc = self.storage(
+                    "fuse accumulator",
+                    cells as u64 * 4,
+                    wgpu::BufferUsages::empty(),
+                )?;
+                let run = |enc: &mut wgpu::CommandEncoder,
+                           mode: u32,
+                           weight: f64,
+                           layer: &wgpu::Buffer| {
                     let params = FuseParams {
                         cells: cells as u32,
-                        word0: (row0 * w / 4) as u32,
+                        word0: (first / 4) as u32,
                         mode,
-                        pad0: 0,
+                        cell0: (first - row0 * w) as u32,
                         weight: weight as f32,
                         risk: risk as f32,
                         total: total as f32,
@@ -178,7 +257,7 @@ impl Gpu {
                     let uni = self.uniform("fuse params", &params);
                     let bg = self.bind(
                         &self.pipelines.fuse,
-                        &[&uni, &geometric.buffer, layer, &acc, &out],
+                        &[&uni, &geometric.buffer, layer, &acc, out],
                     );
                     let mut pass = enc.begin_compute_pass(&Default::default());
                     pass.set_pipeline(&self.pipelines.fuse);
@@ -186,14 +265,15 @@ impl Gpu {
                     let (x, y) = groups(cells.div_ceil(4));
                     pass.dispatch_workgroups(x, y, 1);
                 };
-            run(&mut enc, 0, geometric_weight, any);
-            for (l, weight) in layers {
-                run(&mut enc, 1, *weight, &l.bands[band_index].buffer);
+                run(&mut enc, 0, geometric_weight, any);
+                for (l, weight) in layers {
+                    run(&mut enc, 1, *weight, &l.bands[band_index].buffer);
+                }
+                run(&mut enc, 2, 0.0, any);
             }
-            run(&mut enc, 2, 0.0, any);
         }
         self.queue.submit([enc.finish()]);
-        Ok(DeviceCosts { spec, buffer: out })
+        Ok(())
     }
 
     /// [`crate::costmap::fuse`] on the device: the same inputs, the same cost map within

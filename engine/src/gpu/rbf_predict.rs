@@ -33,6 +33,9 @@ pub(crate) struct RbfParams {
     sf2: f32,
     inv_two_l2: f32,
     prior_mean: f32,
+    listed: u32,
+    mean_only: u32,
+    pad: [u32; 2],
 }
 
 /// One band of a layer on the device: grid rows `row0..row0 + rows`, (μ, σ²) per cell.
@@ -50,15 +53,31 @@ pub struct DeviceLayer {
     pub(crate) bands: Vec<Band>,
     radius: Option<f64>,
     pub(crate) mean_neighbours: f64,
+    /// How it was predicted (its tolerance τ is what the updates keep it within).
+    pub(crate) mode: PredictMode,
+    /// Per 32×32 tile (as [`crate::gp::HostLayer`]'s): the μ and σ² bounds its extensions
+    /// spent, and whether any answer reached it.
+    pub(crate) spent: Vec<[f64; 2]>,
+    pub(crate) support: Vec<bool>,
+    /// Whether the variance is behind the mean (after a new time re-predicted the mean
+    /// alone).
+    pub(crate) variance_stale: bool,
 }
 
 impl DeviceLayer {
+    /// A layer given as it is (uploaded), kept exactly.
     pub(crate) fn new(spec: GridSpec, bands: Vec<Band>) -> Self {
+        let tiles =
+            spec.height().div_ceil(crate::gp::TILE) * spec.width().div_ceil(crate::gp::TILE);
         DeviceLayer {
             spec,
             bands,
             radius: None,
             mean_neighbours: 0.0,
+            mode: PredictMode::Exact,
+            spent: vec![[0.0; 2]; tiles],
+            support: vec![true; tiles],
+            variance_stale: false,
         }
     }
 
@@ -146,6 +165,35 @@ impl Buckets {
     }
 }
 
+/// The tiles (16×16, row-major over the grid) a prediction into an existing layer computes,
+/// and whether the mean alone.
+pub(crate) struct Subset<'a> {
+    pub(crate) tiles: &'a [bool],
+    pub(crate) mean_only: bool,
+}
+
+/// Per 32×32 tile (`gp::TILE`): whether some answer of `model` reaches it within its
+/// radius of `radii`.
+fn reached(model: &GpModel, grid: &GridSpec, radii: &[f64]) -> Vec<bool> {
+    crate::gp::tile_lists(grid, model.data().points(), radii, None)
+        .iter()
+        .map(|l| !l.is_empty())
+        .collect()
+}
+
+/// The 16×16 tiles (this kernel's, row-major) inside the marked 32×32 ones.
+fn device_tiles(grid: &GridSpec, marked: &[bool]) -> Vec<bool> {
+    let big = crate::gp::TILE;
+    let (tw, th) = (grid.width().div_ceil(TILE), grid.height().div_ceil(TILE));
+    let btw = grid.width().div_ceil(big);
+    (0..tw * th)
+        .map(|t| {
+            let (ty, tx) = (t / tw, t % tw);
+            marked[(ty * TILE / big) * btw + tx * TILE / big]
+        })
+        .collect()
+}
+
 impl Gpu {
     /// Predicts `model` on `grid` and leaves the layer on the device.
     pub fn predict_on_device(
@@ -155,10 +203,125 @@ impl Gpu {
         mode: PredictMode,
     ) -> Result<DeviceLayer> {
         let (radii, radius) = model.mode_radii(mode)?;
+        let mut bands = Vec::new();
+        let used = self.predict_into(model, grid, &radii, radius, &mut bands, None)?;
+        let tiles = grid.height().div_ceil(TILE) * grid.width().div_ceil(TILE);
+        let support = reached(model, grid, &radii);
+        Ok(DeviceLayer {
+            spec: *grid,
+            bands,
+            radius: radius.is_finite().then_some(radius),
+            mean_neighbours: used as f64 / tiles as f64,
+            mode,
+            spent: vec![[0.0; 2]; support.len()],
+            support,
+            variance_stale: false,
+        })
+    }
+
+    /// Applies `model`'s extension `ext` to `layer` on the device: the 32×32 tiles that
+    /// the host's layer would update or predict again (`gp::plan_extension`, the same
+    /// budgets) are predicted again, mean and variance; the window changed, or `None`.
+    pub(crate) fn extend_on_device(
+        &self,
+        layer: &mut DeviceLayer,
+        model: &GpModel,
+        ext: &crate::gp::Extension,
+    ) -> Result<Option<[usize; 4]>> {
+        let grid = layer.spec;
+        let plan = crate::gp::plan_extension(
+            model,
+            ext,
+            &grid,
+            crate::gp::mode_tolerance(layer.mode),
+            &mut layer.spent,
+            &mut layer.support,
+            false,
+        );
+        if plan.window.is_some() {
+            let marked: Vec<bool> = plan
+                .actions
+                .iter()
+                .map(|a| !matches!(a, crate::gp::Action::Skip))
+                .collect();
+            let tiles = device_tiles(&grid, &marked);
+            let mode = layer.mode;
+            self.repredict_tiles(
+                layer,
+                model,
+                mode,
+                Subset {
+                    tiles: &tiles,
+                    mean_only: false,
+                },
+            )?;
+        }
+        Ok(plan.window)
+    }
+
+    /// Brings `layer`'s mean to `model` on the device: every 32×32 tile that an answer
+    /// reaches, now or before, has its mean predicted again (the variance is left stale);
+    /// the windows of those tiles.
+    pub(crate) fn advance_mean_on_device(
+        &self,
+        layer: &mut DeviceLayer,
+        model: &GpModel,
+    ) -> Result<Vec<[usize; 4]>> {
+        let grid = layer.spec;
+        let (radii, _) = model.mode_radii(layer.mode)?;
+        let marked: Vec<bool> = reached(model, &grid, &radii)
+            .iter()
+            .zip(&layer.support)
+            .map(|(now, before)| *now || *before)
+            .collect();
+        let tiles = device_tiles(&grid, &marked);
+        let mode = layer.mode;
+        self.repredict_tiles(
+            layer,
+            model,
+            mode,
+            Subset {
+                tiles: &tiles,
+                mean_only: true,
+            },
+        )?;
+        layer.support = marked;
+        layer.spent.iter_mut().for_each(|s| *s = [0.0; 2]);
+        layer.variance_stale = true;
+        Ok(crate::gp::tile_windows(&layer.support, &grid))
+    }
+
+    /// Predicts `model` again in the tiles of `subset` of `layer` (the mean alone, or mean
+    /// and variance), in place: those tiles as [`Gpu::predict_on_device`] computes them.
+    pub(crate) fn repredict_tiles(
+        &self,
+        layer: &mut DeviceLayer,
+        model: &GpModel,
+        mode: PredictMode,
+        subset: Subset<'_>,
+    ) -> Result<()> {
+        let (radii, radius) = model.mode_radii(mode)?;
+        let grid = layer.spec;
+        self.predict_into(model, &grid, &radii, radius, &mut layer.bands, Some(subset))?;
+        Ok(())
+    }
+
+    /// The prediction: new bands where `bands` is empty, else into them, all tiles or those
+    /// of `subset`. Returns the neighbours entered, summed over the tiles computed.
+    fn predict_into(
+        &self,
+        model: &GpModel,
+        grid: &GridSpec,
+        radii: &[f64],
+        radius: f64,
+        bands: &mut Vec<Band>,
+        subset: Option<Subset<'_>>,
+    ) -> Result<usize> {
         let data = model.data();
         let n = data.len();
+        let mean_only = subset.as_ref().is_some_and(|s| s.mean_only);
         let inv_bytes = (n * n * 4) as u64;
-        if inv_bytes > self.binding_limit {
+        if inv_bytes > self.binding_limit && !mean_only {
             return Err(Error::Gpu(format!(
                 "{n} observations need a {inv_bytes}-byte (K + σn²I)⁻¹ on the device, more than its {}-byte binding limit; \
                  the CPU backend has no such limit",
@@ -184,22 +347,45 @@ impl Gpu {
                 ]
             })
             .collect();
-        let inverse = model.inverse();
-        let inv: Vec<f32> = (0..n)
-            .flat_map(|i| (0..n).map(move |j| (i, j)))
-            .map(|(i, j)| inverse[(i, j)] as f32)
-            .collect();
         let obs_buf = self.upload("observations", &obs);
-        let inv_buf = self.upload("inverse", &inv);
+        let inv_buf = if mean_only {
+            self.upload("no inverse", &[0.0f32])
+        } else {
+            let inverse = model.inverse();
+            let inv: Vec<f32> = (0..n)
+                .flat_map(|i| (0..n).map(move |j| (i, j)))
+                .map(|(i, j)| inverse[(i, j)] as f32)
+                .collect();
+            self.upload("inverse", &inv)
+        };
         let exact = !radius.is_finite();
         let buckets = (!exact).then(|| Buckets::new(data.points(), radius.max(TILE as f64 * res)));
         let tiles_x = w.div_ceil(TILE);
-        let rows_per_band = band_rows(self, w, 8, h, TILE);
-        let mut bands = Vec::new();
+        let fresh = bands.is_empty();
+        let layout: Vec<(usize, usize)> = if fresh {
+            let rows_per_band = band_rows(self, w, 8, h, TILE);
+            (0..h)
+                .step_by(rows_per_band)
+                .map(|row0| (row0, rows_per_band.min(h - row0)))
+                .collect()
+        } else {
+            bands.iter().map(|b| (b.row0, b.rows)).collect()
+        };
+        let placeholder = self.upload("all tiles", &[0u32]);
         let mut used_total = 0usize;
-        for row0 in (0..h).step_by(rows_per_band) {
-            let rows = rows_per_band.min(h - row0);
+        for (band_index, &(row0, rows)) in layout.iter().enumerate() {
             let tiles_y = rows.div_ceil(TILE);
+            // The band's tiles to compute (row-major within the band): all, or the subset's.
+            let list: Option<Vec<u32>> = subset.as_ref().map(|s| {
+                (0..tiles_y * tiles_x)
+                    .filter(|&t| s.tiles[(row0 / TILE + t / tiles_x) * tiles_x + t % tiles_x])
+                    .map(|t| t as u32)
+                    .collect()
+            });
+            if list.as_ref().is_some_and(Vec::is_empty) {
+                continue;
+            }
+            let computed = list.as_ref().map_or(tiles_x * tiles_y, Vec::len);
             // The most chunk pairs any tile of the band has (a tile of c observations has
             // ⌈c/32⌉·(⌈c/32⌉ + 1)/2), to split them over dispatches.
             let pairs_of = |c: usize| {
@@ -210,30 +396,36 @@ impl Gpu {
             let nbr: Vec<u32> = match &buckets {
                 None => vec![0],
                 Some(b) => {
-                    let mut offsets = Vec::with_capacity(tiles_x * tiles_y + 1);
+                    let mut offsets = Vec::with_capacity(computed + 1);
                     let mut lists = Vec::new();
                     offsets.push(0u32);
                     let mut near = Vec::new();
-                    for ty in 0..tiles_y {
-                        let tile_rows = row0 + ty * TILE..(row0 + (ty + 1) * TILE).min(h);
-                        for tx in 0..tiles_x {
-                            let tile = TileBox::new(
-                                grid,
-                                tile_rows.clone(),
-                                tx * TILE..((tx + 1) * TILE).min(w),
-                            );
-                            let ([x0, x1], [y0, y1]) = (tile.x, tile.y);
-                            near.clear();
-                            b.query([x0 - radius, x1 + radius, y0 - radius, y1 + radius], |i| {
-                                if tile.within(data.points()[i], radii[i]) {
-                                    near.push(i as u32);
-                                }
-                            });
-                            near.sort_unstable();
-                            max_pairs = max_pairs.max(pairs_of(near.len()));
-                            lists.extend_from_slice(&near);
-                            offsets.push(lists.len() as u32);
+                    let all: Vec<u32>;
+                    let tiles: &[u32] = match &list {
+                        Some(l) => l,
+                        None => {
+                            all = (0..(tiles_x * tiles_y) as u32).collect();
+                            &all
                         }
+                    };
+                    for &t in tiles {
+                        let (ty, tx) = (t as usize / tiles_x, t as usize % tiles_x);
+                        let tile = TileBox::new(
+                            grid,
+                            row0 + ty * TILE..(row0 + (ty + 1) * TILE).min(h),
+                            tx * TILE..((tx + 1) * TILE).min(w),
+                        );
+                        let ([x0, x1], [y0, y1]) = (tile.x, tile.y);
+                        near.clear();
+                        b.query([x0 - radius, x1 + radius, y0 - radius, y1 + radius], |i| {
+                            if tile.within(data.points()[i], radii[i]) {
+                                near.push(i as u32);
+                            }
+                        });
+                        near.sort_unstable();
+                        max_pairs = max_pairs.max(pairs_of(near.len()));
+                        lists.extend_from_slice(&near);
+                        offsets.push(lists.len() as u32);
                     }
                     used_total += lists.len();
                     offsets.extend(lists);
@@ -241,18 +433,39 @@ impl Gpu {
                 }
             };
             if exact {
-                used_total += n * tiles_x * tiles_y;
+                used_total += n * computed;
             }
             let nbr_buf = self.upload("neighbours", &nbr);
-            let out = self.storage(
-                "rbf_predict output",
-                (w * rows * 8) as u64,
-                wgpu::BufferUsages::empty(),
-            )?;
-            if self.poison {
-                self.fill(&out, super::POISON);
+            let list_buf = list.as_ref().map(|l| self.upload("tiles", l));
+            if fresh {
+                let out = self.storage(
+                    "rbf_predict output",
+                    (w * rows * 8) as u64,
+                    wgpu::BufferUsages::empty(),
+                )?;
+                if self.poison {
+                    self.fill(&out, super::POISON);
+                }
+                bands.push(Band {
+                    row0,
+                    rows,
+                    buffer: out,
+                });
             }
-            let per = self.rbf_pairs_per_dispatch;
+            let out = &bands[band_index].buffer;
+            // The mean alone is one pass over the chunks; the pairs may be split.
+            let per = if mean_only {
+                usize::MAX / 2
+            } else {
+                self.rbf_pairs_per_dispatch
+            };
+            let (gx, gy) = match &list {
+                Some(l) => {
+                    let x = l.len().min(65_535);
+                    (x as u32, l.len().div_ceil(x) as u32)
+                }
+                None => (tiles_x as u32, tiles_y as u32),
+            };
             let mut enc = self.device.create_command_encoder(&Default::default());
             for pair0 in (0..max_pairs.max(1)).step_by(per) {
                 let params = RbfParams {
@@ -268,32 +481,34 @@ impl Gpu {
                     sf2: hyper.signal_var as f32,
                     inv_two_l2: (0.5 / (hyper.length_scale * hyper.length_scale)) as f32,
                     prior_mean: hyper.prior_mean as f32,
+                    listed: list.is_some() as u32,
+                    mean_only: mean_only as u32,
+                    pad: [0; 2],
                 };
                 let uni = self.uniform("rbf_predict params", &params);
                 let bg = self.bind(
                     &self.pipelines.rbf_predict,
-                    &[&uni, &obs_buf, &inv_buf, &nbr_buf, &out],
+                    &[
+                        &uni,
+                        &obs_buf,
+                        &inv_buf,
+                        &nbr_buf,
+                        out,
+                        list_buf.as_deref().unwrap_or(&placeholder),
+                    ],
                 );
                 let mut pass = enc.begin_compute_pass(&Default::default());
                 pass.set_pipeline(&self.pipelines.rbf_predict);
                 pass.set_bind_group(0, &bg, &[]);
-                pass.dispatch_workgroups(tiles_x as u32, tiles_y as u32, 1);
+                pass.dispatch_workgroups(gx, gy, 1);
+                if mean_only {
+                    break;
+                }
             }
-            bands.push(Band {
-                row0,
-                rows,
-                buffer: out,
-            });
             // Submitted band by band, so one band's neighbour lists are freed before the next.
             self.queue.submit([enc.finish()]);
         }
-        let tiles = h.div_ceil(TILE) * tiles_x;
-        Ok(DeviceLayer {
-            spec: *grid,
-            bands,
-            radius: radius.is_finite().then_some(radius),
-            mean_neighbours: used_total as f64 / tiles as f64,
-        })
+        Ok(used_total)
     }
 
     /// Reads a device layer back as mean and variance in f64.
@@ -327,8 +542,8 @@ mod tests {
 
     #[test]
     fn params_match_the_shader_layout() {
-        // 8 u32 then 4 f32: the WGSL struct is 48 bytes.
-        assert_eq!(std::mem::size_of::<RbfParams>(), 48);
+        // 8 u32, 4 f32, then 4 u32: the WGSL struct is 64 bytes.
+        assert_eq!(std::mem::size_of::<RbfParams>(), 64);
     }
 
     #[test]
