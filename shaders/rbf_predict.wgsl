@@ -106,6 +106,24 @@ fn factors(id: u32, k: u32, c0: f32, r0: f32) -> vec2<f32> {
     return vec2<f32>(o.w * axis((c0 + f32(k)) * p.res - o.x), axis((r0 + f32(k)) * p.res - o.y));
 }
 
+// Loads chunk `ci` of the tile's observations as chunk i: indices, α and kernel factors,
+// between barriers.
+fn load_chunk_i(ci: u32, start: u32, count: u32, c0: f32, r0: f32, li: u32) {
+    workgroupBarrier();
+    if li < C {
+        let id = obs_index(ci * C + li, start, count);
+        idx_i[li] = id;
+        alpha_i[li] = select(0.0, obs[min(id, p.n - 1u)].z, id != NONE);
+    }
+    workgroupBarrier();
+    for (var e = li; e < C * T; e += T * T) {
+        let f = factors(idx_i[e / T], e % T, c0, r0);
+        gx_i[e] = f.x;
+        gy_i[e] = f.y;
+    }
+    workgroupBarrier();
+}
+
 @compute @workgroup_size(16, 16, 1)
 fn main(
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -176,19 +194,7 @@ fn main(
     let end = min(pairs, p.pair1);
     for (var pair = p.pair0; pair < end; pair++) {
         if cj == ci || pair == p.pair0 {
-            workgroupBarrier();
-            if li < C {
-                let id = obs_index(ci * C + li, start, count);
-                idx_i[li] = id;
-                alpha_i[li] = select(0.0, obs[min(id, p.n - 1u)].z, id != NONE);
-            }
-            workgroupBarrier();
-            for (var e = li; e < C * T; e += T * T) {
-                let f = factors(idx_i[e / T], e % T, c0, r0);
-                gx_i[e] = f.x;
-                gy_i[e] = f.y;
-            }
-            workgroupBarrier();
+            load_chunk_i(ci, start, count, c0, r0, li);
             // The chunk's real length: the padding of a short chunk is skipped, not summed.
             ni = min(C, count - ci * C);
             if cj == ci {
@@ -263,19 +269,7 @@ fn mean_of_tile(tx: u32, ty: u32, lid: vec3<u32>, li: u32, start: u32, count: u3
     var mu = vec2<f32>(0.0, 0.0);
     let chunks = (count + C - 1u) / C;
     for (var ci = 0u; ci < chunks; ci++) {
-        workgroupBarrier();
-        if li < C {
-            let id = obs_index(ci * C + li, start, count);
-            idx_i[li] = id;
-            alpha_i[li] = select(0.0, obs[min(id, p.n - 1u)].z, id != NONE);
-        }
-        workgroupBarrier();
-        for (var e = li; e < C * T; e += T * T) {
-            let f = factors(idx_i[e / T], e % T, c0, r0);
-            gx_i[e] = f.x;
-            gy_i[e] = f.y;
-        }
-        workgroupBarrier();
+        load_chunk_i(ci, start, count, c0, r0, li);
         let ni = min(C, count - ci * C);
         for (var a = 0u; a < ni; a++) {
             mu = kahan(mu, alpha_i[a] * p.sf2 * gx_i[a * T + lid.x] * gy_i[a * T + lid.y]);

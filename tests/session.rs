@@ -278,6 +278,23 @@ fn incremental_equals_batch_in_time_with_retirement() {
     }
 }
 
+/// Fails unless `live` equals `batch` but for cells one level off, on at most 0.1% of them
+/// (the GPU tolerance of a fused cost map).
+fn within_a_level(live: &CostMap, batch: &CostMap, what: &str) {
+    let off = live
+        .data()
+        .iter()
+        .zip(batch.data())
+        .filter(|(a, b)| a != b)
+        .inspect(|(a, b)| assert_eq!(a.abs_diff(**b), 1, "{what}"))
+        .count();
+    println!("{what}: {off} of {} cells one level off", live.data().len());
+    assert!(
+        off as f64 <= 0.001 * live.data().len() as f64,
+        "{what}: {off} cells off"
+    );
+}
+
 /// On the GPU backend the same sequence equals the CPU batch within the GPU issue's
 /// tolerances: μ and σ² within 1e-4, the cost map within a level on ≤ 0.1% of cells.
 #[test]
@@ -302,18 +319,7 @@ fn incremental_on_the_gpu_equals_batch() {
     // The cost map as the answers left it (means re-predicted on the device at each new
     // time, fused again in place), before reading the layer predicts its variance anew.
     let kept = s.cost_map().unwrap();
-    let kept_off = kept
-        .data()
-        .iter()
-        .zip(bc.data())
-        .filter(|(a, b)| a != b)
-        .inspect(|(a, b)| assert_eq!(a.abs_diff(**b), 1))
-        .count();
-    println!(
-        "gpu, as kept: {kept_off} of {} cells one level off",
-        kept.data().len()
-    );
-    assert!(kept_off as f64 <= 0.001 * kept.data().len() as f64);
+    within_a_level(&kept, &bc, "gpu, as kept");
     let layer = s.layer(0).unwrap();
     let (dm, dv) = (
         max_abs_diff(&layer.mean, &bm),
@@ -325,15 +331,7 @@ fn incremental_on_the_gpu_equals_batch() {
         "|Δμ| {dm:e} |Δσ²| {dv:e}"
     );
     let live = s.cost_map().unwrap();
-    let off = live
-        .data()
-        .iter()
-        .zip(bc.data())
-        .filter(|(a, b)| a != b)
-        .inspect(|(a, b)| assert_eq!(a.abs_diff(**b), 1))
-        .count();
-    println!("gpu: {off} of {} cells one level off", live.data().len());
-    assert!(off as f64 <= 0.001 * live.data().len() as f64);
+    within_a_level(&live, &bc, "gpu");
 }
 
 /// The paper's static kernel on the GPU backend: each answer's extension predicted again
@@ -380,18 +378,7 @@ fn incremental_static_on_the_gpu_equals_batch() {
     );
     let (bm, bv, bc, _) = batch(&occ, hyper, PredictMode::default(), &obs, s.at());
     let kept = s.cost_map().unwrap();
-    let off = kept
-        .data()
-        .iter()
-        .zip(bc.data())
-        .filter(|(a, b)| a != b)
-        .inspect(|(a, b)| assert_eq!(a.abs_diff(**b), 1))
-        .count();
-    println!(
-        "gpu static: {off} of {} cells one level off",
-        kept.data().len()
-    );
-    assert!(off as f64 <= 0.001 * kept.data().len() as f64);
+    within_a_level(&kept, &bc, "gpu static");
     let l = s.layer(0).unwrap();
     let (dm, dv) = (max_abs_diff(&l.mean, &bm), max_abs_diff(&l.variance, &bv));
     println!("gpu static, 120 answers: |Δμ| {dm:.2e}, |Δσ²| {dv:.2e}");
