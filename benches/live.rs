@@ -27,12 +27,15 @@
 //! planner expanded). `worst/planner` then times the planner alone on the cost maps of the
 //! next 15 answers, interleaved in one run: the kept planner's repair, A* from scratch on
 //! a warm planner (what `Session::plan` ran before D* Lite) and a new planner's first
-//! search (a first plan).
+//! search (a first plan). With the GPU rows, `worst/gpu_session` times the same on the GPU
+//! backend in-process (on a software adapter at 1024² only): the answer's tiles predicted
+//! again on the device, its rows fused again in place, the kept field repaired; the bench
+//! prints its stages and its ratio to a full recompute (a new session's first plan).
 //!
 //! Run: `cargo bench --bench live` (`AMG_LIVE_SIZES=1024` for the smallest case only;
 //! `AMG_LIVE_WORST=1024,4096,8192` for the worst case's sizes, `AMG_LIVE_CASES=worst` or
 //! `=loop` for one case alone; `AMG_LIVE_GPU=1` to add the GPU rows, which on a software
-//! adapter take minutes).
+//! adapter take minutes; `AMG_LIVE_CPU=0` for the GPU rows alone).
 
 mod common;
 
@@ -174,8 +177,20 @@ impl Stages {
     }
 }
 
-fn worst_case(g: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>) {
+fn worst_case(
+    g: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>,
+    gpu: Option<(Arc<dyn Backend>, bool)>,
+) {
     for n in sizes("AMG_LIVE_WORST", &[1024, 4096, 8192]) {
+        // A software adapter emulates the GPU on the CPU: its rows at 1024² alone.
+        if let Some((gpu, software)) = &gpu
+            && (n <= 1024 || !software)
+        {
+            worst_case_gpu(g, n, gpu.clone());
+        }
+        if !cpu_rows() {
+            continue;
+        }
         let count = if n <= 1024 { 300 } else { 1000 };
         let (occ, answers) = worst_answers(n, count + 2000);
         let (start, goal) = worst_endpoints(n);
@@ -370,6 +385,78 @@ fn worst_case(g: &mut criterion::BenchmarkGroup<'_, criterion::measurement::Wall
     }
 }
 
+/// The worst case on the GPU backend, in-process (on a software adapter only at 1024²):
+/// an answer's incremental step (the tiles it reaches predicted again on the device, the
+/// rows fused again in place, the kept field repaired) against a full recompute (a new
+/// session: fit, predict, fuse and a new field), and their ratio.
+fn worst_case_gpu(
+    g: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>,
+    n: usize,
+    gpu: Arc<dyn Backend>,
+) {
+    let count = if n <= 1024 { 300 } else { 1000 };
+    let (occ, answers) = worst_answers(n, count + 2000);
+    let (start, goal) = worst_endpoints(n);
+    let label = format!("{n}x{n}/{count}answers");
+    let fresh = |k: usize| {
+        let mut s = Session::new(&occ, SessionParams::default(), Box::new(gpu.clone()))
+            .expect("session");
+        let layer = s.add_gp_layer(live_layer());
+        s.observe(layer, answers[..k].to_vec()).expect("answers");
+        let t = Instant::now();
+        s.plan(start, goal).expect("first route");
+        (s, t.elapsed().as_secs_f64() * 1e3)
+    };
+    let mut full: Vec<f64> = (0..3).map(|k| fresh(count + k).1).collect();
+    full.sort_by(f64::total_cmp);
+    let (session, first) = fresh(count);
+    println!("worst/gpu {label}: first plan (batch fit, predict, fuse, plan) {first:.0} ms");
+    let session = RefCell::new(session);
+    let next = RefCell::new(count);
+    let stages = RefCell::new(Stages::default());
+    g.bench_function(BenchmarkId::new("worst/gpu_session", &label), |b| {
+        b.iter_custom(|iters| {
+            let mut s = session.borrow_mut();
+            let mut total = Duration::ZERO;
+            for _ in 0..iters {
+                let mut k = next.borrow_mut();
+                let a = answers[*k].clone();
+                *k += 1;
+                let t = Instant::now();
+                s.observe(0, vec![a]).expect("answer");
+                let route = s.plan(start, goal).expect("route");
+                let dt = t.elapsed();
+                total += dt;
+                let r = s.last_report();
+                let l = &r.layers[0];
+                let plan = dt.as_secs_f64() * 1e3 - l.fit_ms - l.predict_ms - r.fuse_ms;
+                stages.borrow_mut().0.push([
+                    dt.as_secs_f64() * 1e3,
+                    l.fit_ms,
+                    l.predict_ms,
+                    r.fuse_ms,
+                    plan,
+                    route.work.changed.unwrap_or(0) as f64,
+                    route.work.tile_visits.unwrap_or(0) as f64,
+                    l.predicted_cells as f64,
+                ]);
+            }
+            total
+        })
+    });
+    let st = stages.borrow();
+    st.print(&format!("worst/gpu {label} (expanded: the field's tile visits)"));
+    let mut steps: Vec<f64> = st.0.iter().map(|s| s[0]).collect();
+    steps.sort_by(f64::total_cmp);
+    if let Some(step) = steps.get(steps.len() / 2) {
+        println!(
+            "worst/gpu {label}: incremental step {step:.0} ms vs full recompute {:.0} ms (median of 3): ratio {:.3}",
+            full[1],
+            step / full[1]
+        );
+    }
+}
+
 /// A fresh folder under the target directory for the subprocess's map.
 fn tempdir() -> std::path::PathBuf {
     let dir = std::env::temp_dir().join(format!("amg-bench-live-{}", std::process::id()));
@@ -377,12 +464,22 @@ fn tempdir() -> std::path::PathBuf {
     dir
 }
 
+/// Whether the CPU rows run (`AMG_LIVE_CPU=0`: the GPU rows alone, for a device check).
+fn cpu_rows() -> bool {
+    std::env::var("AMG_LIVE_CPU").map_or(true, |v| v != "0")
+}
+
 fn bench(c: &mut Criterion) {
     let sizes = sizes("AMG_LIVE_SIZES", &[1024, 2048, 4096]);
-    let mut backends: Vec<(&str, Arc<dyn Backend>)> = vec![("cpu", Arc::new(CpuBackend))];
+    let mut backends: Vec<(&str, Arc<dyn Backend>)> = Vec::new();
+    if cpu_rows() {
+        backends.push(("cpu", Arc::new(CpuBackend)));
+    }
+    let mut software = true;
     if std::env::var("AMG_LIVE_GPU").is_ok_and(|v| v == "1")
         && let Some(gpu) = common::open_gpu("live")
     {
+        software = gpu.adapter().is_software();
         backends.push(("gpu", Arc::new(gpu)));
     }
     let mut g = c.benchmark_group("live");
@@ -390,7 +487,11 @@ fn bench(c: &mut Criterion) {
         .warm_up_time(Duration::from_secs(1))
         .measurement_time(Duration::from_secs(4));
     if case_on("worst") {
-        worst_case(&mut g);
+        let gpu = backends
+            .iter()
+            .find(|b| b.0 == "gpu")
+            .map(|b| (b.1.clone(), software));
+        worst_case(&mut g, gpu);
     }
     let sizes = if case_on("loop") { sizes } else { Vec::new() };
     for n in sizes {
