@@ -399,8 +399,8 @@ fn worst_case_gpu(
     let (start, goal) = worst_endpoints(n);
     let label = format!("{n}x{n}/{count}answers");
     let fresh = |k: usize| {
-        let mut s = Session::new(&occ, SessionParams::default(), Box::new(gpu.clone()))
-            .expect("session");
+        let mut s =
+            Session::new(&occ, SessionParams::default(), Box::new(gpu.clone())).expect("session");
         let layer = s.add_gp_layer(live_layer());
         s.observe(layer, answers[..k].to_vec()).expect("answers");
         let t = Instant::now();
@@ -445,7 +445,9 @@ fn worst_case_gpu(
         })
     });
     let st = stages.borrow();
-    st.print(&format!("worst/gpu {label} (expanded: the field's tile visits)"));
+    st.print(&format!(
+        "worst/gpu {label} (expanded: the field's tile visits)"
+    ));
     let mut steps: Vec<f64> = st.0.iter().map(|s| s[0]).collect();
     steps.sort_by(f64::total_cmp);
     if let Some(step) = steps.get(steps.len() / 2) {
