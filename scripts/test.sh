@@ -42,6 +42,8 @@ export NODEVICE_SELECT=1
 cargo fmt --all -- --check
 # Every feature: `ros` (the ROS 2 node on RustDDS) is built, linted and tested too.
 cargo clippy --release --workspace --all-targets --all-features --locked -- -D warnings
+# The API docs build without a warning (broken links among them).
+RUSTDOCFLAGS="-D warnings" cargo doc --release --workspace --all-features --no-deps --locked
 cargo test --release --workspace --all-features --locked
 # `ros-humble` (the node for ROS 2 Humble) alone: with every feature Jazzy's wins, so it is
 # checked (type-checked and linted) by itself.

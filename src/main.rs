@@ -1,5 +1,8 @@
 //! `amg`, the Abstraction Map Generator's command line: crowd maps from a robot's
 //! pose-stamped crowd/free answers, in the files nav2, NumPy and image viewers open.
+// The arguments' doc comments are their `--help` text, read by people, not rustdoc:
+// `[,t,yaw,…]` and a bare URL there are meant as written.
+#![allow(rustdoc::broken_intra_doc_links, rustdoc::bare_urls)]
 
 mod backend;
 mod cost_cmd;

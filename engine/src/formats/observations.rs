@@ -10,7 +10,7 @@ use crate::{Error, Result};
 use std::path::Path;
 
 /// The columns, in the order amg writes them (the one schema of every observations file
-/// amg writes: `amg label`'s output, `amg live`'s journal, [`write`]).
+/// amg writes: `amg label`'s output, `amg live`'s journal, [`write()`]).
 pub const COLUMNS: [&str; 9] = [
     "x", "y", "label", "t", "yaw", "layer", "weight", "image", "raw",
 ];

@@ -4,9 +4,9 @@
 //! A [`Gpu`] is made once and reused: instance, adapter, device, queue and every compute
 //! pipeline. The kernels are
 //!
-//! * [`rbf`] — `rbf_predict.wgsl`: GP mean and variance at every cell, exact or compact;
+//! * [`rbf_predict`] — `rbf_predict.wgsl`: GP mean and variance at every cell, exact or compact;
 //! * [`fuse`] — `fuse.wgsl`: layers and weights into the u8 cost map;
-//! * [`field`] — `path_field.wgsl`: the shortest-path field by tile-local relaxation over a
+//! * [`path_field`] — `path_field.wgsl`: the shortest-path field by tile-local relaxation over a
 //!   worklist of tiles, and `path_route.wgsl`: the route by steepest descent of the field,
 //!   on the device, so only the route comes back.
 //!

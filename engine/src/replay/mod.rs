@@ -969,7 +969,7 @@ impl SceneFigures {
     }
 }
 
-/// Resamples of the pairs [`bootstrap_se`] draws.
+/// Resamples of the pairs `bootstrap_se` draws.
 pub const BOOTSTRAP: usize = 400;
 
 /// The bootstrap standard error of the exposure ratio of `drives` against `reference`
