@@ -44,7 +44,7 @@ use amg_engine::costmap::{CostMap, Inflation};
 use amg_engine::gp::GpHyper;
 use amg_engine::kernel::TimeKernel;
 use amg_engine::observation::Observation;
-use amg_engine::plan::Planner;
+use amg_engine::plan::{PlanWork, Planner};
 use amg_engine::session::{DEFAULT_CROWD_WEIGHT, LayerSpec, Session, SessionParams};
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use std::cell::RefCell;
@@ -140,15 +140,18 @@ fn live_layer() -> LayerSpec {
 struct Stages(Vec<[f64; 8]>);
 
 impl Stages {
+    /// The median of column `k` (the rows must not be empty).
+    fn median(&self, k: usize) -> f64 {
+        let mut v: Vec<f64> = self.0.iter().map(|s| s[k]).collect();
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    }
+
     fn print(&self, row: &str) {
         if self.0.is_empty() {
             return;
         }
-        let median = |k: usize| {
-            let mut v: Vec<f64> = self.0.iter().map(|s| s[k]).collect();
-            v.sort_by(f64::total_cmp);
-            v[v.len() / 2]
-        };
+        let median = |k: usize| self.median(k);
         let p90 = {
             let mut v: Vec<f64> = self.0.iter().map(|s| s[0]).collect();
             v.sort_by(f64::total_cmp);
@@ -210,48 +213,23 @@ fn worst_case(
             t.elapsed().as_secs_f64() * 1e3,
             first.work
         );
-        let session = RefCell::new(session);
-        let next = RefCell::new(count);
-        let stages = RefCell::new(Stages::default());
-        g.bench_function(BenchmarkId::new("worst/session", &label), |b| {
-            b.iter_custom(|iters| {
-                let mut s = session.borrow_mut();
-                let mut total = Duration::ZERO;
-                for _ in 0..iters {
-                    let mut k = next.borrow_mut();
-                    let a = answers[*k].clone();
-                    *k += 1;
-                    let t = Instant::now();
-                    s.observe(layer, vec![a]).expect("answer");
-                    let route = s.plan(start, goal).expect("route");
-                    let dt = t.elapsed();
-                    total += dt;
-                    let r = s.last_report();
-                    let l = &r.layers[0];
-                    let changed = route.work.changed.unwrap_or(0) as f64;
-                    let expanded = route.work.expanded.unwrap_or(0) as f64;
-                    let fused = r.fuse_ms;
-                    let plan = dt.as_secs_f64() * 1e3 - l.fit_ms - l.predict_ms - fused;
-                    stages.borrow_mut().0.push([
-                        dt.as_secs_f64() * 1e3,
-                        l.fit_ms,
-                        l.predict_ms,
-                        fused,
-                        plan,
-                        changed,
-                        expanded,
-                        l.predicted_cells as f64,
-                    ]);
-                }
-                total
-            })
-        });
-        stages.borrow().print(&format!("worst/session {label}"));
+        let mut from = count;
+        let row = BenchmarkId::new("worst/session", &label);
+        let work = |w: &PlanWork| w.expanded.unwrap_or(0);
+        let stages = session_row(
+            g,
+            row,
+            &mut session,
+            layer,
+            &answers,
+            &mut from,
+            (start, goal),
+            work,
+        );
+        stages.print(&format!("worst/session {label}"));
         // The planner alone, on the cost maps of the next answers, interleaved in one run:
         // the kept planner's repair, against A* from scratch (`Planner::route`, what
         // `Session::plan` ran before) and a new D* Lite search on a new planner.
-        let mut session = session.into_inner();
-        let from = next.into_inner();
         let params = session.params().plan;
         let mut prev = session.cost_map().expect("costs");
         let mut kept = Planner::new(&prev, params).expect("planner");
@@ -409,54 +387,78 @@ fn worst_case_gpu(
     };
     let mut full: Vec<f64> = (0..3).map(|k| fresh(count + k).1).collect();
     full.sort_by(f64::total_cmp);
-    let (session, first) = fresh(count);
+    let (mut session, first) = fresh(count);
     println!("worst/gpu {label}: first plan (batch fit, predict, fuse, plan) {first:.0} ms");
-    let session = RefCell::new(session);
-    let next = RefCell::new(count);
-    let stages = RefCell::new(Stages::default());
-    g.bench_function(BenchmarkId::new("worst/gpu_session", &label), |b| {
-        b.iter_custom(|iters| {
-            let mut s = session.borrow_mut();
-            let mut total = Duration::ZERO;
-            for _ in 0..iters {
-                let mut k = next.borrow_mut();
-                let a = answers[*k].clone();
-                *k += 1;
-                let t = Instant::now();
-                s.observe(0, vec![a]).expect("answer");
-                let route = s.plan(start, goal).expect("route");
-                let dt = t.elapsed();
-                total += dt;
-                let r = s.last_report();
-                let l = &r.layers[0];
-                let plan = dt.as_secs_f64() * 1e3 - l.fit_ms - l.predict_ms - r.fuse_ms;
-                stages.borrow_mut().0.push([
-                    dt.as_secs_f64() * 1e3,
-                    l.fit_ms,
-                    l.predict_ms,
-                    r.fuse_ms,
-                    plan,
-                    route.work.changed.unwrap_or(0) as f64,
-                    route.work.tile_visits.unwrap_or(0) as f64,
-                    l.predicted_cells as f64,
-                ]);
-            }
-            total
-        })
-    });
-    let st = stages.borrow();
+    let mut from = count;
+    let row = BenchmarkId::new("worst/gpu_session", &label);
+    let work = |w: &PlanWork| w.tile_visits.unwrap_or(0) as usize;
+    let st = session_row(
+        g,
+        row,
+        &mut session,
+        0,
+        &answers,
+        &mut from,
+        (start, goal),
+        work,
+    );
     st.print(&format!(
         "worst/gpu {label} (expanded: the field's tile visits)"
     ));
-    let mut steps: Vec<f64> = st.0.iter().map(|s| s[0]).collect();
-    steps.sort_by(f64::total_cmp);
-    if let Some(step) = steps.get(steps.len() / 2) {
+    if !st.0.is_empty() {
+        let step = st.median(0);
         println!(
             "worst/gpu {label}: incremental step {step:.0} ms vs full recompute {:.0} ms (median of 3): ratio {:.3}",
             full[1],
             step / full[1]
         );
     }
+}
+
+/// Times one answer → route an iteration on `session`, the answers taken from `answers`
+/// at `next` on, and keeps each answer's stages (`work` reads the planner's work off the
+/// route: nodes expanded on the CPU, the field's tile visits on the GPU).
+#[allow(clippy::too_many_arguments)]
+fn session_row(
+    g: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>,
+    id: BenchmarkId,
+    session: &mut Session,
+    layer: usize,
+    answers: &[Observation],
+    next: &mut usize,
+    (start, goal): ([f64; 2], [f64; 2]),
+    work: impl Fn(&PlanWork) -> usize,
+) -> Stages {
+    let mut stages = Stages::default();
+    g.bench_function(id, |b| {
+        b.iter_custom(|iters| {
+            let mut total = Duration::ZERO;
+            for _ in 0..iters {
+                let a = answers[*next].clone();
+                *next += 1;
+                let t = Instant::now();
+                session.observe(layer, vec![a]).expect("answer");
+                let route = session.plan(start, goal).expect("route");
+                let dt = t.elapsed();
+                total += dt;
+                let r = session.last_report();
+                let l = &r.layers[0];
+                let plan = dt.as_secs_f64() * 1e3 - l.fit_ms - l.predict_ms - r.fuse_ms;
+                stages.0.push([
+                    dt.as_secs_f64() * 1e3,
+                    l.fit_ms,
+                    l.predict_ms,
+                    r.fuse_ms,
+                    plan,
+                    route.work.changed.unwrap_or(0) as f64,
+                    work(&route.work) as f64,
+                    l.predicted_cells as f64,
+                ]);
+            }
+            total
+        })
+    });
+    stages
 }
 
 /// A fresh folder under the target directory for the subprocess's map.

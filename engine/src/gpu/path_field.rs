@@ -232,9 +232,12 @@ impl Gpu {
                 )?,
             },
         };
-        let mut enc = self.device.create_command_encoder(&Default::default());
-        enc.copy_buffer_to_buffer(&costs.buffer, 0, &cache.costs, 0, costs.buffer.size());
-        self.queue.submit([enc.finish()]);
+        // The map the field now holds, for the next repair (the same where nothing changed).
+        if changed != Some(0) {
+            let mut enc = self.device.create_command_encoder(&Default::default());
+            enc.copy_buffer_to_buffer(&costs.buffer, 0, &cache.costs, 0, costs.buffer.size());
+            self.queue.submit([enc.finish()]);
+        }
         let route = self.route_on_device(costs, &cache.field, params, start);
         if let Ok(mut slot) = self.field_cache.lock() {
             *slot = Some(cache);

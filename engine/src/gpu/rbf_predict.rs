@@ -167,9 +167,9 @@ impl Buckets {
 
 /// The tiles (16×16, row-major over the grid) a prediction into an existing layer computes,
 /// and whether the mean alone.
-pub(crate) struct Subset<'a> {
-    pub(crate) tiles: &'a [bool],
-    pub(crate) mean_only: bool,
+struct Subset<'a> {
+    tiles: &'a [bool],
+    mean_only: bool,
 }
 
 /// Per 32×32 tile (`gp::TILE`): whether some answer of `model` reaches it within its
@@ -244,17 +244,7 @@ impl Gpu {
                 .iter()
                 .map(|a| !matches!(a, crate::gp::Action::Skip))
                 .collect();
-            let tiles = device_tiles(&grid, &marked);
-            let mode = layer.mode;
-            self.repredict_tiles(
-                layer,
-                model,
-                mode,
-                Subset {
-                    tiles: &tiles,
-                    mean_only: false,
-                },
-            )?;
+            self.repredict_tiles(layer, model, &marked, false)?;
         }
         Ok(plan.window)
     }
@@ -274,34 +264,33 @@ impl Gpu {
             .zip(&layer.support)
             .map(|(now, before)| *now || *before)
             .collect();
-        let tiles = device_tiles(&grid, &marked);
-        let mode = layer.mode;
-        self.repredict_tiles(
-            layer,
-            model,
-            mode,
-            Subset {
-                tiles: &tiles,
-                mean_only: true,
-            },
-        )?;
+        self.repredict_tiles(layer, model, &marked, true)?;
+        // The tiles predicted again start their budgets afresh, as the host's do.
+        for (s, _) in layer.spent.iter_mut().zip(&marked).filter(|(_, m)| **m) {
+            *s = [0.0; 2];
+        }
         layer.support = marked;
-        layer.spent.iter_mut().for_each(|s| *s = [0.0; 2]);
         layer.variance_stale = true;
         Ok(crate::gp::tile_windows(&layer.support, &grid))
     }
 
-    /// Predicts `model` again in the tiles of `subset` of `layer` (the mean alone, or mean
-    /// and variance), in place: those tiles as [`Gpu::predict_on_device`] computes them.
-    pub(crate) fn repredict_tiles(
+    /// Predicts `model` again, in `layer`'s mode, in the marked 32×32 tiles of `layer`
+    /// (the mean alone, or mean and variance), in place: those tiles as
+    /// [`Gpu::predict_on_device`] computes them.
+    fn repredict_tiles(
         &self,
         layer: &mut DeviceLayer,
         model: &GpModel,
-        mode: PredictMode,
-        subset: Subset<'_>,
+        marked: &[bool],
+        mean_only: bool,
     ) -> Result<()> {
-        let (radii, radius) = model.mode_radii(mode)?;
+        let (radii, radius) = model.mode_radii(layer.mode)?;
         let grid = layer.spec;
+        let tiles = device_tiles(&grid, marked);
+        let subset = Subset {
+            tiles: &tiles,
+            mean_only,
+        };
         self.predict_into(model, &grid, &radii, radius, &mut layer.bands, Some(subset))?;
         Ok(())
     }
