@@ -66,9 +66,28 @@ pub(crate) struct GpArgs {
     #[arg(long)]
     pub(crate) exact: bool,
 
-    /// τ, the largest difference from the exact posterior allowed in μ and σ at any cell.
+    /// τ, the largest difference from the exact posterior allowed in μ and σ at any cell
+    /// (in μ and σ² for the local model).
     #[arg(long, value_name = "TAU", allow_negative_numbers = true, default_value_t = gp::DEFAULT_TOLERANCE)]
     pub(crate) tolerance: f64,
+
+    /// How to fit the layer: `dense`, the exact GP (a Cholesky of every answer: O(n³)
+    /// time, 16n² bytes: 20,000 answers take minutes and 10 GB); `local`, a sparse
+    /// factor of the covariance truncated where the kernel is below 1e-15 and its
+    /// selected inverse (time and memory grow with the answers near each place), within
+    /// a bound of the exact GP that it computes and reports (the layer's YAML, `bounds`);
+    /// `auto`, dense up to 4096 answers and local beyond (dense with --fit-hyper).
+    #[arg(long = "gp-method", value_name = "auto|dense|local", default_value = "auto", value_parser = parse_method)]
+    pub(crate) method: gp::FitMethod,
+}
+
+fn parse_method(s: &str) -> Result<gp::FitMethod, String> {
+    match s {
+        "auto" => Ok(gp::FitMethod::Auto),
+        "dense" => Ok(gp::FitMethod::Dense),
+        "local" => Ok(gp::FitMethod::Local),
+        _ => Err(format!("`{s}`: the method is auto, dense or local")),
+    }
 }
 
 fn parse_time_kernel(s: &str) -> Result<TimeKernel, String> {

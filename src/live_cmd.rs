@@ -524,6 +524,7 @@ pub(crate) fn open_session(
         hyper,
         fit_hyper: args.gp.fit_hyper,
         mode: args.gp.mode(),
+        method: args.gp.method,
     });
     session.set_weights(ratio[0], &ratio[1..])?;
     let journal = match &args.journal {

@@ -118,6 +118,7 @@ pub(crate) fn run(args: &MapArgs) -> Result<()> {
         hyper: start,
         fit_hyper: args.gp.fit_hyper,
         mode: args.gp.mode(),
+        method: args.gp.method,
     });
     let file = args.observations.display();
     let mut kept = Vec::with_capacity(obs.len());
@@ -202,6 +203,8 @@ pub(crate) fn run(args: &MapArgs) -> Result<()> {
             "log_marginal_likelihood": report.log_marginal_likelihood,
             "jitter": report.jitter,
             "mode": if args.gp.exact { "exact" } else { "compact" },
+            "method": report.method,
+            "bounds": report.bounds,
             "tolerance": (!args.gp.exact).then_some(args.gp.tolerance),
             "radius_m": report.radius_m,
             "mean_neighbours": report.mean_neighbours,
@@ -226,6 +229,16 @@ pub(crate) fn run(args: &MapArgs) -> Result<()> {
             report.fit_ms,
             report.predict_ms
         );
+        if let Some([m, v]) = report.bounds {
+            eprintln!(
+                "local model{}: within {m:.1e} of the exact GP's mean and {v:.1e} of its variance at every cell",
+                if session.backend().0 == "gpu" {
+                    " (fitted and predicted on the CPU: the GPU holds only the dense model)"
+                } else {
+                    ""
+                }
+            );
+        }
     }
     Ok(())
 }

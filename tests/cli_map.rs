@@ -482,3 +482,134 @@ fn map_in_space_time_matches_the_engine_and_needs_times() {
     bad.extend(["--time-kernel", "gaussian", "--time-scale", "0"]);
     fails_with(&bad, &["time scale must be a positive number"]);
 }
+
+/// `--gp-method local` against `--gp-method dense` on ~1,700 answers (nine passes along
+/// the streets of a 90 m yard, jittered, and lone answers between them): both layers read
+/// back by NumPy, the local one within the bounds its YAML and `--json` report.
+#[test]
+fn the_local_method_is_within_its_reported_bounds_of_the_dense_one() {
+    let Some(python) = common::oracle_python() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // 90 m × 90 m of free 0.25 m cells.
+    let img = image::GrayImage::from_pixel(360, 360, image::Luma([254]));
+    img.save(d.join("yard.pgm")).unwrap();
+    std::fs::write(
+        d.join("yard.yaml"),
+        "image: yard.pgm\nresolution: 0.25\norigin: [0.0, 0.0, 0.0]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.25\n",
+    )
+    .unwrap();
+    let mut r = common::xorshift(11);
+    let mut u = move || (r() >> 11) as f64 / (1u64 << 53) as f64;
+    let mut csv = String::from("x,y,label\n");
+    let mut n = 0;
+    for _ in 0..9 {
+        for street in [15.0, 45.0, 75.0] {
+            let mut t = 3.0 * u();
+            while t < 90.0 {
+                for (x, y) in [(t, street), (street, t)] {
+                    let label = if u() < 0.3 { "crowd" } else { "free" };
+                    csv += &format!("{:.3},{:.3},{label}\n", x + u() - 0.5, y + u() - 0.5);
+                    n += 1;
+                }
+                t += 3.0;
+            }
+        }
+    }
+    for _ in 0..60 {
+        csv += &format!("{:.3},{:.3},free\n", 90.0 * u(), 90.0 * u());
+        n += 1;
+    }
+    std::fs::write(d.join("obs.csv"), csv).unwrap();
+    let run = |method: &str| -> serde_json::Value {
+        let out = d.join(method).join("crowd");
+        let o = common::ok(&[
+            "map",
+            "--map",
+            d.join("yard.yaml").to_str().unwrap(),
+            "--observations",
+            d.join("obs.csv").to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--time-kernel",
+            "static",
+            "--gp-method",
+            method,
+            "--json",
+            "-q",
+        ]);
+        serde_json::from_slice(&o.stdout).expect("--json prints JSON")
+    };
+    let dense = run("dense");
+    let local = run("local");
+    // A jittered answer may fall off the map's edge (a warning, left out).
+    let used = dense["observations_used"].as_u64().unwrap();
+    assert!(
+        used + 10 >= n as u64 && local["observations_used"] == used,
+        "{used} of {n}"
+    );
+    assert_eq!(dense["method"], "dense");
+    assert_eq!(local["method"], "local");
+    assert!(dense["bounds"].is_null());
+    let bounds: Vec<f64> = local["bounds"]
+        .as_array()
+        .expect("a local layer reports its bounds")
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    assert!(bounds[0] <= 1e-6 && bounds[1] <= 1e-6, "bounds {bounds:?}");
+    let yaml = std::fs::read_to_string(d.join("local/crowd.yaml")).unwrap();
+    assert!(
+        yaml.contains("method: local") && yaml.contains("bounds:"),
+        "{yaml}"
+    );
+    let script = format!(
+        "import numpy as np\n\
+         a = {{k: np.load('{d}/dense/crowd_' + k + '.npy') for k in ('mean', 'var')}}\n\
+         b = {{k: np.load('{d}/local/crowd_' + k + '.npy') for k in ('mean', 'var')}}\n\
+         assert a['mean'].shape == (360, 360) and b['var'].dtype == np.float64\n\
+         print(np.abs(a['mean'] - b['mean']).max(), np.abs(a['var'] - b['var']).max(), a['var'].min())\n",
+        d = d.display()
+    );
+    let o = Command::new(&python)
+        .args(["-c", &script])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let printed = String::from_utf8(o.stdout).unwrap();
+    let v: Vec<f64> = printed
+        .split_whitespace()
+        .map(|x| x.parse().unwrap())
+        .collect();
+    println!(
+        "{used} answers: |Δμ| {:.2e} (bound {:.2e}), |Δσ²| {:.2e} (bound {:.2e}); local fit {} ms + predict {} ms, dense {} + {} ms",
+        v[0],
+        bounds[0],
+        v[1],
+        bounds[1],
+        local["fit_ms"],
+        local["predict_ms"],
+        dense["fit_ms"],
+        dense["predict_ms"]
+    );
+    // The dense layer is itself within τ = 1e-6 of the exact GP (in μ and σ, so 1e-6 in σ²).
+    assert!(
+        v[0] <= bounds[0] + 1e-6,
+        "|Δμ| {} above {}",
+        v[0],
+        bounds[0]
+    );
+    assert!(
+        v[1] <= bounds[1] + 1e-6,
+        "|Δσ²| {} above {}",
+        v[1],
+        bounds[1]
+    );
+    assert!(
+        v[2] < 0.1,
+        "the answers lower the variance somewhere: {}",
+        v[2]
+    );
+}

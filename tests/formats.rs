@@ -320,6 +320,8 @@ fn gp_layer_round_trip() {
         hyper: Some(GpHyper::default()),
         observations: 9,
         at: Some(12.5),
+        method: None,
+        bounds: None,
     };
     layer::write_gp_layer(&paths, &grid, &mean, &var, info).unwrap();
     let back = layer::read(&paths.yaml).unwrap();

@@ -491,3 +491,52 @@ fn tile_skips_keep_every_cost_map_equal_to_the_batch() {
     println!("tile skips: the mean predicted again on {share:.3} of the grid per answer");
     assert!(share < 0.9, "the drift bound skipped too little: {share}");
 }
+
+/// A local layer (`FitMethod::Local`) in a session: on the CPU, and on the GPU backend,
+/// which fits and predicts it on the host and says so in the report; both equal the
+/// model's own prediction, and the session takes each new answer into a new local fit.
+#[test]
+fn a_local_layer_is_the_local_model_on_both_backends() {
+    let occ = yard(160, 0.25);
+    let obs = answers(400, 40.0, 5);
+    let hyper = GpHyper::default();
+    let spec = LayerSpec {
+        method: amg_engine::gp::FitMethod::Local,
+        ..LayerSpec::new("crowd", hyper)
+    };
+    let mut backends: Vec<(&str, Box<dyn Backend>)> = vec![("cpu", Box::new(CpuBackend))];
+    if common::gpu().is_some() {
+        backends.push(("gpu", Box::new(common::own_gpu().unwrap())));
+    }
+    let data = TrainingSet::from_observations(&obs).unwrap();
+    let model = GpModel::fit_local(&data, hyper, amg_engine::gp::DEFAULT_TOLERANCE).unwrap();
+    let want = model
+        .predict_grid(occ.spec(), PredictMode::default(), None)
+        .unwrap();
+    for (name, backend) in backends {
+        let mut s = Session::new(&occ, SessionParams::default(), backend).unwrap();
+        let layer = s.add_gp_layer(spec.clone());
+        s.observe(layer, obs[..399].to_vec()).unwrap();
+        s.update(None).unwrap();
+        s.observe(layer, obs[399..].to_vec()).unwrap();
+        let report = s.update(None).unwrap().layers[0].clone();
+        assert_eq!(report.method, amg_engine::gp::FitMethod::Local, "{name}");
+        assert_eq!(report.used, 400, "{name}");
+        assert_eq!(report.bounds, want.bounds, "{name}");
+        let l = s.layer(0).unwrap();
+        // The device keeps a layer as f32.
+        let tol = if name == "gpu" { GPU_GP_TOL } else { 0.0 };
+        let (dm, dv) = (
+            max_abs_diff(&l.mean, &want.mean),
+            max_abs_diff(&l.variance, &want.variance),
+        );
+        println!(
+            "{name}: local layer |Δμ| {dm:.2e}, |Δσ²| {dv:.2e} from the model's own prediction"
+        );
+        assert!(
+            dm <= tol && dv <= tol,
+            "{name}: |Δμ| {dm:e}, |Δσ²| {dv:e} above {tol:e}"
+        );
+        s.plan([1.0, 20.0], [39.0, 20.0]).unwrap();
+    }
+}

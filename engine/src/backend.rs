@@ -38,6 +38,14 @@ impl LayerData {
         }
     }
 
+    /// A local model's computed bounds `[|Δμ|, |Δσ²|]` against the exact GP.
+    pub fn bounds(&self) -> Option<[f64; 2]> {
+        match &self.0 {
+            LayerRepr::Host(l) => l.layer.bounds,
+            LayerRepr::Device(d) => d.bounds,
+        }
+    }
+
     /// Answers that entered a tile of the prediction, on average.
     pub fn mean_neighbours(&self) -> f64 {
         match &self.0 {
@@ -392,6 +400,7 @@ impl Backend for CpuBackend {
                 variance: variance.to_vec(),
                 radius: None,
                 mean_neighbours: 0.0,
+                bounds: None,
             },
         ))))
     }
@@ -650,8 +659,18 @@ impl Backend for Gpu {
         model: &GpModel,
         grid: &GridSpec,
         mode: PredictMode,
-        _progress: Option<&(dyn Fn(u64) + Sync)>,
+        progress: Option<&(dyn Fn(u64) + Sync)>,
     ) -> Result<LayerData> {
+        if model.is_local() {
+            // The device holds the dense model's inverse; a local model's layer is
+            // predicted on the host (the report's method says `local`) and uploaded.
+            let layer = model.predict_grid(grid, mode, progress)?;
+            let mut d = Gpu::upload_layer(self, grid, &layer.mean, &layer.variance)?;
+            d.mode = mode;
+            d.mean_neighbours = layer.mean_neighbours;
+            d.bounds = layer.bounds;
+            return Ok(LayerData(LayerRepr::Device(d)));
+        }
         Ok(LayerData(LayerRepr::Device(
             self.predict_on_device(model, grid, mode)?,
         )))

@@ -41,7 +41,7 @@ use crate::costmap::{CostMap, Inflation};
 use crate::formats::OccupancyGrid;
 use crate::formats::layer::{self, LayerInfo, LayerPaths};
 use crate::gp::{
-    self, FitReport, GpHyper, GpLayer, GpModel, HyperBounds, PredictMode, TrainingSet,
+    self, FitMethod, FitReport, GpHyper, GpLayer, GpModel, HyperBounds, PredictMode, TrainingSet,
 };
 use crate::kernel::TimeKernel;
 use crate::observation::Observation;
@@ -96,6 +96,8 @@ pub struct LayerSpec {
     pub fit_hyper: bool,
     /// Exact or compact prediction.
     pub mode: PredictMode,
+    /// The dense exact model, the local one, or by the number of answers.
+    pub method: FitMethod,
 }
 
 impl LayerSpec {
@@ -107,6 +109,7 @@ impl LayerSpec {
             hyper,
             fit_hyper: gp::DEFAULT_FIT_HYPER,
             mode: PredictMode::default(),
+            method: FitMethod::default(),
         }
     }
 }
@@ -184,6 +187,12 @@ pub struct LayerReport {
     pub predicted_cells: u64,
     /// Whether the last update recomputed this layer.
     pub recomputed: bool,
+    /// How the model was fitted: dense (exact) or local.
+    pub method: FitMethod,
+    /// A local model's computed bounds `[|Δμ|, |Δσ²|]` against the exact GP (see
+    /// [`gp::local`]); `None` for the dense model, within its τ.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub bounds: Option<[f64; 2]>,
 }
 
 /// What the last [`Session::update`] did.
@@ -820,6 +829,12 @@ impl Session {
         let spec = *self.spec();
         let paths = LayerPaths::new(prefix);
         create_parent(prefix)?;
+        let (method, bounds) = match &self.layers[i].source {
+            Source::Gp {
+                report: Some(r), ..
+            } => (Some(r.method), r.bounds),
+            _ => (None, None),
+        };
         let (name, hyper, used, at, answers) = match &self.layers[i].source {
             Source::Gp {
                 spec: ls,
@@ -844,6 +859,8 @@ impl Session {
             hyper: Some(hyper),
             observations: used,
             at,
+            method,
+            bounds,
         };
         layer::write_gp_layer(&paths, &spec, &values.mean, &values.variance, info)?;
         let img = render::gp_layer_image(
@@ -935,6 +952,8 @@ fn new_report(ls: &LayerSpec, answers: &[Observation], hyper: GpHyper, at: f64) 
         predict_ms: 0.0,
         predicted_cells: 0,
         recomputed: true,
+        method: FitMethod::Dense,
+        bounds: None,
     }
 }
 
@@ -978,6 +997,10 @@ impl GpState<'_> {
         let (Some(model), Some(data)) = (self.model.as_mut(), self.data.as_mut()) else {
             return Ok(None);
         };
+        if model.is_local() {
+            // A local model has no dense factor to extend: it is fitted again.
+            return Ok(None);
+        }
         let hyper = model.hyper();
         let want = window_indices(&hyper, answers, at);
         let old = self.fitted.len();
@@ -1143,7 +1166,14 @@ impl GpState<'_> {
         } else {
             (idx, window)
         };
-        let mut model = GpModel::fit(&window, hyper)?;
+        let local = ls.method.is_local(window.len(), ls.mode) && !ls.fit_hyper
+            || (ls.fit_hyper && ls.method == FitMethod::Local);
+        let mut model = match (local, ls.mode) {
+            (true, PredictMode::Compact { tolerance }) => {
+                GpModel::fit_local(&window, hyper, tolerance)?
+            }
+            _ => GpModel::fit(&window, hyper)?,
+        };
         model.set_at(at)?;
         report.fit_ms = t_fit.elapsed().as_secs_f64() * 1e3;
         let t_pred = Instant::now();
@@ -1155,10 +1185,15 @@ impl GpState<'_> {
         report.used = window.len();
         report.retired = known - idx.len();
         report.hyper = hyper;
-        report.log_marginal_likelihood = Some(model.log_marginal_likelihood());
+        report.log_marginal_likelihood =
+            Some(model.log_marginal_likelihood()).filter(|v| v.is_finite());
         report.lml_evaluations = evaluations;
         report.jitter = model.jitter();
         report.radius_m = radius.is_finite().then_some(radius);
+        if model.is_local() {
+            report.method = FitMethod::Local;
+            report.bounds = data.bounds();
+        }
         *self.data = Some(data);
         *self.model = Some(model);
         *self.fitted = idx;

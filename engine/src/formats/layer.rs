@@ -33,6 +33,13 @@ pub struct LayerInfo {
     /// The time the layer was predicted at, seconds (under a time kernel).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub at: Option<f64>,
+    /// How the model was fitted: `dense` (the exact GP, within the compact path's τ) or
+    /// `local` (within `bounds`). Absent in files written before the local model.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub method: Option<crate::gp::FitMethod>,
+    /// A local model's computed bounds `[|Δμ|, |Δσ²|]` against the exact GP at every cell.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bounds: Option<[f64; 2]>,
 }
 
 #[derive(serde::Deserialize)]

@@ -51,6 +51,7 @@
 
 mod hyperfit;
 mod incremental;
+pub mod local;
 mod window;
 
 pub use hyperfit::{FitReport, HyperBounds, fit_hyper, lml_and_gradient};
@@ -463,6 +464,51 @@ pub struct GpModel {
     at: f64,
     /// `wᵢ = kt(T − tᵢ)` for every point.
     time_weights: Vec<f64>,
+    /// The sparse solve of a local model ([`GpModel::fit_local`]); `None` for the exact
+    /// dense model (then `inverse` and `chol` hold it).
+    local: Option<std::sync::Arc<local::LocalFit>>,
+}
+
+/// How a layer's model is fitted.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FitMethod {
+    /// The dense exact model up to [`LOCAL_ABOVE`] answers, the local one beyond (and for
+    /// a fit whose dense matrices would not fit in memory).
+    #[default]
+    Auto,
+    /// The exact GP: a dense Cholesky of all the answers (O(n³), 16n² bytes).
+    Dense,
+    /// The local model of [`local`]: a sparse solve for the mean, local GPs with a halo
+    /// for the variance, within a computed bound of the exact GP.
+    Local,
+}
+
+impl std::fmt::Display for FitMethod {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            FitMethod::Auto => "auto",
+            FitMethod::Dense => "dense",
+            FitMethod::Local => "local",
+        })
+    }
+}
+
+/// Above this many answers [`FitMethod::Auto`] fits the local model.
+pub const LOCAL_ABOVE: usize = 4096;
+
+impl FitMethod {
+    /// Whether a fit of `n` answers with this method is local (the exact mode needs the
+    /// dense model).
+    pub fn is_local(self, n: usize, mode: PredictMode) -> bool {
+        match (self, mode) {
+            (_, PredictMode::Exact) | (FitMethod::Dense, _) => false,
+            (FitMethod::Local, _) => true,
+            (FitMethod::Auto, _) => {
+                n > LOCAL_ABOVE || memory::check(String::new(), 3 * (n as u128).pow(2) * 8).is_err()
+            }
+        }
+    }
 }
 
 /// How to predict on a grid.
@@ -501,6 +547,9 @@ pub struct GpLayer {
     pub radius: Option<f64>,
     /// The mean number of observations that entered a tile.
     pub mean_neighbours: f64,
+    /// For a local model, the computed bounds `(|Δμ|, |Δσ²|)` against the exact GP at
+    /// every cell (see [`local`]); `None` for the dense model, whose bound is its τ.
+    pub bounds: Option<[f64; 2]>,
 }
 
 impl GpModel {
@@ -549,7 +598,59 @@ impl GpModel {
             min_noise,
             at,
             time_weights: time_weights(&hyper, data.times(), at),
+            local: None,
         })
+    }
+
+    /// Fits the local model of [`local`] (to predict at the newest answer's time within
+    /// `tolerance`): a sparse factor of the truncated covariance, α̃ and the selected
+    /// inverse; no dense matrix.
+    pub fn fit_local(data: &TrainingSet, hyper: GpHyper, tolerance: f64) -> Result<Self> {
+        hyper.validate()?;
+        check_tolerance(tolerance)?;
+        if data.is_empty() {
+            return Err(Error::NoObservations(
+                "the training set is empty".to_string(),
+            ));
+        }
+        data.check_times(hyper.time_kernel)?;
+        let noise = data.noise_terms(&hyper);
+        let min_noise = noise.iter().copied().fold(f64::INFINITY, f64::min);
+        let at = data.newest().unwrap_or(0.0);
+        let mut model = GpModel {
+            hyper,
+            data: data.clone(),
+            alpha: vec![0.0; data.len()],
+            inverse: Mat::new(),
+            chol: Mat::new(),
+            log_det_half: f64::NAN,
+            jitter: 0.0,
+            min_noise,
+            at,
+            time_weights: time_weights(&hyper, data.times(), at),
+            local: None,
+        };
+        // Every pair of answers a patch's variance takes must be on the sparse pattern:
+        // within twice the interpolant's radius (time weight 1) plus a patch's diagonal.
+        let delta = local::variance_delta(data.points(), &hyper, tolerance, min_noise);
+        let pair = 2.0 * hyper.kernel().radius_for(delta / hyper.signal_var) + 5.0;
+        let (alpha, fit) = local::fit(data, &hyper, &noise, delta, pair)?;
+        model.alpha = alpha;
+        model.local = Some(std::sync::Arc::new(fit));
+        Ok(model)
+    }
+
+    /// Whether this is a local model ([`GpModel::fit_local`]).
+    pub fn is_local(&self) -> bool {
+        self.local.is_some()
+    }
+
+    /// A local model's fit: the sparse factor's values, the solve's residual and the
+    /// bound on `‖α − α̃‖₂` it gives.
+    pub fn local_solve(&self) -> Option<(usize, f64, f64)> {
+        self.local
+            .as_ref()
+            .map(|f| (f.factor_values, f.residual, f.alpha_error))
     }
 
     /// The prediction time T, seconds: the newest answer's time unless set by
@@ -857,6 +958,9 @@ impl GpModel {
             ),
             grid.cells() as u128 * 16,
         )?;
+        if let Some(fit) = &self.local {
+            return self.predict_grid_local(fit, grid, mode, progress);
+        }
         let (radii, radius) = self.mode_radii(mode)?;
         let (w, h) = (grid.width(), grid.height());
         let mut mean = vec![0.0; grid.cells()];
@@ -887,6 +991,58 @@ impl GpModel {
             variance,
             radius: radius.is_finite().then_some(radius),
             mean_neighbours: neighbours as f64 / tiles as f64,
+            bounds: None,
+        })
+    }
+
+    /// [`GpModel::predict_grid`] for a local model: the mean from α̃ with half of τ for
+    /// its compact rule, the variance of [`local::predict_variance`].
+    fn predict_grid_local(
+        &self,
+        fit: &local::LocalFit,
+        grid: &GridSpec,
+        mode: PredictMode,
+        progress: Option<&(dyn Fn(u64) + Sync)>,
+    ) -> Result<GpLayer> {
+        let PredictMode::Compact { tolerance } = mode else {
+            return Err(Error::InvalidArgument(
+                "a local model predicts within a tolerance: the exact mode needs the dense model"
+                    .to_string(),
+            ));
+        };
+        check_tolerance(tolerance)?;
+        let mut mean = vec![0.0; grid.cells()];
+        self.predict_mean_tiles(
+            grid,
+            PredictMode::Compact {
+                tolerance: 0.5 * tolerance,
+            },
+            &mut mean,
+            None,
+        )?;
+        let (_, radius) = self.mode_radii(mode)?;
+        // The interpolant's radii: where an answer's kernel may reach δ.
+        let radii = self.radii_for(fit.delta / self.hyper.signal_var);
+        let noise = self.data.noise_terms(&self.hyper);
+        let mut variance = vec![0.0; grid.cells()];
+        let (vbound, neighbours) = local::predict_variance(
+            &self.data,
+            &self.hyper,
+            &self.time_weights,
+            &noise,
+            fit,
+            &radii,
+            grid,
+            tolerance,
+            &mut variance,
+            progress,
+        )?;
+        Ok(GpLayer {
+            mean,
+            variance,
+            radius: radius.is_finite().then_some(radius),
+            mean_neighbours: neighbours,
+            bounds: Some([0.5 * tolerance + fit.mean_solve_bound(), vbound]),
         })
     }
 

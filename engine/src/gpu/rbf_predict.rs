@@ -9,6 +9,7 @@
 //! band's output its own buffer within the device's binding limit.
 
 use super::{Gpu, band_rows};
+use crate::gp::local::AnswerGrid;
 use crate::gp::{GpLayer, GpModel, PredictMode, TileBox};
 use crate::{Error, GridSpec, Result};
 
@@ -62,6 +63,8 @@ pub struct DeviceLayer {
     /// Whether the variance is behind the mean (after a new time re-predicted the mean
     /// alone).
     pub(crate) variance_stale: bool,
+    /// A local model's bounds (its layer predicted on the host and uploaded).
+    pub(crate) bounds: Option<[f64; 2]>,
 }
 
 impl DeviceLayer {
@@ -78,6 +81,7 @@ impl DeviceLayer {
             spent: vec![[0.0; 2]; tiles],
             support: vec![true; tiles],
             variance_stale: false,
+            bounds: None,
         }
     }
 
@@ -89,79 +93,6 @@ impl DeviceLayer {
     /// How many bands the layer was split into (1 when it fits one binding).
     pub fn bands(&self) -> usize {
         self.bands.len()
-    }
-}
-
-/// Observations bucketed on a square grid of side `side` metres, for neighbour queries.
-struct Buckets {
-    x0: f64,
-    y0: f64,
-    side: f64,
-    nx: usize,
-    ny: usize,
-    start: Vec<usize>,
-    items: Vec<usize>,
-}
-
-impl Buckets {
-    fn new(points: &[[f64; 2]], side: f64) -> Self {
-        let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
-        for p in points {
-            x0 = x0.min(p[0]);
-            y0 = y0.min(p[1]);
-            x1 = x1.max(p[0]);
-            y1 = y1.max(p[1]);
-        }
-        let nx = (((x1 - x0) / side) as usize + 1).min(4096);
-        let ny = (((y1 - y0) / side) as usize + 1).min(4096);
-        let side = side.max((x1 - x0) / nx as f64).max((y1 - y0) / ny as f64) * (1.0 + 1e-12);
-        let key = |p: &[f64; 2]| {
-            let bx = (((p[0] - x0) / side) as usize).min(nx - 1);
-            let by = (((p[1] - y0) / side) as usize).min(ny - 1);
-            by * nx + bx
-        };
-        let mut count = vec![0usize; nx * ny + 1];
-        for p in points {
-            count[key(p) + 1] += 1;
-        }
-        for i in 1..count.len() {
-            count[i] += count[i - 1];
-        }
-        let mut fill = count.clone();
-        let mut items = vec![0; points.len()];
-        for (i, p) in points.iter().enumerate() {
-            let k = key(p);
-            items[fill[k]] = i;
-            fill[k] += 1;
-        }
-        Buckets {
-            x0,
-            y0,
-            side,
-            nx,
-            ny,
-            start: count,
-            items,
-        }
-    }
-
-    /// Calls `f` with every observation in a bucket that meets the box.
-    fn query(&self, bx: [f64; 4], mut f: impl FnMut(usize)) {
-        let clampx =
-            |x: f64| (((x - self.x0) / self.side).floor().max(0.0) as usize).min(self.nx - 1);
-        let clampy =
-            |y: f64| (((y - self.y0) / self.side).floor().max(0.0) as usize).min(self.ny - 1);
-        if bx[1] < self.x0 || bx[3] < self.y0 {
-            return;
-        }
-        for by in clampy(bx[2])..=clampy(bx[3]) {
-            for bxx in clampx(bx[0])..=clampx(bx[1]) {
-                let k = by * self.nx + bxx;
-                for &i in &self.items[self.start[k]..self.start[k + 1]] {
-                    f(i);
-                }
-            }
-        }
     }
 }
 
@@ -216,6 +147,7 @@ impl Gpu {
             spent: vec![[0.0; 2]; support.len()],
             support,
             variance_stale: false,
+            bounds: None,
         })
     }
 
@@ -348,7 +280,8 @@ impl Gpu {
             self.upload("inverse", &inv)
         };
         let exact = !radius.is_finite();
-        let buckets = (!exact).then(|| Buckets::new(data.points(), radius.max(TILE as f64 * res)));
+        let buckets =
+            (!exact).then(|| AnswerGrid::new(data.points(), radius.max(TILE as f64 * res)));
         let tiles_x = w.div_ceil(TILE);
         let fresh = bands.is_empty();
         let layout: Vec<(usize, usize)> = if fresh {
@@ -406,7 +339,7 @@ impl Gpu {
                         );
                         let ([x0, x1], [y0, y1]) = (tile.x, tile.y);
                         near.clear();
-                        b.query([x0 - radius, x1 + radius, y0 - radius, y1 + radius], |i| {
+                        b.candidates([x0 - radius, x1 + radius, y0 - radius, y1 + radius], |i| {
                             if tile.within(data.points()[i], radii[i]) {
                                 near.push(i as u32);
                             }
@@ -515,6 +448,7 @@ impl Gpu {
             variance,
             radius: layer.radius,
             mean_neighbours: layer.mean_neighbours,
+            bounds: layer.bounds,
         })
     }
 
@@ -536,14 +470,14 @@ mod tests {
     }
 
     #[test]
-    fn buckets_find_every_point_in_a_box() {
+    fn the_answer_grid_finds_every_point_in_a_box() {
         let pts: Vec<[f64; 2]> = (0..200)
             .map(|i| [((i * 37) % 101) as f64 * 0.7, ((i * 53) % 89) as f64 * 0.3])
             .collect();
-        let b = Buckets::new(&pts, 5.0);
+        let b = AnswerGrid::new(&pts, 5.0);
         let bx = [10.0, 30.0, 3.0, 12.0];
         let mut got = Vec::new();
-        b.query(bx, |i| got.push(i));
+        b.candidates(bx, |i| got.push(i));
         for (i, p) in pts.iter().enumerate() {
             if p[0] >= bx[0] && p[0] <= bx[1] && p[1] >= bx[2] && p[1] <= bx[3] {
                 assert!(got.contains(&i), "point {i} {p:?} missed");

@@ -1,0 +1,1169 @@
+//! The crowd layer at campus scale: a fit and a prediction whose time and memory grow with
+//! the answers *near* each place, within a bound of the exact GP that is computed and
+//! reported.
+//!
+//! # The method, and why
+//!
+//! The exact GP factors the dense n×n `K + D` (O(n³) time, 16n² bytes for the factor and
+//! the inverse), and a cell's variance needs the block of `(K + D)⁻¹` over the answers
+//! near it. The kernel is local: at ℓ = 3 m an answer's covariance falls below 1e-15·σf²
+//! beyond 25 m. The alternatives weighed (measured on a street grid: streets every 30 m, an
+//! answer every 3 m, 1 to 6 passes, ℓ 3 m, σf² 0.25, σn² 0.05):
+//!
+//! * **Local GPs on tiles with a halo.** Each place is exact for the answers it sees, and
+//!   the variance converges fast with the halo (4e-9 at 20 m), but the mean does not:
+//!   `(K + D)⁻¹` decays about a decade per 10 m, so a 50 m halo still leaves 1e-9 to 3e-8 in
+//!   the mean, and the halos of neighbouring tiles overlap so much that their dense factors
+//!   cost ~5e11 flops at 20,000 answers on 4096² (tried: 97 s).
+//! * **Vecchia / nearest-neighbour GPs** (GpGp): linear in n, but their error against the
+//!   exact GP depends on the ordering and the conditioning sets and has no bound.
+//! * **Covariance tapering** (Furrer, Genton & Nychka 2006) with a Wendland taper changes
+//!   the kernel (ℓ shrinks from 3 m to ~2.3 m at the compact radius).
+//! * **Plain truncation with a sparse Cholesky**, taken here: `K̃` keeps every pair of
+//!   answers closer than a radius r (at least where the kernel falls below
+//!   [`TRUNCATION`]`·σf²`, and at least twice the interpolant's radius plus a patch, so
+//!   that every pair a cell's variance takes is kept), `K̃ + D` is positive definite
+//!   whenever `‖K − K̃‖₂ < σn,min²` (checked), and it is factored sparse
+//!   (faer's supernodal Cholesky, in a nested-dissection order of the plane: recursive
+//!   bisection across the wider side, the answers within r/2 of each cut after both
+//!   halves). α̃ comes from the factor; the entries of `(K̃ + D)⁻¹` on the factor's pattern
+//!   from a **supernodal selected inversion** (Takahashi's equations, from the last
+//!   supernode back: `Z_RJ = −Z_RR·L_RJ·L_JJ⁻¹`, `Z_JJ = L_JJ⁻ᵀL_JJ⁻¹ − (L_RJL_JJ⁻¹)ᵀZ_RJ`),
+//!   which faer does not have. The factor and the inverse together take 16 bytes per
+//!   value of the factor: O(answers near each place), not O(n²).
+//!
+//! **Prediction.** The mean is `m + k*ᵀα̃` by the dense path's own code (its compact rule
+//! at τ/2). The variance is predicted over ~3.2 m patches: the kernel of each answer
+//! whose kernel may reach δ at the patch (`variance_delta`) is interpolated on p×p
+//! tensor Chebyshev nodes (`k ≈ Ĉφ(x)`, p from 8 until the interpolant's share of the
+//! bound is below τ/2), so a cell costs a p²×p² quadratic form `φᵀ(ĈᵀB̃Ĉ)φ` instead of an
+//! |S|² one.
+//!
+//! # The bounds (rounding aside, as in the compact path)
+//!
+//! With `E = K − K̃`, `‖E‖₂ ≤ maxᵢ Σⱼ|Eᵢⱼ|` (E is symmetric), bounded cell by cell of a
+//! grid over the answers (a pair is at least its cells' gap apart, and beyond r when
+//! dropped); `λmin(K + D) ≥ σn,min²` and `λmin(K̃ + D) ≥ σn,min² − ‖E‖₂ =: σ̃²`.
+//!
+//! **Mean.** With r the recomputed residual of the solve,
+//! `‖α − α̃‖₂ ≤ (‖r‖₂ + ‖E‖₂‖α̃‖₂)/σn,min²`, so
+//! `|Δμ(x)| ≤ ‖k(x)‖₂·‖α − α̃‖₂ + τ/2`, with `‖k(x)‖₂ ≤ σf²·√(N·Σ e^{−gap²/ℓ²})` over a grid of
+//! ℓ cells (N the most answers one holds).
+//!
+//! **Variance.** `B − B̃ = −B·E·B̃`, so `|kᵀ(B − B̃)k| ≤ ‖k‖₂²‖E‖₂/(σn,min²σ̃²)`. The
+//! interpolant and the answers left out of it (their kernel bounded by their distance to
+//! the patch, every answer beyond r at least r away) make `k = Ĉφ + e`, `‖e‖₂ ≤ E_p`
+//! (measured on every answer's axis factors at the patch's cells), and move the quadratic
+//! form by at most `2E_p√q̂/σ̃ + E_p²/σ̃²`, q̂ the computed form
+//! (`‖B̃Ĉφ‖ ≤ ‖B̃^½‖·√q̂`). The bound is on σ², where the dense path's τ is on σ.
+//!
+//! The largest bound of each over the grid is the layer's `bounds`.
+
+use super::{GpHyper, TILE, TileBox, TrainingSet};
+use crate::kernel::Rbf;
+use crate::{Error, GridSpec, Result, memory};
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::sparse::linalg::SupernodalThreshold;
+use faer::sparse::linalg::cholesky::supernodal::{SupernodalLltRef, SymbolicSupernodalCholesky};
+use faer::sparse::linalg::cholesky::{
+    CholeskySymbolicParams, LltRef, SymbolicCholesky, SymbolicCholeskyRaw, SymmetricOrdering,
+    factorize_symbolic_cholesky,
+};
+use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
+use faer::{Accum, Conj, Mat, Par, Side};
+use rayon::prelude::*;
+
+/// The kernel value, relative to σf², below which the sparse system drops a pair.
+pub const TRUNCATION: f64 = 1e-15;
+
+/// The side of a patch (one interpolant), metres, before rounding to whole cells.
+const PATCH_M: f64 = 3.2;
+/// The first interpolation order tried, and the largest.
+const ORDER_START: usize = 8;
+const ORDER_MAX: usize = 16;
+
+/// A uniform grid over the answers, each cell listing the answers in it (row-major CSR).
+#[derive(Debug, Clone)]
+pub(crate) struct AnswerGrid {
+    cell: f64,
+    x0: f64,
+    y0: f64,
+    cols: usize,
+    rows: usize,
+    start: Vec<u32>,
+    items: Vec<u32>,
+}
+
+impl AnswerGrid {
+    /// Cells of side `cell` metres (larger where the answers spread so far that there
+    /// would be more than 4 cells an answer).
+    pub(crate) fn new(points: &[[f64; 2]], cell: f64) -> Self {
+        let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+        for p in points {
+            x0 = x0.min(p[0]);
+            y0 = y0.min(p[1]);
+            x1 = x1.max(p[0]);
+            y1 = y1.max(p[1]);
+        }
+        if points.is_empty() {
+            (x0, y0, x1, y1) = (0.0, 0.0, 0.0, 0.0);
+        }
+        let mut cell = cell;
+        let (cols, rows) = loop {
+            let cols = ((x1 - x0) / cell).floor() as usize + 1;
+            let rows = ((y1 - y0) / cell).floor() as usize + 1;
+            if (cols as u128) * (rows as u128) <= 4 * points.len() as u128 + 64 {
+                break (cols, rows);
+            }
+            cell *= 2.0;
+        };
+        let mut start = vec![0u32; cols * rows + 1];
+        let key = |p: &[f64; 2]| {
+            let c = (((p[0] - x0) / cell).floor() as usize).min(cols - 1);
+            let r = (((p[1] - y0) / cell).floor() as usize).min(rows - 1);
+            r * cols + c
+        };
+        for p in points {
+            start[key(p) + 1] += 1;
+        }
+        for i in 0..cols * rows {
+            start[i + 1] += start[i];
+        }
+        let mut fill = start.clone();
+        let mut items = vec![0u32; points.len()];
+        for (i, p) in points.iter().enumerate() {
+            let k = key(p);
+            items[fill[k] as usize] = i as u32;
+            fill[k] += 1;
+        }
+        AnswerGrid {
+            cell,
+            x0,
+            y0,
+            cols,
+            rows,
+            start,
+            items,
+        }
+    }
+
+    /// The cells (column range, row range) that may hold a point within `r` of the box
+    /// `[bx0, bx1] × [by0, by1]`.
+    fn cell_range(&self, b: [f64; 4], r: f64) -> Option<(usize, usize, usize, usize)> {
+        let lo = |v: f64, o: f64, n: usize| {
+            let c = ((v - o) / self.cell).floor();
+            if c >= n as f64 {
+                None
+            } else {
+                Some(c.max(0.0) as usize)
+            }
+        };
+        let hi = |v: f64, o: f64, n: usize| {
+            let c = ((v - o) / self.cell).floor();
+            if c < 0.0 {
+                None
+            } else {
+                Some((c as usize).min(n - 1))
+            }
+        };
+        Some((
+            lo(b[0] - r, self.x0, self.cols)?,
+            hi(b[1] + r, self.x0, self.cols)?,
+            lo(b[2] - r, self.y0, self.rows)?,
+            hi(b[3] + r, self.y0, self.rows)?,
+        ))
+    }
+
+    /// Calls `f` with every point in a cell that meets the box `[bx0, bx1] × [by0, by1]`
+    /// (a superset of the points in it).
+    pub(crate) fn candidates(&self, b: [f64; 4], mut f: impl FnMut(usize)) {
+        let Some((c0, c1, r0, r1)) = self.cell_range(b, 0.0) else {
+            return;
+        };
+        for row in r0..=r1 {
+            let k = row * self.cols;
+            for &i in &self.items[self.start[k + c0] as usize..self.start[k + c1 + 1] as usize] {
+                f(i as usize);
+            }
+        }
+    }
+
+    /// Every point within distance `r` of the box `[bx0, bx1] × [by0, by1]`, ascending.
+    pub(crate) fn within(&self, points: &[[f64; 2]], b: [f64; 4], r: f64, out: &mut Vec<usize>) {
+        out.clear();
+        let Some((c0, c1, r0, r1)) = self.cell_range(b, r) else {
+            return;
+        };
+        let r2 = r * r;
+        for row in r0..=r1 {
+            for col in c0..=c1 {
+                let k = row * self.cols + col;
+                for &i in &self.items[self.start[k] as usize..self.start[k + 1] as usize] {
+                    let p = points[i as usize];
+                    let dx = super::gap([b[0], b[1]], p[0]);
+                    let dy = super::gap([b[2], b[3]], p[1]);
+                    if dx * dx + dy * dy <= r2 {
+                        out.push(i as usize);
+                    }
+                }
+            }
+        }
+        out.sort_unstable();
+    }
+
+    /// The most points a cell holds.
+    fn max_count(&self) -> usize {
+        self.start
+            .windows(2)
+            .map(|w| (w[1] - w[0]) as usize)
+            .max()
+            .unwrap_or(0)
+    }
+
+    /// The least distance between cells `a` and `b` (column, row), metres.
+    fn cell_gap(&self, a: (usize, usize), b: (usize, usize)) -> f64 {
+        let g = |i: usize, j: usize| (i.abs_diff(j).saturating_sub(1)) as f64 * self.cell;
+        g(a.0, b.0).hypot(g(a.1, b.1))
+    }
+}
+
+/// `(x_first, x_last, y_bottom, y_top)` of a tile box, for [`AnswerGrid::within`].
+fn bounds(b: &TileBox) -> [f64; 4] {
+    [b.x[0], b.x[1], b.y[0], b.y[1]]
+}
+
+/// `a·b`, a new matrix.
+fn product(a: faer::MatRef<'_, f64>, b: faer::MatRef<'_, f64>, par: Par) -> Mat<f64> {
+    let mut out = Mat::<f64>::zeros(a.nrows(), b.ncols());
+    faer::linalg::matmul::matmul(out.as_mut(), Accum::Replace, a, b, 1.0, par);
+    out
+}
+
+/// The space-time kernel between answers i and j (σf² included).
+#[inline]
+fn kernel(data: &TrainingSet, hyper: &GpHyper, i: usize, j: usize) -> f64 {
+    data.kernel_between(&hyper.kernel(), hyper, i, j)
+}
+
+/// The sparse factor of `K̃ + D` (permuted by AMD) and its selected inverse: the entries of
+/// `(K̃ + D)⁻¹` on the factor's pattern, which holds every pair within the truncation
+/// radius, in the factor's own supernodal layout.
+struct Factor {
+    symbolic: SymbolicCholesky<u32>,
+    l: Vec<f64>,
+    z: Vec<f64>,
+    /// Old index → permuted index.
+    inv: Vec<u32>,
+    /// Permuted column → its supernode.
+    sup_of: Vec<u32>,
+}
+
+impl std::fmt::Debug for Factor {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Factor({} values)", self.l.len())
+    }
+}
+
+impl Factor {
+    fn supernodal(&self) -> &SymbolicSupernodalCholesky<u32> {
+        match self.symbolic.raw() {
+            SymbolicCholeskyRaw::Supernodal(s) => s,
+            SymbolicCholeskyRaw::Simplicial(_) => unreachable!("the factor is made supernodal"),
+        }
+    }
+
+    /// The column of the selected inverse at answer `j` (old index), to read the rows at or
+    /// after it in the factor's order, in increasing order ([`Column::at`]).
+    fn column(&self, j: usize) -> Column {
+        let c = self.inv[j] as usize;
+        let sym = self.supernodal();
+        let k = self.sup_of[c] as usize;
+        let (begin, end) = (
+            sym.supernode_begin()[k] as usize,
+            sym.supernode_end()[k] as usize,
+        );
+        let nc = end - begin;
+        let np = sym.supernode(k).pattern().len();
+        Column {
+            k,
+            begin,
+            end,
+            base: sym.col_ptr_for_val()[k] as usize + (c - begin) * (nc + np),
+            cursor: 0,
+        }
+    }
+}
+
+/// A column of the selected inverse being read downwards.
+struct Column {
+    k: usize,
+    begin: usize,
+    end: usize,
+    base: usize,
+    /// Where in the supernode's pattern the last search ended.
+    cursor: usize,
+}
+
+impl Column {
+    /// `(K̃ + D)⁻¹` at the row of answer `i` (old index; at or after the column's in the
+    /// factor's order, and after the last row read); `None` off the pattern.
+    fn at(&mut self, f: &Factor, i: usize) -> Option<f64> {
+        let r = f.inv[i] as usize;
+        if r < self.end {
+            return Some(f.z[self.base + r - self.begin]);
+        }
+        let pattern = f.supernodal().supernode(self.k).pattern();
+        // Galloping from the cursor: the rows come in increasing order.
+        let (mut lo, mut step) = (self.cursor, 1);
+        while lo + step < pattern.len() && (pattern[lo + step] as usize) < r {
+            lo += step;
+            step *= 2;
+        }
+        let hi = (lo + step + 1).min(pattern.len());
+        let found = pattern[lo..hi].binary_search(&(r as u32));
+        let pos = lo + found.unwrap_or_else(|e| e);
+        self.cursor = pos.min(pattern.len().saturating_sub(1));
+        found.ok()?;
+        Some(f.z[self.base + (self.end - self.begin) + pos])
+    }
+}
+
+/// The supernodal selected inverse of `A = LLᵀ` (Takahashi's equations, supernode by
+/// supernode from the last): for supernode J with rows R below its diagonal block,
+/// `U = L_RJ·L_JJ⁻¹`, `Z_RJ = −Z_RR·U`, `Z_JJ = L_JJ⁻ᵀL_JJ⁻¹ − Uᵀ·Z_RJ`, where `Z_RR` is
+/// on the pattern of the supernodes after J (the pattern of a supernode's rows is a clique
+/// of the filled graph).
+fn selected_inverse(sym: &SymbolicSupernodalCholesky<u32>, l: &[f64], sup_of: &[u32]) -> Vec<f64> {
+    let llt = SupernodalLltRef::<u32, f64>::new(sym, l);
+    let mut z = vec![0.0; l.len()];
+    let begin = sym.supernode_begin();
+    let end = sym.supernode_end();
+    let ptr = sym.col_ptr_for_val();
+    let par = |m: usize| if m > 256 { Par::rayon(0) } else { Par::Seq };
+    for s in (0..sym.n_supernodes()).rev() {
+        let sn = llt.supernode(s);
+        let ls = sn.val();
+        let pattern = sn.pattern();
+        let (nc, np) = (end[s] as usize - begin[s] as usize, pattern.len());
+        let ljj = ls.submatrix(0, 0, nc, nc);
+        let lrj = ls.submatrix(nc, 0, np, nc);
+        let mut linv = Mat::<f64>::zeros(nc, nc);
+        faer::linalg::triangular_inverse::invert_lower_triangular(linv.as_mut(), ljj, Par::Seq);
+        let mut zjj = product(linv.transpose(), linv.as_ref(), Par::Seq);
+        let mut zrj = Mat::<f64>::zeros(np, nc);
+        if np > 0 {
+            let u = product(lrj, linv.as_ref(), par(np));
+            // Z_RR, gathered column by column from the supernodes that hold it.
+            let mut zrr = Mat::<f64>::zeros(np, np);
+            for b in 0..np {
+                let c = pattern[b] as usize;
+                let k = sup_of[c] as usize;
+                let (kb, ke) = (begin[k] as usize, end[k] as usize);
+                let knc = ke - kb;
+                let kpat = llt.supernode(k).pattern();
+                let rows = knc + kpat.len();
+                let col = &z[ptr[k] as usize + (c - kb) * rows..][..rows];
+                let mut cursor = 0;
+                for a in b..np {
+                    let r = pattern[a] as usize;
+                    let pos = if r < ke {
+                        r - kb
+                    } else {
+                        while (kpat[cursor] as usize) < r {
+                            cursor += 1;
+                        }
+                        knc + cursor
+                    };
+                    zrr[(a, b)] = col[pos];
+                    zrr[(b, a)] = col[pos];
+                }
+            }
+            faer::linalg::matmul::matmul(
+                zrj.as_mut(),
+                Accum::Replace,
+                zrr.as_ref(),
+                u.as_ref(),
+                -1.0,
+                par(np),
+            );
+            faer::linalg::matmul::matmul(
+                zjj.as_mut(),
+                Accum::Add,
+                u.transpose(),
+                zrj.as_ref(),
+                -1.0,
+                par(np),
+            );
+        }
+        crate::simd::clear_upper_vector_state();
+        let out = &mut z[ptr[s] as usize..ptr[s + 1] as usize];
+        let rows = nc + np;
+        for c in 0..nc {
+            for r in 0..nc {
+                out[c * rows + r] = 0.5 * (zjj[(r, c)] + zjj[(c, r)]);
+            }
+            for r in 0..np {
+                out[c * rows + nc + r] = zrj[(r, c)];
+            }
+        }
+    }
+    z
+}
+
+/// What the sparse fit holds, with the bounds it gives.
+#[derive(Debug)]
+pub(crate) struct LocalFit {
+    /// The truncation radius of the sparse system, metres: every pair of answers a
+    /// patch's variance takes is within it.
+    pub(crate) radius: f64,
+    /// A bound on ‖K − K̃‖₂.
+    pub(crate) truncation_norm: f64,
+    /// ‖(y − m) − (K̃ + D)α̃‖₂, recomputed from α̃.
+    pub(crate) residual: f64,
+    /// A bound on ‖α − α̃‖₂ (see the module docs).
+    pub(crate) alpha_error: f64,
+    /// A bound on ‖k(x)‖₂ at any point.
+    pub(crate) kernel_norm: f64,
+    /// The factor's values (its memory is twice this, with the selected inverse).
+    pub(crate) factor_values: usize,
+    /// δ of [`variance_delta`]: an answer enters a patch's interpolant where its kernel
+    /// there may reach δ.
+    pub(crate) delta: f64,
+    /// The answers' grid, cells of half the truncation radius.
+    grid: AnswerGrid,
+    factor: Factor,
+}
+
+impl LocalFit {
+    /// The largest `|Δμ|` the solve leaves at any cell: `‖k(x)‖₂·‖α − α̃‖₂`.
+    pub(crate) fn mean_solve_bound(&self) -> f64 {
+        self.kernel_norm * self.alpha_error
+    }
+}
+
+/// Fits the local model: `K̃ + D` (pairs within `max(r_ε, pair_radius)`, r_ε the radius
+/// where the kernel falls below [`TRUNCATION`]) factored sparse, α̃ solved, the selected
+/// inverse made. `noise` is each answer's diagonal term.
+pub(crate) fn fit(
+    data: &TrainingSet,
+    hyper: &GpHyper,
+    noise: &[f64],
+    delta: f64,
+    pair_radius: f64,
+) -> Result<(Vec<f64>, LocalFit)> {
+    let n = data.len();
+    let sf2 = hyper.signal_var;
+    let ell = hyper.length_scale;
+    let k = hyper.kernel();
+    let radius = k.radius_for(TRUNCATION).max(pair_radius);
+    let pts = data.points();
+    let grid = AnswerGrid::new(pts, radius / 2.0);
+    let lower = |near: &mut Vec<usize>, j: usize| {
+        grid.within(
+            pts,
+            [pts[j][0], pts[j][0], pts[j][1], pts[j][1]],
+            radius,
+            near,
+        );
+        near.retain(|&i| i >= j);
+    };
+    // Count first: the memory check comes before the allocation.
+    let counts: Vec<usize> = (0..n)
+        .into_par_iter()
+        .map_init(Vec::new, |near, j| {
+            lower(near, j);
+            near.len()
+        })
+        .collect();
+    let nnz: usize = counts.iter().sum();
+    memory::check(
+        format!("the sparse covariance of {n} answers ({nnz} pairs within {radius:.1} m)"),
+        nnz as u128 * 12 * 3 + n as u128 * 64,
+    )?;
+    let cols: Vec<(Vec<u32>, Vec<f64>)> = (0..n)
+        .into_par_iter()
+        .map_init(Vec::new, |near, j| {
+            lower(near, j);
+            let rows: Vec<u32> = near.iter().map(|&i| i as u32).collect();
+            let vals: Vec<f64> = near
+                .iter()
+                .map(|&i| kernel(data, hyper, i, j) + if i == j { noise[j] } else { 0.0 })
+                .collect();
+            (rows, vals)
+        })
+        .collect();
+    let mut col_ptr = Vec::with_capacity(n + 1);
+    col_ptr.push(0u32);
+    let (mut row_idx, mut vals) = (Vec::with_capacity(nnz), Vec::with_capacity(nnz));
+    for (r, v) in cols {
+        row_idx.extend_from_slice(&r);
+        vals.extend_from_slice(&v);
+        col_ptr.push(u32::try_from(row_idx.len()).map_err(|_| Error::TooLarge {
+            what: format!("the sparse covariance of {n} answers ({nnz} pairs)"),
+            needed_mib: (nnz as u64 * 12) >> 20,
+            available_mib: (u32::MAX as u64 * 12) >> 20,
+        })?);
+    }
+    let symbolic_a = SymbolicSparseColMatRef::new_checked(n, n, &col_ptr, None, &row_idx);
+    let a = SparseColMatRef::new(symbolic_a, &vals);
+    // A nested dissection of the plane: AMD's fill on these neighbourhoods (hundreds of
+    // answers within the radius) is several times larger.
+    let fwd = nested_dissection(pts, radius);
+    let mut inv_order = vec![0u32; n];
+    for (new, &old) in fwd.iter().enumerate() {
+        inv_order[old as usize] = new as u32;
+    }
+    let symbolic = factorize_symbolic_cholesky(
+        symbolic_a,
+        Side::Lower,
+        SymmetricOrdering::Custom(faer::perm::PermRef::new_checked(&fwd, &inv_order, n)),
+        CholeskySymbolicParams {
+            supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
+            ..Default::default()
+        },
+    )
+    .map_err(|e| Error::Numerical(format!("the sparse factor's analysis failed: {e:?}")))?;
+    let len = symbolic.len_val();
+    memory::check(
+        format!("the sparse factor of {n} answers and its selected inverse ({len} values each)"),
+        len as u128 * 16,
+    )?;
+    let mut l = vec![0.0; len];
+    let par = Par::rayon(0);
+    {
+        let mut mem = MemBuffer::try_new(
+            symbolic.factorize_numeric_llt_scratch::<f64>(par, Default::default()),
+        )
+        .map_err(|_| Error::TooLarge {
+            what: "the sparse factor's workspace".to_string(),
+            needed_mib: 0,
+            available_mib: memory::available_bytes() >> 20,
+        })?;
+        symbolic
+            .factorize_numeric_llt(
+                &mut l,
+                a,
+                Side::Lower,
+                Default::default(),
+                par,
+                MemStack::new(&mut mem),
+                Default::default(),
+            )
+            .map_err(|e| {
+                Error::Numerical(format!(
+                    "the truncated covariance of {n} answers is not positive definite ({e:?}); raise the noise variance"
+                ))
+            })?;
+    }
+    crate::simd::clear_upper_vector_state();
+    let b: Vec<f64> = data
+        .targets()
+        .iter()
+        .map(|y| y - hyper.prior_mean)
+        .collect();
+    let mut x = Mat::from_fn(n, 1, |i, _| b[i]);
+    {
+        let llt = LltRef::<u32, f64>::new(&symbolic, &l);
+        let mut mem = MemBuffer::new(symbolic.solve_in_place_scratch::<f64>(1, Par::Seq));
+        llt.solve_in_place_with_conj(Conj::No, x.as_mut(), Par::Seq, MemStack::new(&mut mem));
+    }
+    let alpha: Vec<f64> = (0..n).map(|i| x[(i, 0)]).collect();
+    // The residual b − (K̃ + D)α̃, the symmetric product from the lower triangle.
+    let mut ax = vec![0.0; n];
+    for j in 0..n {
+        for p in col_ptr[j] as usize..col_ptr[j + 1] as usize {
+            let i = row_idx[p] as usize;
+            ax[i] += vals[p] * alpha[j];
+            if i != j {
+                ax[j] += vals[p] * alpha[i];
+            }
+        }
+    }
+    let residual = b
+        .iter()
+        .zip(&ax)
+        .map(|(b, a)| (b - a) * (b - a))
+        .sum::<f64>()
+        .sqrt();
+    drop((vals, row_idx, col_ptr));
+    let truncation_norm = truncation_norm(&grid, radius, n, sf2, ell, &k);
+    let kernel_norm = kernel_norm_bound(pts, hyper);
+    let min_noise = noise.iter().copied().fold(f64::INFINITY, f64::min);
+    let alpha_error = (residual + truncation_norm * norm(&alpha)) / min_noise;
+    let (_, inv) = symbolic
+        .perm()
+        .map(|p| {
+            let (f, i) = p.arrays();
+            (f.to_vec(), i.to_vec())
+        })
+        .unwrap_or_else(|| ((0..n as u32).collect(), (0..n as u32).collect()));
+    let sym = match symbolic.raw() {
+        SymbolicCholeskyRaw::Supernodal(s) => s,
+        SymbolicCholeskyRaw::Simplicial(_) => {
+            return Err(Error::Numerical(
+                "the sparse factor is not supernodal".to_string(),
+            ));
+        }
+    };
+    let mut sup_of = vec![0u32; n];
+    for s in 0..sym.n_supernodes() {
+        let (b, e) = (
+            sym.supernode_begin()[s] as usize,
+            sym.supernode_end()[s] as usize,
+        );
+        sup_of[b..e].fill(s as u32);
+    }
+    let z = selected_inverse(sym, &l, &sup_of);
+    let fit = LocalFit {
+        radius,
+        truncation_norm,
+        residual,
+        alpha_error,
+        kernel_norm,
+        factor_values: len,
+        delta,
+        grid,
+        factor: Factor {
+            symbolic,
+            l,
+            z,
+            inv,
+            sup_of,
+        },
+    };
+    Ok((alpha, fit))
+}
+
+/// A fill-reducing order of the answers (new → old) for a graph joining every pair within
+/// `radius`: recursive bisection of the plane across the wider side at the median, the
+/// answers within `radius/2` of the cut (every pair across it has one) ordered after both
+/// halves.
+fn nested_dissection(pts: &[[f64; 2]], radius: f64) -> Vec<u32> {
+    fn split(idx: Vec<u32>, pts: &[[f64; 2]], radius: f64, out: &mut Vec<u32>) {
+        let (mut lo, mut hi) = ([f64::MAX; 2], [f64::MIN; 2]);
+        for &i in &idx {
+            let p = pts[i as usize];
+            for a in 0..2 {
+                lo[a] = lo[a].min(p[a]);
+                hi[a] = hi[a].max(p[a]);
+            }
+        }
+        let axis = usize::from(hi[1] - lo[1] > hi[0] - lo[0]);
+        if idx.len() <= 64 || hi[axis] - lo[axis] < 2.0 * radius {
+            out.extend_from_slice(&idx);
+            return;
+        }
+        let mut idx = idx;
+        let mid = idx.len() / 2;
+        let coord = |i: &u32| pts[*i as usize][axis];
+        idx.select_nth_unstable_by(mid, |a, b| coord(a).total_cmp(&coord(b)));
+        let m = coord(&idx[mid]);
+        let (mut left, mut right, mut cut) = (Vec::new(), Vec::new(), Vec::new());
+        for i in idx {
+            let c = coord(&i);
+            if c < m - 0.5 * radius {
+                left.push(i);
+            } else if c > m + 0.5 * radius {
+                right.push(i);
+            } else {
+                cut.push(i);
+            }
+        }
+        split(left, pts, radius, out);
+        split(right, pts, radius, out);
+        out.extend_from_slice(&cut);
+    }
+    let mut out = Vec::with_capacity(pts.len());
+    split((0..pts.len() as u32).collect(), pts, radius, &mut out);
+    out
+}
+
+/// The kernel value `δ` below which an answer's cross-covariance with a patch is left out
+/// of the interpolant (and counted in its error instead): `τ·σn,min/(8√N)`, N the most
+/// answers within 25 m of a point (from a grid of ℓ cells), so that the left-out answers
+/// move the variance by well under τ.
+pub(crate) fn variance_delta(
+    points: &[[f64; 2]],
+    hyper: &GpHyper,
+    tolerance: f64,
+    min_noise: f64,
+) -> f64 {
+    let ell = hyper.length_scale;
+    let g = AnswerGrid::new(points, ell);
+    let reach = (25.0 / g.cell).ceil() as usize + 1;
+    let mut most = 0usize;
+    for r in 0..g.rows {
+        for c in 0..g.cols {
+            let k = r * g.cols + c;
+            if g.start[k + 1] == g.start[k] {
+                continue;
+            }
+            let mut n = 0;
+            for rb in r.saturating_sub(reach)..(r + reach + 1).min(g.rows) {
+                for cb in c.saturating_sub(reach)..(c + reach + 1).min(g.cols) {
+                    let kb = rb * g.cols + cb;
+                    n += (g.start[kb + 1] - g.start[kb]) as usize;
+                }
+            }
+            most = most.max(n);
+        }
+    }
+    tolerance * min_noise.sqrt() / (8.0 * (most.max(1) as f64).sqrt())
+}
+
+/// A bound on `‖K − K̃‖₂ ≤ maxᵢ Σⱼ|Eᵢⱼ|` (E symmetric): the answers of grid cell b are at
+/// least the cells' gap from those of cell a, and beyond `radius` when dropped.
+fn truncation_norm(grid: &AnswerGrid, radius: f64, n: usize, sf2: f64, ell: f64, k: &Rbf) -> f64 {
+    let reach = ((radius + 12.0 * ell) / grid.cell).ceil() as usize + 1;
+    let tail = n as f64 * sf2 * (-(radius + 12.0 * ell).powi(2) / (2.0 * ell * ell)).exp();
+    let occupied: Vec<(usize, usize)> = (0..grid.rows)
+        .flat_map(|r| (0..grid.cols).map(move |c| (c, r)))
+        .filter(|&(c, r)| grid.start[r * grid.cols + c + 1] > grid.start[r * grid.cols + c])
+        .collect();
+    occupied
+        .par_iter()
+        .map(|&(c, r)| {
+            let mut s = 0.0;
+            for rb in r.saturating_sub(reach)..(r + reach + 1).min(grid.rows) {
+                for cb in c.saturating_sub(reach)..(c + reach + 1).min(grid.cols) {
+                    let kb = rb * grid.cols + cb;
+                    let count = (grid.start[kb + 1] - grid.start[kb]) as f64;
+                    if count > 0.0 {
+                        let d = grid.cell_gap((c, r), (cb, rb)).max(radius);
+                        s += count * k.at_sq_dist(d * d);
+                    }
+                }
+            }
+            s
+        })
+        .reduce(|| 0.0, f64::max)
+        + tail
+}
+
+/// A bound on `‖k(x)‖₂` at any point x: `σf²·√(N·Σ_cells e^{−gap²/ℓ²})` over a grid of
+/// ℓ cells around x's, N the most answers a cell holds.
+fn kernel_norm_bound(points: &[[f64; 2]], hyper: &GpHyper) -> f64 {
+    let ell = hyper.length_scale;
+    let g = AnswerGrid::new(points, ell);
+    let most = g.max_count() as f64;
+    let mut s = 0.0;
+    let reach = (40.0 * ell / g.cell).ceil() as i64 + 1;
+    for i in -reach..=reach {
+        for j in -reach..=reach {
+            let gx = (i.unsigned_abs().saturating_sub(1)) as f64 * g.cell;
+            let gy = (j.unsigned_abs().saturating_sub(1)) as f64 * g.cell;
+            s += (-(gx * gx + gy * gy) / (ell * ell)).exp();
+        }
+    }
+    hyper.signal_var * (most * s).sqrt()
+}
+
+fn norm(v: &[f64]) -> f64 {
+    v.iter().map(|x| x * x).sum::<f64>().sqrt()
+}
+
+/// The Chebyshev interpolation of one axis of a patch: `n` cells, `p` nodes (the cells
+/// themselves when `p ≥ n`, exactly), in cell-index units from the first cell.
+struct Axis {
+    n: usize,
+    p: usize,
+    /// Node positions, cells from the first.
+    nodes: Vec<f64>,
+    /// The Lagrange basis at every cell, row-major `n × p`.
+    basis: Vec<f64>,
+}
+
+impl Axis {
+    fn new(n: usize, p: usize) -> Self {
+        if p >= n {
+            let mut basis = vec![0.0; n * n];
+            (0..n).for_each(|i| basis[i * n + i] = 1.0);
+            return Axis {
+                n,
+                p: n,
+                nodes: (0..n).map(|i| i as f64).collect(),
+                basis,
+            };
+        }
+        let half = (n - 1) as f64 / 2.0;
+        let nodes: Vec<f64> = (0..p)
+            .map(|k| {
+                half * (1.0 - ((2 * k + 1) as f64 * std::f64::consts::PI / (2 * p) as f64).cos())
+            })
+            .collect();
+        let mut basis = vec![0.0; n * p];
+        for c in 0..n {
+            let u = c as f64;
+            for k in 0..p {
+                let mut v = 1.0;
+                for j in 0..p {
+                    if j != k {
+                        v *= (u - nodes[j]) / (nodes[k] - nodes[j]);
+                    }
+                }
+                basis[c * p + k] = v;
+            }
+        }
+        Axis { n, p, nodes, basis }
+    }
+
+    /// The interpolant's largest error over the cells for factors `at_cells` (n) given
+    /// their values `at_nodes` (p).
+    fn error(&self, at_cells: &[f64], at_nodes: &[f64]) -> f64 {
+        self.basis
+            .chunks_exact(self.p)
+            .zip(at_cells)
+            .map(|(b, c)| (b.iter().zip(at_nodes).map(|(x, y)| x * y).sum::<f64>() - c).abs())
+            .fold(0.0, f64::max)
+    }
+}
+
+/// `φ(x)ᵀ M φ(x)` at every cell of a patch (row-major `ny.n × nx.n`, into `out`), with
+/// φ = φy ⊗ φx and M indexed `(a·px + b, a'·px + b')` (a, a' over y nodes, b, b' over x).
+fn quadratic_forms(m: &Mat<f64>, ay: &Axis, ax: &Axis, out: &mut [f64]) {
+    let (py, px) = (ay.p, ax.p);
+    let big = py * px;
+    let mut t = vec![0.0; px * big];
+    let mut h = vec![0.0; px * px];
+    for rr in 0..ay.n {
+        let fy = &ay.basis[rr * py..(rr + 1) * py];
+        // t[b, col] = Σ_a fy[a]·M[(a, b), col]
+        for col in 0..big {
+            let mc = m.col_as_slice(col);
+            for b in 0..px {
+                let mut s = 0.0;
+                for (a, f) in fy.iter().enumerate() {
+                    s += f * mc[a * px + b];
+                }
+                t[b * big + col] = s;
+            }
+        }
+        // h[b, b'] = Σ_a' fy[a']·t[b, (a', b')]
+        for b in 0..px {
+            for bp in 0..px {
+                let mut s = 0.0;
+                for (ap, f) in fy.iter().enumerate() {
+                    s += f * t[b * big + ap * px + bp];
+                }
+                h[b * px + bp] = s;
+            }
+        }
+        for cc in 0..ax.n {
+            let fx = &ax.basis[cc * px..(cc + 1) * px];
+            let mut s = 0.0;
+            for b in 0..px {
+                let hb = &h[b * px..(b + 1) * px];
+                s += fx[b] * hb.iter().zip(fx).map(|(x, y)| x * y).sum::<f64>();
+            }
+            out[rr * ax.n + cc] = s;
+        }
+    }
+}
+
+/// The variance of a local model at every cell of `grid` into `variance` (row-major),
+/// with the bound of the module docs; returns the largest bound on `|Δσ²|` and the mean
+/// number of answers a patch interpolated.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn predict_variance(
+    data: &TrainingSet,
+    hyper: &GpHyper,
+    time_weights: &[f64],
+    noise: &[f64],
+    fit: &LocalFit,
+    radii: &[f64],
+    grid: &GridSpec,
+    tolerance: f64,
+    variance: &mut [f64],
+    progress: Option<&(dyn Fn(u64) + Sync)>,
+) -> Result<(f64, f64)> {
+    let (w, h) = (grid.width(), grid.height());
+    let patch = patch_cells(grid);
+    let min_noise = noise.iter().copied().fold(f64::INFINITY, f64::min);
+    let ctx = Context {
+        data,
+        hyper,
+        time_weights,
+        fit,
+        radii,
+        grid,
+        tolerance,
+        min_noise,
+        shifted_noise: (min_noise - fit.truncation_norm).max(f64::MIN_POSITIVE),
+    };
+    let bands = variance
+        .par_chunks_mut(patch * w)
+        .enumerate()
+        .map(|(py, band)| -> Result<(f64, usize, usize)> {
+            let r0 = py * patch;
+            let r1 = (r0 + patch).min(h);
+            let (mut worst, mut near, mut patches): (f64, usize, usize) = (0.0, 0, 0);
+            let mut scratch = Vec::new();
+            for c0 in (0..w).step_by(patch) {
+                let c1 = (c0 + patch).min(w);
+                let (b, n) = ctx.patch_variance(r0..r1, c0..c1, band, &mut scratch)?;
+                worst = worst.max(b);
+                near += n;
+                patches += 1;
+                if let Some(p) = progress {
+                    p(((r1 - r0) * (c1 - c0)) as u64);
+                }
+            }
+            Ok((worst, near, patches))
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let worst = bands.iter().map(|b| b.0).fold(0.0, f64::max);
+    let near: usize = bands.iter().map(|b| b.1).sum();
+    let patches: usize = bands.iter().map(|b| b.2).sum();
+    Ok((worst, near as f64 / patches.max(1) as f64))
+}
+
+/// The side of a patch in cells: [`PATCH_M`] rounded to whole cells, at most a tile.
+pub(crate) fn patch_cells(grid: &GridSpec) -> usize {
+    ((PATCH_M / grid.resolution()).round() as usize).clamp(1, TILE)
+}
+
+struct Context<'a> {
+    data: &'a TrainingSet,
+    hyper: &'a GpHyper,
+    time_weights: &'a [f64],
+    fit: &'a LocalFit,
+    radii: &'a [f64],
+    grid: &'a GridSpec,
+    tolerance: f64,
+    /// σn,min², the smallest diagonal noise term: `λmin(K + D) ≥ σn,min²`.
+    min_noise: f64,
+    /// `σn,min² − ‖E‖₂ ≤ λmin(K̃ + D)`.
+    shifted_noise: f64,
+}
+
+impl Context<'_> {
+    /// One patch's variance into the band (whose row 0 is the patch's first); returns its
+    /// largest bound on `|Δσ²|` and how many answers it interpolated.
+    fn patch_variance(
+        &self,
+        rows: std::ops::Range<usize>,
+        cols: std::ops::Range<usize>,
+        band: &mut [f64],
+        cand: &mut Vec<usize>,
+    ) -> Result<(f64, usize)> {
+        let (data, hyper, grid, fit) = (self.data, self.hyper, self.grid, self.fit);
+        let (sf2, res) = (hyper.signal_var, grid.resolution());
+        let w = grid.width();
+        let (nr, nc) = (rows.len(), cols.len());
+        let pbox = TileBox::new(grid, rows.clone(), cols.clone());
+        let pts = data.points();
+        let k = hyper.kernel();
+        let ell2 = hyper.length_scale * hyper.length_scale;
+        let write = |band: &mut [f64], vals: &[f64]| {
+            for rr in 0..nr {
+                let o = rr * w + cols.start;
+                band[o..o + nc].copy_from_slice(&vals[rr * nc..(rr + 1) * nc]);
+            }
+        };
+        // The near answers, and the bound on every other's kernel: those within the
+        // truncation radius one by one, the rest at least that far.
+        fit.grid.within(pts, bounds(&pbox), fit.radius, cand);
+        let far =
+            data.len() as f64 * (sf2 * (-fit.radius * fit.radius / (2.0 * ell2)).exp()).powi(2);
+        let mut near = Vec::new();
+        let mut rest2 = far;
+        for &i in cand.iter() {
+            if pbox.within(pts[i], self.radii[i]) {
+                near.push(i);
+            } else {
+                let d = pbox.distance(pts[i]);
+                rest2 += (sf2 * self.time_weights[i] * (-d * d / (2.0 * ell2)).exp()).powi(2);
+            }
+        }
+        let (sn, sn2) = (self.shifted_noise.sqrt(), self.shifted_noise);
+        // |kᵀ(B − B̃)k| ≤ ‖k‖²·‖E‖/(σn²·(σn² − ‖E‖)).
+        let truncation =
+            fit.kernel_norm * fit.kernel_norm * fit.truncation_norm / (self.min_noise * sn2);
+        if near.is_empty() {
+            let e = rest2.sqrt();
+            write(band, &vec![sf2; nr * nc]);
+            return Ok((truncation + e * e / sn2, 0));
+        }
+        // Axis factors at the cells and at the nodes; the order grows until the
+        // interpolant's share of the bound is below τ/2 at the largest quadratic form.
+        let (x0, y0) = (grid.col_x(cols.start), grid.row_y(rows.start));
+        let interp = |e: f64, q: f64| 2.0 * e * q.max(0.0).sqrt() / sn + e * e / sn2;
+        let mut order = ORDER_START;
+        let (ax, ay, chat, e) = loop {
+            let ax = Axis::new(nc, order);
+            let ay = Axis::new(nr, order);
+            let mut e2 = rest2;
+            let p = ay.p * ax.p;
+            let mut chat = Mat::<f64>::zeros(near.len(), p);
+            let (mut cx, mut cy) = (Vec::new(), Vec::new());
+            for (j, &i) in near.iter().enumerate() {
+                let q = pts[i];
+                k.axis_factors(x0 - q[0], res, nc, &mut cx);
+                k.axis_factors(y0 - q[1], -res, nr, &mut cy);
+                let gx: Vec<f64> = ax
+                    .nodes
+                    .iter()
+                    .map(|u| k.axis_factor(x0 + u * res - q[0]))
+                    .collect();
+                let gy: Vec<f64> = ay
+                    .nodes
+                    .iter()
+                    .map(|u| k.axis_factor(y0 - u * res - q[1]))
+                    .collect();
+                let (ex, ey) = (ax.error(&cx, &gx), ay.error(&cy, &gy));
+                let gxmax = cx.iter().copied().fold(0.0, f64::max);
+                let gymax = cy.iter().copied().fold(0.0, f64::max);
+                let sw = sf2 * self.time_weights[i];
+                let es = sw * (ex * gymax + (gxmax + ex) * ey);
+                e2 += es * es;
+                for a in 0..ay.p {
+                    for b in 0..ax.p {
+                        chat[(j, a * ax.p + b)] = sw * gy[a] * gx[b];
+                    }
+                }
+            }
+            let e = e2.sqrt();
+            // kᵀB̃k ≤ σf²/(1 − ‖E‖/σn²) bounds every quadratic form here.
+            if interp(e, sf2 * self.min_noise / sn2) <= 0.5 * self.tolerance
+                || (ax.p >= nc && ay.p >= nr)
+                || order >= ORDER_MAX
+            {
+                break (ax, ay, chat, e);
+            }
+            order += 2;
+        };
+        let m_near = near.len();
+        // B̃ over the near answers, from the selected inverse: column by column in the
+        // factor's order, each column's rows found by a forward search.
+        let mut order: Vec<usize> = (0..m_near).collect();
+        order.sort_unstable_by_key(|&j| fit.factor.inv[near[j]]);
+        let mut bnn = Mat::<f64>::zeros(m_near, m_near);
+        for (ob, &b) in order.iter().enumerate() {
+            let mut column = fit.factor.column(near[b]);
+            for &a in &order[ob..] {
+                let v = column.at(&fit.factor, near[a]).ok_or_else(|| {
+                    let (p, q) = (pts[near[a]], pts[near[b]]);
+                    Error::Numerical(format!(
+                        "answers {} and {} are {:.1} m apart, beyond the sparse pattern's {:.1} m",
+                        near[a],
+                        near[b],
+                        (p[0] - q[0]).hypot(p[1] - q[1]),
+                        fit.radius
+                    ))
+                })?;
+                bnn[(a, b)] = v;
+                bnn[(b, a)] = v;
+            }
+        }
+        // M = Ĉᵀ B̃ Ĉ.
+        let bc = product(bnn.as_ref(), chat.as_ref(), Par::Seq);
+        let m = product(chat.transpose(), bc.as_ref(), Par::Seq);
+        crate::simd::clear_upper_vector_state();
+        let mut qm = vec![0.0; nr * nc];
+        quadratic_forms(&m, &ay, &ax, &mut qm);
+        let mut worst: f64 = 0.0;
+        let vals: Vec<f64> = qm
+            .iter()
+            .map(|&q| {
+                worst = worst.max(truncation + interp(e, q));
+                (sf2 - q).max(0.0)
+            })
+            .collect();
+        write(band, &vals);
+        Ok((worst, m_near))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::{GpHyper, GpModel, PredictMode, TrainingSet};
+    use crate::GridSpec;
+
+    /// Answers every 3 m along streets 30 m apart over a `side` m square, `passes` times
+    /// (each pass shifted and jittered by up to ½ m), and `isolated` lone answers anywhere,
+    /// a third of them crowd.
+    pub(crate) fn streets(side: f64, passes: usize, isolated: usize, seed: u64) -> TrainingSet {
+        let mut s = seed;
+        let mut rnd = move || {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            (s >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let (mut pts, mut ys) = (Vec::new(), Vec::new());
+        for _ in 0..passes {
+            let mut street = 15.0;
+            while street < side {
+                let shift = 3.0 * rnd();
+                let mut t = shift;
+                while t < side {
+                    for p in [[t, street], [street, t]] {
+                        pts.push([p[0] + rnd() - 0.5, p[1] + rnd() - 0.5]);
+                        ys.push(if rnd() < 0.33 { 1.0 } else { 0.0 });
+                    }
+                    t += 3.0;
+                }
+                street += 30.0;
+            }
+        }
+        for _ in 0..isolated {
+            pts.push([side * rnd(), side * rnd()]);
+            ys.push(if rnd() < 0.33 { 1.0 } else { 0.0 });
+        }
+        TrainingSet::new(pts, ys).unwrap()
+    }
+
+    /// About 2,000 answers each: one pass over a street grid with lone answers between
+    /// the streets, and eleven passes over three streets (clustered); the local model
+    /// against the exact GP (the dense fit, its compact path at τ = 1e-11), over a window
+    /// that holds streets, crossings and the blocks between.
+    #[test]
+    fn the_local_model_is_within_its_bound_of_the_exact_gp() {
+        for (side, passes, isolated, window) in [
+            (300.0, 1, 200, [130.0, 128.0]),
+            (90.0, 11, 20, [25.0, 22.0]),
+        ] {
+            let data = streets(side, passes, isolated, 7 + passes as u64);
+            let hyper = GpHyper::default();
+            let tol = 1e-6;
+            let grid = GridSpec::new(200, 180, 0.1, window).unwrap();
+            let t = std::time::Instant::now();
+            let local = GpModel::fit_local(&data, hyper, tol).unwrap();
+            let fit_ms = t.elapsed().as_secs_f64() * 1e3;
+            let t = std::time::Instant::now();
+            let l = local
+                .predict_grid(&grid, PredictMode::Compact { tolerance: tol }, None)
+                .unwrap();
+            let pred_ms = t.elapsed().as_secs_f64() * 1e3;
+            let exact = GpModel::fit(&data, hyper).unwrap();
+            let e = exact
+                .predict_grid(&grid, PredictMode::Compact { tolerance: 1e-11 }, None)
+                .unwrap();
+            let worst = |a: &[f64], b: &[f64]| {
+                a.iter()
+                    .zip(b)
+                    .map(|(x, y)| (x - y).abs())
+                    .fold(0.0, f64::max)
+            };
+            let (dm, dv) = (worst(&l.mean, &e.mean), worst(&l.variance, &e.variance));
+            let b = l.bounds.unwrap();
+            println!(
+                "{} answers ({passes} passes, {isolated} lone): local fit {fit_ms:.0} ms, predict {pred_ms:.0} ms ({:?}); |Δμ| {dm:.2e} (bound {:.2e}), |Δσ²| {dv:.2e} (bound {:.2e})",
+                data.len(),
+                local.local_solve(),
+                b[0],
+                b[1]
+            );
+            // The reference itself is within 1e-11 in μ and σ (2e-11 in σ²).
+            assert!(b[0] <= tol && b[1] <= tol, "bounds {b:?} above τ {tol}");
+            assert!(dm <= b[0] + 1e-11, "|Δμ| {dm:e} above its bound {:e}", b[0]);
+            assert!(
+                dv <= b[1] + 2e-11,
+                "|Δσ²| {dv:e} above its bound {:e}",
+                b[1]
+            );
+            // Not a bound met by predicting the prior: the window holds crowd and data.
+            assert!(e.variance.iter().any(|v| *v < 0.5 * hyper.signal_var));
+        }
+    }
+}
