@@ -236,6 +236,9 @@ fn bounds(b: &TileBox) -> [f64; 4] {
 fn product(a: faer::MatRef<'_, f64>, b: faer::MatRef<'_, f64>, par: Par) -> Mat<f64> {
     let mut out = Mat::<f64>::zeros(a.nrows(), b.ncols());
     faer::linalg::matmul::matmul(out.as_mut(), Accum::Replace, a, b, 1.0, par);
+    // The product may leave the vector unit in a state that slows the scalar loops after
+    // it fourfold (see `simd`).
+    crate::simd::clear_upper_vector_state();
     out
 }
 
@@ -819,43 +822,32 @@ impl Axis {
 }
 
 /// `φ(x)ᵀ M φ(x)` at every cell of a patch (row-major `ny.n × nx.n`, into `out`), with
-/// φ = φy ⊗ φx and M indexed `(a·px + b, a'·px + b')` (a, a' over y nodes, b, b' over x).
+/// φ = φy ⊗ φx and M indexed `(a·px + b, a'·px + b')` (a, a' over y nodes, b, b' over x):
+/// with `G_{aa'}(c) = φx(c)ᵀ M_{aa'} φx(c)` (M's px×px blocks), the form is
+/// `Σ_{aa'} φy_a(r)·φy_a'(r)·G_{aa'}(c)`: two matrix products and a contraction.
 fn quadratic_forms(m: &Mat<f64>, ay: &Axis, ax: &Axis, out: &mut [f64]) {
-    let (py, px) = (ay.p, ax.p);
-    let big = py * px;
-    let mut t = vec![0.0; px * big];
-    let mut h = vec![0.0; px * px];
-    for rr in 0..ay.n {
-        let fy = &ay.basis[rr * py..(rr + 1) * py];
-        // t[b, col] = Σ_a fy[a]·M[(a, b), col]
-        for col in 0..big {
-            let mc = m.col_as_slice(col);
-            for b in 0..px {
-                let mut s = 0.0;
-                for (a, f) in fy.iter().enumerate() {
-                    s += f * mc[a * px + b];
-                }
-                t[b * big + col] = s;
-            }
-        }
-        // h[b, b'] = Σ_a' fy[a']·t[b, (a', b')]
-        for b in 0..px {
-            for bp in 0..px {
-                let mut s = 0.0;
-                for (ap, f) in fy.iter().enumerate() {
-                    s += f * t[b * big + ap * px + bp];
-                }
-                h[b * px + bp] = s;
-            }
-        }
-        for cc in 0..ax.n {
-            let fx = &ax.basis[cc * px..(cc + 1) * px];
-            let mut s = 0.0;
-            for b in 0..px {
-                let hb = &h[b * px..(b + 1) * px];
-                s += fx[b] * hb.iter().zip(fx).map(|(x, y)| x * y).sum::<f64>();
-            }
-            out[rr * ax.n + cc] = s;
+    let (py, px, nr, nc) = (ay.p, ax.p, ay.n, ax.n);
+    let pairs = py * py;
+    // M̃[b, (a·py + a')·px + b'] = M[(a·px + b), (a'·px + b')].
+    let mt = Mat::from_fn(px, pairs * px, |b, col| {
+        let (aa, bp) = (col / px, col % px);
+        let (a, ap) = (aa / py, aa % py);
+        m[(a * px + b, ap * px + bp)]
+    });
+    let phx = Mat::from_fn(nc, px, |c, b| ax.basis[c * px + b]);
+    let u = product(phx.as_ref(), mt.as_ref(), Par::Seq);
+    // G[(a, a'), c] = Σ_b' U[c, (a, a', b')]·φx_b'(c).
+    let g = Mat::from_fn(pairs, nc, |aa, c| {
+        let fx = &ax.basis[c * px..(c + 1) * px];
+        (0..px).map(|bp| u[(c, aa * px + bp)] * fx[bp]).sum::<f64>()
+    });
+    let psi = Mat::from_fn(nr, pairs, |r, aa| {
+        ay.basis[r * py + aa / py] * ay.basis[r * py + aa % py]
+    });
+    let q = product(psi.as_ref(), g.as_ref(), Par::Seq);
+    for r in 0..nr {
+        for c in 0..nc {
+            out[r * nc + c] = q[(r, c)];
         }
     }
 }
@@ -962,9 +954,12 @@ impl Context<'_> {
         };
         // The near answers, and the bound on every other's kernel: those within the
         // truncation radius one by one, the rest at least that far.
-        fit.grid.within(pts, bounds(&pbox), fit.radius, cand);
-        let far =
-            data.len() as f64 * (sf2 * (-fit.radius * fit.radius / (2.0 * ell2)).exp()).powi(2);
+        // Beyond the interpolant's radius plus 12ℓ an answer's kernel is below
+        // e^{-72}·σf² (for ℓ-scale radii): counted all together at that distance.
+        let reach = (hyper.kernel().radius_for(fit.delta / sf2) + 12.0 * hyper.length_scale)
+            .min(fit.radius);
+        fit.grid.within(pts, bounds(&pbox), reach, cand);
+        let far = data.len() as f64 * (sf2 * (-reach * reach / (2.0 * ell2)).exp()).powi(2);
         let mut near = Vec::new();
         let mut rest2 = far;
         for &i in cand.iter() {
