@@ -8,7 +8,7 @@
 //! predict (mean and variance, every cell), the process's peak memory over the case
 //! (`VmHWM`, reset through `/proc/self/clear_refs`), the local model's bounds, and where
 //! the dense model fits (≤ 8,000 answers) its own fit and predict and the local layer's
-//! measured difference from it on a 400×400-cell window at the grid's centre.
+//! measured difference from it on a 400×400-cell window around the middle answer.
 //!
 //! Run: `cargo bench --bench scale` (the default cases, ~15 min on the 2-core machine);
 //! `AMG_SCALE=CELLS:ANSWERS:KERNEL,...` picks cases (KERNEL `static` or `gaussian`), e.g.
@@ -138,8 +138,11 @@ fn main() {
             let t = Instant::now();
             let exact = GpModel::fit(&data, hyper).expect("dense fit");
             let fit_d = t.elapsed().as_secs_f64();
-            let window = GridSpec::new(400, 400, RES, [0.5 * side - 20.0, 0.5 * side - 20.0])
-                .expect("window");
+            // 40 m × 40 m around the middle answer: streets, a crossing and blocks.
+            let mid = data.points()[data.len() / 2];
+            let corner = |v: f64| (v - 20.0).clamp(0.0, side - 40.0);
+            let window =
+                GridSpec::new(400, 400, RES, [corner(mid[0]), corner(mid[1])]).expect("window");
             let t = Instant::now();
             let e = exact
                 .predict_grid(&window, mode, None)

@@ -1166,8 +1166,10 @@ impl GpState<'_> {
         } else {
             (idx, window)
         };
-        let local = ls.method.is_local(window.len(), ls.mode) && !ls.fit_hyper
-            || (ls.fit_hyper && ls.method == FitMethod::Local);
+        let was_dense = self.model.as_ref().is_some_and(|m| !m.is_local());
+        let local = ls
+            .method
+            .is_local(window.len(), ls.mode, was_dense || ls.fit_hyper);
         let mut model = match (local, ls.mode) {
             (true, PredictMode::Compact { tolerance }) => {
                 GpModel::fit_local(&window, hyper, tolerance)?

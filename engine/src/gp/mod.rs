@@ -473,8 +473,11 @@ pub struct GpModel {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum FitMethod {
-    /// The dense exact model up to [`LOCAL_ABOVE`] answers, the local one beyond (and for
-    /// a fit whose dense matrices would not fit in memory).
+    /// The dense exact model up to [`LOCAL_ABOVE`] answers, the local one beyond, and for
+    /// any fit whose dense matrices would not fit in memory. In a session a layer whose
+    /// model is dense stays dense while it fits (a live session keeps extending it answer
+    /// by answer, which the local model cannot yet), and a fit of the hyperparameters is
+    /// dense.
     #[default]
     Auto,
     /// The exact GP: a dense Cholesky of all the answers (O(n³), 16n² bytes).
@@ -499,13 +502,28 @@ pub const LOCAL_ABOVE: usize = 4096;
 
 impl FitMethod {
     /// Whether a fit of `n` answers with this method is local (the exact mode needs the
-    /// dense model).
-    pub fn is_local(self, n: usize, mode: PredictMode) -> bool {
+    /// dense model). `keep_dense`: under [`FitMethod::Auto`], stay dense while the dense
+    /// matrices fit in memory (see there).
+    ///
+    /// ```
+    /// use amg_engine::gp::{FitMethod, LOCAL_ABOVE, PredictMode};
+    /// let compact = PredictMode::default();
+    /// assert!(!FitMethod::Auto.is_local(LOCAL_ABOVE, compact, false));
+    /// assert!(FitMethod::Auto.is_local(LOCAL_ABOVE + 1, compact, false));
+    /// // A live session's dense layer keeps extending past the threshold.
+    /// assert!(!FitMethod::Auto.is_local(LOCAL_ABOVE + 1, compact, true));
+    /// // Beyond memory it goes local all the same: 3·(10⁷)² f64 is 2.4 PB.
+    /// assert!(FitMethod::Auto.is_local(10_000_000, compact, true));
+    /// assert!(!FitMethod::Local.is_local(10, PredictMode::Exact, false));
+    /// assert!(!FitMethod::Dense.is_local(10_000_000, compact, false));
+    /// ```
+    pub fn is_local(self, n: usize, mode: PredictMode, keep_dense: bool) -> bool {
         match (self, mode) {
             (_, PredictMode::Exact) | (FitMethod::Dense, _) => false,
             (FitMethod::Local, _) => true,
             (FitMethod::Auto, _) => {
-                n > LOCAL_ABOVE || memory::check(String::new(), 3 * (n as u128).pow(2) * 8).is_err()
+                let fits = memory::check(String::new(), 3 * (n as u128).pow(2) * 8).is_ok();
+                !fits || (!keep_dense && n > LOCAL_ABOVE)
             }
         }
     }
