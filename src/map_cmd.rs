@@ -230,6 +230,12 @@ pub(crate) fn run(args: &MapArgs) -> Result<()> {
             report.predict_ms
         );
         if let Some([m, v]) = report.bounds {
+            if m > args.gp.tolerance || v > args.gp.tolerance {
+                eprintln!(
+                    "warning: the local model's bounds ({m:.1e} on the mean, {v:.1e} on the variance) exceed --tolerance {:.1e}: the noise variance is small against the answers' density",
+                    args.gp.tolerance
+                );
+            }
             eprintln!(
                 "local model{}: within {m:.1e} of the exact GP's mean and {v:.1e} of its variance at every cell",
                 if session.backend().0 == "gpu" {
