@@ -82,12 +82,7 @@ pub(crate) struct GpArgs {
 }
 
 fn parse_method(s: &str) -> Result<gp::FitMethod, String> {
-    match s {
-        "auto" => Ok(gp::FitMethod::Auto),
-        "dense" => Ok(gp::FitMethod::Dense),
-        "local" => Ok(gp::FitMethod::Local),
-        _ => Err(format!("`{s}`: the method is auto, dense or local")),
-    }
+    s.parse().map_err(|e: amg_engine::Error| e.to_string())
 }
 
 fn parse_time_kernel(s: &str) -> Result<TimeKernel, String> {

@@ -829,13 +829,7 @@ impl Session {
         let spec = *self.spec();
         let paths = LayerPaths::new(prefix);
         create_parent(prefix)?;
-        let (method, bounds) = match &self.layers[i].source {
-            Source::Gp {
-                report: Some(r), ..
-            } => (Some(r.method), r.bounds),
-            _ => (None, None),
-        };
-        let (name, hyper, used, at, answers) = match &self.layers[i].source {
+        let (name, hyper, used, at, answers, method, bounds) = match &self.layers[i].source {
             Source::Gp {
                 spec: ls,
                 answers,
@@ -847,8 +841,18 @@ impl Session {
                 report.as_ref().map_or(0, |r| r.used),
                 ls.hyper.time_kernel.is_timed().then(|| self.at()),
                 answers.as_slice(),
+                report.as_ref().map(|r| r.method),
+                report.as_ref().and_then(|r| r.bounds),
             ),
-            Source::Fixed { name, .. } => (name.clone(), GpHyper::default(), 0, None, &[][..]),
+            Source::Fixed { name, .. } => (
+                name.clone(),
+                GpHyper::default(),
+                0,
+                None,
+                &[][..],
+                None,
+                None,
+            ),
         };
         let info = LayerInfo {
             name,

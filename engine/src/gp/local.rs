@@ -191,23 +191,15 @@ impl AnswerGrid {
     /// Every point within distance `r` of the box `[bx0, bx1] × [by0, by1]`, ascending.
     pub(crate) fn within(&self, points: &[[f64; 2]], b: [f64; 4], r: f64, out: &mut Vec<usize>) {
         out.clear();
-        let Some((c0, c1, r0, r1)) = self.cell_range(b, r) else {
-            return;
-        };
         let r2 = r * r;
-        for row in r0..=r1 {
-            for col in c0..=c1 {
-                let k = row * self.cols + col;
-                for &i in &self.items[self.start[k] as usize..self.start[k + 1] as usize] {
-                    let p = points[i as usize];
-                    let dx = super::gap([b[0], b[1]], p[0]);
-                    let dy = super::gap([b[2], b[3]], p[1]);
-                    if dx * dx + dy * dy <= r2 {
-                        out.push(i as usize);
-                    }
-                }
+        self.candidates([b[0] - r, b[1] + r, b[2] - r, b[3] + r], |i| {
+            let p = points[i];
+            let dx = super::gap([b[0], b[1]], p[0]);
+            let dy = super::gap([b[2], b[3]], p[1]);
+            if dx * dx + dy * dy <= r2 {
+                out.push(i);
             }
-        }
+        });
         out.sort_unstable();
     }
 
@@ -248,7 +240,7 @@ fn kernel(data: &TrainingSet, hyper: &GpHyper, i: usize, j: usize) -> f64 {
     data.kernel_between(&hyper.kernel(), hyper, i, j)
 }
 
-/// The sparse factor of `K̃ + D` (permuted by AMD) and its selected inverse: the entries of
+/// The sparse factor of `K̃ + D` (in nested-dissection order) and its selected inverse: the entries of
 /// `(K̃ + D)⁻¹` on the factor's pattern, which holds every pair within the truncation
 /// radius, in the factor's own supernodal layout.
 struct Factor {
@@ -444,23 +436,38 @@ impl LocalFit {
     }
 }
 
-/// Fits the local model: `K̃ + D` (pairs within `max(r_ε, pair_radius)`, r_ε the radius
-/// where the kernel falls below [`TRUNCATION`]) factored sparse, α̃ solved, the selected
-/// inverse made. `noise` is each answer's diagonal term.
+/// Fits the local model for `tolerance`: `K̃ + D` (the pairs within r: the radius where
+/// the kernel falls below [`TRUNCATION`], and at least twice the interpolant's radius plus
+/// a patch's diagonal, so that every pair a patch's variance takes is on the pattern)
+/// factored sparse, α̃ solved, the selected inverse made. `noise` is each answer's diagonal
+/// term, `min_noise` the least of them. A truncation that drops half of `min_noise` from a
+/// row is refused: `K̃ + D` might not be positive definite, and the bounds would be void.
 pub(crate) fn fit(
     data: &TrainingSet,
     hyper: &GpHyper,
     noise: &[f64],
-    delta: f64,
-    pair_radius: f64,
+    min_noise: f64,
+    tolerance: f64,
 ) -> Result<(Vec<f64>, LocalFit)> {
     let n = data.len();
     let sf2 = hyper.signal_var;
     let ell = hyper.length_scale;
     let k = hyper.kernel();
-    let radius = k.radius_for(TRUNCATION).max(pair_radius);
     let pts = data.points();
+    let fine = AnswerGrid::new(pts, ell);
+    let delta = variance_delta(&fine, tolerance, min_noise);
+    let kernel_norm = kernel_norm_bound(&fine, hyper);
+    let radius = k
+        .radius_for(TRUNCATION)
+        .max(2.0 * k.radius_for(delta / sf2) + 5.0);
     let grid = AnswerGrid::new(pts, radius / 2.0);
+    let truncation_norm = truncation_norm(&grid, radius, n, sf2, ell, &k);
+    if truncation_norm >= 0.5 * min_noise {
+        return Err(Error::Numerical(format!(
+            "the covariance truncated at {radius:.1} m drops up to {truncation_norm:.2e} from a row, \
+             not well below the least noise term {min_noise:.2e}: the local model needs a larger noise variance"
+        )));
+    }
     let lower = |near: &mut Vec<usize>, j: usize| {
         grid.within(
             pts,
@@ -589,9 +596,6 @@ pub(crate) fn fit(
         .sum::<f64>()
         .sqrt();
     drop((vals, row_idx, col_ptr));
-    let truncation_norm = truncation_norm(&grid, radius, n, sf2, ell, &k);
-    let kernel_norm = kernel_norm_bound(pts, hyper);
-    let min_noise = noise.iter().copied().fold(f64::INFINITY, f64::min);
     let alpha_error = (residual + truncation_norm * norm(&alpha)) / min_noise;
     let (_, inv) = symbolic
         .perm()
@@ -683,16 +687,9 @@ fn nested_dissection(pts: &[[f64; 2]], radius: f64) -> Vec<u32> {
 
 /// The kernel value `δ` below which an answer's cross-covariance with a patch is left out
 /// of the interpolant (and counted in its error instead): `τ·σn,min/(8√N)`, N the most
-/// answers within 25 m of a point (from a grid of ℓ cells), so that the left-out answers
-/// move the variance by well under τ.
-pub(crate) fn variance_delta(
-    points: &[[f64; 2]],
-    hyper: &GpHyper,
-    tolerance: f64,
-    min_noise: f64,
-) -> f64 {
-    let ell = hyper.length_scale;
-    let g = AnswerGrid::new(points, ell);
+/// answers within 25 m of a point (from `g`, a grid of ℓ cells), so that the left-out
+/// answers move the variance by well under τ.
+fn variance_delta(g: &AnswerGrid, tolerance: f64, min_noise: f64) -> f64 {
     let reach = (25.0 / g.cell).ceil() as usize + 1;
     let mut most = 0usize;
     for r in 0..g.rows {
@@ -743,11 +740,10 @@ fn truncation_norm(grid: &AnswerGrid, radius: f64, n: usize, sf2: f64, ell: f64,
         + tail
 }
 
-/// A bound on `‖k(x)‖₂` at any point x: `σf²·√(N·Σ_cells e^{−gap²/ℓ²})` over a grid of
-/// ℓ cells around x's, N the most answers a cell holds.
-fn kernel_norm_bound(points: &[[f64; 2]], hyper: &GpHyper) -> f64 {
+/// A bound on `‖k(x)‖₂` at any point x: `σf²·√(N·Σ_cells e^{−gap²/ℓ²})` over `g`'s cells
+/// (ℓ, or larger where the answers spread far) around x's, N the most answers one holds.
+fn kernel_norm_bound(g: &AnswerGrid, hyper: &GpHyper) -> f64 {
     let ell = hyper.length_scale;
-    let g = AnswerGrid::new(points, ell);
     let most = g.max_count() as f64;
     let mut s = 0.0;
     let reach = (40.0 * ell / g.cell).ceil() as i64 + 1;
@@ -860,7 +856,7 @@ pub(crate) fn predict_variance(
     data: &TrainingSet,
     hyper: &GpHyper,
     time_weights: &[f64],
-    noise: &[f64],
+    min_noise: f64,
     fit: &LocalFit,
     radii: &[f64],
     grid: &GridSpec,
@@ -870,7 +866,11 @@ pub(crate) fn predict_variance(
 ) -> Result<(f64, f64)> {
     let (w, h) = (grid.width(), grid.height());
     let patch = patch_cells(grid);
-    let min_noise = noise.iter().copied().fold(f64::INFINITY, f64::min);
+    let (sf2, ell2) = (hyper.signal_var, hyper.length_scale * hyper.length_scale);
+    // Beyond the interpolant's radius plus 12ℓ an answer's kernel is below e^{-72}·σf²:
+    // those answers are counted all together at that distance.
+    let reach =
+        (hyper.kernel().radius_for(fit.delta / sf2) + 12.0 * hyper.length_scale).min(fit.radius);
     let ctx = Context {
         data,
         hyper,
@@ -881,6 +881,8 @@ pub(crate) fn predict_variance(
         tolerance,
         min_noise,
         shifted_noise: (min_noise - fit.truncation_norm).max(f64::MIN_POSITIVE),
+        reach,
+        far: data.len() as f64 * (sf2 * (-reach * reach / (2.0 * ell2)).exp()).powi(2),
     };
     let bands = variance
         .par_chunks_mut(patch * w)
@@ -926,6 +928,10 @@ struct Context<'a> {
     min_noise: f64,
     /// `σn,min² − ‖E‖₂ ≤ λmin(K̃ + D)`.
     shifted_noise: f64,
+    /// A patch bounds the kernel of each answer within this distance of it one by one.
+    reach: f64,
+    /// The bound on `Σ k̄²` over all the answers beyond `reach`.
+    far: f64,
 }
 
 impl Context<'_> {
@@ -952,16 +958,11 @@ impl Context<'_> {
                 band[o..o + nc].copy_from_slice(&vals[rr * nc..(rr + 1) * nc]);
             }
         };
-        // The near answers, and the bound on every other's kernel: those within the
-        // truncation radius one by one, the rest at least that far.
-        // Beyond the interpolant's radius plus 12ℓ an answer's kernel is below
-        // e^{-72}·σf² (for ℓ-scale radii): counted all together at that distance.
-        let reach = (hyper.kernel().radius_for(fit.delta / sf2) + 12.0 * hyper.length_scale)
-            .min(fit.radius);
-        fit.grid.within(pts, bounds(&pbox), reach, cand);
-        let far = data.len() as f64 * (sf2 * (-reach * reach / (2.0 * ell2)).exp()).powi(2);
+        // The near answers, and the bound on every other's kernel: those within `reach`
+        // one by one, the rest together at that distance.
+        fit.grid.within(pts, bounds(&pbox), self.reach, cand);
         let mut near = Vec::new();
-        let mut rest2 = far;
+        let mut rest2 = self.far;
         for &i in cand.iter() {
             if pbox.within(pts[i], self.radii[i]) {
                 near.push(i);

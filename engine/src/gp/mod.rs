@@ -482,8 +482,8 @@ pub enum FitMethod {
     Auto,
     /// The exact GP: a dense Cholesky of all the answers (O(n³), 16n² bytes).
     Dense,
-    /// The local model of [`local`]: a sparse solve for the mean, local GPs with a halo
-    /// for the variance, within a computed bound of the exact GP.
+    /// The local model of [`local`]: a sparse factor of the truncated covariance and its
+    /// selected inverse, within a computed bound of the exact GP.
     Local,
 }
 
@@ -494,6 +494,21 @@ impl std::fmt::Display for FitMethod {
             FitMethod::Dense => "dense",
             FitMethod::Local => "local",
         })
+    }
+}
+
+impl std::str::FromStr for FitMethod {
+    type Err = Error;
+
+    fn from_str(s: &str) -> Result<Self> {
+        match s.to_ascii_lowercase().as_str() {
+            "auto" => Ok(FitMethod::Auto),
+            "dense" => Ok(FitMethod::Dense),
+            "local" => Ok(FitMethod::Local),
+            _ => Err(Error::InvalidArgument(format!(
+                "fit method `{s}` is not one of auto, dense, local"
+            ))),
+        }
     }
 }
 
@@ -648,11 +663,7 @@ impl GpModel {
             time_weights: time_weights(&hyper, data.times(), at),
             local: None,
         };
-        // Every pair of answers a patch's variance takes must be on the sparse pattern:
-        // within twice the interpolant's radius (time weight 1) plus a patch's diagonal.
-        let delta = local::variance_delta(data.points(), &hyper, tolerance, min_noise);
-        let pair = 2.0 * hyper.kernel().radius_for(delta / hyper.signal_var) + 5.0;
-        let (alpha, fit) = local::fit(data, &hyper, &noise, delta, pair)?;
+        let (alpha, fit) = local::fit(data, &hyper, &noise, min_noise, tolerance)?;
         model.alpha = alpha;
         model.local = Some(std::sync::Arc::new(fit));
         Ok(model)
@@ -1041,13 +1052,12 @@ impl GpModel {
         let (_, radius) = self.mode_radii(mode)?;
         // The interpolant's radii: where an answer's kernel may reach δ.
         let radii = self.radii_for(fit.delta / self.hyper.signal_var);
-        let noise = self.data.noise_terms(&self.hyper);
         let mut variance = vec![0.0; grid.cells()];
         let (vbound, neighbours) = local::predict_variance(
             &self.data,
             &self.hyper,
             &self.time_weights,
-            &noise,
+            self.min_noise,
             fit,
             &radii,
             grid,
