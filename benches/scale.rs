@@ -10,13 +10,24 @@
 //! the dense model fits (≤ 8,000 answers) its own fit and predict and the local layer's
 //! measured difference from it on a 400×400-cell window around the middle answer.
 //!
+//! **Live** (`AMG_SCALE_LIVE=CELLS:N/N/...,...`, default `4096:1000/4000/10000`): a
+//! `Session` on a free CELLS² map (static kernel, the default `auto` method: dense up to
+//! 4,096 answers, then local and grown answer by answer) given the first N answers as a
+//! batch, then 30 more one by one, each `observe` → `update` → `plan` from the west end
+//! of a street to its east end timed; per N the median answer → route with its split
+//! (fit, predict, fuse, plan), the largest local solve, and the process's resident memory.
+//!
 //! Run: `cargo bench --bench scale` (the default cases, ~15 min on the 2-core machine);
 //! `AMG_SCALE=CELLS:ANSWERS:KERNEL,...` picks cases (KERNEL `static` or `gaussian`), e.g.
-//! `AMG_SCALE=4096:20000:static`.
+//! `AMG_SCALE=4096:20000:static`; `AMG_SCALE=` (empty) runs the live cases alone.
 
 use amg_engine::GridSpec;
+use amg_engine::backend::CpuBackend;
+use amg_engine::formats::OccupancyGrid;
 use amg_engine::gp::{DEFAULT_TIME_SCALE, GpHyper, GpModel, PredictMode, TrainingSet};
 use amg_engine::kernel::TimeKernel;
+use amg_engine::observation::Observation;
+use amg_engine::session::{LayerSpec, Session, SessionParams};
 use std::time::Instant;
 
 const RES: f64 = 0.1;
@@ -73,6 +84,95 @@ fn peak_rss() -> u64 {
         .map_or(0, |kb| kb * 1024)
 }
 
+/// The process's resident memory now, bytes.
+fn rss() -> u64 {
+    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmRSS:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<u64>().ok())
+        .map_or(0, |kb| kb * 1024)
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// The live cases (see the module docs).
+fn live(spec: &str) {
+    println!(
+        "| cells | answers | answer → route, median (p90) | fit | predict | fuse | plan | largest local solve | method | resident memory |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|---|");
+    for case in spec.split(',').filter(|c| !c.trim().is_empty()) {
+        let (cells, counts) = case.trim().split_once(':').expect("CELLS:N/N/...");
+        let cells: usize = cells.parse().expect("cells");
+        let counts: Vec<usize> = counts
+            .split('/')
+            .map(|n| n.parse().expect("answers"))
+            .collect();
+        let side = cells as f64 * RES;
+        let most = counts.iter().copied().max().unwrap_or(0) + 30;
+        let all = streets(side, most, false);
+        let obs: Vec<Observation> = all
+            .points()
+            .iter()
+            .zip(all.targets())
+            .map(|(p, y)| Observation::new(p[0], p[1], *y))
+            .collect();
+        let grid = GridSpec::new(cells, cells, RES, [0.0, 0.0]).expect("grid");
+        let occ = OccupancyGrid::from_blocks(grid, 0.0, &[]);
+        // Along the street nearest the middle, from end to end.
+        let street = 15.0 + 30.0 * ((side / 2.0 - 15.0) / 30.0).floor();
+        let (start, goal) = ([1.0, street], [side - 1.0, street]);
+        for n in counts {
+            let mut s = Session::new(&occ, SessionParams::default(), Box::new(CpuBackend))
+                .expect("session");
+            let layer = s.add_gp_layer(LayerSpec::new("crowd", GpHyper::default()));
+            s.observe(layer, obs[..n].to_vec()).expect("answers");
+            s.plan(start, goal).expect("first route");
+            let (mut total, mut fit, mut pred, mut fuse, mut plan) =
+                (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+            let mut solve = (0usize, 0.0f64);
+            for a in &obs[n..n + 30] {
+                let t = Instant::now();
+                s.observe(layer, vec![a.clone()]).expect("answer");
+                let r = s.update(None).expect("update").clone();
+                let tp = Instant::now();
+                s.plan(start, goal).expect("route");
+                plan.push(tp.elapsed().as_secs_f64() * 1e3);
+                total.push(t.elapsed().as_secs_f64() * 1e3);
+                let l = &r.layers[0];
+                fit.push(l.fit_ms);
+                pred.push(l.predict_ms);
+                fuse.push(r.fuse_ms);
+                if let Some((m, reach, _, _)) = s.model(0).and_then(|m| m.last_local_solve()) {
+                    solve = (solve.0.max(m), solve.1.max(reach));
+                }
+            }
+            let method = s.last_report().layers[0].method;
+            let mut sorted = total.clone();
+            sorted.sort_by(f64::total_cmp);
+            let p90 = sorted[sorted.len() * 9 / 10];
+            println!(
+                "| {cells}² | {n} | {:.1} ms ({p90:.1}) | {:.1} | {:.1} | {:.1} | {:.1} | {} | {method} | {:.2} GiB |",
+                median(&mut total),
+                median(&mut fit),
+                median(&mut pred),
+                median(&mut fuse),
+                median(&mut plan),
+                if solve.0 > 0 {
+                    format!("{} answers, {:.0} m", solve.0, solve.1)
+                } else {
+                    "—".to_string()
+                },
+                rss() as f64 / (1u64 << 30) as f64,
+            );
+        }
+    }
+}
+
 fn reset_peak() {
     let _ = std::fs::write("/proc/self/clear_refs", "5");
 }
@@ -91,6 +191,7 @@ fn main() {
                 .to_string()
         })
         .split(',')
+        .filter(|c| !c.trim().is_empty())
         .map(|c| {
             let f: Vec<&str> = c.trim().split(':').collect();
             (
@@ -100,10 +201,12 @@ fn main() {
             )
         })
         .collect();
-    println!(
-        "| cells | answers (in the window) | kernel | local fit | local predict | peak memory | bounds (μ, σ²) | dense fit + predict | measured vs dense (μ, σ²) |"
-    );
-    println!("|---|---|---|---|---|---|---|---|---|");
+    if !cases.is_empty() {
+        println!(
+            "| cells | answers (in the window) | kernel | local fit | local predict | peak memory | bounds (μ, σ²) | dense fit + predict | measured vs dense (μ, σ²) |"
+        );
+        println!("|---|---|---|---|---|---|---|---|---|");
+    }
     for (cells, n, timed) in cases {
         let side = cells as f64 * RES;
         let hyper = GpHyper {
@@ -165,4 +268,5 @@ fn main() {
             bounds[1],
         );
     }
+    live(&std::env::var("AMG_SCALE_LIVE").unwrap_or_else(|_| "4096:1000/4000/10000".to_string()));
 }

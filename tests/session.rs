@@ -492,51 +492,100 @@ fn tile_skips_keep_every_cost_map_equal_to_the_batch() {
     assert!(share < 0.9, "the drift bound skipped too little: {share}");
 }
 
-/// A local layer (`FitMethod::Local`) in a session: on the CPU, and on the GPU backend,
-/// which fits and predicts it on the host and says so in the report; both equal the
-/// model's own prediction, and the session takes each new answer into a new local fit.
+/// A local layer (`FitMethod::Local`) in a session. On the CPU its model grows answer by
+/// answer (`gp::growing`): fitted on 300 answers, then 100 more one at a time, each an
+/// update in place of part of the grid, the layer within the reported bounds of the exact
+/// GP of all 400 (the dense fit, its compact path at τ = 1e-11). On the GPU backend, which
+/// fits and predicts a local layer on the host and says so in the report, each new answer
+/// is a new local fit, equal to the model's own prediction.
 #[test]
 fn a_local_layer_is_the_local_model_on_both_backends() {
-    let occ = yard(160, 0.25);
+    // 100 m square, the answers in its 40 m corner: an answer reaches part of it.
+    let occ = yard(400, 0.25);
     let obs = answers(400, 40.0, 5);
     let hyper = GpHyper::default();
     let spec = LayerSpec {
         method: amg_engine::gp::FitMethod::Local,
         ..LayerSpec::new("crowd", hyper)
     };
-    let mut backends: Vec<(&str, Box<dyn Backend>)> = vec![("cpu", Box::new(CpuBackend))];
-    if common::gpu().is_some() {
-        backends.push(("gpu", Box::new(common::own_gpu().unwrap())));
-    }
     let data = TrainingSet::from_observations(&obs).unwrap();
+    let cells = occ.spec().cells() as u64;
+    {
+        let mut s = Session::new(&occ, SessionParams::default(), Box::new(CpuBackend)).unwrap();
+        let layer = s.add_gp_layer(spec.clone());
+        s.observe(layer, obs[..300].to_vec()).unwrap();
+        s.update(None).unwrap();
+        let mut partial = 0;
+        for a in &obs[300..] {
+            s.observe(layer, vec![a.clone()]).unwrap();
+            let r = &s.update(None).unwrap().layers[0];
+            assert_eq!(r.method, amg_engine::gp::FitMethod::Local);
+            partial += usize::from(r.predicted_cells < cells);
+        }
+        let report = s.last_report().layers[0].clone();
+        assert_eq!(report.used, 400);
+        assert_eq!(
+            partial, 100,
+            "every new answer updated part of the grid in place"
+        );
+        let b = report.bounds.expect("a local layer's bounds");
+        let exact = GpModel::fit(&data, hyper)
+            .unwrap()
+            .predict_grid(occ.spec(), PredictMode::Compact { tolerance: 1e-11 }, None)
+            .unwrap();
+        // The layer as the session holds it (its variance is not stale: risk 0 but no
+        // new time under the static kernel).
+        let l = s.layer(0).unwrap();
+        let (dm, dv) = (
+            max_abs_diff(&l.mean, &exact.mean),
+            max_abs_diff(&l.variance, &exact.variance),
+        );
+        println!(
+            "cpu: grown local layer |Δμ| {dm:.2e} (bound {:.2e}), |Δσ²| {dv:.2e} (bound {:.2e}) from the exact GP",
+            b[0], b[1]
+        );
+        assert!(
+            dm <= b[0] + 1e-11 && dv <= b[1] + 2e-11,
+            "|Δμ| {dm:e}, |Δσ²| {dv:e} beyond {b:?}"
+        );
+        assert!(b[0] <= 3e-6 && b[1] <= 3e-6, "bounds {b:?}");
+        s.plan([1.0, 20.0], [39.0, 20.0]).unwrap();
+    }
+    if common::gpu().is_none() {
+        return;
+    }
     let model = GpModel::fit_local(&data, hyper, amg_engine::gp::DEFAULT_TOLERANCE).unwrap();
     let want = model
         .predict_grid(occ.spec(), PredictMode::default(), None)
         .unwrap();
-    for (name, backend) in backends {
-        let mut s = Session::new(&occ, SessionParams::default(), backend).unwrap();
-        let layer = s.add_gp_layer(spec.clone());
-        s.observe(layer, obs[..399].to_vec()).unwrap();
-        s.update(None).unwrap();
-        s.observe(layer, obs[399..].to_vec()).unwrap();
-        let report = s.update(None).unwrap().layers[0].clone();
-        assert_eq!(report.method, amg_engine::gp::FitMethod::Local, "{name}");
-        assert_eq!(report.used, 400, "{name}");
-        assert_eq!(report.bounds, want.bounds, "{name}");
-        let l = s.layer(0).unwrap();
-        // The device keeps a layer as f32.
-        let tol = if name == "gpu" { GPU_GP_TOL } else { 0.0 };
-        let (dm, dv) = (
-            max_abs_diff(&l.mean, &want.mean),
-            max_abs_diff(&l.variance, &want.variance),
-        );
-        println!(
-            "{name}: local layer |Δμ| {dm:.2e}, |Δσ²| {dv:.2e} from the model's own prediction"
-        );
-        assert!(
-            dm <= tol && dv <= tol,
-            "{name}: |Δμ| {dm:e}, |Δσ²| {dv:e} above {tol:e}"
-        );
-        s.plan([1.0, 20.0], [39.0, 20.0]).unwrap();
-    }
+    let mut s = Session::new(
+        &occ,
+        SessionParams::default(),
+        Box::new(common::own_gpu().unwrap()),
+    )
+    .unwrap();
+    let layer = s.add_gp_layer(spec);
+    s.observe(layer, obs[..399].to_vec()).unwrap();
+    s.update(None).unwrap();
+    s.observe(layer, obs[399..].to_vec()).unwrap();
+    let report = s.update(None).unwrap().layers[0].clone();
+    assert_eq!(report.method, amg_engine::gp::FitMethod::Local);
+    assert_eq!(report.used, 400);
+    assert_eq!(
+        report.predicted_cells, cells,
+        "the GPU fits a local layer again"
+    );
+    assert_eq!(report.bounds, want.bounds);
+    let l = s.layer(0).unwrap();
+    // The device keeps a layer as f32.
+    let (dm, dv) = (
+        max_abs_diff(&l.mean, &want.mean),
+        max_abs_diff(&l.variance, &want.variance),
+    );
+    println!("gpu: local layer |Δμ| {dm:.2e}, |Δσ²| {dv:.2e} from the model's own prediction");
+    assert!(
+        dm <= GPU_GP_TOL && dv <= GPU_GP_TOL,
+        "gpu: |Δμ| {dm:e}, |Δσ²| {dv:e} above {GPU_GP_TOL:e}"
+    );
+    s.plan([1.0, 20.0], [39.0, 20.0]).unwrap();
 }

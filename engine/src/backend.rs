@@ -462,7 +462,7 @@ impl Backend for CpuBackend {
         grid: &GridSpec,
     ) -> Result<Option<Option<[usize; 4]>>> {
         match &mut layer.0 {
-            LayerRepr::Host(l) => Ok(Some(l.extend(model, ext, grid)?)),
+            LayerRepr::Host(l) => l.try_extend(model, ext, grid),
             LayerRepr::Device(_) => Ok(None),
         }
     }
@@ -706,7 +706,8 @@ impl Backend for Gpu {
         grid: &GridSpec,
     ) -> Result<Option<Option<[usize; 4]>>> {
         let d = self.device_layer_mut(layer)?;
-        if d.variance_stale || d.spec != *grid {
+        if d.variance_stale || d.spec != *grid || model.is_local() {
+            // A local model's layer is made on the host: the device has no inverse of it.
             return Ok(None);
         }
         Ok(Some(self.extend_on_device(d, model, ext)?))

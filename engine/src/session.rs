@@ -567,9 +567,10 @@ impl Session {
     }
 
     /// Brings what is stale up to date: a GP layer with new answers is extended answer by
-    /// answer (its factor by one row each, O(n²)) and its layer updated in the tiles where
+    /// answer (a dense factor by one row each, O(n²); a local model by a solve over the
+    /// answers near the new one, `gp::growing`) and its layer updated in the tiles where
     /// that matters (within the bound of `gp::HostLayer`), answers retired by age are
-    /// removed from the factor by a rank-one update, a new prediction time is taken by
+    /// removed (from a dense factor by a rank-one update), a new prediction time is taken by
     /// the exponential kernel's Markov shortcut where it holds; otherwise a layer is
     /// refitted and re-predicted. Then the cost map is re-fused in the dirty window (or
     /// whole). `progress` (on the CPU) is called with cells predicted.
@@ -1001,12 +1002,12 @@ impl GpState<'_> {
         let (Some(model), Some(data)) = (self.model.as_mut(), self.data.as_mut()) else {
             return Ok(None);
         };
-        if model.is_local() {
-            // A local model has no dense factor to extend: it is fitted again.
-            return Ok(None);
-        }
         let hyper = model.hyper();
         let want = window_indices(&hyper, answers, at);
+        if !model.is_local() && ls.method.is_local(want.len(), ls.mode, ls.fit_hyper) {
+            // Past the dense model's reach: fitted again, local, and grown from there.
+            return Ok(None);
+        }
         let old = self.fitted.len();
         // The batch's answers must be ours less the k oldest, then new ones in order.
         let k = match want.first() {
@@ -1034,10 +1035,13 @@ impl GpState<'_> {
         let mut redo = Redo::Nothing;
         let mut retire_bound: Option<[f64; 2]> = None;
         for _ in 0..k {
-            let (m, v) = model.retire_bound(0);
+            let [m, v] = match model.retire_oldest() {
+                Ok(b) => b,
+                Err(Error::Numerical(_)) => return Ok(None),
+                Err(e) => return Err(e),
+            };
             let b = retire_bound.get_or_insert([0.0; 2]);
             *b = [b[0].max(m), b[1].max(v)];
-            model.retire_oldest()?;
         }
         // A retired answer moves cells everywhere it reached.
         if k > 0 {
@@ -1095,6 +1099,11 @@ impl GpState<'_> {
             t_predict += t.elapsed().as_secs_f64() * 1e3;
         }
         if redo == Redo::All {
+            if model.is_local() {
+                // The variance of a grown local model needs a fit of the answers as they
+                // stand (`gp::growing`): the refit is that, with its report.
+                return Ok(None);
+            }
             let t = Instant::now();
             *data = backend.predict(model, grid, ls.mode, None)?;
             t_predict += t.elapsed().as_secs_f64() * 1e3;
@@ -1106,9 +1115,14 @@ impl GpState<'_> {
         report.used = self.fitted.len();
         report.retired = answers.iter().filter(|a| a.label.value().is_some()).count() - want.len();
         report.retire_bound = retire_bound;
-        report.log_marginal_likelihood = Some(model.log_marginal_likelihood());
+        report.log_marginal_likelihood =
+            Some(model.log_marginal_likelihood()).filter(|v| v.is_finite());
         report.jitter = model.jitter();
         report.mean_neighbours = data.mean_neighbours();
+        if model.is_local() {
+            report.method = FitMethod::Local;
+            report.bounds = data.bounds();
+        }
         let (_, radius) = model.mode_radii(ls.mode)?;
         report.radius_m = radius.is_finite().then_some(radius);
         report.fit_ms = fit_ms;
@@ -1170,10 +1184,7 @@ impl GpState<'_> {
         } else {
             (idx, window)
         };
-        let was_dense = self.model.as_ref().is_some_and(|m| !m.is_local());
-        let local = ls
-            .method
-            .is_local(window.len(), ls.mode, was_dense || ls.fit_hyper);
+        let local = ls.method.is_local(window.len(), ls.mode, ls.fit_hyper);
         let mut model = match (local, ls.mode) {
             (true, PredictMode::Compact { tolerance }) => {
                 GpModel::fit_local(&window, hyper, tolerance)?

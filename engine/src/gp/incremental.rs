@@ -16,6 +16,7 @@
 //! ones a time window retires are the oldest; a session refits from scratch when they are
 //! not (an answer from the past arriving late), which keeps it equal to a batch fit.
 
+use super::growing::{Growing, noise_term};
 use super::{GpModel, time_weights};
 use crate::{Error, Result};
 use faer::Mat;
@@ -52,6 +53,9 @@ impl GpModel {
                 "an answer without time under the {} time kernel",
                 h.time_kernel
             )));
+        }
+        if self.local.is_some() {
+            return self.extend_local(point, t, target, weight);
         }
         let kernel = h.kernel();
         let k: Vec<f64> = (0..n)
@@ -121,15 +125,66 @@ impl GpModel {
         Ok(Extension { b, c, s })
     }
 
-    /// Removes the oldest answer (the first of the training set) by a rank-one update of
-    /// the factor. Fails on a model of one answer (nothing would be left to predict with).
-    pub fn retire_oldest(&mut self) -> Result<()> {
+    /// [`GpModel::extend`] for a local model, by [`super::growing`].
+    fn extend_local(
+        &mut self,
+        point: [f64; 2],
+        t: f64,
+        target: f64,
+        weight: f64,
+    ) -> Result<Extension> {
+        let h = self.hyper;
+        if self.growing.is_none() {
+            self.growing = Some(Box::new(Growing::new(&self.data, &h, &self.alpha)?));
+        }
+        let g = self.growing.as_mut().expect("made above");
+        let ext = g.extend(
+            &mut self.data,
+            &mut self.alpha,
+            &h,
+            point,
+            t,
+            target,
+            weight,
+            self.min_noise,
+        )?;
+        self.min_noise = self.min_noise.min(noise_term(&h, weight));
+        self.time_weights.push(h.time_factor(self.at - t));
+        Ok(ext)
+    }
+
+    /// Removes the oldest answer (the first of the training set): from the dense model by
+    /// a rank-one update of the factor, from a local one by [`super::growing`]. Returns the
+    /// bound of [`GpModel::retire_bound`] on how far that moves the posterior (for a local
+    /// model from its solve of `Ã⁻¹e₁`, within the solve's residual). Fails on a model of
+    /// one answer (nothing would be left to predict with).
+    pub fn retire_oldest(&mut self) -> Result<[f64; 2]> {
         let n = self.data.len();
         if n < 2 {
             return Err(Error::InvalidArgument(
                 "cannot retire the only answer of a model".into(),
             ));
         }
+        if self.local.is_some() {
+            let h = self.hyper;
+            if self.growing.is_none() {
+                self.growing = Some(Box::new(Growing::new(&self.data, &h, &self.alpha)?));
+            }
+            let a0 = self.alpha[0];
+            let g = self.growing.as_mut().expect("made above");
+            let z = g.retire_oldest(&mut self.data, &mut self.alpha, &h)?;
+            let z0 = z
+                .iter()
+                .find(|(i, _)| *i == 0)
+                .map_or(f64::NAN, |(_, v)| *v);
+            let b = h.signal_var
+                * z.iter()
+                    .map(|(i, v)| v.abs() * self.time_weights[*i])
+                    .sum::<f64>();
+            self.time_weights.remove(0);
+            return Ok([b * a0.abs() / z0, b * b / z0]);
+        }
+        let (bm, bv) = self.retire_bound(0);
         // In place, one pass each: both matrices lose their first row and column (each
         // column moves one to the left and one up) as L₂₂ is updated by x = l₂₁ and B₂₂ by
         // −B₂₁B₁₂/B₁₁.
@@ -178,7 +233,7 @@ impl GpModel {
             .fold(f64::INFINITY, f64::min)
             + self.jitter;
         self.time_weights = time_weights(&self.hyper, self.data.times(), self.at);
-        Ok(())
+        Ok([bm, bv])
     }
 }
 

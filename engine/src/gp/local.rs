@@ -745,16 +745,23 @@ fn truncation_norm(grid: &AnswerGrid, radius: f64, n: usize, sf2: f64, ell: f64,
 fn kernel_norm_bound(g: &AnswerGrid, hyper: &GpHyper) -> f64 {
     let ell = hyper.length_scale;
     let most = g.max_count() as f64;
-    let mut s = 0.0;
     let reach = (40.0 * ell / g.cell).ceil() as i64 + 1;
+    let s = lattice_sum(g.cell, reach, |gap2| (-gap2 / (ell * ell)).exp());
+    hyper.signal_var * (most * s).sqrt()
+}
+
+/// `Σ f(gap²)` over the cells of a lattice of side `cell` within `reach` cells of one,
+/// `gap` a cell's least distance from it (0 for it and its eight neighbours).
+pub(crate) fn lattice_sum(cell: f64, reach: i64, f: impl Fn(f64) -> f64) -> f64 {
+    let mut s = 0.0;
     for i in -reach..=reach {
         for j in -reach..=reach {
-            let gx = (i.unsigned_abs().saturating_sub(1)) as f64 * g.cell;
-            let gy = (j.unsigned_abs().saturating_sub(1)) as f64 * g.cell;
-            s += (-(gx * gx + gy * gy) / (ell * ell)).exp();
+            let gx = (i.unsigned_abs().saturating_sub(1)) as f64 * cell;
+            let gy = (j.unsigned_abs().saturating_sub(1)) as f64 * cell;
+            s += f(gx * gx + gy * gy);
         }
     }
-    hyper.signal_var * (most * s).sqrt()
+    s
 }
 
 fn norm(v: &[f64]) -> f64 {
@@ -1071,7 +1078,7 @@ impl Context<'_> {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::super::{GpHyper, GpModel, PredictMode, TrainingSet};
     use crate::GridSpec;
 

@@ -49,6 +49,7 @@
 //! is what makes it small. Batch and live sessions apply the same window, so they agree
 //! to rounding whatever the bound.
 
+pub mod growing;
 mod hyperfit;
 mod incremental;
 pub mod local;
@@ -467,6 +468,10 @@ pub struct GpModel {
     /// The sparse solve of a local model ([`GpModel::fit_local`]); `None` for the exact
     /// dense model (then `inverse` and `chol` hold it).
     local: Option<std::sync::Arc<local::LocalFit>>,
+    /// A local model grown or retired answer by answer since its fit ([`growing`]): its
+    /// truncated system and residual. Its `local` fit is then of fewer answers, and a
+    /// full prediction fits again.
+    growing: Option<Box<growing::Growing>>,
 }
 
 /// How a layer's model is fitted.
@@ -474,10 +479,10 @@ pub struct GpModel {
 #[serde(rename_all = "lowercase")]
 pub enum FitMethod {
     /// The dense exact model up to [`LOCAL_ABOVE`] answers, the local one beyond, and for
-    /// any fit whose dense matrices would not fit in memory. In a session a layer whose
-    /// model is dense stays dense while it fits (a live session keeps extending it answer
-    /// by answer, which the local model cannot yet), and a fit of the hyperparameters is
-    /// dense.
+    /// any fit whose dense matrices would not fit in memory. In a session a layer's dense
+    /// model is extended answer by answer until its answers pass [`LOCAL_ABOVE`], then
+    /// fitted again local and grown from there ([`growing`]); a fit of the
+    /// hyperparameters is dense.
     #[default]
     Auto,
     /// The exact GP: a dense Cholesky of all the answers (O(n³), 16n² bytes).
@@ -525,7 +530,7 @@ impl FitMethod {
     /// let compact = PredictMode::default();
     /// assert!(!FitMethod::Auto.is_local(LOCAL_ABOVE, compact, false));
     /// assert!(FitMethod::Auto.is_local(LOCAL_ABOVE + 1, compact, false));
-    /// // A live session's dense layer keeps extending past the threshold.
+    /// // A fit of the hyperparameters keeps the dense model past the threshold.
     /// assert!(!FitMethod::Auto.is_local(LOCAL_ABOVE + 1, compact, true));
     /// // Beyond memory it goes local all the same: 3·(10⁷)² f64 is 2.4 PB.
     /// assert!(FitMethod::Auto.is_local(10_000_000, compact, true));
@@ -632,6 +637,7 @@ impl GpModel {
             at,
             time_weights: time_weights(&hyper, data.times(), at),
             local: None,
+            growing: None,
         })
     }
 
@@ -662,11 +668,26 @@ impl GpModel {
             at,
             time_weights: time_weights(&hyper, data.times(), at),
             local: None,
+            growing: None,
         };
         let (alpha, fit) = local::fit(data, &hyper, &noise, min_noise, tolerance)?;
         model.alpha = alpha;
         model.local = Some(std::sync::Arc::new(fit));
         Ok(model)
+    }
+
+    /// For a local model grown answer by answer since its fit: the bound on `|Δμ|` its
+    /// solves leave at any cell and the variance's extra bound (see [`growing`]).
+    pub(crate) fn grown_bounds(&self) -> Option<[f64; 2]> {
+        self.growing
+            .as_ref()
+            .map(|g| g.bounds(&self.hyper, &self.alpha, self.min_noise))
+    }
+
+    /// For a local model grown answer by answer: the last local solve's answers, reach
+    /// (metres), conjugate-gradient iterations and relative residual.
+    pub fn last_local_solve(&self) -> Option<(usize, f64, usize, f64)> {
+        self.growing.as_ref().map(|g| g.last_solve)
     }
 
     /// Whether this is a local model ([`GpModel::fit_local`]).
@@ -708,7 +729,12 @@ impl GpModel {
     /// A bound on how far retiring training point `i` moves the posterior at the
     /// prediction time, anywhere: `(|Δμ|, Δσ²) ≤ (b·|αᵢ|/Bᵢᵢ, b²/Bᵢᵢ)` with
     /// `b = σf²·Σⱼ|Bᵢⱼ|wⱼ` (see "Answers retired by age" in the module docs).
+    /// A local model keeps no inverse: its bound comes from [`GpModel::retire_oldest`]
+    /// (here infinite).
     pub fn retire_bound(&self, i: usize) -> (f64, f64) {
+        if self.local.is_some() {
+            return (f64::INFINITY, f64::INFINITY);
+        }
         let b: f64 = self.hyper.signal_var
             * (0..self.data.len())
                 .map(|j| self.inverse[(i, j)].abs() * self.time_weights[j])
@@ -988,6 +1014,16 @@ impl GpModel {
             grid.cells() as u128 * 16,
         )?;
         if let Some(fit) = &self.local {
+            if self.growing.is_some() {
+                // Grown answer by answer: the selected inverse the variance needs is the
+                // batch fit's, so fit the answers as they now stand.
+                let PredictMode::Compact { tolerance } = mode else {
+                    return self.predict_grid_local(fit, grid, mode, progress);
+                };
+                let mut fresh = GpModel::fit_local(&self.data, self.hyper, tolerance)?;
+                fresh.set_at(self.at)?;
+                return fresh.predict_grid(grid, mode, progress);
+            }
             return self.predict_grid_local(fit, grid, mode, progress);
         }
         let (radii, radius) = self.mode_radii(mode)?;

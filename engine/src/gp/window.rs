@@ -61,6 +61,8 @@ pub struct HostLayer {
     /// when each tile was last predicted.
     floor: f64,
     floor_at: Vec<f64>,
+    /// The bounds of the prediction this layer was made from (a local model's).
+    base_bounds: Option<[f64; 2]>,
 }
 
 /// The smallest term the drift bound carries, in μ: an answer's term `σf²·|δ|·k` below it
@@ -156,6 +158,7 @@ impl HostLayer {
         let h = model.hyper();
         let support = support_of(&layer, grid, (h.prior_mean, h.signal_var));
         Ok(HostLayer {
+            base_bounds: layer.bounds,
             layer,
             at: model.at(),
             tolerance,
@@ -183,6 +186,7 @@ impl HostLayer {
             drift: vec![0.0; tiles],
             floor: 0.0,
             floor_at: vec![0.0; tiles],
+            base_bounds: None,
         }
     }
 
@@ -195,6 +199,23 @@ impl HostLayer {
         ext: &Extension,
         grid: &GridSpec,
     ) -> Result<Option<[usize; 4]>> {
+        self.try_extend(model, ext, grid)?.ok_or_else(|| {
+            crate::Error::InvalidArgument(
+                "a tile of a local model's layer is to be predicted again: fit it again".into(),
+            )
+        })
+    }
+
+    /// [`HostLayer::extend`], or `None` (the layer left to be made again) where a tile of
+    /// a local model's layer would have to be predicted again: the selected inverse its
+    /// variance needs is the batch fit's. For a local model the layer's bounds then grow
+    /// by the model's (see `gp::growing`) and the tiles' budget τ.
+    pub(crate) fn try_extend(
+        &mut self,
+        model: &GpModel,
+        ext: &Extension,
+        grid: &GridSpec,
+    ) -> Result<Option<Option<[usize; 4]>>> {
         if self.variance_stale {
             return Err(crate::Error::InvalidArgument(
                 "a layer whose variance is stale cannot be extended in place".into(),
@@ -216,10 +237,18 @@ impl HostLayer {
             true,
         );
         let (actions, window, gamma) = (plan.actions, plan.window, plan.gamma);
+        if model.is_local() && actions.iter().any(|a| matches!(a, Action::Repredict)) {
+            return Ok(None);
+        }
         // The mean now follows the extended model (within the budgets charged above).
         self.account = account_of(model);
+        if let Some(g) = model.grown_bounds() {
+            let t = self.tolerance;
+            let base = self.base_bounds.map_or(0.0, |b| b[1]);
+            self.layer.bounds = Some([1.5 * t + g[0], base + g[1] + t]);
+        }
         if window.is_none() {
-            return Ok(None);
+            return Ok(Some(None));
         }
         let radii = if actions.iter().any(|a| matches!(a, Action::Repredict)) {
             model.mode_radii(predict_mode(self.tolerance))?.0
@@ -284,7 +313,7 @@ impl HostLayer {
                     }
                 }
             });
-        Ok(window)
+        Ok(Some(window))
     }
 
     /// Whether the variance is behind the mean (then the layer needs a prediction before
@@ -430,6 +459,13 @@ pub(crate) fn plan_extension(
         .map(|i| if i + 1 == n { w[i] } else { -ext.b[i] * w[i] })
         .collect();
     let budget = tolerance;
+    // A local model's tile cannot be predicted again in place (its variance needs the
+    // batch fit's selected inverse): half its budget is kept for the updates' charges.
+    let skip_budget = if model.is_local() {
+        0.5 * budget
+    } else {
+        budget
+    };
     let eta = if tolerance > 0.0 {
         tolerance / (1e6 * (n + 1) as f64)
     } else {
@@ -468,7 +504,7 @@ pub(crate) fn plan_extension(
             }
             let (du, dv) = (ext.c.abs() * u, u * u / ext.s);
             let [sm, sv] = spent[t];
-            if sm + du <= budget && sv + dv <= budget {
+            if sm + du <= skip_budget && sv + dv <= skip_budget {
                 spent[t] = [sm + du, sv + dv];
                 actions.push(Action::Skip);
                 continue;
