@@ -269,10 +269,12 @@ impl Growing {
                 let v = data.kernel_between(&k, hyper, i, j);
                 match self.slot[j] {
                     u32::MAX => sys.ring.push((j, s as u32, v)),
-                    t => {
+                    // The upper triangle alone: the product reads it both ways.
+                    t if t as usize > s => {
                         sys.cols.push(t);
                         sys.vals.push(v);
                     }
+                    _ => {}
                 }
             }
             sys.ptr.push(sys.cols.len());
@@ -480,21 +482,32 @@ impl Growing {
 }
 
 impl Local {
-    /// `y = Ã_SS x`.
+    /// `y = Ã_SS x`, from the upper triangle (half the memory traffic of both: the
+    /// product is bound by it).
     fn apply(&self, x: &[f64], y: &mut [f64]) {
         for (s, out) in y.iter_mut().enumerate() {
-            let mut v = self.diag[s] * x[s];
+            *out = self.diag[s] * x[s];
+        }
+        for s in 0..x.len() {
+            let xs = x[s];
+            let mut v = 0.0;
             for p in self.ptr[s]..self.ptr[s + 1] {
-                v += self.vals[p] * x[self.cols[p] as usize];
+                let j = self.cols[p] as usize;
+                v += self.vals[p] * x[j];
+                y[j] += self.vals[p] * xs;
             }
-            *out = v;
+            y[s] += v;
         }
     }
 }
 
-/// Jacobi-preconditioned conjugate gradients on `sys x = b` from `x`, until the
+/// Jacobi-preconditioned conjugate gradients (a block-Jacobi one over the cells of ℓ/2
+/// where passes pile up was tried: more iterations, not fewer) on `sys x = b` from `x`, until the
 /// recurrence's residual is below `tol` or stagnates; returns the iterations.
 fn conjugate_gradients(sys: &Local, b: &[f64], x: &mut [f64], tol: f64) -> usize {
+    // Wide-vector kernels run before (faer's, glibc's) may have left the upper halves of
+    // the vector registers dirty, which slows every instruction below up to twofold.
+    crate::simd::clear_upper_vector_state();
     let m = b.len();
     let mut ax = vec![0.0; m];
     sys.apply(x, &mut ax);
@@ -624,6 +637,17 @@ mod tests {
             );
             // Not a bound met by predicting the prior: the window holds crowd and data.
             assert!(e.variance.iter().any(|v| *v < 0.5 * hyper.signal_var));
+            // A full prediction of the grown model (its factor let go) fits it again: the
+            // batch local model of the same answers, exactly.
+            let mode = PredictMode::Compact { tolerance: tol };
+            let again = model.predict_grid(&grid, mode, None).unwrap();
+            let batch = GpModel::fit_local(&data, hyper, tol)
+                .unwrap()
+                .predict_grid(&grid, mode, None)
+                .unwrap();
+            assert_eq!(again.mean, batch.mean);
+            assert_eq!(again.variance, batch.variance);
+            assert_eq!(again.bounds, batch.bounds);
             // The solves stayed local: 70 m where Ã⁻¹k falls two decades each 10 m.
             assert!(reach <= 100.0, "a local solve reached {reach} m");
         }

@@ -125,6 +125,19 @@ impl GpModel {
         Ok(Extension { b, c, s })
     }
 
+    /// Makes a local model's growing system, once, and lets go of its fit's factor and
+    /// selected inverse (a grown model's prediction fits again).
+    fn start_growing(&mut self) -> Result<()> {
+        if self.growing.is_none() {
+            let h = self.hyper;
+            self.growing = Some(Box::new(Growing::new(&self.data, &h, &self.alpha)?));
+            if let Some(fit) = &self.local {
+                self.local = Some(std::sync::Arc::new(fit.without_factor()));
+            }
+        }
+        Ok(())
+    }
+
     /// [`GpModel::extend`] for a local model, by [`super::growing`].
     fn extend_local(
         &mut self,
@@ -134,9 +147,7 @@ impl GpModel {
         weight: f64,
     ) -> Result<Extension> {
         let h = self.hyper;
-        if self.growing.is_none() {
-            self.growing = Some(Box::new(Growing::new(&self.data, &h, &self.alpha)?));
-        }
+        self.start_growing()?;
         let g = self.growing.as_mut().expect("made above");
         let ext = g.extend(
             &mut self.data,
@@ -167,9 +178,7 @@ impl GpModel {
         }
         if self.local.is_some() {
             let h = self.hyper;
-            if self.growing.is_none() {
-                self.growing = Some(Box::new(Growing::new(&self.data, &h, &self.alpha)?));
-            }
+            self.start_growing()?;
             let a0 = self.alpha[0];
             let g = self.growing.as_mut().expect("made above");
             let z = g.retire_oldest(&mut self.data, &mut self.alpha, &h)?;

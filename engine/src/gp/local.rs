@@ -426,10 +426,28 @@ pub(crate) struct LocalFit {
     pub(crate) delta: f64,
     /// The answers' grid, cells of half the truncation radius.
     grid: AnswerGrid,
-    factor: Factor,
+    /// `None` once the model grows answer by answer (`gp::growing`): it is then of
+    /// fewer answers than the model, and a prediction fits again.
+    factor: Option<Factor>,
 }
 
 impl LocalFit {
+    /// This fit without its factor and selected inverse (the memory they take is most
+    /// of the fit's), for a model that grows answer by answer from here.
+    pub(crate) fn without_factor(&self) -> LocalFit {
+        LocalFit {
+            radius: self.radius,
+            truncation_norm: self.truncation_norm,
+            residual: self.residual,
+            alpha_error: self.alpha_error,
+            kernel_norm: self.kernel_norm,
+            factor_values: self.factor_values,
+            delta: self.delta,
+            grid: self.grid.clone(),
+            factor: None,
+        }
+    }
+
     /// The largest `|Δμ|` the solve leaves at any cell: `‖k(x)‖₂·‖α − α̃‖₂`.
     pub(crate) fn mean_solve_bound(&self) -> f64 {
         self.kernel_norm * self.alpha_error
@@ -630,13 +648,13 @@ pub(crate) fn fit(
         factor_values: len,
         delta,
         grid,
-        factor: Factor {
+        factor: Some(Factor {
             symbolic,
             l,
             z,
             inv,
             sup_of,
-        },
+        }),
     };
     Ok((alpha, fit))
 }
@@ -1038,13 +1056,16 @@ impl Context<'_> {
         let m_near = near.len();
         // B̃ over the near answers, from the selected inverse: column by column in the
         // factor's order, each column's rows found by a forward search.
+        let factor = fit.factor.as_ref().ok_or_else(|| {
+            Error::Numerical("the local model grew since its fit: fit it again".to_string())
+        })?;
         let mut order: Vec<usize> = (0..m_near).collect();
-        order.sort_unstable_by_key(|&j| fit.factor.inv[near[j]]);
+        order.sort_unstable_by_key(|&j| factor.inv[near[j]]);
         let mut bnn = Mat::<f64>::zeros(m_near, m_near);
         for (ob, &b) in order.iter().enumerate() {
-            let mut column = fit.factor.column(near[b]);
+            let mut column = factor.column(near[b]);
             for &a in &order[ob..] {
-                let v = column.at(&fit.factor, near[a]).ok_or_else(|| {
+                let v = column.at(factor, near[a]).ok_or_else(|| {
                     let (p, q) = (pts[near[a]], pts[near[b]]);
                     Error::Numerical(format!(
                         "answers {} and {} are {:.1} m apart, beyond the sparse pattern's {:.1} m",
