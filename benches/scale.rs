@@ -16,6 +16,7 @@
 //! batch, then 30 more one by one, each `observe` → `update` → `plan` from the west end
 //! of a street to its east end timed; per N the median answer → route with its split
 //! (fit, predict, fuse, plan), the largest local solve, and the process's resident memory.
+//! `AMG_SCALE_METHOD=local` (or `dense`) fixes the layer's method.
 //!
 //! Run: `cargo bench --bench scale` (the default cases, ~15 min on the 2-core machine);
 //! `AMG_SCALE=CELLS:ANSWERS:KERNEL,...` picks cases (KERNEL `static` or `gaussian`), e.g.
@@ -24,7 +25,7 @@
 use amg_engine::GridSpec;
 use amg_engine::backend::CpuBackend;
 use amg_engine::formats::OccupancyGrid;
-use amg_engine::gp::{DEFAULT_TIME_SCALE, GpHyper, GpModel, PredictMode, TrainingSet};
+use amg_engine::gp::{DEFAULT_TIME_SCALE, FitMethod, GpHyper, GpModel, PredictMode, TrainingSet};
 use amg_engine::kernel::TimeKernel;
 use amg_engine::observation::Observation;
 use amg_engine::session::{LayerSpec, Session, SessionParams};
@@ -101,6 +102,10 @@ fn median(v: &mut [f64]) -> f64 {
 
 /// The live cases (see the module docs).
 fn live(spec: &str) {
+    let method: FitMethod = std::env::var("AMG_SCALE_METHOD")
+        .unwrap_or_else(|_| "auto".to_string())
+        .parse()
+        .expect("AMG_SCALE_METHOD: auto, dense or local");
     println!(
         "| cells | answers | answer → route, median (p90) | fit | predict | fuse | plan | largest local solve | method | resident memory |"
     );
@@ -129,7 +134,10 @@ fn live(spec: &str) {
         for n in counts {
             let mut s = Session::new(&occ, SessionParams::default(), Box::new(CpuBackend))
                 .expect("session");
-            let layer = s.add_gp_layer(LayerSpec::new("crowd", GpHyper::default()));
+            let layer = s.add_gp_layer(LayerSpec {
+                method,
+                ..LayerSpec::new("crowd", GpHyper::default())
+            });
             s.observe(layer, obs[..n].to_vec()).expect("answers");
             s.plan(start, goal).expect("first route");
             let (mut total, mut fit, mut pred, mut fuse, mut plan) =

@@ -225,7 +225,7 @@ fn bounds(b: &TileBox) -> [f64; 4] {
 }
 
 /// `a·b`, a new matrix.
-fn product(a: faer::MatRef<'_, f64>, b: faer::MatRef<'_, f64>, par: Par) -> Mat<f64> {
+pub(crate) fn product(a: faer::MatRef<'_, f64>, b: faer::MatRef<'_, f64>, par: Par) -> Mat<f64> {
     let mut out = Mat::<f64>::zeros(a.nrows(), b.ncols());
     faer::linalg::matmul::matmul(out.as_mut(), Accum::Replace, a, b, 1.0, par);
     // The product may leave the vector unit in a state that slows the scalar loops after

@@ -283,7 +283,8 @@ impl HostLayer {
                         }
                         Action::Update(near) => {
                             // The kernel is separable: per answer one factor per column and
-                            // one per row of the tile.
+                            // one per row of the tile, and k_post over the tile the product
+                            // of the two (rows × answers)·(answers × columns).
                             let (nr, nc) = (rows.len(), cols.len());
                             gx.clear();
                             gy.clear();
@@ -298,12 +299,15 @@ impl HostLayer {
                                         .map(|rr| g * k.axis_factor(grid.row_y(rr) - p[1])),
                                 );
                             }
+                            let m = near.len();
+                            let kps = super::local::product(
+                                faer::MatRef::from_column_major_slice(&gy, nr, m),
+                                faer::MatRef::from_column_major_slice(&gx, nc, m).transpose(),
+                                faer::Par::Seq,
+                            );
                             for rr in 0..nr {
                                 for cc in 0..nc {
-                                    let mut kp = 0.0;
-                                    for j in 0..near.len() {
-                                        kp += gy[j * nr + rr] * gx[j * nc + cc];
-                                    }
+                                    let kp = kps[(rr, cc)];
                                     let cell = rr * gw + cols.start + cc;
                                     mband[cell] += c * kp;
                                     vband[cell] = (vband[cell] - kp * kp / s).max(0.0);
