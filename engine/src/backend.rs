@@ -143,6 +143,13 @@ pub trait Backend: std::fmt::Debug {
         Ok(None)
     }
 
+    /// Whether this backend updates a local model's layer in place as the model grows
+    /// (`gp::growing`); where not, a local layer is fitted again with each answer, and a
+    /// session keeps a layer dense longer (see [`crate::gp::SESSION_LOCAL_ABOVE`]).
+    fn grows_local(&self) -> bool {
+        false
+    }
+
     /// Brings `layer`'s mean to `model` (the model it followed less its `retired` oldest
     /// answers, then new ones, at a new time), leaving its variance stale
     /// (`LayerData::variance_stale`), and returns the windows predicted again: with
@@ -195,6 +202,9 @@ pub trait Backend: std::fmt::Debug {
 
 /// A backend shared between sessions (benches and tests open one device for many).
 impl<B: Backend + ?Sized> Backend for Arc<B> {
+    fn grows_local(&self) -> bool {
+        (**self).grows_local()
+    }
     fn name(&self) -> &'static str {
         (**self).name()
     }
@@ -368,6 +378,9 @@ fn check_layer_size(grid: &GridSpec, mean: &[f64], variance: &[f64]) -> Result<(
 type BandFuse = (Vec<u32>, Vec<(usize, f64)>);
 
 impl Backend for CpuBackend {
+    fn grows_local(&self) -> bool {
+        true
+    }
     fn name(&self) -> &'static str {
         "cpu"
     }

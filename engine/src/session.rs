@@ -927,6 +927,15 @@ struct GpState<'a> {
     data_at: &'a mut f64,
 }
 
+/// Beyond how many answers a layer under `auto` is local, on this backend.
+fn local_above(backend: &dyn Backend) -> usize {
+    if backend.grows_local() {
+        gp::SESSION_LOCAL_ABOVE
+    } else {
+        gp::LOCAL_ABOVE
+    }
+}
+
 /// The answers (indices) a batch fit at `at` takes: crowd/free ones within the window.
 fn window_indices(hyper: &GpHyper, answers: &[Observation], at: f64) -> Vec<usize> {
     answers
@@ -1004,7 +1013,11 @@ impl GpState<'_> {
         };
         let hyper = model.hyper();
         let want = window_indices(&hyper, answers, at);
-        if !model.is_local() && ls.method.is_local(want.len(), ls.mode, ls.fit_hyper) {
+        if !model.is_local()
+            && ls
+                .method
+                .is_local_above(want.len(), ls.mode, ls.fit_hyper, local_above(backend))
+        {
             // Past the dense model's reach: fitted again, local, and grown from there.
             return Ok(None);
         }
@@ -1184,7 +1197,9 @@ impl GpState<'_> {
         } else {
             (idx, window)
         };
-        let local = ls.method.is_local(window.len(), ls.mode, ls.fit_hyper);
+        let local =
+            ls.method
+                .is_local_above(window.len(), ls.mode, ls.fit_hyper, local_above(backend));
         let mut model = match (local, ls.mode) {
             (true, PredictMode::Compact { tolerance }) => {
                 GpModel::fit_local(&window, hyper, tolerance)?

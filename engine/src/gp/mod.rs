@@ -479,10 +479,11 @@ pub struct GpModel {
 #[serde(rename_all = "lowercase")]
 pub enum FitMethod {
     /// The dense exact model up to [`LOCAL_ABOVE`] answers, the local one beyond, and for
-    /// any fit whose dense matrices would not fit in memory. In a session a layer's dense
-    /// model is extended answer by answer until its answers pass [`LOCAL_ABOVE`], then
-    /// fitted again local and grown from there ([`growing`]); a fit of the
-    /// hyperparameters is dense.
+    /// any fit whose dense matrices would not fit in memory. In a session on the CPU the
+    /// threshold is [`SESSION_LOCAL_ABOVE`]: a layer's dense model is extended answer by
+    /// answer (O(n²) each) until its answers pass it, then fitted again local and grown
+    /// from there ([`growing`], O(answers near) each); a fit of the hyperparameters is
+    /// dense.
     #[default]
     Auto,
     /// The exact GP: a dense Cholesky of all the answers (O(n³), 16n² bytes).
@@ -520,6 +521,13 @@ impl std::str::FromStr for FitMethod {
 /// Above this many answers [`FitMethod::Auto`] fits the local model.
 pub const LOCAL_ABOVE: usize = 4096;
 
+/// The answers beyond which a session on a backend that grows local models
+/// (`Backend::grows_local`: the CPU) takes the local model under [`FitMethod::Auto`]: the
+/// dense model's extension costs O(n²) an answer, the local one's the answers near it (the
+/// `scale` bench's live rows on 4096²: at 1,000 answers 7.3 ms against 0.6 ms, at 4,000
+/// 78 ms against 4.5 ms).
+pub const SESSION_LOCAL_ABOVE: usize = 1024;
+
 impl FitMethod {
     /// Whether a fit of `n` answers with this method is local (the exact mode needs the
     /// dense model). `keep_dense`: under [`FitMethod::Auto`], stay dense while the dense
@@ -538,12 +546,24 @@ impl FitMethod {
     /// assert!(!FitMethod::Dense.is_local(10_000_000, compact, false));
     /// ```
     pub fn is_local(self, n: usize, mode: PredictMode, keep_dense: bool) -> bool {
+        self.is_local_above(n, mode, keep_dense, LOCAL_ABOVE)
+    }
+
+    /// [`FitMethod::is_local`] with `above` for [`LOCAL_ABOVE`] (a session growing its
+    /// layers on the CPU takes [`SESSION_LOCAL_ABOVE`]).
+    pub fn is_local_above(
+        self,
+        n: usize,
+        mode: PredictMode,
+        keep_dense: bool,
+        above: usize,
+    ) -> bool {
         match (self, mode) {
             (_, PredictMode::Exact) | (FitMethod::Dense, _) => false,
             (FitMethod::Local, _) => true,
             (FitMethod::Auto, _) => {
                 let fits = memory::check(String::new(), 3 * (n as u128).pow(2) * 8).is_ok();
-                !fits || (!keep_dense && n > LOCAL_ABOVE)
+                !fits || (!keep_dense && n > above)
             }
         }
     }
