@@ -40,7 +40,7 @@
 //! selected inverse it needs is the batch fit's.
 
 use super::local::lattice_sum;
-use super::{Extension, GpHyper, MIN_RELATIVE_NOISE, TrainingSet};
+use super::{Extension, GpHyper, TrainingSet, noise_term};
 use crate::{Error, Result, memory};
 use std::collections::HashMap;
 
@@ -101,11 +101,6 @@ type Sparse = Vec<(usize, f64)>;
 
 fn cell_of(p: [f64; 2], side: f64) -> (i64, i64) {
     ((p[0] / side).floor() as i64, (p[1] / side).floor() as i64)
-}
-
-/// The diagonal noise term of an answer of weight `w` (as the batch fit's).
-pub(crate) fn noise_term(hyper: &GpHyper, w: f64) -> f64 {
-    (hyper.noise_var / w).max(MIN_RELATIVE_NOISE * hyper.signal_var)
 }
 
 impl Growing {
@@ -196,17 +191,10 @@ impl Growing {
         (n * sf2 * self.lattice_e, sf2 * (n * self.lattice_k).sqrt())
     }
 
-    /// `(‖r‖₂, ‖E‖₂, K)`.
-    fn state(&self, hyper: &GpHyper) -> (f64, f64, f64) {
-        let r = self.residual.iter().map(|v| v * v).sum::<f64>().sqrt();
-        let (e, k) = self.norms(hyper);
-        (r, e, k)
-    }
-
     /// The bound on `|Δμ|` from the solves at any cell, `K·‖α − α̃‖₂`, and the variance's
     /// extra bound (the truncation's for the grown set and the updates' sum).
     pub(crate) fn bounds(&self, hyper: &GpHyper, alpha: &[f64], min_noise: f64) -> [f64; 2] {
-        let (_, e, k) = self.state(hyper);
+        let (e, k) = self.norms(hyper);
         let tilde = (min_noise - e).max(f64::MIN_POSITIVE);
         [
             k * self.alpha_error(hyper, alpha, min_noise),
@@ -216,7 +204,8 @@ impl Growing {
 
     /// The bound on `‖α − α̃‖₂`: `(‖r‖₂ + ‖E‖₂‖α̃‖₂)/σn,min²`.
     pub(crate) fn alpha_error(&self, hyper: &GpHyper, alpha: &[f64], min_noise: f64) -> f64 {
-        let (r, e, _) = self.state(hyper);
+        let r = self.residual.iter().map(|v| v * v).sum::<f64>().sqrt();
+        let (e, _) = self.norms(hyper);
         let a = alpha.iter().map(|v| v * v).sum::<f64>().sqrt();
         (r + e * a) / min_noise
     }
@@ -389,14 +378,12 @@ impl Growing {
         let noise = noise_term(hyper, weight);
         let a = hyper.signal_var + noise;
         let (b, rb) = self.solve(data, hyper, point, &kv);
-        let kb: f64 = {
-            let mut bmap: HashMap<usize, f64> = HashMap::with_capacity(b.len());
-            bmap.extend(b.iter().copied());
-            kv.iter()
-                .map(|(j, v)| v * bmap.get(j).copied().unwrap_or(0.0))
-                .sum()
-        };
-        let s = a - kb;
+        // b over every answer (zero beyond the solve's): the layer's update takes it so.
+        let mut dense_b = vec![0.0; n];
+        for &(j, v) in &b {
+            dense_b[j] = v;
+        }
+        let s = a - kv.iter().map(|(j, v)| v * dense_b[*j]).sum::<f64>();
         if !(s.is_finite() && s > 0.0) {
             return Err(Error::Numerical(format!(
                 "the answer's variance given the others is {s:e}; refit"
@@ -413,10 +400,8 @@ impl Growing {
         let sf2 = hyper.signal_var;
         let sl = (s - es).max(f64::MIN_POSITIVE);
         self.variance_error += ((2.0 * sf2 + ek) * ek + sf2 * sf2 * es / sl) / sl;
-        let mut dense_b = vec![0.0; n];
         for &(j, v) in &b {
             alpha[j] -= c * v;
-            dense_b[j] = v;
         }
         for &(j, v) in &rb {
             self.residual[j] -= c * v;

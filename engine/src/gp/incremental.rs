@@ -16,8 +16,8 @@
 //! ones a time window retires are the oldest; a session refits from scratch when they are
 //! not (an answer from the past arriving late), which keeps it equal to a batch fit.
 
-use super::growing::{Growing, noise_term};
-use super::{GpModel, time_weights};
+use super::growing::Growing;
+use super::{GpModel, noise_term, time_weights};
 use crate::{Error, Result};
 use faer::Mat;
 use rayon::prelude::*;
@@ -63,8 +63,7 @@ impl GpModel {
                 kernel.eval(self.data.points[i], point) * h.time_factor(self.data.times[i] - t)
             })
             .collect();
-        let noise =
-            (h.noise_var / weight).max(super::MIN_RELATIVE_NOISE * h.signal_var) + self.jitter;
+        let noise = noise_term(&h, weight) + self.jitter;
         let a = h.signal_var + noise;
         // l = L⁻¹k, column-oriented forward substitution.
         let mut l = k.clone();

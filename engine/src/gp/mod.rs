@@ -194,6 +194,12 @@ impl GpHyper {
     }
 }
 
+/// The diagonal noise term of an answer of weight `w`: `σn²/w`, floored at
+/// [`MIN_RELATIVE_NOISE`]`·σf²` (the jitter policy's floor).
+pub(crate) fn noise_term(hyper: &GpHyper, w: f64) -> f64 {
+    (hyper.noise_var / w).max(MIN_RELATIVE_NOISE * hyper.signal_var)
+}
+
 /// An answer's time as the training set keeps it: NaN for none.
 fn finite_or_nan(t: Option<f64>) -> f64 {
     t.unwrap_or(f64::NAN)
@@ -390,11 +396,7 @@ impl TrainingSet {
 
     /// The diagonal noise terms for `hyper`, floored by the jitter policy.
     fn noise_terms(&self, hyper: &GpHyper) -> Vec<f64> {
-        let floor = MIN_RELATIVE_NOISE * hyper.signal_var;
-        self.weights
-            .iter()
-            .map(|w| (hyper.noise_var / w).max(floor))
-            .collect()
+        self.weights.iter().map(|&w| noise_term(hyper, w)).collect()
     }
 
     /// The space-time kernel between points i and j.
