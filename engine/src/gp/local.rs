@@ -37,7 +37,9 @@
 //! whose kernel may reach δ at the patch (`variance_delta`) is interpolated on p×p
 //! tensor Chebyshev nodes (`k ≈ Ĉφ(x)`, p from 8 until the interpolant's share of the
 //! bound is below τ/2), so a cell costs a p²×p² quadratic form `φᵀ(ĈᵀB̃Ĉ)φ` instead of an
-//! |S|² one.
+//! |S|² one (its blocks symmetric: half of them computed). Patches go a band of rows at a
+//! time (the bands in parallel): an answer's factors along y once a band, `B̃` over the
+//! answers of four patches read off the selected inverse once for the four.
 //!
 //! # The bounds (rounding aside, as in the compact path)
 //!
@@ -327,15 +329,32 @@ impl Column {
 /// supernode from the last): for supernode J with rows R below its diagonal block,
 /// `U = L_RJ·L_JJ⁻¹`, `Z_RJ = −Z_RR·U`, `Z_JJ = L_JJ⁻ᵀL_JJ⁻¹ − Uᵀ·Z_RJ`, where `Z_RR` is
 /// on the pattern of the supernodes after J (the pattern of a supernode's rows is a clique
-/// of the filled graph).
+/// of the filled graph, and every row of it lies in an ancestor of J in the supernodal
+/// elimination tree). So the supernodes run from the roots down, each one's children as
+/// tasks of their own once it is done (the subtrees in parallel).
 fn selected_inverse(sym: &SymbolicSupernodalCholesky<u32>, l: &[f64], sup_of: &[u32]) -> Vec<f64> {
     let llt = SupernodalLltRef::<u32, f64>::new(sym, l);
-    let mut z = vec![0.0; l.len()];
+    let n_sup = sym.n_supernodes();
     let begin = sym.supernode_begin();
     let end = sym.supernode_end();
     let ptr = sym.col_ptr_for_val();
-    let par = |m: usize| if m > 256 { Par::rayon(0) } else { Par::Seq };
-    for s in (0..sym.n_supernodes()).rev() {
+    // The tree: a supernode's parent holds the first row below its diagonal block.
+    let mut children: Vec<Vec<usize>> = vec![Vec::new(); n_sup];
+    let mut roots = Vec::new();
+    for s in 0..n_sup {
+        match llt.supernode(s).pattern().first() {
+            Some(&r) => children[sup_of[r as usize] as usize].push(s),
+            None => roots.push(s),
+        }
+    }
+    let blocks: Vec<std::sync::OnceLock<Vec<f64>>> =
+        (0..n_sup).map(|_| std::sync::OnceLock::new()).collect();
+    let block = |k: usize| -> &[f64] {
+        blocks[k]
+            .get()
+            .expect("an ancestor's block is made before its descendants'")
+    };
+    let one = |s: usize, par: Par| {
         let sn = llt.supernode(s);
         let ls = sn.val();
         let pattern = sn.pattern();
@@ -343,11 +362,11 @@ fn selected_inverse(sym: &SymbolicSupernodalCholesky<u32>, l: &[f64], sup_of: &[
         let ljj = ls.submatrix(0, 0, nc, nc);
         let lrj = ls.submatrix(nc, 0, np, nc);
         let mut linv = Mat::<f64>::zeros(nc, nc);
-        faer::linalg::triangular_inverse::invert_lower_triangular(linv.as_mut(), ljj, Par::Seq);
-        let mut zjj = product(linv.transpose(), linv.as_ref(), Par::Seq);
+        faer::linalg::triangular_inverse::invert_lower_triangular(linv.as_mut(), ljj, par);
+        let mut zjj = product(linv.transpose(), linv.as_ref(), par);
         let mut zrj = Mat::<f64>::zeros(np, nc);
         if np > 0 {
-            let u = product(lrj, linv.as_ref(), par(np));
+            let u = product(lrj, linv.as_ref(), par);
             // Z_RR, gathered column by column from the supernodes that hold it.
             let mut zrr = Mat::<f64>::zeros(np, np);
             for b in 0..np {
@@ -357,7 +376,7 @@ fn selected_inverse(sym: &SymbolicSupernodalCholesky<u32>, l: &[f64], sup_of: &[
                 let knc = ke - kb;
                 let kpat = llt.supernode(k).pattern();
                 let rows = knc + kpat.len();
-                let col = &z[ptr[k] as usize + (c - kb) * rows..][..rows];
+                let col = &block(k)[(c - kb) * rows..][..rows];
                 let mut cursor = 0;
                 for a in b..np {
                     let r = pattern[a] as usize;
@@ -379,7 +398,7 @@ fn selected_inverse(sym: &SymbolicSupernodalCholesky<u32>, l: &[f64], sup_of: &[
                 zrr.as_ref(),
                 u.as_ref(),
                 -1.0,
-                par(np),
+                par,
             );
             faer::linalg::matmul::matmul(
                 zjj.as_mut(),
@@ -387,12 +406,12 @@ fn selected_inverse(sym: &SymbolicSupernodalCholesky<u32>, l: &[f64], sup_of: &[
                 u.transpose(),
                 zrj.as_ref(),
                 -1.0,
-                par(np),
+                par,
             );
         }
         crate::simd::clear_upper_vector_state();
-        let out = &mut z[ptr[s] as usize..ptr[s + 1] as usize];
         let rows = nc + np;
+        let mut out = vec![0.0; ptr[s + 1] as usize - ptr[s] as usize];
         for c in 0..nc {
             for r in 0..nc {
                 out[c * rows + r] = 0.5 * (zjj[(r, c)] + zjj[(c, r)]);
@@ -401,6 +420,44 @@ fn selected_inverse(sym: &SymbolicSupernodalCholesky<u32>, l: &[f64], sup_of: &[
                 out[c * rows + nc + r] = zrj[(r, c)];
             }
         }
+        blocks[s]
+            .set(out)
+            .expect("each supernode's block is made once");
+    };
+    // A supernode's products take every thread where they are large (the root's chain
+    // has no siblings to run beside), one where they are not.
+    let par_of = |s: usize| {
+        let (nc, np) = (
+            (end[s] - begin[s]) as f64,
+            llt.supernode(s).pattern().len() as f64,
+        );
+        if nc * (nc + np) * (nc + np) > 2e8 {
+            Par::rayon(0)
+        } else {
+            Par::Seq
+        }
+    };
+    fn descend<'s>(
+        scope: &rayon::Scope<'s>,
+        one: &'s (dyn Fn(usize) + Sync),
+        children: &'s [Vec<usize>],
+        s: usize,
+    ) {
+        one(s);
+        for &c in &children[s] {
+            scope.spawn(move |scope| descend(scope, one, children, c));
+        }
+    }
+    let run = |s: usize| one(s, par_of(s));
+    let (run, children) = (&run, &children);
+    rayon::scope(|scope| {
+        for &r in &roots {
+            scope.spawn(move |scope| descend(scope, run, children, r));
+        }
+    });
+    let mut z = Vec::with_capacity(l.len());
+    for b in blocks {
+        z.extend_from_slice(&b.into_inner().expect("every supernode's block is made"));
     }
     z
 }
@@ -843,33 +900,55 @@ impl Axis {
 }
 
 /// `φ(x)ᵀ M φ(x)` at every cell of a patch (row-major `ny.n × nx.n`, into `out`), with
-/// φ = φy ⊗ φx and M indexed `(a·px + b, a'·px + b')` (a, a' over y nodes, b, b' over x):
-/// with `G_{aa'}(c) = φx(c)ᵀ M_{aa'} φx(c)` (M's px×px blocks), the form is
-/// `Σ_{aa'} φy_a(r)·φy_a'(r)·G_{aa'}(c)`: two matrix products and a contraction.
+/// φ = φy ⊗ φx and M (symmetric) indexed `(a·px + b, a'·px + b')` (a, a' over y nodes,
+/// b, b' over x): with `G_{aa'}(c) = φx(c)ᵀ M_{aa'} φx(c)` (M's px×px blocks; symmetric in
+/// a, a'), the form is `Σ_{a≤a'} w_{aa'}·φy_a(r)·φy_a'(r)·G_{aa'}(c)` (w = 1 on the
+/// diagonal, 2 off it): two matrix products and a contraction.
 fn quadratic_forms(m: &Mat<f64>, ay: &Axis, ax: &Axis, out: &mut [f64]) {
     let (py, px, nr, nc) = (ay.p, ax.p, ay.n, ax.n);
-    let pairs = py * py;
-    // M̃[b, (a·py + a')·px + b'] = M[(a·px + b), (a'·px + b')].
-    let mt = Mat::from_fn(px, pairs * px, |b, col| {
-        let (aa, bp) = (col / px, col % px);
-        let (a, ap) = (aa / py, aa % py);
-        m[(a * px + b, ap * px + bp)]
-    });
-    let phx = Mat::from_fn(nc, px, |c, b| ax.basis[c * px + b]);
-    let u = product(phx.as_ref(), mt.as_ref(), Par::Seq);
-    // G[(a, a'), c] = Σ_b' U[c, (a, a', b')]·φx_b'(c).
-    let g = Mat::from_fn(pairs, nc, |aa, c| {
-        let fx = &ax.basis[c * px..(c + 1) * px];
-        (0..px).map(|bp| u[(c, aa * px + bp)] * fx[bp]).sum::<f64>()
-    });
-    let psi = Mat::from_fn(nr, pairs, |r, aa| {
-        ay.basis[r * py + aa / py] * ay.basis[r * py + aa % py]
-    });
-    let q = product(psi.as_ref(), g.as_ref(), Par::Seq);
-    for r in 0..nr {
-        for c in 0..nc {
-            out[r * nc + c] = q[(r, c)];
+    let pairs: Vec<(usize, usize)> = (0..py).flat_map(|a| (a..py).map(move |b| (a, b))).collect();
+    // M̃[b, (pair, b')] = M[a·px + b, a'·px + b']: a piece of M's column a'·px + b'.
+    let mut mt = Mat::<f64>::zeros(px, pairs.len() * px);
+    for (k, &(a, ap)) in pairs.iter().enumerate() {
+        for bp in 0..px {
+            mt.col_as_slice_mut(k * px + bp)
+                .copy_from_slice(&m.col_as_slice(ap * px + bp)[a * px..(a + 1) * px]);
         }
+    }
+    let mut phx = Mat::<f64>::zeros(nc, px);
+    let mut phx_t = vec![0.0; px * nc];
+    for c in 0..nc {
+        for b in 0..px {
+            let v = ax.basis[c * px + b];
+            phx[(c, b)] = v;
+            phx_t[b * nc + c] = v;
+        }
+    }
+    let u = product(phx.as_ref(), mt.as_ref(), Par::Seq);
+    // Gᵗ[c, pair] = Σ_b' U[c, (pair, b')]·φx_b'(c).
+    let mut gt = Mat::<f64>::zeros(nc, pairs.len());
+    for k in 0..pairs.len() {
+        let g = gt.col_as_slice_mut(k);
+        for bp in 0..px {
+            let uc = u.col_as_slice(k * px + bp);
+            let f = &phx_t[bp * nc..(bp + 1) * nc];
+            for c in 0..nc {
+                g[c] += uc[c] * f[c];
+            }
+        }
+    }
+    let mut psi_t = Mat::<f64>::zeros(pairs.len(), nr);
+    for r in 0..nr {
+        let fy = &ay.basis[r * py..(r + 1) * py];
+        let col = psi_t.col_as_slice_mut(r);
+        for (k, &(a, ap)) in pairs.iter().enumerate() {
+            col[k] = if a == ap { 1.0 } else { 2.0 } * fy[a] * fy[ap];
+        }
+    }
+    // Qᵗ (nc × nr, column-major) is the row-major form.
+    let qt = product(gt.as_ref(), psi_t.as_ref(), Par::Seq);
+    for r in 0..nr {
+        out[r * nc..(r + 1) * nc].copy_from_slice(qt.col_as_slice(r));
     }
 }
 
@@ -915,16 +994,20 @@ pub(crate) fn predict_variance(
         .map(|(py, band)| -> Result<(f64, usize, usize)> {
             let r0 = py * patch;
             let r1 = (r0 + patch).min(h);
+            let mut state = BandState::new(data.len());
             let (mut worst, mut near, mut patches): (f64, usize, usize) = (0.0, 0, 0);
-            let mut scratch = Vec::new();
-            for c0 in (0..w).step_by(patch) {
-                let c1 = (c0 + patch).min(w);
-                let (b, n) = ctx.patch_variance(r0..r1, c0..c1, band, &mut scratch)?;
-                worst = worst.max(b);
-                near += n;
-                patches += 1;
+            for g0 in (0..w).step_by(patch * GROUP) {
+                let group: Vec<std::ops::Range<usize>> = (g0..(g0 + patch * GROUP).min(w))
+                    .step_by(patch)
+                    .map(|c0| c0..(c0 + patch).min(w))
+                    .collect();
+                for (b, n) in ctx.group_variance(r0..r1, &group, band, &mut state)? {
+                    worst = worst.max(b);
+                    near += n;
+                    patches += 1;
+                }
                 if let Some(p) = progress {
-                    p(((r1 - r0) * (c1 - c0)) as u64);
+                    p(((r1 - r0) * (group.last().map_or(g0, |c| c.end) - g0)) as u64);
                 }
             }
             Ok((worst, near, patches))
@@ -959,33 +1042,94 @@ struct Context<'a> {
     far: f64,
 }
 
-impl Context<'_> {
-    /// One patch's variance into the band (whose row 0 is the patch's first); returns its
-    /// largest bound on `|Δσ²|` and how many answers it interpolated.
-    fn patch_variance(
-        &self,
-        rows: std::ops::Range<usize>,
-        cols: std::ops::Range<usize>,
-        band: &mut [f64],
-        cand: &mut Vec<usize>,
-    ) -> Result<(f64, usize)> {
-        let (data, hyper, grid, fit) = (self.data, self.hyper, self.grid, self.fit);
-        let (sf2, res) = (hyper.signal_var, grid.resolution());
-        let w = grid.width();
-        let (nr, nc) = (rows.len(), cols.len());
-        let pbox = TileBox::new(grid, rows.clone(), cols.clone());
-        let pts = data.points();
-        let k = hyper.kernel();
-        let ell2 = hyper.length_scale * hyper.length_scale;
-        let write = |band: &mut [f64], vals: &[f64]| {
-            for rr in 0..nr {
-                let o = rr * w + cols.start;
-                band[o..o + nc].copy_from_slice(&vals[rr * nc..(rr + 1) * nc]);
+/// Patches of a band taken together: their answers' `B̃` is read off the selected inverse
+/// once for the group.
+const GROUP: usize = 4;
+
+/// One axis of an answer's kernel at a patch: its factors at the cells, their largest, and
+/// at the nodes of each order tried, with the interpolant's error there.
+struct AxisFactors {
+    cells: Vec<f64>,
+    max: f64,
+    nodes: Vec<(usize, Vec<f64>, f64)>,
+}
+
+impl AxisFactors {
+    /// At the `n` distances `d0 + c·h` (c = 0..n).
+    fn new(k: &Rbf, d0: f64, h: f64, n: usize) -> Self {
+        let mut cells = Vec::with_capacity(n);
+        k.axis_factors(d0, h, n, &mut cells);
+        let max = cells.iter().copied().fold(0.0, f64::max);
+        AxisFactors {
+            cells,
+            max,
+            nodes: Vec::new(),
+        }
+    }
+
+    /// The factors at `axis`'s nodes and the interpolant's largest error at the cells.
+    fn at(&mut self, k: &Rbf, axis: &Axis, d0: f64, h: f64) -> (&[f64], f64) {
+        let i = match self.nodes.iter().position(|e| e.0 == axis.p) {
+            Some(i) => i,
+            None => {
+                let g: Vec<f64> = axis
+                    .nodes
+                    .iter()
+                    .map(|u| k.axis_factor(d0 + u * h))
+                    .collect();
+                let e = axis.error(&self.cells, &g);
+                self.nodes.push((axis.p, g, e));
+                self.nodes.len() - 1
             }
         };
-        // The near answers, and the bound on every other's kernel: those within `reach`
-        // one by one, the rest together at that distance.
-        fit.grid.within(pts, bounds(&pbox), self.reach, cand);
+        let e = &self.nodes[i];
+        (&e.1, e.2)
+    }
+}
+
+/// What a band's patches share: the y factors of each answer (the band's rows are every
+/// patch's), the interpolation axes, and scratch.
+struct BandState {
+    y: std::collections::HashMap<usize, AxisFactors>,
+    axes: Vec<Axis>,
+    /// Answer → its place in the group's union (valid for the answers of the union).
+    slot: Vec<u32>,
+    cand: Vec<usize>,
+}
+
+impl BandState {
+    fn new(n: usize) -> Self {
+        BandState {
+            y: std::collections::HashMap::new(),
+            axes: Vec::new(),
+            slot: vec![0; n],
+            cand: Vec::new(),
+        }
+    }
+
+    /// The axis of `n` cells and order `p` (made once a band).
+    fn axis(&mut self, n: usize, p: usize) -> usize {
+        let p = p.min(n);
+        match self.axes.iter().position(|a| a.n == n && a.p == p) {
+            Some(i) => i,
+            None => {
+                self.axes.push(Axis::new(n, p));
+                self.axes.len() - 1
+            }
+        }
+    }
+}
+
+impl Context<'_> {
+    /// The answers a patch interpolates, and the bound on the sum of the squared kernels of
+    /// every other: those within `reach` one by one, the rest together at that distance.
+    fn near(&self, pbox: &TileBox, cand: &mut Vec<usize>) -> (Vec<usize>, f64) {
+        let pts = self.data.points();
+        let (sf2, ell2) = (
+            self.hyper.signal_var,
+            self.hyper.length_scale * self.hyper.length_scale,
+        );
+        self.fit.grid.within(pts, bounds(pbox), self.reach, cand);
         let mut near = Vec::new();
         let mut rest2 = self.far;
         for &i in cand.iter() {
@@ -996,6 +1140,120 @@ impl Context<'_> {
                 rest2 += (sf2 * self.time_weights[i] * (-d * d / (2.0 * ell2)).exp()).powi(2);
             }
         }
+        (near, rest2)
+    }
+
+    /// The variance of a group of patches of one band (rows `rows`, each patch's columns
+    /// in `group`) into the band (whose row 0 is the patches' first); per patch, its
+    /// largest bound on `|Δσ²|` and how many answers it interpolated.
+    fn group_variance(
+        &self,
+        rows: std::ops::Range<usize>,
+        group: &[std::ops::Range<usize>],
+        band: &mut [f64],
+        state: &mut BandState,
+    ) -> Result<Vec<(f64, usize)>> {
+        let (data, grid, fit) = (self.data, self.grid, self.fit);
+        let pts = data.points();
+        let boxes: Vec<TileBox> = group
+            .iter()
+            .map(|cols| TileBox::new(grid, rows.clone(), cols.clone()))
+            .collect();
+        let nears: Vec<(Vec<usize>, f64)> = boxes
+            .iter()
+            .map(|b| self.near(b, &mut state.cand))
+            .collect();
+        // B̃ over the union of the group's answers, from the selected inverse: column by
+        // column in the factor's order, each column's rows found by a forward search (NaN
+        // where a pair is off the pattern: no single patch takes such a pair).
+        let mut union: Vec<usize> = nears.iter().flat_map(|n| n.0.iter().copied()).collect();
+        let mut b_union = Mat::<f64>::zeros(0, 0);
+        if !union.is_empty() {
+            let factor = fit.factor.as_ref().ok_or_else(|| {
+                Error::Numerical("the local model grew since its fit: fit it again".to_string())
+            })?;
+            union.sort_unstable_by_key(|&i| factor.inv[i]);
+            union.dedup();
+            for (u, &i) in union.iter().enumerate() {
+                state.slot[i] = u as u32;
+            }
+            let m = union.len();
+            b_union = Mat::<f64>::zeros(m, m);
+            for b in 0..m {
+                let mut column = factor.column(union[b]);
+                for a in b..m {
+                    let v = column.at(factor, union[a]).unwrap_or(f64::NAN);
+                    b_union[(a, b)] = v;
+                    b_union[(b, a)] = v;
+                }
+            }
+        }
+
+        let mut out = Vec::with_capacity(group.len());
+        for (cols, (near, rest2)) in group.iter().zip(nears) {
+            let slots: Vec<usize> = near.iter().map(|&i| state.slot[i] as usize).collect();
+            let mut bnn = Mat::<f64>::zeros(near.len(), near.len());
+            for (b, &sb) in slots.iter().enumerate() {
+                let from = b_union.col_as_slice(sb);
+                for (v, &sa) in bnn.col_as_slice_mut(b).iter_mut().zip(&slots) {
+                    *v = from[sa];
+                }
+            }
+            if let Some((a, b)) = (0..near.len()).find_map(|b| {
+                bnn.col_as_slice(b)
+                    .iter()
+                    .position(|v| v.is_nan())
+                    .map(|a| (a, b))
+            }) {
+                let (p, q) = (pts[near[a]], pts[near[b]]);
+                return Err(Error::Numerical(format!(
+                    "answers {} and {} are {:.1} m apart, beyond the sparse pattern's {:.1} m",
+                    near[a],
+                    near[b],
+                    (p[0] - q[0]).hypot(p[1] - q[1]),
+                    fit.radius
+                )));
+            }
+            out.push(self.patch_variance(
+                rows.clone(),
+                cols.clone(),
+                &near,
+                rest2,
+                &bnn,
+                band,
+                state,
+            ));
+        }
+        Ok(out)
+    }
+
+    /// One patch's variance into the band (whose row 0 is the patch's first), given the
+    /// answers it interpolates (`near`), the bound on the others' squared kernels and `B̃`
+    /// over `near`; returns its largest bound on `|Δσ²|` and how many answers it
+    /// interpolated.
+    #[allow(clippy::too_many_arguments)]
+    fn patch_variance(
+        &self,
+        rows: std::ops::Range<usize>,
+        cols: std::ops::Range<usize>,
+        near: &[usize],
+        rest2: f64,
+        bnn: &Mat<f64>,
+        band: &mut [f64],
+        state: &mut BandState,
+    ) -> (f64, usize) {
+        let (data, hyper, grid, fit) = (self.data, self.hyper, self.grid, self.fit);
+        let (sf2, res) = (hyper.signal_var, grid.resolution());
+        let w = grid.width();
+        let (nr, nc) = (rows.len(), cols.len());
+        let pts = data.points();
+        let k = hyper.kernel();
+        let write = |band: &mut [f64], vals: &[f64]| {
+            for rr in 0..nr {
+                let o = rr * w + cols.start;
+                band[o..o + nc].copy_from_slice(&vals[rr * nc..(rr + 1) * nc]);
+            }
+        };
         let (sn, sn2) = (self.shifted_noise.sqrt(), self.shifted_noise);
         // |kᵀ(B − B̃)k| ≤ ‖k‖²·‖E‖/(σn²·(σn² − ‖E‖)).
         let truncation =
@@ -1003,43 +1261,43 @@ impl Context<'_> {
         if near.is_empty() {
             let e = rest2.sqrt();
             write(band, &vec![sf2; nr * nc]);
-            return Ok((truncation + e * e / sn2, 0));
+            return (truncation + e * e / sn2, 0);
         }
         // Axis factors at the cells and at the nodes; the order grows until the
         // interpolant's share of the bound is below τ/2 at the largest quadratic form.
         let (x0, y0) = (grid.col_x(cols.start), grid.row_y(rows.start));
         let interp = |e: f64, q: f64| 2.0 * e * q.max(0.0).sqrt() / sn + e * e / sn2;
+        let mut xs: Vec<AxisFactors> = near
+            .iter()
+            .map(|&i| AxisFactors::new(&k, x0 - pts[i][0], res, nc))
+            .collect();
         let mut order = ORDER_START;
-        let (ax, ay, chat, e) = loop {
-            let ax = Axis::new(nc, order);
-            let ay = Axis::new(nr, order);
+        let (ix, iy, chat, e) = loop {
+            let ix = state.axis(nc, order);
+            let iy = state.axis(nr, order);
+            let (ax, ay) = (&state.axes[ix], &state.axes[iy]);
             let mut e2 = rest2;
             let p = ay.p * ax.p;
-            let mut chat = Mat::<f64>::zeros(near.len(), p);
-            let (mut cx, mut cy) = (Vec::new(), Vec::new());
+            // Ĉᵀ: a column an answer.
+            let mut chat = Mat::<f64>::zeros(p, near.len());
             for (j, &i) in near.iter().enumerate() {
                 let q = pts[i];
-                k.axis_factors(x0 - q[0], res, nc, &mut cx);
-                k.axis_factors(y0 - q[1], -res, nr, &mut cy);
-                let gx: Vec<f64> = ax
-                    .nodes
-                    .iter()
-                    .map(|u| k.axis_factor(x0 + u * res - q[0]))
-                    .collect();
-                let gy: Vec<f64> = ay
-                    .nodes
-                    .iter()
-                    .map(|u| k.axis_factor(y0 - u * res - q[1]))
-                    .collect();
-                let (ex, ey) = (ax.error(&cx, &gx), ay.error(&cy, &gy));
-                let gxmax = cx.iter().copied().fold(0.0, f64::max);
-                let gymax = cy.iter().copied().fold(0.0, f64::max);
+                let gxmax = xs[j].max;
+                let (gx, ex) = xs[j].at(&k, ax, x0 - q[0], res);
+                let fy = state
+                    .y
+                    .entry(i)
+                    .or_insert_with(|| AxisFactors::new(&k, y0 - q[1], -res, nr));
+                let gymax = fy.max;
+                let (gy, ey) = fy.at(&k, ay, y0 - q[1], -res);
                 let sw = sf2 * self.time_weights[i];
                 let es = sw * (ex * gymax + (gxmax + ex) * ey);
                 e2 += es * es;
+                let col = chat.col_as_slice_mut(j);
                 for a in 0..ay.p {
+                    let ya = sw * gy[a];
                     for b in 0..ax.p {
-                        chat[(j, a * ax.p + b)] = sw * gy[a] * gx[b];
+                        col[a * ax.p + b] = ya * gx[b];
                     }
                 }
             }
@@ -1049,42 +1307,16 @@ impl Context<'_> {
                 || (ax.p >= nc && ay.p >= nr)
                 || order >= ORDER_MAX
             {
-                break (ax, ay, chat, e);
+                break (ix, iy, chat, e);
             }
             order += 2;
         };
-        let m_near = near.len();
-        // B̃ over the near answers, from the selected inverse: column by column in the
-        // factor's order, each column's rows found by a forward search.
-        let factor = fit.factor.as_ref().ok_or_else(|| {
-            Error::Numerical("the local model grew since its fit: fit it again".to_string())
-        })?;
-        let mut order: Vec<usize> = (0..m_near).collect();
-        order.sort_unstable_by_key(|&j| factor.inv[near[j]]);
-        let mut bnn = Mat::<f64>::zeros(m_near, m_near);
-        for (ob, &b) in order.iter().enumerate() {
-            let mut column = factor.column(near[b]);
-            for &a in &order[ob..] {
-                let v = column.at(factor, near[a]).ok_or_else(|| {
-                    let (p, q) = (pts[near[a]], pts[near[b]]);
-                    Error::Numerical(format!(
-                        "answers {} and {} are {:.1} m apart, beyond the sparse pattern's {:.1} m",
-                        near[a],
-                        near[b],
-                        (p[0] - q[0]).hypot(p[1] - q[1]),
-                        fit.radius
-                    ))
-                })?;
-                bnn[(a, b)] = v;
-                bnn[(b, a)] = v;
-            }
-        }
         // M = Ĉᵀ B̃ Ĉ.
-        let bc = product(bnn.as_ref(), chat.as_ref(), Par::Seq);
-        let m = product(chat.transpose(), bc.as_ref(), Par::Seq);
+        let bc = product(bnn.as_ref(), chat.transpose(), Par::Seq);
+        let m = product(chat.as_ref(), bc.as_ref(), Par::Seq);
         crate::simd::clear_upper_vector_state();
         let mut qm = vec![0.0; nr * nc];
-        quadratic_forms(&m, &ay, &ax, &mut qm);
+        quadratic_forms(&m, &state.axes[iy], &state.axes[ix], &mut qm);
         let mut worst: f64 = 0.0;
         let vals: Vec<f64> = qm
             .iter()
@@ -1094,7 +1326,7 @@ impl Context<'_> {
             })
             .collect();
         write(band, &vals);
-        Ok((worst, m_near))
+        (worst, near.len())
     }
 }
 
