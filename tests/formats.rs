@@ -159,6 +159,56 @@ fn map_server_colour_and_alpha() {
     }
 }
 
+/// An 8-bit grey map (with or without alpha) is classified through a table of its values:
+/// every grey and alpha value reads as the same colour in RGB(A) does, in every mode.
+#[test]
+fn map_server_grey_tables_match_colour() {
+    let dir = tempfile::tempdir().unwrap();
+    let (mut grey_alpha, mut rgba) = (Vec::new(), Vec::new());
+    for a in 0..=255u8 {
+        for v in 0..=255u8 {
+            grey_alpha.extend([v, a]);
+            rgba.extend([v, v, v, a]);
+        }
+    }
+    let grey: Vec<u8> = (0..=255u8).collect();
+    let rgb: Vec<u8> = grey.iter().flat_map(|&v| [v, v, v]).collect();
+    image::GrayAlphaImage::from_raw(256, 256, grey_alpha)
+        .unwrap()
+        .save(dir.path().join("la.png"))
+        .unwrap();
+    image::RgbaImage::from_raw(256, 256, rgba)
+        .unwrap()
+        .save(dir.path().join("rgba.png"))
+        .unwrap();
+    image::GrayImage::from_raw(256, 1, grey)
+        .unwrap()
+        .save(dir.path().join("l.pgm"))
+        .unwrap();
+    image::RgbImage::from_raw(256, 1, rgb)
+        .unwrap()
+        .save(dir.path().join("rgb.png"))
+        .unwrap();
+    let read = |image: &str, mode: &str, negate: u8| {
+        let p = dir.path().join(format!("{image}-{mode}-{negate}.yaml"));
+        std::fs::write(&p, format!("image: {image}\nresolution: 1\norigin: [0, 0, 0]\nnegate: {negate}\noccupied_thresh: 0.65\nfree_thresh: 0.196\nmode: {mode}\n")).unwrap();
+        map_server::read(&p).unwrap().data().to_vec()
+    };
+    for mode in ["trinary", "scale", "raw"] {
+        for negate in [0, 1] {
+            let (a, b) = (read("la.png", mode, negate), read("rgba.png", mode, negate));
+            assert_eq!(a, b, "grey+alpha against RGBA, {mode}, negate {negate}");
+            // Every class occurs somewhere in the 65,536 pixels.
+            assert!(a.contains(&0) && a.contains(&UNKNOWN), "{mode}");
+            assert_eq!(
+                read("l.pgm", mode, negate),
+                read("rgb.png", mode, negate),
+                "grey against RGB, {mode}, negate {negate}"
+            );
+        }
+    }
+}
+
 const MOVINGAI_FREE: [(&str, usize, usize, usize); 10] = [
     ("den312d", 65, 81, 2_445),
     ("Paris_1_256", 256, 256, 47_240),

@@ -16,6 +16,7 @@ use crate::gpu::{BackendChoice, Gpu};
 use crate::plan::{Cell, PlanParams, Planner, Route};
 use crate::{Error, GridSpec, Result};
 use rayon::prelude::*;
+use std::borrow::Cow;
 use std::sync::{Arc, Mutex};
 
 /// A crowd layer's mean and variance where the backend keeps them.
@@ -98,8 +99,9 @@ pub trait Backend: std::fmt::Debug {
     /// A layer given as mean and variance (a layer file), where the backend keeps layers.
     fn upload_layer(&self, grid: &GridSpec, mean: &[f64], variance: &[f64]) -> Result<LayerData>;
 
-    /// A layer's mean and variance, read back.
-    fn read_layer(&self, layer: &LayerData) -> Result<GpLayer>;
+    /// A layer's mean and variance, read back (borrowed where the backend keeps layers on
+    /// the host: a 16384² layer is 4 GiB).
+    fn read_layer<'a>(&self, layer: &'a LayerData) -> Result<Cow<'a, GpLayer>>;
 
     /// A cost map, where the backend keeps cost maps.
     fn upload_costs(&self, costs: &CostMap) -> Result<CostsData>;
@@ -223,7 +225,7 @@ impl<B: Backend + ?Sized> Backend for Arc<B> {
     fn upload_layer(&self, grid: &GridSpec, mean: &[f64], variance: &[f64]) -> Result<LayerData> {
         (**self).upload_layer(grid, mean, variance)
     }
-    fn read_layer(&self, layer: &LayerData) -> Result<GpLayer> {
+    fn read_layer<'a>(&self, layer: &'a LayerData) -> Result<Cow<'a, GpLayer>> {
         (**self).read_layer(layer)
     }
     fn upload_costs(&self, costs: &CostMap) -> Result<CostsData> {
@@ -418,8 +420,8 @@ impl Backend for CpuBackend {
         ))))
     }
 
-    fn read_layer(&self, layer: &LayerData) -> Result<GpLayer> {
-        host_layer(layer).cloned()
+    fn read_layer<'a>(&self, layer: &'a LayerData) -> Result<Cow<'a, GpLayer>> {
+        host_layer(layer).map(Cow::Borrowed)
     }
 
     fn upload_costs(&self, costs: &CostMap) -> Result<CostsData> {
@@ -696,8 +698,8 @@ impl Backend for Gpu {
         )?)))
     }
 
-    fn read_layer(&self, layer: &LayerData) -> Result<GpLayer> {
-        Gpu::read_layer(self, self.device_layer(layer)?)
+    fn read_layer<'a>(&self, layer: &'a LayerData) -> Result<Cow<'a, GpLayer>> {
+        Gpu::read_layer(self, self.device_layer(layer)?).map(Cow::Owned)
     }
 
     fn upload_costs(&self, costs: &CostMap) -> Result<CostsData> {

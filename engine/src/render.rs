@@ -165,13 +165,14 @@ pub(crate) fn scale_bar(img: &mut RgbImage, x: u32, y: u32, px_per_m: f64, scale
     w + 4 * scale + text_width(&label, scale)
 }
 
-/// Draws one panel of `values` scaled to `[lo, hi]` with `map` into `img` at x offset `x0`.
+/// Draws one panel of `value` (a cell's, by row-major index) scaled to `[lo, hi]` with
+/// `map` into `img` at x offset `x0`.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn panel(
     img: &mut RgbImage,
     x0: u32,
     grid: &GridSpec,
-    values: &[f64],
+    value: impl Fn(usize) -> f64,
     lo: f64,
     hi: f64,
     map: colorous::Gradient,
@@ -186,7 +187,7 @@ pub(crate) fn panel(
             let (mut sum, mut n, mut blocked) = (0.0, 0usize, 0usize);
             for r in scale.cells(py, h) {
                 for c in scale.cells(px, w) {
-                    sum += values[r * w + c];
+                    sum += value(r * w + c);
                     n += 1;
                     if occ.is_some_and(|o| o.get(r, c) == crate::formats::OCCUPIED) {
                         blocked += 1;
@@ -259,12 +260,11 @@ pub fn gp_layer_image(
     let ts = text_scale(2 * pw + GAP);
     let legend_h = 2 * 9 * ts + 6;
     let mut img = RgbImage::from_pixel(2 * pw + GAP, ph + BAR + 2 + legend_h, Rgb([255, 255, 255]));
-    let sd: Vec<f64> = variance.iter().map(|v| v.max(0.0).sqrt()).collect();
     panel(
         &mut img,
         0,
         grid,
-        mean,
+        |i| mean[i],
         0.0,
         1.0,
         colorous::INFERNO,
@@ -275,7 +275,7 @@ pub fn gp_layer_image(
         &mut img,
         pw + GAP,
         grid,
-        &sd,
+        |i| variance[i].max(0.0).sqrt(),
         0.0,
         signal_var.sqrt(),
         colorous::VIRIDIS,

@@ -739,6 +739,19 @@ impl Session {
 
     /// A layer's mean and variance, read back (after updating).
     pub fn layer(&mut self, i: usize) -> Result<GpLayer> {
+        self.layer_view(i).map(std::borrow::Cow::into_owned)
+    }
+
+    /// [`Session::layer`], borrowed where the backend keeps layers on the host (no copy of
+    /// a layer that may take gigabytes).
+    pub fn layer_view(&mut self, i: usize) -> Result<std::borrow::Cow<'_, GpLayer>> {
+        self.layer_ready(i)?;
+        self.layer_as_is(i)
+    }
+
+    /// Brings a layer up to date for reading: the session updated, the variance
+    /// predicted again where a mean-only update left it behind.
+    fn layer_ready(&mut self, i: usize) -> Result<()> {
         self.layer_at(i)?;
         self.update(None)?;
         let l = &mut self.layers[i];
@@ -761,6 +774,16 @@ impl Session {
             // that the drift bound starts afresh from the costs it protects.
             self.refuse = Refuse::All;
         }
+        Ok(())
+    }
+
+    /// A layer as it stands (see [`Session::layer_ready`]).
+    fn layer_as_is(&self, i: usize) -> Result<std::borrow::Cow<'_, GpLayer>> {
+        let l = self.layer_at(i)?;
+        let data = l
+            .data
+            .as_ref()
+            .ok_or_else(|| Error::Numerical(format!("layer {} was not computed", l.name())))?;
         self.backend.read_layer(data)
     }
 
@@ -826,7 +849,8 @@ impl Session {
     /// Writes layer `i` as `amg map` does: `PREFIX_mean.npy`, `PREFIX_var.npy`,
     /// `PREFIX.yaml` + `PREFIX.pgm` and the picture `PREFIX.png`.
     pub fn write_layer(&mut self, i: usize, prefix: &Path) -> Result<LayerPaths> {
-        let values = self.layer(i)?;
+        self.layer_ready(i)?;
+        let values = self.layer_as_is(i)?;
         let spec = *self.spec();
         let paths = LayerPaths::new(prefix);
         create_parent(prefix)?;

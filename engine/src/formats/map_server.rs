@@ -249,7 +249,6 @@ fn read_image(meta: &MapYaml) -> Result<(usize, usize, Vec<i8>)> {
     let img = decode(&meta.image)?;
     let (w, h) = (img.width() as usize, img.height() as usize);
     let has_alpha = img.color().has_alpha();
-    let rgba = img.into_rgba16();
     let classify = |p: &image::Rgba<u16>| -> i8 {
         let [r, g, b, a] = p.0.map(|c| c as f64 / 65535.0);
         let shade = if meta.mode == MapMode::Trinary && has_alpha {
@@ -290,7 +289,32 @@ fn read_image(meta: &MapYaml) -> Result<(usize, usize, Vec<i8>)> {
             }
         }
     };
-    Ok((w, h, rgba.pixels().map(classify).collect()))
+    // 8-bit grey (a map_server map as written) through a table of its 256 (or, with
+    // alpha, 65,536) pixels classified as their 16-bit RGBA would be: no 8-byte copy of
+    // the image (2 GiB at 16384²).
+    let wide = |v: u8| u16::from(v) * 257;
+    let values = match &img {
+        image::DynamicImage::ImageLuma8(g) => {
+            let table: Vec<i8> = (0..=255u8)
+                .map(|v| classify(&image::Rgba([wide(v), wide(v), wide(v), u16::MAX])))
+                .collect();
+            g.as_raw().iter().map(|&v| table[v as usize]).collect()
+        }
+        image::DynamicImage::ImageLumaA8(g) => {
+            let table: Vec<i8> = (0..=u16::MAX)
+                .map(|k| {
+                    let (v, a) = ((k >> 8) as u8, k as u8);
+                    classify(&image::Rgba([wide(v), wide(v), wide(v), wide(a)]))
+                })
+                .collect();
+            g.as_raw()
+                .chunks_exact(2)
+                .map(|p| table[(usize::from(p[0]) << 8) | usize::from(p[1])])
+                .collect()
+        }
+        _ => img.into_rgba16().pixels().map(classify).collect(),
+    };
+    Ok((w, h, values))
 }
 
 /// The grey (0..255) and alpha that read back as `value` under `meta`, or an error saying

@@ -242,13 +242,13 @@ fn kernel(data: &TrainingSet, hyper: &GpHyper, i: usize, j: usize) -> f64 {
     data.kernel_between(&hyper.kernel(), hyper, i, j)
 }
 
-/// The sparse factor of `K̃ + D` (in nested-dissection order) and its selected inverse: the entries of
-/// `(K̃ + D)⁻¹` on the factor's pattern, which holds every pair within the truncation
-/// radius, in the factor's own supernodal layout.
+/// The selected inverse of `K̃ + D`'s sparse factor (in nested-dissection order): the
+/// entries of `(K̃ + D)⁻¹` on the factor's pattern, which holds every pair within the
+/// truncation radius, in the factor's own supernodal layout, a block a supernode (the
+/// factor's values themselves are let go once α̃ and the inverse are made).
 struct Factor {
     symbolic: SymbolicCholesky<u32>,
-    l: Vec<f64>,
-    z: Vec<f64>,
+    z: Vec<Vec<f64>>,
     /// Old index → permuted index.
     inv: Vec<u32>,
     /// Permuted column → its supernode.
@@ -257,7 +257,7 @@ struct Factor {
 
 impl std::fmt::Debug for Factor {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "Factor({} values)", self.l.len())
+        write!(f, "Factor({} values)", self.symbolic.len_val())
     }
 }
 
@@ -285,7 +285,7 @@ impl Factor {
             k,
             begin,
             end,
-            base: sym.col_ptr_for_val()[k] as usize + (c - begin) * (nc + np),
+            base: (c - begin) * (nc + np),
             cursor: 0,
         }
     }
@@ -307,7 +307,7 @@ impl Column {
     fn at(&mut self, f: &Factor, i: usize) -> Option<f64> {
         let r = f.inv[i] as usize;
         if r < self.end {
-            return Some(f.z[self.base + r - self.begin]);
+            return Some(f.z[self.k][self.base + r - self.begin]);
         }
         let pattern = f.supernodal().supernode(self.k).pattern();
         // Galloping from the cursor: the rows come in increasing order.
@@ -321,7 +321,7 @@ impl Column {
         let pos = lo + found.unwrap_or_else(|e| e);
         self.cursor = pos.min(pattern.len().saturating_sub(1));
         found.ok()?;
-        Some(f.z[self.base + (self.end - self.begin) + pos])
+        Some(f.z[self.k][self.base + (self.end - self.begin) + pos])
     }
 }
 
@@ -332,7 +332,11 @@ impl Column {
 /// of the filled graph, and every row of it lies in an ancestor of J in the supernodal
 /// elimination tree). So the supernodes run from the roots down, each one's children as
 /// tasks of their own once it is done (the subtrees in parallel).
-fn selected_inverse(sym: &SymbolicSupernodalCholesky<u32>, l: &[f64], sup_of: &[u32]) -> Vec<f64> {
+fn selected_inverse(
+    sym: &SymbolicSupernodalCholesky<u32>,
+    l: &[f64],
+    sup_of: &[u32],
+) -> Vec<Vec<f64>> {
     let llt = SupernodalLltRef::<u32, f64>::new(sym, l);
     let n_sup = sym.n_supernodes();
     let begin = sym.supernode_begin();
@@ -455,11 +459,10 @@ fn selected_inverse(sym: &SymbolicSupernodalCholesky<u32>, l: &[f64], sup_of: &[
             scope.spawn(move |scope| descend(scope, run, children, r));
         }
     });
-    let mut z = Vec::with_capacity(l.len());
-    for b in blocks {
-        z.extend_from_slice(&b.into_inner().expect("every supernode's block is made"));
-    }
-    z
+    blocks
+        .into_iter()
+        .map(|b| b.into_inner().expect("every supernode's block is made"))
+        .collect()
 }
 
 /// What the sparse fit holds, with the bounds it gives.
@@ -696,6 +699,7 @@ pub(crate) fn fit(
         sup_of[b..e].fill(s as u32);
     }
     let z = selected_inverse(sym, &l, &sup_of);
+    drop(l);
     let fit = LocalFit {
         radius,
         truncation_norm,
@@ -707,7 +711,6 @@ pub(crate) fn fit(
         grid,
         factor: Some(Factor {
             symbolic,
-            l,
             z,
             inv,
             sup_of,

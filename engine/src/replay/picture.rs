@@ -44,24 +44,22 @@ pub fn scene_image(
     // On a square-root scale: a group standing still would otherwise leave the walkways
     // black beside it.
     let peak = prep.density.iter().cloned().fold(0.0, f64::max).max(1e-9);
-    let root: Vec<f64> = prep.density.iter().map(|d| d.max(0.0).sqrt()).collect();
     panel(
         &mut body,
         0,
         grid,
-        &root,
+        |i| prep.density[i].max(0.0).sqrt(),
         0.0,
         peak.sqrt(),
         colorous::INFERNO,
         occ,
         scale,
     );
-    let mean = map.map_or_else(|| vec![0.0; grid.cells()], |m| m.mean.clone());
     panel(
         &mut body,
         pw + GAP,
         grid,
-        &mean,
+        |i| map.map_or(0.0, |m| m.mean[i]),
         0.0,
         1.0,
         colorous::INFERNO,
