@@ -565,11 +565,21 @@ fn the_local_method_is_within_its_reported_bounds_of_the_dense_one() {
         yaml.contains("method: local") && yaml.contains("bounds:"),
         "{yaml}"
     );
+    // The files are f32, their rounding added to the bounds the YAML states.
+    let stored = amg_engine::formats::layer::read(&d.join("local/crowd.yaml")).unwrap();
+    assert_eq!(stored.info.storage.as_deref(), Some("float32"), "{yaml}");
+    let stated = stored.info.bounds.expect("the YAML states the bounds");
+    assert!(
+        (0..2).all(|k| stated[k] >= bounds[k] && stated[k] <= bounds[k] + 1e-7),
+        "stated {stated:?} against reported {bounds:?}"
+    );
+    let bounds = stated.to_vec();
     let script = format!(
         "import numpy as np\n\
          a = {{k: np.load('{d}/dense/crowd_' + k + '.npy') for k in ('mean', 'var')}}\n\
          b = {{k: np.load('{d}/local/crowd_' + k + '.npy') for k in ('mean', 'var')}}\n\
-         assert a['mean'].shape == (360, 360) and b['var'].dtype == np.float64\n\
+         assert a['mean'].shape == (360, 360) and a['var'].dtype == np.float64\n\
+         assert b['mean'].dtype == np.float32 and b['var'].dtype == np.float32\n\
          print(np.abs(a['mean'] - b['mean']).max(), np.abs(a['var'] - b['var']).max(), a['var'].min())\n",
         d = d.display()
     );

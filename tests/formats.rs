@@ -318,6 +318,10 @@ fn npy_reads_f32_f64_and_fortran_order() {
     let p64 = dir.path().join("a.npy");
     npy::write(&p64, h, w, &vals).unwrap();
     assert_eq!(npy::read(&p64).unwrap(), (h, w, vals.clone()));
+    let p32 = dir.path().join("a32.npy");
+    assert_eq!(npy::write_f32(&p32, h, w, &vals).unwrap(), 0.0);
+    assert_eq!(npy::read(&p32).unwrap(), (h, w, vals.clone()));
+    assert!(String::from_utf8_lossy(&std::fs::read(&p32).unwrap()[10..80]).contains("'<f4'"));
     let bytes = std::fs::read(&p64).unwrap();
     assert_eq!(&bytes[..6], b"\x93NUMPY");
     let header = String::from_utf8_lossy(&bytes[10..80]);
@@ -372,12 +376,43 @@ fn gp_layer_round_trip() {
         at: Some(12.5),
         method: None,
         bounds: None,
+        storage: None,
     };
-    layer::write_gp_layer(&paths, &grid, &mean, &var, info).unwrap();
+    layer::write_gp_layer(&paths, &grid, &mean, &var, info.clone()).unwrap();
     let back = layer::read(&paths.yaml).unwrap();
     assert_eq!(back.grid, grid);
     assert_eq!(back.mean, mean);
     assert_eq!(back.variance.as_deref(), Some(var.as_slice()));
+    assert_eq!(back.info.storage, None);
+    // A layer within bounds is stored as f32, its rounding added to the bounds.
+    let bounded = LayerPaths::new(&dir.path().join("bounded"));
+    let bounds = [1e-7, 2e-7];
+    layer::write_gp_layer(
+        &bounded,
+        &grid,
+        &mean,
+        &var,
+        LayerInfo {
+            bounds: Some(bounds),
+            ..info
+        },
+    )
+    .unwrap();
+    let f32_of = |v: &[f64]| -> Vec<f64> { v.iter().map(|&x| x as f32 as f64).collect() };
+    let rounding = |v: &[f64]| {
+        v.iter()
+            .map(|&x| (x - x as f32 as f64).abs())
+            .fold(0.0, f64::max)
+    };
+    let back = layer::read(&bounded.yaml).unwrap();
+    assert_eq!(back.info.storage.as_deref(), Some("float32"));
+    assert_eq!(back.mean, f32_of(&mean));
+    assert_eq!(back.variance, Some(f32_of(&var)));
+    assert!(rounding(&mean) > 0.0 && rounding(&var) > 0.0);
+    assert_eq!(
+        back.info.bounds,
+        Some([bounds[0] + rounding(&mean), bounds[1] + rounding(&var)])
+    );
     assert_eq!(back.info.name, "trial1");
     assert_eq!(back.info.hyper, Some(GpHyper::default()));
     // map_server sees the mean, clamped to [0, 1], as occupancy 0..100.

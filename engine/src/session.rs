@@ -890,6 +890,7 @@ impl Session {
             at,
             method,
             bounds,
+            storage: None,
         };
         layer::write_gp_layer(&paths, &spec, &values.mean, &values.variance, info)?;
         let img = render::gp_layer_image(

@@ -1,5 +1,7 @@
-//! Float layers: `PREFIX_mean.npy` and `PREFIX_var.npy` (f64, shape (height, width), row 0
-//! at the top) beside `PREFIX.yaml`, which is at once a map_server YAML for `PREFIX.pgm`
+//! Float layers: `PREFIX_mean.npy` and `PREFIX_var.npy` (shape (height, width), row 0 at
+//! the top; f64, or f32 for a local model's layer, whose bounds already stand far above
+//! f32's rounding: `storage: float32`, the rounding measured and added to `bounds`) beside
+//! `PREFIX.yaml`, which is at once a map_server YAML for `PREFIX.pgm`
 //! (the mean as an 8-bit map: `mode: scale`, thresholds 0 and 1, so map_server reads the
 //! mean clamped to [0, 1] as occupancy 0..100) and amg's description of the layer under
 //! the key `amg_layer`, which map_server ignores.
@@ -37,9 +39,13 @@ pub struct LayerInfo {
     /// `local` (within `bounds`). Absent in files written before the local model.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub method: Option<crate::gp::FitMethod>,
-    /// A local model's computed bounds `[|Δμ|, |Δσ²|]` against the exact GP at every cell.
+    /// A local model's computed bounds `[|Δμ|, |Δσ²|]` against the exact GP at every cell
+    /// (of the arrays as stored: with their rounding to f32 where `storage` says so).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub bounds: Option<[f64; 2]>,
+    /// `float32` where the arrays are stored as f32 (a layer with `bounds`); absent: f64.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub storage: Option<String>,
 }
 
 #[derive(serde::Deserialize)]
@@ -108,8 +114,19 @@ pub fn write_gp_layer(
     mut info: LayerInfo,
 ) -> Result<()> {
     let (w, h) = (grid.width(), grid.height());
-    npy::write(&paths.mean, h, w, mean)?;
-    npy::write(&paths.variance, h, w, variance)?;
+    // A layer within stated bounds (a local model's, ≥ 1e-7 in practice) is stored as
+    // f32, its rounding (≤ 6e-8 on values within [−1, 1]) measured and added to the
+    // bounds: half the bytes (a 16384² layer is 2 GiB a file instead of 4).
+    if let Some([bm, bv]) = info.bounds {
+        let rm = npy::write_f32(&paths.mean, h, w, mean)?;
+        let rv = npy::write_f32(&paths.variance, h, w, variance)?;
+        info.bounds = Some([bm + rm, bv + rv]);
+        info.storage = Some("float32".to_string());
+    } else {
+        npy::write(&paths.mean, h, w, mean)?;
+        npy::write(&paths.variance, h, w, variance)?;
+        info.storage = None;
+    }
     info.width = w;
     info.height = h;
     info.mean = file_name(&paths.mean);

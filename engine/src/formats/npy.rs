@@ -1,5 +1,5 @@
 //! `.npy` arrays of shape (height, width), through the `npyz` crate: f32 and f64 read
-//! (little or big endian, C or Fortran order), f64 written in C order.
+//! (little or big endian, C or Fortran order), f64 or f32 written in C order.
 
 use super::create;
 use crate::{Error, Result, memory};
@@ -30,12 +30,13 @@ pub fn read(path: &Path) -> Result<(usize, usize, Vec<f64>)> {
         npyz::DType::Plain(ts) if ts.to_string().ends_with("f8") => {
             npy.into_vec::<f64>().map_err(bad)?
         }
+        // Widened as read: no f32 copy beside the f64 one.
         npyz::DType::Plain(ts) if ts.to_string().ends_with("f4") => npy
-            .into_vec::<f32>()
-            .map_err(bad)?
-            .into_iter()
-            .map(f64::from)
-            .collect(),
+            .data::<f32>()
+            .map_err(|e| bad(std::io::Error::new(std::io::ErrorKind::InvalidData, e)))?
+            .map(|v| v.map(f64::from))
+            .collect::<std::io::Result<Vec<f64>>>()
+            .map_err(bad)?,
         other => {
             return Err(Error::format(
                 path,
@@ -61,6 +62,32 @@ pub fn read(path: &Path) -> Result<(usize, usize, Vec<f64>)> {
 
 /// Writes a (height, width) f64 array in C order.
 pub fn write(path: &Path, height: usize, width: usize, values: &[f64]) -> Result<()> {
+    write_as(path, height, width, values.iter().copied())
+}
+
+/// Writes a (height, width) array as f32 in C order; returns the largest rounding,
+/// `max |v − f32(v)|`.
+pub fn write_f32(path: &Path, height: usize, width: usize, values: &[f64]) -> Result<f64> {
+    let mut rounding: f64 = 0.0;
+    write_as(
+        path,
+        height,
+        width,
+        values.iter().map(|&v| {
+            let f = v as f32;
+            rounding = rounding.max((v - f64::from(f)).abs());
+            f
+        }),
+    )?;
+    Ok(rounding)
+}
+
+fn write_as<T: npyz::AutoSerialize>(
+    path: &Path,
+    height: usize,
+    width: usize,
+    values: impl ExactSizeIterator<Item = T>,
+) -> Result<()> {
     use npyz::WriterBuilder;
     assert_eq!(
         values.len(),
@@ -74,6 +101,6 @@ pub fn write(path: &Path, height: usize, width: usize, values: &[f64]) -> Result
         .writer(create(path)?)
         .begin_nd()
         .map_err(io)?;
-    w.extend(values.iter().copied()).map_err(io)?;
+    w.extend(values).map_err(io)?;
     w.finish().map_err(io)
 }
