@@ -1049,9 +1049,12 @@ struct Context<'a> {
 /// once for the group.
 const GROUP: usize = 4;
 
-/// One axis of an answer's kernel at a patch: its factors at the cells, their largest, and
-/// at the nodes of each order tried, with the interpolant's error there.
+/// One axis of an answer's kernel at a patch: its factors at the cells (the distances
+/// `d0 + c·h`), their largest, and at the nodes of each order tried, with the
+/// interpolant's error there.
 struct AxisFactors {
+    d0: f64,
+    h: f64,
     cells: Vec<f64>,
     max: f64,
     nodes: Vec<(usize, Vec<f64>, f64)>,
@@ -1064,6 +1067,8 @@ impl AxisFactors {
         k.axis_factors(d0, h, n, &mut cells);
         let max = cells.iter().copied().fold(0.0, f64::max);
         AxisFactors {
+            d0,
+            h,
             cells,
             max,
             nodes: Vec::new(),
@@ -1071,7 +1076,8 @@ impl AxisFactors {
     }
 
     /// The factors at `axis`'s nodes and the interpolant's largest error at the cells.
-    fn at(&mut self, k: &Rbf, axis: &Axis, d0: f64, h: f64) -> (&[f64], f64) {
+    fn at(&mut self, k: &Rbf, axis: &Axis) -> (&[f64], f64) {
+        let (d0, h) = (self.d0, self.h);
         let i = match self.nodes.iter().position(|e| e.0 == axis.p) {
             Some(i) => i,
             None => {
@@ -1286,13 +1292,13 @@ impl Context<'_> {
             for (j, &i) in near.iter().enumerate() {
                 let q = pts[i];
                 let gxmax = xs[j].max;
-                let (gx, ex) = xs[j].at(&k, ax, x0 - q[0], res);
+                let (gx, ex) = xs[j].at(&k, ax);
                 let fy = state
                     .y
                     .entry(i)
                     .or_insert_with(|| AxisFactors::new(&k, y0 - q[1], -res, nr));
                 let gymax = fy.max;
-                let (gy, ey) = fy.at(&k, ay, y0 - q[1], -res);
+                let (gy, ey) = fy.at(&k, ay);
                 let sw = sf2 * self.time_weights[i];
                 let es = sw * (ex * gymax + (gxmax + ex) * ey);
                 e2 += es * es;
