@@ -205,6 +205,7 @@ pub(crate) fn run(args: &MapArgs) -> Result<()> {
             "mode": if args.gp.exact { "exact" } else { "compact" },
             "method": report.method,
             "bounds": report.bounds,
+            "on_host": report.on_host,
             "tolerance": (!args.gp.exact).then_some(args.gp.tolerance),
             "radius_m": report.radius_m,
             "mean_neighbours": report.mean_neighbours,
@@ -237,13 +238,11 @@ pub(crate) fn run(args: &MapArgs) -> Result<()> {
                 );
             }
             eprintln!(
-                "local model{}: within {m:.1e} of the exact GP's mean and {v:.1e} of its variance at every cell",
-                if session.backend().0 == "gpu" {
-                    " (fitted and predicted on the CPU: the GPU holds only the dense model)"
-                } else {
-                    ""
-                }
+                "local model: within {m:.1e} of the exact GP's mean and {v:.1e} of its variance at every cell"
             );
+        }
+        if let Some(why) = &report.on_host {
+            eprintln!("note: {} computed on the host: {why}", report.name);
         }
     }
     Ok(())

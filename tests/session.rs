@@ -495,9 +495,10 @@ fn tile_skips_keep_every_cost_map_equal_to_the_batch() {
 /// A local layer (`FitMethod::Local`) in a session. On the CPU its model grows answer by
 /// answer (`gp::growing`): fitted on 300 answers, then 100 more one at a time, each an
 /// update in place of part of the grid, the layer within the reported bounds of the exact
-/// GP of all 400 (the dense fit, its compact path at τ = 1e-11). On the GPU backend, which
-/// fits and predicts a local layer on the host and says so in the report, each new answer
-/// is a new local fit, equal to the model's own prediction.
+/// GP of all 400 (the dense fit, its compact path at τ = 1e-11). The GPU backend takes the
+/// same method on the host and says so in the report (`on_host`): the same 100 updates in
+/// place, its layer bit-identical to the CPU session's, its cost map (fused on the device
+/// from an f32 copy of the windows changed) within a level of the CPU's on ≤ 0.1% of cells.
 #[test]
 fn a_local_layer_is_the_local_model_on_both_backends() {
     // 100 m square, the answers in its 40 m corner: an answer reaches part of it.
@@ -510,8 +511,10 @@ fn a_local_layer_is_the_local_model_on_both_backends() {
     };
     let data = TrainingSet::from_observations(&obs).unwrap();
     let cells = occ.spec().cells() as u64;
-    {
-        let mut s = Session::new(&occ, SessionParams::default(), Box::new(CpuBackend)).unwrap();
+    // Fits 300 answers, then grows by 100 one at a time: the session, and how many of
+    // those updates changed part of the grid only.
+    let grow = |backend: Box<dyn Backend>, what: &str| {
+        let mut s = Session::new(&occ, SessionParams::default(), backend).unwrap();
         let layer = s.add_gp_layer(spec.clone());
         s.observe(layer, obs[..300].to_vec()).unwrap();
         s.update(None).unwrap();
@@ -520,72 +523,106 @@ fn a_local_layer_is_the_local_model_on_both_backends() {
             s.observe(layer, vec![a.clone()]).unwrap();
             let r = &s.update(None).unwrap().layers[0];
             assert_eq!(r.method, amg_engine::gp::FitMethod::Local);
+            assert_eq!(
+                r.on_host.is_some(),
+                what == "gpu",
+                "{what}: {:?}",
+                r.on_host
+            );
             partial += usize::from(r.predicted_cells < cells);
         }
-        let report = s.last_report().layers[0].clone();
-        assert_eq!(report.used, 400);
+        assert_eq!(s.last_report().layers[0].used, 400);
         assert_eq!(
             partial, 100,
-            "every new answer updated part of the grid in place"
+            "{what}: every new answer updated part of the grid in place"
         );
-        let b = report.bounds.expect("a local layer's bounds");
-        let exact = GpModel::fit(&data, hyper)
-            .unwrap()
-            .predict_grid(occ.spec(), PredictMode::Compact { tolerance: 1e-11 }, None)
-            .unwrap();
-        // The layer as the session holds it (its variance is not stale: risk 0 but no
-        // new time under the static kernel).
-        let l = s.layer(0).unwrap();
-        let (dm, dv) = (
-            max_abs_diff(&l.mean, &exact.mean),
-            max_abs_diff(&l.variance, &exact.variance),
-        );
-        println!(
-            "cpu: grown local layer |Δμ| {dm:.2e} (bound {:.2e}), |Δσ²| {dv:.2e} (bound {:.2e}) from the exact GP",
-            b[0], b[1]
-        );
-        assert!(
-            dm <= b[0] + 1e-11 && dv <= b[1] + 2e-11,
-            "|Δμ| {dm:e}, |Δσ²| {dv:e} beyond {b:?}"
-        );
-        assert!(b[0] <= 3e-6 && b[1] <= 3e-6, "bounds {b:?}");
         s.plan([1.0, 20.0], [39.0, 20.0]).unwrap();
-    }
+        s
+    };
+    let mut cpu = grow(Box::new(CpuBackend), "cpu");
+    let b = cpu.last_report().layers[0]
+        .bounds
+        .expect("a local layer's bounds");
+    let exact = GpModel::fit(&data, hyper)
+        .unwrap()
+        .predict_grid(occ.spec(), PredictMode::Compact { tolerance: 1e-11 }, None)
+        .unwrap();
+    // The layer as the session holds it (its variance is not stale: risk 0 but no new
+    // time under the static kernel).
+    let l = cpu.layer(0).unwrap();
+    let (dm, dv) = (
+        max_abs_diff(&l.mean, &exact.mean),
+        max_abs_diff(&l.variance, &exact.variance),
+    );
+    println!(
+        "cpu: grown local layer |Δμ| {dm:.2e} (bound {:.2e}), |Δσ²| {dv:.2e} (bound {:.2e}) from the exact GP",
+        b[0], b[1]
+    );
+    assert!(
+        dm <= b[0] + 1e-11 && dv <= b[1] + 2e-11,
+        "|Δμ| {dm:e}, |Δσ²| {dv:e} beyond {b:?}"
+    );
+    assert!(b[0] <= 3e-6 && b[1] <= 3e-6, "bounds {b:?}");
     if common::gpu().is_none() {
         return;
     }
-    let model = GpModel::fit_local(&data, hyper, amg_engine::gp::DEFAULT_TOLERANCE).unwrap();
-    let want = model
-        .predict_grid(occ.spec(), PredictMode::default(), None)
-        .unwrap();
-    let mut s = Session::new(
-        &occ,
-        SessionParams::default(),
-        Box::new(common::own_gpu().unwrap()),
-    )
-    .unwrap();
+    let mut gpu = grow(Box::new(common::own_gpu().unwrap()), "gpu");
+    let report = gpu.last_report().layers[0].clone();
+    assert_eq!(report.bounds, Some(b));
+    let g = gpu.layer(0).unwrap();
+    assert!(
+        g.mean == l.mean && g.variance == l.variance,
+        "gpu: the layer made on the host differs from the CPU session's"
+    );
+    within_a_level(
+        &gpu.cost_map().unwrap(),
+        &cpu.cost_map().unwrap(),
+        "gpu local, fused",
+    );
+}
+
+/// A dense model that outgrows what the device binds: past 200 answers the GPU's binding
+/// limit (set to 200² f32) no longer holds the model's inverse, and the layer goes to the
+/// host (`on_host` says why), answer by answer, never an error after an answer was
+/// accepted; it equals the CPU batch within the GPU tolerances, its cost map within a level.
+#[test]
+fn a_dense_model_the_device_cannot_hold_goes_to_the_host() {
+    let Some(_) = common::gpu() else { return };
+    let mut gpu = common::own_gpu().unwrap();
+    gpu.set_binding_limit(200 * 200 * 4);
+    let occ = yard(80, 0.25);
+    let obs = answers(240, 20.0, 7);
+    let hyper = GpHyper::default();
+    let spec = LayerSpec {
+        method: amg_engine::gp::FitMethod::Dense,
+        ..LayerSpec::new("crowd", hyper)
+    };
+    let mut s = Session::new(&occ, SessionParams::default(), Box::new(gpu)).unwrap();
     let layer = s.add_gp_layer(spec);
-    s.observe(layer, obs[..399].to_vec()).unwrap();
-    s.update(None).unwrap();
-    s.observe(layer, obs[399..].to_vec()).unwrap();
-    let report = s.update(None).unwrap().layers[0].clone();
-    assert_eq!(report.method, amg_engine::gp::FitMethod::Local);
-    assert_eq!(report.used, 400);
-    assert_eq!(
-        report.predicted_cells, cells,
-        "the GPU fits a local layer again"
-    );
-    assert_eq!(report.bounds, want.bounds);
+    s.observe(layer, obs[..190].to_vec()).unwrap();
+    assert_eq!(s.update(None).unwrap().layers[0].on_host, None);
+    for (i, a) in obs.iter().enumerate().skip(190) {
+        s.observe(layer, vec![a.clone()]).unwrap();
+        let r = s.update(None).unwrap().layers[0].clone();
+        assert_eq!(r.used, i + 1);
+        let why = r.on_host.as_deref().unwrap_or("");
+        assert_eq!(
+            why.contains("binding limit"),
+            i + 1 > 200,
+            "{} answers: {why:?}",
+            i + 1
+        );
+        if i % 10 == 9 {
+            s.plan([1.0, 10.0], [19.0, 10.0]).unwrap();
+        }
+    }
+    let (bm, bv, bc, _) = batch(&occ, hyper, PredictMode::default(), &obs, s.at());
     let l = s.layer(0).unwrap();
-    // The device keeps a layer as f32.
-    let (dm, dv) = (
-        max_abs_diff(&l.mean, &want.mean),
-        max_abs_diff(&l.variance, &want.variance),
-    );
-    println!("gpu: local layer |Δμ| {dm:.2e}, |Δσ²| {dv:.2e} from the model's own prediction");
+    let (dm, dv) = (max_abs_diff(&l.mean, &bm), max_abs_diff(&l.variance, &bv));
+    println!("gpu, dense on the host past the binding: |Δμ| {dm:.2e}, |Δσ²| {dv:.2e}");
     assert!(
         dm <= GPU_GP_TOL && dv <= GPU_GP_TOL,
-        "gpu: |Δμ| {dm:e}, |Δσ²| {dv:e} above {GPU_GP_TOL:e}"
+        "|Δμ| {dm:e} |Δσ²| {dv:e}"
     );
-    s.plan([1.0, 20.0], [39.0, 20.0]).unwrap();
+    within_a_level(&s.cost_map().unwrap(), &bc, "gpu, dense on the host");
 }

@@ -6,7 +6,12 @@
 //!
 //! Results stay where their backend made them: a [`LayerData`] or [`CostsData`] is a host
 //! value on the CPU and a device buffer on the GPU, read back only when asked
-//! ([`Backend::read_layer`], [`Backend::read_costs`]).
+//! ([`Backend::read_layer`], [`Backend::read_costs`]). A layer the GPU cannot compute — a
+//! local model's (`gp::local`: no kernel for its selected inverse), or a dense model's whose
+//! inverse is larger than a device binding — is made and grown on the host exactly as on the
+//! CPU, each window it changes copied to the device, which fuses from that copy; its report
+//! says so ([`LayerData::on_host`]), and no answer meets a device error for a model the
+//! device cannot hold.
 
 use crate::costmap::{self, CostMap};
 use crate::gp::{Extension, GpLayer, GpModel, HostLayer, PredictMode, TILE, mode_tolerance};
@@ -27,31 +32,61 @@ pub struct LayerData(LayerRepr);
 enum LayerRepr {
     Host(HostLayer),
     Device(DeviceLayer),
+    /// A layer the device cannot compute (a local model's; a dense model whose inverse is
+    /// larger than a device binding): made and updated on the host exactly as the CPU
+    /// backend does, each window it changes copied to the device, which fuses from that
+    /// copy. `why` says so in the layer's report.
+    Mirrored {
+        host: Box<HostLayer>,
+        device: DeviceLayer,
+        why: String,
+    },
 }
 
 impl LayerData {
     /// Whether the variance is behind the mean (a mean-only update); it is predicted again
     /// before it is read.
     pub fn variance_stale(&self) -> bool {
-        match &self.0 {
-            LayerRepr::Host(l) => l.variance_stale(),
-            LayerRepr::Device(d) => d.variance_stale,
+        match (&self.0, self.host()) {
+            (_, Some(l)) => l.variance_stale(),
+            (LayerRepr::Device(d), _) => d.variance_stale,
+            _ => false,
         }
     }
 
     /// A local model's computed bounds `[|Δμ|, |Δσ²|]` against the exact GP.
     pub fn bounds(&self) -> Option<[f64; 2]> {
+        match (&self.0, self.host()) {
+            (_, Some(l)) => l.layer.bounds,
+            (LayerRepr::Device(d), _) => d.bounds,
+            _ => None,
+        }
+    }
+
+    /// Why this layer is computed on the host although its backend is a device (`None`
+    /// where the backend computes it itself).
+    pub fn on_host(&self) -> Option<&str> {
         match &self.0 {
-            LayerRepr::Host(l) => l.layer.bounds,
-            LayerRepr::Device(d) => d.bounds,
+            LayerRepr::Mirrored { why, .. } => Some(why),
+            _ => None,
         }
     }
 
     /// Answers that entered a tile of the prediction, on average.
     pub fn mean_neighbours(&self) -> f64 {
+        match (&self.0, self.host()) {
+            (_, Some(l)) => l.layer.mean_neighbours,
+            (LayerRepr::Device(d), _) => d.mean_neighbours,
+            _ => 0.0,
+        }
+    }
+
+    /// The layer as the host holds it (a CPU layer, or a mirrored one's host half).
+    fn host(&self) -> Option<&HostLayer> {
         match &self.0 {
-            LayerRepr::Host(l) => l.layer.mean_neighbours,
-            LayerRepr::Device(d) => d.mean_neighbours,
+            LayerRepr::Host(l) => Some(l),
+            LayerRepr::Mirrored { host, .. } => Some(host),
+            LayerRepr::Device(_) => None,
         }
     }
 }
@@ -146,8 +181,9 @@ pub trait Backend: std::fmt::Debug {
     }
 
     /// Whether this backend updates a local model's layer in place as the model grows
-    /// (`gp::growing`); where not, a local layer is fitted again with each answer, and a
-    /// session keeps a layer dense longer (see [`crate::gp::SESSION_LOCAL_ABOVE`]).
+    /// (`gp::growing`; both backends do, the GPU on the host); where not, a local layer is
+    /// fitted again with each answer, and a session keeps a layer dense longer (see
+    /// [`crate::gp::SESSION_LOCAL_ABOVE`]).
     fn grows_local(&self) -> bool {
         false
     }
@@ -348,7 +384,7 @@ fn with_planner<T>(
 fn host_layer(layer: &LayerData) -> Result<&GpLayer> {
     match &layer.0 {
         LayerRepr::Host(l) => Ok(&l.layer),
-        LayerRepr::Device(_) => Err(Error::InvalidArgument(
+        LayerRepr::Device(_) | LayerRepr::Mirrored { .. } => Err(Error::InvalidArgument(
             "a device layer was handed to the CPU backend".into(),
         )),
     }
@@ -478,7 +514,7 @@ impl Backend for CpuBackend {
     ) -> Result<Option<Option<[usize; 4]>>> {
         match &mut layer.0 {
             LayerRepr::Host(l) => l.try_extend(model, ext, grid),
-            LayerRepr::Device(_) => Ok(None),
+            LayerRepr::Device(_) | LayerRepr::Mirrored { .. } => Ok(None),
         }
     }
 
@@ -492,7 +528,7 @@ impl Backend for CpuBackend {
     ) -> Result<Option<Vec<[usize; 4]>>> {
         match &mut layer.0 {
             LayerRepr::Host(l) => Ok(Some(l.advance_mean(model, grid, retired, allowance)?)),
-            LayerRepr::Device(_) => Ok(None),
+            LayerRepr::Device(_) | LayerRepr::Mirrored { .. } => Ok(None),
         }
     }
 
@@ -512,7 +548,7 @@ impl Backend for CpuBackend {
     ) -> Result<Option<Vec<[usize; 4]>>> {
         match &mut layer.0 {
             LayerRepr::Host(l) => Ok(Some(l.advance_markov(model, at, grid))),
-            LayerRepr::Device(_) => Ok(None),
+            LayerRepr::Device(_) | LayerRepr::Mirrored { .. } => Ok(None),
         }
     }
 
@@ -634,7 +670,7 @@ impl Backend for CpuBackend {
 impl Gpu {
     fn device_layer<'a>(&self, layer: &'a LayerData) -> Result<&'a DeviceLayer> {
         match &layer.0 {
-            LayerRepr::Device(d) => Ok(d),
+            LayerRepr::Device(d) | LayerRepr::Mirrored { device: d, .. } => Ok(d),
             LayerRepr::Host(_) => Err(Error::InvalidArgument(
                 "a host layer was handed to the GPU backend".into(),
             )),
@@ -644,9 +680,33 @@ impl Gpu {
     fn device_layer_mut<'a>(&self, layer: &'a mut LayerData) -> Result<&'a mut DeviceLayer> {
         match &mut layer.0 {
             LayerRepr::Device(d) => Ok(d),
-            LayerRepr::Host(_) => Err(Error::InvalidArgument(
+            LayerRepr::Host(_) | LayerRepr::Mirrored { .. } => Err(Error::InvalidArgument(
                 "a host layer was handed to the GPU backend".into(),
             )),
+        }
+    }
+
+    /// Why `model`'s layer is to be made on the host (see [`LayerRepr::Mirrored`]), or
+    /// `None` where the device predicts it.
+    fn host_reason(&self, model: &GpModel) -> Option<String> {
+        let n = model.data().len();
+        let bytes = (n * n * 4) as u64;
+        if model.is_local() {
+            Some(
+                "a local model: its layer is predicted and grown on the host as the CPU backend \
+                 does (the device has no kernel for its selected inverse), the windows it \
+                 changes copied to the device"
+                    .into(),
+            )
+        } else if bytes > self.binding_limit() {
+            Some(format!(
+                "{n} answers need a {bytes}-byte (K + σn²I)⁻¹, more than the device's {}-byte \
+                 binding limit: the layer is predicted on the host, the windows it changes \
+                 copied to the device",
+                self.binding_limit()
+            ))
+        } else {
+            None
         }
     }
 
@@ -676,15 +736,15 @@ impl Backend for Gpu {
         mode: PredictMode,
         progress: Option<&(dyn Fn(u64) + Sync)>,
     ) -> Result<LayerData> {
-        if model.is_local() {
-            // The device holds the dense model's inverse; a local model's layer is
-            // predicted on the host (the report's method says `local`) and uploaded.
-            let layer = model.predict_grid(grid, mode, progress)?;
-            let mut d = Gpu::upload_layer(self, grid, &layer.mean, &layer.variance)?;
-            d.mode = mode;
-            d.mean_neighbours = layer.mean_neighbours;
-            d.bounds = layer.bounds;
-            return Ok(LayerData(LayerRepr::Device(d)));
+        if let Some(why) = self.host_reason(model) {
+            // Made as the CPU backend makes it, and copied to the device to fuse.
+            let host = HostLayer::predict(model, grid, mode_tolerance(mode), progress)?;
+            let device = Gpu::upload_layer(self, grid, &host.layer.mean, &host.layer.variance)?;
+            return Ok(LayerData(LayerRepr::Mirrored {
+                host: Box::new(host),
+                device,
+                why,
+            }));
         }
         Ok(LayerData(LayerRepr::Device(
             self.predict_on_device(model, grid, mode)?,
@@ -699,7 +759,10 @@ impl Backend for Gpu {
     }
 
     fn read_layer<'a>(&self, layer: &'a LayerData) -> Result<Cow<'a, GpLayer>> {
-        Gpu::read_layer(self, self.device_layer(layer)?).map(Cow::Owned)
+        match &layer.0 {
+            LayerRepr::Mirrored { host, .. } => Ok(Cow::Borrowed(&host.layer)),
+            _ => Gpu::read_layer(self, self.device_layer(layer)?).map(Cow::Owned),
+        }
     }
 
     fn upload_costs(&self, costs: &CostMap) -> Result<CostsData> {
@@ -712,7 +775,13 @@ impl Backend for Gpu {
         Gpu::read_costs(self, self.device_costs(costs)?)
     }
 
-    /// On the device: the tiles the host's layer would touch are predicted again there.
+    fn grows_local(&self) -> bool {
+        true
+    }
+
+    /// On the device: the tiles the host's layer would touch are predicted again there. A
+    /// mirrored layer is extended on the host and the window copied; a model grown past
+    /// what the device holds is predicted again (then mirrored).
     fn extend_layer(
         &self,
         layer: &mut LayerData,
@@ -720,29 +789,58 @@ impl Backend for Gpu {
         ext: &Extension,
         grid: &GridSpec,
     ) -> Result<Option<Option<[usize; 4]>>> {
+        if let LayerRepr::Mirrored { host, device, .. } = &mut layer.0 {
+            let done = host.try_extend(model, ext, grid)?;
+            if let Some(Some(w)) = done {
+                self.write_windows(device, &host.layer, &[w])?;
+            }
+            return Ok(done);
+        }
+        let fits = self.host_reason(model).is_none();
         let d = self.device_layer_mut(layer)?;
-        if d.variance_stale || d.spec != *grid || model.is_local() {
-            // A local model's layer is made on the host: the device has no inverse of it.
+        if d.variance_stale || d.spec != *grid || !fits {
             return Ok(None);
         }
         Ok(Some(self.extend_on_device(d, model, ext)?))
     }
 
     /// On the device, the mean of every tile an answer reaches (the GPU keeps no fusion
-    /// margins, so no allowance comes).
+    /// margins, so no allowance comes); a mirrored layer's on the host, the windows copied.
     fn predict_mean(
         &self,
         layer: &mut LayerData,
         model: &GpModel,
         grid: &GridSpec,
-        _retired: usize,
-        _allowance: Option<&[f64]>,
+        retired: usize,
+        allowance: Option<&[f64]>,
     ) -> Result<Option<Vec<[usize; 4]>>> {
+        if let LayerRepr::Mirrored { host, device, .. } = &mut layer.0 {
+            let ws = host.advance_mean(model, grid, retired, allowance)?;
+            self.write_windows(device, &host.layer, &ws)?;
+            return Ok(Some(ws));
+        }
         let d = self.device_layer_mut(layer)?;
         if d.spec != *grid {
             return Ok(None);
         }
         Ok(Some(self.advance_mean_on_device(d, model)?))
+    }
+
+    /// A mirrored layer by the exponential kernel's Markov property on the host (as the
+    /// CPU backend), the windows copied; `None` for a layer on the device.
+    fn advance_layer(
+        &self,
+        layer: &mut LayerData,
+        model: &GpModel,
+        at: f64,
+        grid: &GridSpec,
+    ) -> Result<Option<Vec<[usize; 4]>>> {
+        let LayerRepr::Mirrored { host, device, .. } = &mut layer.0 else {
+            return Ok(None);
+        };
+        let ws = host.advance_markov(model, at, grid);
+        self.write_windows(device, &host.layer, &ws)?;
+        Ok(Some(ws))
     }
 
     /// In place on the device, whole rows of the windows.

@@ -193,6 +193,10 @@ pub struct LayerReport {
     /// [`gp::local`]); `None` for the dense model, within its τ.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub bounds: Option<[f64; 2]>,
+    /// Why the layer is computed on the host although the backend is a device (a local
+    /// model; a dense inverse larger than a device binding); `None` where the backend
+    /// computes it.
+    pub on_host: Option<String>,
 }
 
 /// What the last [`Session::update`] did.
@@ -993,6 +997,7 @@ fn new_report(ls: &LayerSpec, answers: &[Observation], hyper: GpHyper, at: f64) 
         recomputed: true,
         method: FitMethod::Dense,
         bounds: None,
+        on_host: None,
     }
 }
 
@@ -1157,6 +1162,7 @@ impl GpState<'_> {
             Some(model.log_marginal_likelihood()).filter(|v| v.is_finite());
         report.jitter = model.jitter();
         report.mean_neighbours = data.mean_neighbours();
+        report.on_host = data.on_host().map(str::to_owned);
         if model.is_local() {
             report.method = FitMethod::Local;
             report.bounds = data.bounds();
@@ -1238,6 +1244,7 @@ impl GpState<'_> {
         report.predict_ms = t_pred.elapsed().as_secs_f64() * 1e3;
         report.predicted_cells = grid.cells() as u64;
         report.mean_neighbours = data.mean_neighbours();
+        report.on_host = data.on_host().map(str::to_owned);
         let (_, radius) = model.mode_radii(ls.mode)?;
         report.used = window.len();
         report.retired = known - idx.len();

@@ -481,7 +481,7 @@ pub struct GpModel {
 #[serde(rename_all = "lowercase")]
 pub enum FitMethod {
     /// The dense exact model up to [`LOCAL_ABOVE`] answers, the local one beyond, and for
-    /// any fit whose dense matrices would not fit in memory. In a session on the CPU the
+    /// any fit whose dense matrices would not fit in memory. In a session the
     /// threshold is [`SESSION_LOCAL_ABOVE`]: a layer's dense model is extended answer by
     /// answer (O(n²) each) until its answers pass it, then fitted again local and grown
     /// from there ([`growing`], O(answers near) each); a fit of the hyperparameters is
@@ -524,7 +524,7 @@ impl std::str::FromStr for FitMethod {
 pub const LOCAL_ABOVE: usize = 4096;
 
 /// The answers beyond which a session on a backend that grows local models
-/// (`Backend::grows_local`: the CPU) takes the local model under [`FitMethod::Auto`]: the
+/// (`Backend::grows_local`: the CPU, and the GPU, which grows them on the host) takes the local model under [`FitMethod::Auto`]: the
 /// dense model's extension costs O(n²) an answer, the local one's the answers near it (the
 /// `scale` bench's live rows on 4096²: at 1,000 answers 7.3 ms against 0.6 ms, at 4,000
 /// 78 ms against 4.5 ms).

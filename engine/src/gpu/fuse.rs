@@ -6,6 +6,7 @@
 use super::rbf_predict::{Band, DeviceLayer, TILE};
 use super::{Gpu, band_rows};
 use crate::costmap::{CostMap, FusionLayer, fusion_total};
+use crate::gp::GpLayer;
 use crate::{Error, GridSpec, Result};
 
 /// Keep in sync with `shaders/fuse.wgsl` `Params`.
@@ -109,6 +110,50 @@ impl Gpu {
             })
             .collect();
         Ok(DeviceLayer::new(*spec, bands))
+    }
+
+    /// Copies the cells of `windows` (each `[row0, row1, col0, col1]`, end exclusive) of
+    /// `from` into `layer` (a layer of the same grid), as f32 as [`Gpu::upload_layer`].
+    pub(crate) fn write_windows(
+        &self,
+        layer: &mut DeviceLayer,
+        from: &GpLayer,
+        windows: &[[usize; 4]],
+    ) -> Result<()> {
+        let w = layer.spec.width();
+        if from.mean.len() != layer.spec.cells() || from.variance.len() != layer.spec.cells() {
+            return Err(Error::InvalidArgument(format!(
+                "a layer of {} cells was copied into a device layer of {}",
+                from.mean.len(),
+                layer.spec.cells()
+            )));
+        }
+        for &[r0, r1, c0, c1] in windows {
+            let (r1, c1) = (r1.min(layer.spec.height()), c1.min(w));
+            if r0 >= r1 || c0 >= c1 {
+                continue;
+            }
+            for b in &layer.bands {
+                let (lo, hi) = (r0.max(b.row0), r1.min(b.row0 + b.rows));
+                // Whole rows go as one block; otherwise a row's span at a time.
+                let spans: Vec<(usize, usize)> = if c0 == 0 && c1 == w {
+                    (lo < hi).then_some((lo * w, hi * w)).into_iter().collect()
+                } else {
+                    (lo..hi).map(|r| (r * w + c0, r * w + c1)).collect()
+                };
+                for (i0, i1) in spans {
+                    let v: Vec<[f32; 2]> = from.mean[i0..i1]
+                        .iter()
+                        .zip(&from.variance[i0..i1])
+                        .map(|(m, s)| [*m as f32, *s as f32])
+                        .collect();
+                    let offset = ((i0 - b.row0 * w) * 8) as u64;
+                    self.queue
+                        .write_buffer(&b.buffer, offset, bytemuck::cast_slice(&v));
+                }
+            }
+        }
+        Ok(())
     }
 
     /// Fuses on the device: `geometric` with weight `geometric_weight` and each layer
