@@ -15,7 +15,17 @@
 //! 4,096 answers, then local and grown answer by answer) given the first N answers as a
 //! batch, then 30 more one by one, each `observe` → `update` → `plan` from the west end
 //! of a street to its east end timed; per N the median answer → route with its split
-//! (fit, predict, fuse, plan), the largest local solve, and the process's resident memory.
+//! (fit, predict, fuse, plan), the largest local solve, and the process's resident memory;
+//! and, counted by this bench's allocator (bytes allocated less bytes freed, every heap
+//! allocation of the process), the heap held after those answers, and what it gained
+//! over them after the first (which lets the batch fit's factor go), per answer.
+//! `AMG_SCALE_LIVE_ANSWERS` (default 30) sets how many.
+//!
+//! **Grow** (`AMG_SCALE_GROW=CELLS:FROM:TO:STEP`, none by default): one such session given
+//! FROM answers as a batch, then every answer up to TO one by one, each → route; every
+//! STEP answers a row: the medians over the last STEP (answer → route and its split), the
+//! heap held and the resident memory; then the heap's least-squares slope per answer over
+//! the rows (a vector's doubling shows as a step; the slope amortises it).
 //! `AMG_SCALE_METHOD=local` (or `dense`) fixes the layer's method.
 //!
 //! Run: `cargo bench --bench scale` (the default cases, ~15 min on the 2-core machine);
@@ -29,7 +39,20 @@ use amg_engine::gp::{DEFAULT_TIME_SCALE, FitMethod, GpHyper, GpModel, PredictMod
 use amg_engine::kernel::TimeKernel;
 use amg_engine::observation::Observation;
 use amg_engine::session::{LayerSpec, Session, SessionParams};
+use stats_alloc::{INSTRUMENTED_SYSTEM, StatsAlloc};
+use std::alloc::System;
 use std::time::Instant;
+
+/// The system allocator, counting what it holds out.
+#[global_allocator]
+static ALLOCATOR: &StatsAlloc<System> = &INSTRUMENTED_SYSTEM;
+
+/// Heap bytes the process holds now.
+fn heap() -> isize {
+    let s = ALLOCATOR.stats();
+    // A reallocation's growth or shrinkage is counted in the two totals as well.
+    s.bytes_allocated as isize - s.bytes_deallocated as isize
+}
 
 const RES: f64 = 0.1;
 const TOLERANCE: f64 = 1e-6;
@@ -100,6 +123,23 @@ fn median(v: &mut [f64]) -> f64 {
     v[v.len() / 2]
 }
 
+/// A free `cells`² map, `n` static street answers on it, and the route's ends: along the
+/// street nearest the middle, from end to end.
+fn live_map(cells: usize, n: usize) -> (Vec<Observation>, OccupancyGrid, [f64; 2], [f64; 2]) {
+    let side = cells as f64 * RES;
+    let all = streets(side, n, false);
+    let obs: Vec<Observation> = all
+        .points()
+        .iter()
+        .zip(all.targets())
+        .map(|(p, y)| Observation::new(p[0], p[1], *y))
+        .collect();
+    let grid = GridSpec::new(cells, cells, RES, [0.0, 0.0]).expect("grid");
+    let occ = OccupancyGrid::from_blocks(grid, 0.0, &[]);
+    let street = 15.0 + 30.0 * ((side / 2.0 - 15.0) / 30.0).floor();
+    (obs, occ, [1.0, street], [side - 1.0, street])
+}
+
 /// The live cases (see the module docs).
 fn live(spec: &str) {
     let method: FitMethod = std::env::var("AMG_SCALE_METHOD")
@@ -107,9 +147,13 @@ fn live(spec: &str) {
         .parse()
         .expect("AMG_SCALE_METHOD: auto, dense or local");
     println!(
-        "| cells | answers | answer → route, median (p90) | fit | predict | fuse | plan | largest local solve | method | resident memory |"
+        "| cells | answers | answer → route, median (p90) | fit | predict | fuse | plan | largest local solve | method | resident memory | heap held | heap gained a live answer |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
+    let fed: usize = std::env::var("AMG_SCALE_LIVE_ANSWERS")
+        .ok()
+        .map(|v| v.parse().expect("AMG_SCALE_LIVE_ANSWERS: a count"))
+        .unwrap_or(30);
     for case in spec.split(',').filter(|c| !c.trim().is_empty()) {
         let (cells, counts) = case.trim().split_once(':').expect("CELLS:N/N/...");
         let cells: usize = cells.parse().expect("cells");
@@ -117,20 +161,8 @@ fn live(spec: &str) {
             .split('/')
             .map(|n| n.parse().expect("answers"))
             .collect();
-        let side = cells as f64 * RES;
-        let most = counts.iter().copied().max().unwrap_or(0) + 30;
-        let all = streets(side, most, false);
-        let obs: Vec<Observation> = all
-            .points()
-            .iter()
-            .zip(all.targets())
-            .map(|(p, y)| Observation::new(p[0], p[1], *y))
-            .collect();
-        let grid = GridSpec::new(cells, cells, RES, [0.0, 0.0]).expect("grid");
-        let occ = OccupancyGrid::from_blocks(grid, 0.0, &[]);
-        // Along the street nearest the middle, from end to end.
-        let street = 15.0 + 30.0 * ((side / 2.0 - 15.0) / 30.0).floor();
-        let (start, goal) = ([1.0, street], [side - 1.0, street]);
+        let most = counts.iter().copied().max().unwrap_or(0) + fed;
+        let (obs, occ, start, goal) = live_map(cells, most);
         for n in counts {
             let mut s = Session::new(&occ, SessionParams::default(), Box::new(CpuBackend))
                 .expect("session");
@@ -143,7 +175,13 @@ fn live(spec: &str) {
             let (mut total, mut fit, mut pred, mut fuse, mut plan) =
                 (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
             let mut solve = (0usize, 0.0f64);
-            for a in &obs[n..n + 30] {
+            let mut before = heap();
+            for (k, a) in obs[n..n + fed].iter().enumerate() {
+                if k == 1 {
+                    // After the first: it lets go of the batch fit's factor and makes the
+                    // grown model's own state (the answers' vectors take room to grow).
+                    before = heap();
+                }
                 let t = Instant::now();
                 s.observe(layer, vec![a.clone()]).expect("answer");
                 let r = s.update(None).expect("update").clone();
@@ -159,12 +197,14 @@ fn live(spec: &str) {
                     solve = (solve.0.max(m), solve.1.max(reach));
                 }
             }
+            let held = heap();
+            let gained = (held as f64 - before as f64) / (fed - 1).max(1) as f64;
             let method = s.last_report().layers[0].method;
             let mut sorted = total.clone();
             sorted.sort_by(f64::total_cmp);
             let p90 = sorted[sorted.len() * 9 / 10];
             println!(
-                "| {cells}² | {n} | {:.1} ms ({p90:.1}) | {:.1} | {:.1} | {:.1} | {:.1} | {} | {method} | {:.2} GiB |",
+                "| {cells}² | {n} | {:.1} ms ({p90:.1}) | {:.1} | {:.1} | {:.1} | {:.1} | {} | {method} | {:.2} GiB | {:.1} MiB | {gained:.0} B |",
                 median(&mut total),
                 median(&mut fit),
                 median(&mut pred),
@@ -176,8 +216,87 @@ fn live(spec: &str) {
                     "—".to_string()
                 },
                 rss() as f64 / (1u64 << 30) as f64,
+                held as f64 / (1u64 << 20) as f64,
             );
         }
+    }
+}
+
+/// The grow case (see the module docs): `CELLS:FROM:TO:STEP`.
+fn grow(spec: &str) {
+    let f: Vec<usize> = spec
+        .split(':')
+        .map(|v| {
+            v.trim()
+                .parse()
+                .expect("AMG_SCALE_GROW: CELLS:FROM:TO:STEP")
+        })
+        .collect();
+    let [cells, from, to, step] = f[..] else {
+        panic!("AMG_SCALE_GROW: CELLS:FROM:TO:STEP");
+    };
+    let (obs, occ, start, goal) = live_map(cells, to);
+    let mut s =
+        Session::new(&occ, SessionParams::default(), Box::new(CpuBackend)).expect("session");
+    let layer = s.add_gp_layer(LayerSpec::new("crowd", GpHyper::default()));
+    s.observe(layer, obs[..from].to_vec()).expect("answers");
+    s.plan(start, goal).expect("first route");
+    println!(
+        "| cells | answers | answer → route, median (p90) | fit | predict | fuse | plan | method | heap held | resident memory |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|---|");
+    let mut rows: Vec<(f64, f64)> = Vec::new();
+    let (mut total, mut fit, mut pred, mut fuse, mut plan) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    for (k, a) in obs[from..to].iter().enumerate() {
+        let t = Instant::now();
+        s.observe(layer, vec![a.clone()]).expect("answer");
+        let r = s.update(None).expect("update").clone();
+        let tp = Instant::now();
+        s.plan(start, goal).expect("route");
+        plan.push(tp.elapsed().as_secs_f64() * 1e3);
+        total.push(t.elapsed().as_secs_f64() * 1e3);
+        fit.push(r.layers[0].fit_ms);
+        pred.push(r.layers[0].predict_ms);
+        fuse.push(r.fuse_ms);
+        let n = from + k + 1;
+        if (n - from) % step == 0 {
+            let held = heap() as f64;
+            if k >= step {
+                // The first row holds what the batch fit let go of at the first answer.
+                rows.push((n as f64, held));
+            }
+            let mut sorted = total.clone();
+            sorted.sort_by(f64::total_cmp);
+            println!(
+                "| {cells}² | {n} | {:.1} ms ({:.1}) | {:.1} | {:.1} | {:.1} | {:.1} | {} | {:.1} MiB | {:.2} GiB |",
+                median(&mut total),
+                sorted[sorted.len() * 9 / 10],
+                median(&mut fit),
+                median(&mut pred),
+                median(&mut fuse),
+                median(&mut plan),
+                r.layers[0].method,
+                held / (1u64 << 20) as f64,
+                rss() as f64 / (1u64 << 30) as f64,
+            );
+            for v in [&mut total, &mut fit, &mut pred, &mut fuse, &mut plan] {
+                v.clear();
+            }
+        }
+    }
+    if rows.len() >= 2 {
+        let m = rows.len() as f64;
+        let (sx, sy) = rows.iter().fold((0.0, 0.0), |(a, b), r| (a + r.0, b + r.1));
+        let (mx, my) = (sx / m, sy / m);
+        let (sxy, sxx) = rows.iter().fold((0.0, 0.0), |(a, b), r| {
+            (a + (r.0 - mx) * (r.1 - my), b + (r.0 - mx) * (r.0 - mx))
+        });
+        println!(
+            "heap slope over the rows: {:.0} bytes an answer (least squares over {} rows)",
+            sxy / sxx,
+            rows.len()
+        );
     }
 }
 
@@ -277,4 +396,7 @@ fn main() {
         );
     }
     live(&std::env::var("AMG_SCALE_LIVE").unwrap_or_else(|_| "4096:1000/4000/10000".to_string()));
+    if let Ok(g) = std::env::var("AMG_SCALE_GROW") {
+        grow(&g);
+    }
 }

@@ -167,16 +167,16 @@ pub trait Backend: std::fmt::Debug {
     fn field(&self, costs: &CostsData, params: PlanParams, start: Cell) -> Result<Vec<f64>>;
 
     /// Applies `model`'s last extension `ext` to `layer` (predicted at the model's time)
-    /// where it changes cells beyond the layer's bound, returning the window changed
-    /// (`None` inside: no cell); `Ok(None)` where this backend keeps no such layer, and the
-    /// caller re-predicts.
+    /// where it changes cells beyond the layer's bound, returning the windows changed
+    /// (none: no cell); `Ok(None)` where this backend keeps no such layer, and the caller
+    /// re-predicts.
     fn extend_layer(
         &self,
         _layer: &mut LayerData,
         _model: &GpModel,
         _ext: &Extension,
         _grid: &GridSpec,
-    ) -> Result<Option<Option<[usize; 4]>>> {
+    ) -> Result<Option<Vec<[usize; 4]>>> {
         Ok(None)
     }
 
@@ -297,7 +297,7 @@ impl<B: Backend + ?Sized> Backend for Arc<B> {
         model: &GpModel,
         ext: &Extension,
         grid: &GridSpec,
-    ) -> Result<Option<Option<[usize; 4]>>> {
+    ) -> Result<Option<Vec<[usize; 4]>>> {
         (**self).extend_layer(layer, model, ext, grid)
     }
     fn advance_layer(
@@ -511,7 +511,7 @@ impl Backend for CpuBackend {
         model: &GpModel,
         ext: &Extension,
         grid: &GridSpec,
-    ) -> Result<Option<Option<[usize; 4]>>> {
+    ) -> Result<Option<Vec<[usize; 4]>>> {
         match &mut layer.0 {
             LayerRepr::Host(l) => l.try_extend(model, ext, grid),
             LayerRepr::Device(_) | LayerRepr::Mirrored { .. } => Ok(None),
@@ -788,11 +788,11 @@ impl Backend for Gpu {
         model: &GpModel,
         ext: &Extension,
         grid: &GridSpec,
-    ) -> Result<Option<Option<[usize; 4]>>> {
+    ) -> Result<Option<Vec<[usize; 4]>>> {
         if let LayerRepr::Mirrored { host, device, .. } = &mut layer.0 {
             let done = host.try_extend(model, ext, grid)?;
-            if let Some(Some(w)) = done {
-                self.write_windows(device, &host.layer, &[w])?;
+            if let Some(ws) = &done {
+                self.write_windows(device, &host.layer, ws)?;
             }
             return Ok(done);
         }

@@ -1125,8 +1125,8 @@ impl GpState<'_> {
             if redo == Redo::Nothing {
                 let t = Instant::now();
                 match backend.extend_layer(data, model, &ext, grid)? {
-                    Some(Some(w)) => change = change.merge(Refuse::Windows(vec![w])),
-                    Some(None) => {}
+                    Some(ws) if ws.is_empty() => {}
+                    Some(ws) => change = change.merge(Refuse::Windows(ws)),
                     None => redo = Redo::All,
                 }
                 t_predict += t.elapsed().as_secs_f64() * 1e3;

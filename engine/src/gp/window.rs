@@ -191,14 +191,14 @@ impl HostLayer {
     }
 
     /// Applies the extension `ext` that `model` (already extended, at this layer's time)
-    /// has just made. Returns the window of cells changed, `[row0, row1, col0, col1]`
-    /// (end exclusive), or `None` when no cell changed.
+    /// has just made. Returns the windows of cells changed, `[row0, row1, col0, col1]`
+    /// (end exclusive; one a run of 32×32 tiles), none when no cell changed.
     pub fn extend(
         &mut self,
         model: &GpModel,
         ext: &Extension,
         grid: &GridSpec,
-    ) -> Result<Option<[usize; 4]>> {
+    ) -> Result<Vec<[usize; 4]>> {
         self.try_extend(model, ext, grid)?.ok_or_else(|| {
             crate::Error::InvalidArgument(
                 "a tile of a local model's layer is to be predicted again: fit it again".into(),
@@ -215,7 +215,7 @@ impl HostLayer {
         model: &GpModel,
         ext: &Extension,
         grid: &GridSpec,
-    ) -> Result<Option<Option<[usize; 4]>>> {
+    ) -> Result<Option<Vec<[usize; 4]>>> {
         if self.variance_stale {
             return Err(crate::Error::InvalidArgument(
                 "a layer whose variance is stale cannot be extended in place".into(),
@@ -236,7 +236,7 @@ impl HostLayer {
             &mut self.support,
             true,
         );
-        let (actions, window, gamma) = (plan.actions, plan.window, plan.gamma);
+        let (actions, windows, gamma) = (plan.actions, plan.windows, plan.gamma);
         if model.is_local() && actions.iter().any(|a| matches!(a, Action::Repredict)) {
             return Ok(None);
         }
@@ -247,8 +247,8 @@ impl HostLayer {
             let base = self.base_bounds.map_or(0.0, |b| b[1]);
             self.layer.bounds = Some([1.5 * t + g[0], base + g[1] + t]);
         }
-        if window.is_none() {
-            return Ok(Some(None));
+        if windows.is_empty() {
+            return Ok(Some(windows));
         }
         let radii = if actions.iter().any(|a| matches!(a, Action::Repredict)) {
             model.mode_radii(predict_mode(self.tolerance))?.0
@@ -317,7 +317,7 @@ impl HostLayer {
                     }
                 }
             });
-        Ok(Some(window))
+        Ok(Some(windows))
     }
 
     /// Whether the variance is behind the mean (then the layer needs a prediction before
@@ -432,10 +432,10 @@ impl HostLayer {
 }
 
 /// What an extension does to each 32×32 tile of a layer, decided from the tiles' budgets
-/// (see the module docs), and the window of the tiles it changes.
+/// (see the module docs), and the windows of the tiles it changes (a run of tiles each).
 pub(crate) struct ExtensionPlan {
     pub(crate) actions: Vec<Action>,
-    pub(crate) window: Option<[usize; 4]>,
+    pub(crate) windows: Vec<[usize; 4]>,
     /// γ over every answer, the new one last.
     pub(crate) gamma: Vec<f64>,
 }
@@ -492,7 +492,6 @@ pub(crate) fn plan_extension(
     let (gw, gh) = (grid.width(), grid.height());
     let (tw, th) = (gw.div_ceil(TILE), gh.div_ceil(TILE));
     let left_out = (n + 1) as f64 * eta;
-    let mut window: Option<[usize; 4]> = None;
     let mut actions: Vec<Action> = Vec::with_capacity(tw * th);
     let lists = super::tile_lists(grid, pts, &radius, None);
     for ty in 0..th {
@@ -518,7 +517,16 @@ pub(crate) fn plan_extension(
                 ext.c.abs() * left_out,
                 (2.0 * u + left_out) * left_out / ext.s,
             );
-            if !updates || sm + em > budget || sv + ev > budget {
+            let within = sm + em <= budget && sv + ev <= budget;
+            if near.is_empty() && within {
+                // No answer's term reaches the tile: an update would change no cell (and
+                // a tile past its skip budget would be fused again with every answer
+                // anywhere, for nothing). What is left out is charged as an update's.
+                spent[t] = [sm + em, sv + ev];
+                actions.push(Action::Skip);
+                continue;
+            }
+            if !updates || !within {
                 spent[t] = [0.0; 2];
                 actions.push(Action::Repredict);
             } else {
@@ -526,16 +534,14 @@ pub(crate) fn plan_extension(
                 actions.push(Action::Update(near));
             }
             support[t] = true;
-            let win = window.get_or_insert([rows.start, rows.end, cols.start, cols.end]);
-            win[0] = win[0].min(rows.start);
-            win[1] = win[1].max(rows.end);
-            win[2] = win[2].min(cols.start);
-            win[3] = win[3].max(cols.end);
         }
     }
+    // The tiles changed, not their bounding box: an answer's update reaches tiles far
+    // apart (its solve's reach), and the box between them would be fused again for nothing.
+    let changed: Vec<bool> = actions.iter().map(|a| !matches!(a, Action::Skip)).collect();
     ExtensionPlan {
+        windows: tile_windows(&changed, grid),
         actions,
-        window,
         gamma,
     }
 }

@@ -153,13 +153,13 @@ impl Gpu {
 
     /// Applies `model`'s extension `ext` to `layer` on the device: the 32×32 tiles that
     /// the host's layer would update or predict again (`gp::plan_extension`, the same
-    /// budgets) are predicted again, mean and variance; the window changed, or `None`.
+    /// budgets) are predicted again, mean and variance; the windows changed.
     pub(crate) fn extend_on_device(
         &self,
         layer: &mut DeviceLayer,
         model: &GpModel,
         ext: &crate::gp::Extension,
-    ) -> Result<Option<[usize; 4]>> {
+    ) -> Result<Vec<[usize; 4]>> {
         let grid = layer.spec;
         let plan = crate::gp::plan_extension(
             model,
@@ -170,7 +170,7 @@ impl Gpu {
             &mut layer.support,
             false,
         );
-        if plan.window.is_some() {
+        if !plan.windows.is_empty() {
             let marked: Vec<bool> = plan
                 .actions
                 .iter()
@@ -178,7 +178,7 @@ impl Gpu {
                 .collect();
             self.repredict_tiles(layer, model, &marked, false)?;
         }
-        Ok(plan.window)
+        Ok(plan.windows)
     }
 
     /// Brings `layer`'s mean to `model` on the device: every 32×32 tile that an answer
