@@ -170,8 +170,9 @@ pub(crate) fn run(args: &MapArgs) -> Result<()> {
         "predicting {bar:40} {percent:>3}% {human_pos}/{human_len} cells, eta {eta}",
     );
     let progress = |n: u64| bar.inc(n);
+    // The layers alone: `amg map` writes no cost map.
     let report = session
-        .update(Some(&progress))
+        .update_layers(Some(&progress))
         .context("fitting the crowd layer")?
         .layers[0]
         .clone();

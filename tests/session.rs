@@ -626,3 +626,34 @@ fn a_dense_model_the_device_cannot_hold_goes_to_the_host() {
     );
     within_a_level(&s.cost_map().unwrap(), &bc, "gpu, dense on the host");
 }
+
+/// `Session::update_layers` brings the layers up without fusing (what `amg map` needs): the
+/// layer as `update` makes it, no cost map fused, and the next `cost_map` fuses the change
+/// it left — the same cost map, cell for cell, as a session that fused at once.
+#[test]
+fn updating_the_layers_alone_leaves_the_fusion_to_the_next_read() {
+    // 60 m square, the answers in its 20 m corner: an answer reaches part of it.
+    let occ = yard(240, 0.25);
+    let obs = answers(60, 20.0, 3);
+    let hyper = GpHyper::default();
+    let mut fused = Session::new(&occ, SessionParams::default(), Box::new(CpuBackend)).unwrap();
+    let mut alone = Session::new(&occ, SessionParams::default(), Box::new(CpuBackend)).unwrap();
+    for s in [&mut fused, &mut alone] {
+        let layer = s.add_gp_layer(LayerSpec::new("crowd", hyper));
+        s.observe(layer, obs[..40].to_vec()).unwrap();
+    }
+    fused.update(None).unwrap();
+    assert!(!alone.update_layers(None).unwrap().fused);
+    let (a, f) = (alone.layer(0).unwrap(), fused.layer(0).unwrap());
+    assert!(a.mean == f.mean && a.variance == f.variance);
+    assert_eq!(alone.cost_map().unwrap(), fused.cost_map().unwrap());
+    // A change in place (one more answer each), fused by the next read.
+    for s in [&mut fused, &mut alone] {
+        s.observe(0, obs[40..41].to_vec()).unwrap();
+    }
+    fused.update(None).unwrap();
+    let r = alone.update_layers(None).unwrap();
+    assert!(!r.fused && r.layers[0].predicted_cells < occ.spec().cells() as u64);
+    assert_eq!(alone.cost_map().unwrap(), fused.cost_map().unwrap());
+    assert!(alone.last_report().fused);
+}

@@ -579,9 +579,29 @@ impl Session {
     /// refitted and re-predicted. Then the cost map is re-fused in the dirty window (or
     /// whole). `progress` (on the CPU) is called with cells predicted.
     pub fn update(&mut self, progress: Option<&(dyn Fn(u64) + Sync)>) -> Result<&UpdateReport> {
-        let stale = self.layers.iter().any(|l| l.data.is_none() || l.pending)
-            || self.refuse != Refuse::Nothing
-            || (self.fused.is_none() && !self.layers.is_empty());
+        self.bring_up(progress, true)
+    }
+
+    /// [`Session::update`] of the layers alone, the cost map left to fuse (what changed is
+    /// kept, and fused by the next [`Session::update`], [`Session::cost_map`] or
+    /// [`Session::plan`]): for a caller that reads layers and no cost map (`amg map`).
+    pub fn update_layers(
+        &mut self,
+        progress: Option<&(dyn Fn(u64) + Sync)>,
+    ) -> Result<&UpdateReport> {
+        self.bring_up(progress, false)
+    }
+
+    fn bring_up(
+        &mut self,
+        progress: Option<&(dyn Fn(u64) + Sync)>,
+        fuse: bool,
+    ) -> Result<&UpdateReport> {
+        let layers_stale = self.layers.iter().any(|l| l.data.is_none() || l.pending);
+        let stale = layers_stale
+            || (fuse
+                && (self.refuse != Refuse::Nothing
+                    || (self.fused.is_none() && !self.layers.is_empty())));
         if !stale {
             // Nothing to do: the report stays the last update's that did something.
             return Ok(&self.report);
@@ -596,7 +616,11 @@ impl Session {
         };
         let mut reports = Vec::new();
         let mut refuse = self.refuse.clone();
-        let mut dirty: Option<[usize; 4]> = None;
+        // What an update of the layers alone left to fuse is dirty too.
+        let mut dirty: Option<[usize; 4]> = match &refuse {
+            Refuse::Windows(ws) => ws.iter().copied().reduce(union),
+            _ => None,
+        };
         for (li, l) in self.layers.iter_mut().enumerate() {
             let Source::Gp {
                 spec: ls,
@@ -653,6 +677,16 @@ impl Session {
         }
         let mut fused = false;
         let mut fuse_ms = 0.0;
+        if !fuse {
+            self.refuse = refuse;
+            self.report = UpdateReport {
+                layers: reports,
+                fused,
+                fuse_ms,
+                dirty,
+            };
+            return Ok(&self.report);
+        }
         if !self.layers.is_empty() && (self.fused.is_none() || refuse != Refuse::Nothing) {
             let t = Instant::now();
             let inputs: Vec<(&LayerData, f64)> = self
@@ -711,9 +745,11 @@ impl Session {
     /// Per GP layer, per 32×32 tile, how far its mean may drift before a fused cost could
     /// round to another value: the fused map's margin there (cost units) turned into the
     /// layer's μ (`× Σw / (252·wₖ)`) and shared evenly among the GP layers. `None` where
-    /// the fused map is to be made whole or the backend keeps no margins.
+    /// the fused map is to be made again (whole or in windows an update of the layers alone
+    /// left) or the backend keeps no margins.
     fn allowances(&self) -> Option<Vec<Vec<f64>>> {
-        if self.refuse == Refuse::All {
+        // Margins are of the costs as fused: none while a change waits to be fused.
+        if self.refuse != Refuse::Nothing {
             return None;
         }
         let margins = self.backend.fuse_margins(self.fused.as_ref()?)?;
@@ -757,7 +793,7 @@ impl Session {
     /// predicted again where a mean-only update left it behind.
     fn layer_ready(&mut self, i: usize) -> Result<()> {
         self.layer_at(i)?;
-        self.update(None)?;
+        self.update_layers(None)?;
         let l = &mut self.layers[i];
         let data = l
             .data
