@@ -4,9 +4,10 @@
 Writes DIR/map.yaml + DIR/map.pgm (a map_server map: streets every 30 m, a building
 inset 5 m in every other block) and DIR/obs.csv (`x,y,label`: N answers every 3 m along
 the streets, each pass jittered by up to ½ m, a third of them crowd; no `t`, so run amg
-with `--time-kernel static`). Needs NumPy.
+with `--time-kernel static`; with `--timed`, `x,y,label,t`: an answer every 3 s within a
+pass, the passes a day apart, for amg's default Gaussian time kernel). Needs NumPy.
 
-    python3 scripts/make_campus16k.py DIR [N]      # N defaults to 100000
+    python3 scripts/make_campus16k.py DIR [N] [--timed]     # N defaults to 100000
 """
 import sys
 
@@ -14,8 +15,10 @@ import numpy as np
 
 
 def main():
-    out = sys.argv[1]
-    count = int(sys.argv[2]) if len(sys.argv) > 2 else 100_000
+    args = [a for a in sys.argv[1:] if a != "--timed"]
+    timed = "--timed" in sys.argv[1:]
+    out = args[0]
+    count = int(args[1]) if len(args) > 1 else 100_000
     n, res = 16384, 0.1
     side = n * res
     img = np.full((n, n), 254, np.uint8)
@@ -35,6 +38,7 @@ def main():
     rng = np.random.default_rng(7)
     rows, passes = [], 0
     while len(rows) < count:
+        first = len(rows)
         for s in streets:
             t = 3.0 * rng.random()
             while t < side and len(rows) < count:
@@ -42,13 +46,14 @@ def main():
                     if len(rows) < count:
                         x = min(max(x + rng.random() - 0.5, 0.0), side - 0.01)
                         y = min(max(y + rng.random() - 0.5, 0.0), side - 0.01)
-                        rows.append((x, y, "crowd" if rng.random() < 0.33 else "free"))
+                        label = "crowd" if rng.random() < 0.33 else "free"
+                        rows.append((x, y, label, passes * 86_400.0 + 3.0 * (len(rows) - first)))
                 t += 3.0
         passes += 1
     with open(f"{out}/obs.csv", "w") as f:
-        f.write("x,y,label\n")
-        for x, y, label in rows:
-            f.write(f"{x:.3f},{y:.3f},{label}\n")
+        f.write("x,y,label,t\n" if timed else "x,y,label\n")
+        for x, y, label, t in rows:
+            f.write(f"{x:.3f},{y:.3f},{label},{t:.0f}\n" if timed else f"{x:.3f},{y:.3f},{label}\n")
     print(f"{len(rows)} answers ({passes} passes) and a {n}x{n} map in {out}")
 
 

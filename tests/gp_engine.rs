@@ -157,7 +157,7 @@ fn duplicates_with_zero_noise_fit_by_the_jitter_policy() {
         ..GpHyper::default()
     };
     let m = GpModel::fit(&TrainingSet::new(pts, y).unwrap(), hyper).unwrap();
-    let (mu, var) = m.predict_point([1.0, 1.0]);
+    let (mu, var) = m.predict_point([1.0, 1.0]).unwrap();
     assert!((mu - 1.0).abs() < 1e-6 && var < 1e-6, "μ {mu}, σ² {var}");
     let grid = GridSpec::new(40, 20, 0.1, [0.0, 0.5]).unwrap();
     let layer = m.predict_grid(&grid, PredictMode::default(), None).unwrap();
@@ -174,8 +174,17 @@ fn duplicates_with_zero_noise_fit_by_the_jitter_policy() {
         hyper,
     )
     .unwrap();
-    let (mu, _) = m.predict_point([0.0, 0.0]);
+    let (mu, _) = m.predict_point([0.0, 0.0]).unwrap();
     assert!((mu - 0.5).abs() < 1e-6, "μ {mu}");
+    // A local model has no dense inverse for a point's variance: an error, not a panic.
+    let local = GpModel::fit_local(
+        &TrainingSet::new(vec![[0.0, 0.0], [3.0, 0.0]], vec![1.0, 0.0]).unwrap(),
+        GpHyper::default(),
+        1e-6,
+    )
+    .unwrap();
+    let e = local.predict_point([1.0, 0.0]).unwrap_err().to_string();
+    assert!(e.contains("local"), "{e}");
 }
 
 /// The progress callback sees every cell exactly once.

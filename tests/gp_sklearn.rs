@@ -313,7 +313,7 @@ fn engine_matches_sklearn_in_space_time() {
             g.origin[0] + 0.5 * g.resolution,
             g.origin[1] + 0.5 * g.resolution,
         ];
-        let (mu, var) = model.predict_point(q);
+        let (mu, var) = model.predict_point(q).unwrap();
         let last = (g.height - 1) * g.width;
         assert!(
             (mu - c.mean[last]).abs() < ENGINE_TOL,

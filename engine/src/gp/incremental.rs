@@ -305,10 +305,13 @@ mod tests {
                 let probes: Vec<[f64; 2]> = (0..40)
                     .map(|j| [j as f64 * 0.5 - 10.0, (j % 7) as f64 - 3.0])
                     .collect();
-                let before: Vec<(f64, f64)> = probes.iter().map(|q| m.predict_point(*q)).collect();
+                let before: Vec<(f64, f64)> = probes
+                    .iter()
+                    .map(|q| m.predict_point(*q).unwrap())
+                    .collect();
                 m.retire_oldest().unwrap();
                 for (q, (mu, var)) in probes.iter().zip(before) {
-                    let (mu2, var2) = m.predict_point(*q);
+                    let (mu2, var2) = m.predict_point(*q).unwrap();
                     assert!(
                         (mu2 - mu).abs() <= bm * (1.0 + 1e-9) + 1e-15,
                         "{tk}: Δμ at {q:?}"
@@ -342,7 +345,10 @@ mod tests {
             let mut fresh = fresh;
             m.set_at(300.0).unwrap();
             fresh.set_at(300.0).unwrap();
-            let (p, q) = (m.predict_point([1.0, 2.0]), fresh.predict_point([1.0, 2.0]));
+            let (p, q) = (
+                m.predict_point([1.0, 2.0]).unwrap(),
+                fresh.predict_point([1.0, 2.0]).unwrap(),
+            );
             assert!(
                 (p.0 - q.0).abs() < 1e-9 && (p.1 - q.1).abs() < 1e-9,
                 "{tk}: {p:?} {q:?}"

@@ -803,8 +803,16 @@ impl GpModel {
         -0.5 * fit - self.log_det_half - 0.5 * n * (2.0 * std::f64::consts::PI).ln()
     }
 
-    /// Exact posterior mean and variance at one point, at the prediction time.
-    pub fn predict_point(&self, q: [f64; 2]) -> (f64, f64) {
+    /// Exact posterior mean and variance at one point, at the prediction time. A local
+    /// model has no dense inverse for the variance (its layer is predicted on a grid,
+    /// [`GpModel::predict_grid`]): an error.
+    pub fn predict_point(&self, q: [f64; 2]) -> Result<(f64, f64)> {
+        if self.inverse.nrows() != self.data.len() {
+            return Err(Error::InvalidArgument(format!(
+                "a point's exact variance needs the dense model's inverse; this model of {} answers is local: predict it on a grid",
+                self.data.len()
+            )));
+        }
         let k = self.hyper.kernel();
         let ks: Vec<f64> = self
             .data
@@ -825,7 +833,7 @@ impl GpModel {
             }
             quad += s * ks[j];
         }
-        (mean, (self.hyper.signal_var - quad).max(0.0))
+        Ok((mean, (self.hyper.signal_var - quad).max(0.0)))
     }
 
     /// The neighbourhood radius, metres, that guarantees `tolerance` (see the module docs)
