@@ -140,6 +140,56 @@ fn live_map(cells: usize, n: usize) -> (Vec<Observation>, OccupancyGrid, [f64; 2
     (obs, occ, [1.0, street], [side - 1.0, street])
 }
 
+/// A live session's answers, each observed, updated and routed: its answer → route time
+/// and the update's split (ms).
+#[derive(Default)]
+struct Samples {
+    total: Vec<f64>,
+    fit: Vec<f64>,
+    pred: Vec<f64>,
+    fuse: Vec<f64>,
+    plan: Vec<f64>,
+}
+
+impl Samples {
+    /// One answer `a` into layer `layer` of `s`, updated, then the route `start` → `goal`.
+    fn answer(
+        &mut self,
+        s: &mut Session,
+        layer: usize,
+        a: &Observation,
+        start: [f64; 2],
+        goal: [f64; 2],
+    ) {
+        let t = Instant::now();
+        s.observe(layer, vec![a.clone()]).expect("answer");
+        let r = s.update(None).expect("update").clone();
+        let tp = Instant::now();
+        s.plan(start, goal).expect("route");
+        self.plan.push(tp.elapsed().as_secs_f64() * 1e3);
+        self.total.push(t.elapsed().as_secs_f64() * 1e3);
+        self.fit.push(r.layers[0].fit_ms);
+        self.pred.push(r.layers[0].predict_ms);
+        self.fuse.push(r.fuse_ms);
+    }
+
+    /// A row's cells: answer → route, median (p90), then the medians of fit, predict,
+    /// fuse and plan.
+    fn cells(&mut self) -> String {
+        let mut sorted = self.total.clone();
+        sorted.sort_by(f64::total_cmp);
+        format!(
+            "{:.1} ms ({:.1}) | {:.1} | {:.1} | {:.1} | {:.1}",
+            median(&mut self.total),
+            sorted[sorted.len() * 9 / 10],
+            median(&mut self.fit),
+            median(&mut self.pred),
+            median(&mut self.fuse),
+            median(&mut self.plan),
+        )
+    }
+}
+
 /// The live cases (see the module docs).
 fn live(spec: &str) {
     let method: FitMethod = std::env::var("AMG_SCALE_METHOD")
@@ -172,8 +222,7 @@ fn live(spec: &str) {
             });
             s.observe(layer, obs[..n].to_vec()).expect("answers");
             s.plan(start, goal).expect("first route");
-            let (mut total, mut fit, mut pred, mut fuse, mut plan) =
-                (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+            let mut samples = Samples::default();
             let mut solve = (0usize, 0.0f64);
             let mut before = heap();
             for (k, a) in obs[n..n + fed].iter().enumerate() {
@@ -182,17 +231,7 @@ fn live(spec: &str) {
                     // grown model's own state (the answers' vectors take room to grow).
                     before = heap();
                 }
-                let t = Instant::now();
-                s.observe(layer, vec![a.clone()]).expect("answer");
-                let r = s.update(None).expect("update").clone();
-                let tp = Instant::now();
-                s.plan(start, goal).expect("route");
-                plan.push(tp.elapsed().as_secs_f64() * 1e3);
-                total.push(t.elapsed().as_secs_f64() * 1e3);
-                let l = &r.layers[0];
-                fit.push(l.fit_ms);
-                pred.push(l.predict_ms);
-                fuse.push(r.fuse_ms);
+                samples.answer(&mut s, layer, a, start, goal);
                 if let Some((m, reach, _, _)) = s.model(0).and_then(|m| m.last_local_solve()) {
                     solve = (solve.0.max(m), solve.1.max(reach));
                 }
@@ -200,16 +239,9 @@ fn live(spec: &str) {
             let held = heap();
             let gained = (held as f64 - before as f64) / (fed - 1).max(1) as f64;
             let method = s.last_report().layers[0].method;
-            let mut sorted = total.clone();
-            sorted.sort_by(f64::total_cmp);
-            let p90 = sorted[sorted.len() * 9 / 10];
             println!(
-                "| {cells}² | {n} | {:.1} ms ({p90:.1}) | {:.1} | {:.1} | {:.1} | {:.1} | {} | {method} | {:.2} GiB | {:.1} MiB | {gained:.0} B |",
-                median(&mut total),
-                median(&mut fit),
-                median(&mut pred),
-                median(&mut fuse),
-                median(&mut plan),
+                "| {cells}² | {n} | {} | {} | {method} | {:.2} GiB | {:.1} MiB | {gained:.0} B |",
+                samples.cells(),
                 if solve.0 > 0 {
                     format!("{} answers, {:.0} m", solve.0, solve.1)
                 } else {
@@ -246,19 +278,9 @@ fn grow(spec: &str) {
     );
     println!("|---|---|---|---|---|---|---|---|---|---|");
     let mut rows: Vec<(f64, f64)> = Vec::new();
-    let (mut total, mut fit, mut pred, mut fuse, mut plan) =
-        (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let mut samples = Samples::default();
     for (k, a) in obs[from..to].iter().enumerate() {
-        let t = Instant::now();
-        s.observe(layer, vec![a.clone()]).expect("answer");
-        let r = s.update(None).expect("update").clone();
-        let tp = Instant::now();
-        s.plan(start, goal).expect("route");
-        plan.push(tp.elapsed().as_secs_f64() * 1e3);
-        total.push(t.elapsed().as_secs_f64() * 1e3);
-        fit.push(r.layers[0].fit_ms);
-        pred.push(r.layers[0].predict_ms);
-        fuse.push(r.fuse_ms);
+        samples.answer(&mut s, layer, a, start, goal);
         let n = from + k + 1;
         if (n - from) % step == 0 {
             let held = heap() as f64;
@@ -266,23 +288,14 @@ fn grow(spec: &str) {
                 // The first row holds what the batch fit let go of at the first answer.
                 rows.push((n as f64, held));
             }
-            let mut sorted = total.clone();
-            sorted.sort_by(f64::total_cmp);
             println!(
-                "| {cells}² | {n} | {:.1} ms ({:.1}) | {:.1} | {:.1} | {:.1} | {:.1} | {} | {:.1} MiB | {:.2} GiB |",
-                median(&mut total),
-                sorted[sorted.len() * 9 / 10],
-                median(&mut fit),
-                median(&mut pred),
-                median(&mut fuse),
-                median(&mut plan),
-                r.layers[0].method,
+                "| {cells}² | {n} | {} | {} | {:.1} MiB | {:.2} GiB |",
+                samples.cells(),
+                s.last_report().layers[0].method,
                 held / (1u64 << 20) as f64,
                 rss() as f64 / (1u64 << 30) as f64,
             );
-            for v in [&mut total, &mut fit, &mut pred, &mut fuse, &mut plan] {
-                v.clear();
-            }
+            samples = Samples::default();
         }
     }
     if rows.len() >= 2 {

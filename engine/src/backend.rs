@@ -47,19 +47,17 @@ impl LayerData {
     /// Whether the variance is behind the mean (a mean-only update); it is predicted again
     /// before it is read.
     pub fn variance_stale(&self) -> bool {
-        match (&self.0, self.host()) {
-            (_, Some(l)) => l.variance_stale(),
-            (LayerRepr::Device(d), _) => d.variance_stale,
-            _ => false,
+        match self.kept() {
+            Ok(l) => l.variance_stale(),
+            Err(d) => d.variance_stale,
         }
     }
 
     /// A local model's computed bounds `[|Δμ|, |Δσ²|]` against the exact GP.
     pub fn bounds(&self) -> Option<[f64; 2]> {
-        match (&self.0, self.host()) {
-            (_, Some(l)) => l.layer.bounds,
-            (LayerRepr::Device(d), _) => d.bounds,
-            _ => None,
+        match self.kept() {
+            Ok(l) => l.layer.bounds,
+            Err(d) => d.bounds,
         }
     }
 
@@ -74,19 +72,19 @@ impl LayerData {
 
     /// Answers that entered a tile of the prediction, on average.
     pub fn mean_neighbours(&self) -> f64 {
-        match (&self.0, self.host()) {
-            (_, Some(l)) => l.layer.mean_neighbours,
-            (LayerRepr::Device(d), _) => d.mean_neighbours,
-            _ => 0.0,
+        match self.kept() {
+            Ok(l) => l.layer.mean_neighbours,
+            Err(d) => d.mean_neighbours,
         }
     }
 
-    /// The layer as the host holds it (a CPU layer, or a mirrored one's host half).
-    fn host(&self) -> Option<&HostLayer> {
+    /// Where the layer's own values are kept: on the host (a CPU layer, or a mirrored
+    /// one's host half), else on the device.
+    fn kept(&self) -> std::result::Result<&HostLayer, &DeviceLayer> {
         match &self.0 {
-            LayerRepr::Host(l) => Some(l),
-            LayerRepr::Mirrored { host, .. } => Some(host),
-            LayerRepr::Device(_) => None,
+            LayerRepr::Host(l) => Ok(l),
+            LayerRepr::Mirrored { host, .. } => Ok(host),
+            LayerRepr::Device(d) => Err(d),
         }
     }
 }

@@ -675,18 +675,18 @@ impl Session {
                 reports.push(r.clone());
             }
         }
-        let mut fused = false;
-        let mut fuse_ms = 0.0;
         if !fuse {
             self.refuse = refuse;
             self.report = UpdateReport {
                 layers: reports,
-                fused,
-                fuse_ms,
+                fused: false,
+                fuse_ms: 0.0,
                 dirty,
             };
             return Ok(&self.report);
         }
+        let mut fused = false;
+        let mut fuse_ms = 0.0;
         if !self.layers.is_empty() && (self.fused.is_none() || refuse != Refuse::Nothing) {
             let t = Instant::now();
             let inputs: Vec<(&LayerData, f64)> = self
@@ -1011,6 +1011,26 @@ fn window_indices(hyper: &GpHyper, answers: &[Observation], at: f64) -> Vec<usiz
         .collect()
 }
 
+impl LayerReport {
+    /// What a fitted `model` and its layer `data` (predicted in `mode`) say of themselves:
+    /// the log marginal likelihood, the jitter, the neighbours a tile, where the layer is
+    /// computed, the method and its bounds, the compact radius.
+    fn describe(&mut self, model: &GpModel, data: &LayerData, mode: PredictMode) -> Result<()> {
+        self.log_marginal_likelihood =
+            Some(model.log_marginal_likelihood()).filter(|v| v.is_finite());
+        self.jitter = model.jitter();
+        self.mean_neighbours = data.mean_neighbours();
+        self.on_host = data.on_host().map(str::to_owned);
+        if model.is_local() {
+            self.method = FitMethod::Local;
+            self.bounds = data.bounds();
+        }
+        let (_, radius) = model.mode_radii(mode)?;
+        self.radius_m = radius.is_finite().then_some(radius);
+        Ok(())
+    }
+}
+
 fn new_report(ls: &LayerSpec, answers: &[Observation], hyper: GpHyper, at: f64) -> LayerReport {
     let known = answers.iter().filter(|a| a.label.value().is_some()).count();
     LayerReport {
@@ -1194,17 +1214,7 @@ impl GpState<'_> {
         report.used = self.fitted.len();
         report.retired = answers.iter().filter(|a| a.label.value().is_some()).count() - want.len();
         report.retire_bound = retire_bound;
-        report.log_marginal_likelihood =
-            Some(model.log_marginal_likelihood()).filter(|v| v.is_finite());
-        report.jitter = model.jitter();
-        report.mean_neighbours = data.mean_neighbours();
-        report.on_host = data.on_host().map(str::to_owned);
-        if model.is_local() {
-            report.method = FitMethod::Local;
-            report.bounds = data.bounds();
-        }
-        let (_, radius) = model.mode_radii(ls.mode)?;
-        report.radius_m = radius.is_finite().then_some(radius);
+        report.describe(model, data, ls.mode)?;
         report.fit_ms = fit_ms;
         report.predict_ms = t_predict;
         report.predicted_cells = match &change {
@@ -1279,21 +1289,11 @@ impl GpState<'_> {
         let data = backend.predict(&model, grid, ls.mode, progress)?;
         report.predict_ms = t_pred.elapsed().as_secs_f64() * 1e3;
         report.predicted_cells = grid.cells() as u64;
-        report.mean_neighbours = data.mean_neighbours();
-        report.on_host = data.on_host().map(str::to_owned);
-        let (_, radius) = model.mode_radii(ls.mode)?;
         report.used = window.len();
         report.retired = known - idx.len();
         report.hyper = hyper;
-        report.log_marginal_likelihood =
-            Some(model.log_marginal_likelihood()).filter(|v| v.is_finite());
         report.lml_evaluations = evaluations;
-        report.jitter = model.jitter();
-        report.radius_m = radius.is_finite().then_some(radius);
-        if model.is_local() {
-            report.method = FitMethod::Local;
-            report.bounds = data.bounds();
-        }
+        report.describe(&model, &data, ls.mode)?;
         *self.data = Some(data);
         *self.model = Some(model);
         *self.fitted = idx;

@@ -57,8 +57,8 @@ mod window;
 
 pub use hyperfit::{FitReport, HyperBounds, fit_hyper, lml_and_gradient};
 pub use incremental::Extension;
-pub(crate) use window::{Action, plan_extension, tile_windows};
 pub use window::{DRIFT_ETA, HostLayer, mode_tolerance};
+pub(crate) use window::{plan_extension, tile_windows};
 
 use crate::kernel::{Rbf, TimeKernel};
 use crate::observation::Observation;

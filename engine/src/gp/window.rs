@@ -440,6 +440,16 @@ pub(crate) struct ExtensionPlan {
     pub(crate) gamma: Vec<f64>,
 }
 
+impl ExtensionPlan {
+    /// Per tile, whether the extension changes it (updated or predicted again).
+    pub(crate) fn changed(&self) -> Vec<bool> {
+        self.actions
+            .iter()
+            .map(|a| !matches!(a, Action::Skip))
+            .collect()
+    }
+}
+
 /// Decides, tile by tile, what the extension `ext` that `model` has just made does to a
 /// layer kept within `tolerance`, charging `spent` and marking `support`. With `updates`
 /// false (a layer that can only be predicted again, the GPU's), a tile the host would
@@ -536,14 +546,15 @@ pub(crate) fn plan_extension(
             support[t] = true;
         }
     }
+    let mut plan = ExtensionPlan {
+        actions,
+        windows: Vec::new(),
+        gamma,
+    };
     // The tiles changed, not their bounding box: an answer's update reaches tiles far
     // apart (its solve's reach), and the box between them would be fused again for nothing.
-    let changed: Vec<bool> = actions.iter().map(|a| !matches!(a, Action::Skip)).collect();
-    ExtensionPlan {
-        windows: tile_windows(&changed, grid),
-        actions,
-        gamma,
-    }
+    plan.windows = tile_windows(&plan.changed(), grid);
+    plan
 }
 
 /// Adds to each tile's drift `Σᵢ δᵢ·exp(−d(tile, xᵢ)²/2ℓ²)` over `changes` (point, δ ≥ 0),

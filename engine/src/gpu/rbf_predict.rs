@@ -171,12 +171,7 @@ impl Gpu {
             false,
         );
         if !plan.windows.is_empty() {
-            let marked: Vec<bool> = plan
-                .actions
-                .iter()
-                .map(|a| !matches!(a, crate::gp::Action::Skip))
-                .collect();
-            self.repredict_tiles(layer, model, &marked, false)?;
+            self.repredict_tiles(layer, model, &plan.changed(), false)?;
         }
         Ok(plan.windows)
     }
