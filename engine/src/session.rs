@@ -932,15 +932,21 @@ impl Session {
             bounds,
             storage: None,
         };
-        layer::write_gp_layer(&paths, &spec, &values.mean, &values.variance, info)?;
-        let img = render::gp_layer_image(
-            &spec,
-            &values.mean,
-            &values.variance,
-            hyper.signal_var,
-            self.occupancy.as_ref(),
-            answers,
+        // The picture is drawn while the files are written.
+        let (written, img) = rayon::join(
+            || layer::write_gp_layer(&paths, &spec, &values.mean, &values.variance, info),
+            || {
+                render::gp_layer_image(
+                    &spec,
+                    &values.mean,
+                    &values.variance,
+                    hyper.signal_var,
+                    self.occupancy.as_ref(),
+                    answers,
+                )
+            },
         );
+        written?;
         render::save_png(&img, &paths.png)?;
         Ok(paths)
     }

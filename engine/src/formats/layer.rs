@@ -117,14 +117,21 @@ pub fn write_gp_layer(
     // A layer within stated bounds (a local model's, ≥ 1e-7 in practice) is stored as
     // f32, its rounding (≤ 6e-8 on values within [−1, 1]) measured and added to the
     // bounds: half the bytes (a 16384² layer is 2 GiB a file instead of 4).
+    // The two files are written side by side (the conversion is most of the time).
     if let Some([bm, bv]) = info.bounds {
-        let rm = npy::write_f32(&paths.mean, h, w, mean)?;
-        let rv = npy::write_f32(&paths.variance, h, w, variance)?;
-        info.bounds = Some([bm + rm, bv + rv]);
+        let (rm, rv) = rayon::join(
+            || npy::write_f32(&paths.mean, h, w, mean),
+            || npy::write_f32(&paths.variance, h, w, variance),
+        );
+        info.bounds = Some([bm + rm?, bv + rv?]);
         info.storage = Some("float32".to_string());
     } else {
-        npy::write(&paths.mean, h, w, mean)?;
-        npy::write(&paths.variance, h, w, variance)?;
+        let (m, v) = rayon::join(
+            || npy::write(&paths.mean, h, w, mean),
+            || npy::write(&paths.variance, h, w, variance),
+        );
+        m?;
+        v?;
         info.storage = None;
     }
     info.width = w;

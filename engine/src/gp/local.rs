@@ -65,6 +65,7 @@ use super::{GpHyper, TILE, TileBox, TrainingSet};
 use crate::kernel::Rbf;
 use crate::{Error, GridSpec, Result, memory};
 use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::linalg::matmul::triangular::{self, BlockStructure};
 use faer::sparse::linalg::SupernodalThreshold;
 use faer::sparse::linalg::cholesky::supernodal::{SupernodalLltRef, SymbolicSupernodalCholesky};
 use faer::sparse::linalg::cholesky::{
@@ -72,7 +73,7 @@ use faer::sparse::linalg::cholesky::{
     factorize_symbolic_cholesky,
 };
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
-use faer::{Accum, Conj, Mat, Par, Side};
+use faer::{Accum, Conj, Mat, MatMut, MatRef, Par, Side};
 use rayon::prelude::*;
 
 /// The kernel value, relative to σf², below which the sparse system drops a pair.
@@ -367,10 +368,35 @@ fn selected_inverse(
         let lrj = ls.submatrix(nc, 0, np, nc);
         let mut linv = Mat::<f64>::zeros(nc, nc);
         faer::linalg::triangular_inverse::invert_lower_triangular(linv.as_mut(), ljj, par);
-        let mut zjj = product(linv.transpose(), linv.as_ref(), par);
+        // Z_JJ is symmetric: its lower half alone is made (a third of the flops of the
+        // full products at the root, whose block is the largest), as is U from the
+        // triangular L_JJ⁻¹ (half).
+        let mut zjj = Mat::<f64>::zeros(nc, nc);
+        triangular::matmul(
+            zjj.as_mut(),
+            BlockStructure::TriangularLower,
+            Accum::Replace,
+            linv.transpose(),
+            BlockStructure::TriangularUpper,
+            linv.as_ref(),
+            BlockStructure::TriangularLower,
+            1.0,
+            par,
+        );
         let mut zrj = Mat::<f64>::zeros(np, nc);
         if np > 0 {
-            let u = product(lrj, linv.as_ref(), par);
+            let mut u = Mat::<f64>::zeros(np, nc);
+            triangular::matmul(
+                u.as_mut(),
+                BlockStructure::Rectangular,
+                Accum::Replace,
+                lrj,
+                BlockStructure::Rectangular,
+                linv.as_ref(),
+                BlockStructure::TriangularLower,
+                1.0,
+                par,
+            );
             // Z_RR, gathered column by column from the supernodes that hold it.
             let mut zrr = Mat::<f64>::zeros(np, np);
             for b in 0..np {
@@ -404,11 +430,14 @@ fn selected_inverse(
                 -1.0,
                 par,
             );
-            faer::linalg::matmul::matmul(
+            triangular::matmul(
                 zjj.as_mut(),
+                BlockStructure::TriangularLower,
                 Accum::Add,
                 u.transpose(),
+                BlockStructure::Rectangular,
                 zrj.as_ref(),
+                BlockStructure::Rectangular,
                 -1.0,
                 par,
             );
@@ -418,7 +447,7 @@ fn selected_inverse(
         let mut out = vec![0.0; ptr[s + 1] as usize - ptr[s] as usize];
         for c in 0..nc {
             for r in 0..nc {
-                out[c * rows + r] = 0.5 * (zjj[(r, c)] + zjj[(c, r)]);
+                out[c * rows + r] = zjj[(r.max(c), r.min(c))];
             }
             for r in 0..np {
                 out[c * rows + nc + r] = zrj[(r, c)];
@@ -855,6 +884,12 @@ struct Axis {
     nodes: Vec<f64>,
     /// The Lagrange basis at every cell, row-major `n × p`.
     basis: Vec<f64>,
+    /// The same basis as an `n × p` matrix (column k: node k's basis at every cell).
+    basis_m: Mat<f64>,
+    /// The node pairs `a ≤ a'` of [`quadratic_forms`], and at every cell `r` their weights
+    /// `w_{aa'}·φ_a(r)·φ_a'(r)` (a `pairs × n` matrix), for the axis in the y role.
+    pairs: Vec<(usize, usize)>,
+    psi_t: Mat<f64>,
 }
 
 impl Axis {
@@ -862,12 +897,7 @@ impl Axis {
         if p >= n {
             let mut basis = vec![0.0; n * n];
             (0..n).for_each(|i| basis[i * n + i] = 1.0);
-            return Axis {
-                n,
-                p: n,
-                nodes: (0..n).map(|i| i as f64).collect(),
-                basis,
-            };
+            return Axis::with_basis(n, n, (0..n).map(|i| i as f64).collect(), basis);
         }
         let half = (n - 1) as f64 / 2.0;
         let nodes: Vec<f64> = (0..p)
@@ -888,7 +918,26 @@ impl Axis {
                 basis[c * p + k] = v;
             }
         }
-        Axis { n, p, nodes, basis }
+        Axis::with_basis(n, p, nodes, basis)
+    }
+
+    fn with_basis(n: usize, p: usize, nodes: Vec<f64>, basis: Vec<f64>) -> Self {
+        let pairs: Vec<(usize, usize)> = (0..p).flat_map(|a| (a..p).map(move |b| (a, b))).collect();
+        let basis_m = Mat::from_fn(n, p, |c, k| basis[c * p + k]);
+        let psi_t = Mat::from_fn(pairs.len(), n, |k, r| {
+            let (a, ap) = pairs[k];
+            let w = if a == ap { 1.0 } else { 2.0 };
+            w * basis[r * p + a] * basis[r * p + ap]
+        });
+        Axis {
+            n,
+            p,
+            nodes,
+            basis,
+            basis_m,
+            pairs,
+            psi_t,
+        }
     }
 
     /// The interpolant's largest error over the cells for factors `at_cells` (n) given
@@ -902,57 +951,90 @@ impl Axis {
     }
 }
 
-/// `φ(x)ᵀ M φ(x)` at every cell of a patch (row-major `ny.n × nx.n`, into `out`), with
+/// `φ(x)ᵀ M φ(x)` at every cell of a patch (row-major `ny.n × nx.n`, into `f.qt`), with
 /// φ = φy ⊗ φx and M (symmetric) indexed `(a·px + b, a'·px + b')` (a, a' over y nodes,
 /// b, b' over x): with `G_{aa'}(c) = φx(c)ᵀ M_{aa'} φx(c)` (M's px×px blocks; symmetric in
 /// a, a'), the form is `Σ_{a≤a'} w_{aa'}·φy_a(r)·φy_a'(r)·G_{aa'}(c)` (w = 1 on the
 /// diagonal, 2 off it): two matrix products and a contraction.
-fn quadratic_forms(m: &Mat<f64>, ay: &Axis, ax: &Axis, out: &mut [f64]) {
-    let (py, px, nr, nc) = (ay.p, ax.p, ay.n, ax.n);
-    let pairs: Vec<(usize, usize)> = (0..py).flat_map(|a| (a..py).map(move |b| (a, b))).collect();
+fn quadratic_forms(m: &[f64], ay: &Axis, ax: &Axis, f: &mut Forms) {
+    let (py, px, nc) = (ay.p, ax.p, ax.n);
+    let p = py * px;
+    let np = ay.pairs.len();
     // M̃[b, (pair, b')] = M[a·px + b, a'·px + b']: a piece of M's column a'·px + b'.
-    let mut mt = Mat::<f64>::zeros(px, pairs.len() * px);
-    for (k, &(a, ap)) in pairs.iter().enumerate() {
+    f.mt.clear();
+    for &(a, ap) in &ay.pairs {
         for bp in 0..px {
-            mt.col_as_slice_mut(k * px + bp)
-                .copy_from_slice(&m.col_as_slice(ap * px + bp)[a * px..(a + 1) * px]);
+            let col = (ap * px + bp) * p;
+            f.mt.extend_from_slice(&m[col + a * px..col + (a + 1) * px]);
         }
     }
-    let mut phx = Mat::<f64>::zeros(nc, px);
-    let mut phx_t = vec![0.0; px * nc];
-    for c in 0..nc {
-        for b in 0..px {
-            let v = ax.basis[c * px + b];
-            phx[(c, b)] = v;
-            phx_t[b * nc + c] = v;
-        }
-    }
-    let u = product(phx.as_ref(), mt.as_ref(), Par::Seq);
+    product_in(
+        &mut f.u,
+        ax.basis_m.as_ref(),
+        MatRef::from_column_major_slice(&f.mt, px, np * px),
+    );
     // Gᵗ[c, pair] = Σ_b' U[c, (pair, b')]·φx_b'(c).
-    let mut gt = Mat::<f64>::zeros(nc, pairs.len());
-    for k in 0..pairs.len() {
-        let g = gt.col_as_slice_mut(k);
+    f.gt.clear();
+    f.gt.resize(nc * np, 0.0);
+    for (k, g) in f.gt.chunks_exact_mut(nc).enumerate() {
         for bp in 0..px {
-            let uc = u.col_as_slice(k * px + bp);
-            let f = &phx_t[bp * nc..(bp + 1) * nc];
+            let uc = &f.u[(k * px + bp) * nc..][..nc];
+            let fx = ax.basis_m.col_as_slice(bp);
             for c in 0..nc {
-                g[c] += uc[c] * f[c];
+                g[c] += uc[c] * fx[c];
             }
         }
     }
-    let mut psi_t = Mat::<f64>::zeros(pairs.len(), nr);
-    for r in 0..nr {
-        let fy = &ay.basis[r * py..(r + 1) * py];
-        let col = psi_t.col_as_slice_mut(r);
-        for (k, &(a, ap)) in pairs.iter().enumerate() {
-            col[k] = if a == ap { 1.0 } else { 2.0 } * fy[a] * fy[ap];
-        }
-    }
     // Qᵗ (nc × nr, column-major) is the row-major form.
-    let qt = product(gt.as_ref(), psi_t.as_ref(), Par::Seq);
-    for r in 0..nr {
-        out[r * nc..(r + 1) * nc].copy_from_slice(qt.col_as_slice(r));
-    }
+    product_in(
+        &mut f.qt,
+        MatRef::from_column_major_slice(&f.gt, nc, np),
+        ay.psi_t.as_ref(),
+    );
+}
+
+/// `a·b` into `buf` (column-major; its room kept from one product to the next).
+fn product_in(buf: &mut Vec<f64>, a: MatRef<'_, f64>, b: MatRef<'_, f64>) {
+    let (m, n) = (a.nrows(), b.ncols());
+    buf.clear();
+    buf.resize(m * n, 0.0);
+    faer::linalg::matmul::matmul(
+        MatMut::from_column_major_slice_mut(buf.as_mut_slice(), m, n),
+        Accum::Replace,
+        a,
+        b,
+        1.0,
+        Par::Seq,
+    );
+    crate::simd::clear_upper_vector_state();
+}
+
+/// The buffers of [`quadratic_forms`]: `M̃`, `U`, `Gᵗ` and the forms `Qᵗ`.
+#[derive(Default)]
+struct Forms {
+    mt: Vec<f64>,
+    u: Vec<f64>,
+    gt: Vec<f64>,
+    qt: Vec<f64>,
+}
+
+/// The buffers of a band's patches (their sizes change from patch to patch, their room
+/// stays): `B̃` over a group's union and over a patch's answers, the x factors of a patch's
+/// answers at the cells (a column an answer), at the nodes, and the interpolant there,
+/// each answer's largest x factor and interpolation error, `Ĉᵀ`, `B̃Ĉ` and `M`.
+#[derive(Default)]
+struct Scratch {
+    union: Vec<f64>,
+    bnn: Vec<f64>,
+    xcells: Vec<f64>,
+    xnodes: Vec<f64>,
+    xfit: Vec<f64>,
+    xmax: Vec<f64>,
+    xerr: Vec<f64>,
+    chat: Vec<f64>,
+    bc: Vec<f64>,
+    m: Vec<f64>,
+    tmp: Vec<f64>,
 }
 
 /// The variance of a local model at every cell of `grid` into `variance` (row-major),
@@ -994,27 +1076,30 @@ pub(crate) fn predict_variance(
     let bands = variance
         .par_chunks_mut(patch * w)
         .enumerate()
-        .map(|(py, band)| -> Result<(f64, usize, usize)> {
-            let r0 = py * patch;
-            let r1 = (r0 + patch).min(h);
-            let mut state = BandState::new(data.len());
-            let (mut worst, mut near, mut patches): (f64, usize, usize) = (0.0, 0, 0);
-            for g0 in (0..w).step_by(patch * GROUP) {
-                let group: Vec<std::ops::Range<usize>> = (g0..(g0 + patch * GROUP).min(w))
-                    .step_by(patch)
-                    .map(|c0| c0..(c0 + patch).min(w))
-                    .collect();
-                for (b, n) in ctx.group_variance(r0..r1, &group, band, &mut state)? {
-                    worst = worst.max(b);
-                    near += n;
-                    patches += 1;
+        .map_init(
+            || BandState::new(data.len()),
+            |state, (py, band)| -> Result<(f64, usize, usize)> {
+                let r0 = py * patch;
+                let r1 = (r0 + patch).min(h);
+                state.new_band();
+                let (mut worst, mut near, mut patches): (f64, usize, usize) = (0.0, 0, 0);
+                for g0 in (0..w).step_by(patch * GROUP) {
+                    let group: Vec<std::ops::Range<usize>> = (g0..(g0 + patch * GROUP).min(w))
+                        .step_by(patch)
+                        .map(|c0| c0..(c0 + patch).min(w))
+                        .collect();
+                    for (b, n) in ctx.group_variance(r0..r1, &group, band, state)? {
+                        worst = worst.max(b);
+                        near += n;
+                        patches += 1;
+                    }
+                    if let Some(p) = progress {
+                        p(((r1 - r0) * (group.last().map_or(g0, |c| c.end) - g0)) as u64);
+                    }
                 }
-                if let Some(p) = progress {
-                    p(((r1 - r0) * (group.last().map_or(g0, |c| c.end) - g0)) as u64);
-                }
-            }
-            Ok((worst, near, patches))
-        })
+                Ok((worst, near, patches))
+            },
+        )
         .collect::<Result<Vec<_>>>()?;
     let worst = bands.iter().map(|b| b.0).fold(0.0, f64::max);
     let near: usize = bands.iter().map(|b| b.1).sum();
@@ -1097,26 +1182,40 @@ impl AxisFactors {
 }
 
 /// What a band's patches share: the y factors of each answer (the band's rows are every
-/// patch's), the interpolation axes, and scratch.
+/// patch's), the interpolation axes, and scratch (one a thread, from band to band).
 struct BandState {
-    y: std::collections::HashMap<usize, AxisFactors>,
+    /// Answer → its y factors in `y` (`u32::MAX`: none yet this band).
+    y_of: Vec<u32>,
+    y: Vec<(usize, AxisFactors)>,
     axes: Vec<Axis>,
     /// Answer → its place in the group's union (valid for the answers of the union).
     slot: Vec<u32>,
     cand: Vec<usize>,
+    s: Scratch,
+    forms: Forms,
 }
 
 impl BandState {
     fn new(n: usize) -> Self {
         BandState {
-            y: std::collections::HashMap::new(),
+            y_of: vec![u32::MAX; n],
+            y: Vec::new(),
             axes: Vec::new(),
             slot: vec![0; n],
             cand: Vec::new(),
+            s: Scratch::default(),
+            forms: Forms::default(),
         }
     }
 
-    /// The axis of `n` cells and order `p` (made once a band).
+    /// A new band: the y factors of the last are forgotten.
+    fn new_band(&mut self) {
+        for (i, _) in self.y.drain(..) {
+            self.y_of[i] = u32::MAX;
+        }
+    }
+
+    /// The axis of `n` cells and order `p` (made once a thread).
     fn axis(&mut self, n: usize, p: usize) -> usize {
         let p = p.min(n);
         match self.axes.iter().position(|a| a.n == n && a.p == p) {
@@ -1176,24 +1275,28 @@ impl Context<'_> {
         // column in the factor's order, each column's rows found by a forward search (NaN
         // where a pair is off the pattern: no single patch takes such a pair).
         let mut union: Vec<usize> = nears.iter().flat_map(|n| n.0.iter().copied()).collect();
-        let mut b_union = Mat::<f64>::zeros(0, 0);
+        let m = {
+            union.sort_unstable();
+            union.dedup();
+            union.len()
+        };
+        let b_union = &mut state.s.union;
+        b_union.clear();
+        b_union.resize(m * m, 0.0);
         if !union.is_empty() {
             let factor = fit.factor.as_ref().ok_or_else(|| {
                 Error::Numerical("the local model grew since its fit: fit it again".to_string())
             })?;
             union.sort_unstable_by_key(|&i| factor.inv[i]);
-            union.dedup();
             for (u, &i) in union.iter().enumerate() {
                 state.slot[i] = u as u32;
             }
-            let m = union.len();
-            b_union = Mat::<f64>::zeros(m, m);
             for b in 0..m {
                 let mut column = factor.column(union[b]);
                 for a in b..m {
                     let v = column.at(factor, union[a]).unwrap_or(f64::NAN);
-                    b_union[(a, b)] = v;
-                    b_union[(b, a)] = v;
+                    b_union[a + b * m] = v;
+                    b_union[b + a * m] = v;
                 }
             }
         }
@@ -1201,15 +1304,15 @@ impl Context<'_> {
         let mut out = Vec::with_capacity(group.len());
         for (cols, (near, rest2)) in group.iter().zip(nears) {
             let slots: Vec<usize> = near.iter().map(|&i| state.slot[i] as usize).collect();
-            let mut bnn = Mat::<f64>::zeros(near.len(), near.len());
-            for (b, &sb) in slots.iter().enumerate() {
-                let from = b_union.col_as_slice(sb);
-                for (v, &sa) in bnn.col_as_slice_mut(b).iter_mut().zip(&slots) {
-                    *v = from[sa];
-                }
+            let ns = near.len();
+            let (b_union, bnn) = (&state.s.union, &mut state.s.bnn);
+            bnn.clear();
+            for &sb in &slots {
+                let from = &b_union[sb * m..(sb + 1) * m];
+                bnn.extend(slots.iter().map(|&sa| from[sa]));
             }
-            if let Some((a, b)) = (0..near.len()).find_map(|b| {
-                bnn.col_as_slice(b)
+            if let Some((a, b)) = (0..ns).find_map(|b| {
+                bnn[b * ns..(b + 1) * ns]
                     .iter()
                     .position(|v| v.is_nan())
                     .map(|a| (a, b))
@@ -1223,22 +1326,14 @@ impl Context<'_> {
                     fit.radius
                 )));
             }
-            out.push(self.patch_variance(
-                rows.clone(),
-                cols.clone(),
-                &near,
-                rest2,
-                &bnn,
-                band,
-                state,
-            ));
+            out.push(self.patch_variance(rows.clone(), cols.clone(), &near, rest2, band, state));
         }
         Ok(out)
     }
 
     /// One patch's variance into the band (whose row 0 is the patch's first), given the
     /// answers it interpolates (`near`), the bound on the others' squared kernels and `B̃`
-    /// over `near`; returns its largest bound on `|Δσ²|` and how many answers it
+    /// over `near` (in `state.s.bnn`); returns its largest bound on `|Δσ²|` and how many answers it
     /// interpolated.
     #[allow(clippy::too_many_arguments)]
     fn patch_variance(
@@ -1247,7 +1342,6 @@ impl Context<'_> {
         cols: std::ops::Range<usize>,
         near: &[usize],
         rest2: f64,
-        bnn: &Mat<f64>,
         band: &mut [f64],
         state: &mut BandState,
     ) -> (f64, usize) {
@@ -1276,66 +1370,107 @@ impl Context<'_> {
         // interpolant's share of the bound is below τ/2 at the largest quadratic form.
         let (x0, y0) = (grid.col_x(cols.start), grid.row_y(rows.start));
         let interp = |e: f64, q: f64| 2.0 * e * q.max(0.0).sqrt() / sn + e * e / sn2;
-        let mut xs: Vec<AxisFactors> = near
-            .iter()
-            .map(|&i| AxisFactors::new(&k, x0 - pts[i][0], res, nc))
-            .collect();
+        let ns = near.len();
+        {
+            let s = &mut state.s;
+            s.xcells.clear();
+            s.xmax.clear();
+            for &i in near {
+                k.axis_factors(x0 - pts[i][0], res, nc, &mut s.tmp);
+                s.xmax.push(s.tmp.iter().copied().fold(0.0, f64::max));
+                s.xcells.extend_from_slice(&s.tmp);
+            }
+        }
         let mut order = ORDER_START;
-        let (ix, iy, chat, e) = loop {
-            let ix = state.axis(nc, order);
-            let iy = state.axis(nr, order);
-            let (ax, ay) = (&state.axes[ix], &state.axes[iy]);
-            let mut e2 = rest2;
-            let p = ay.p * ax.p;
-            // Ĉᵀ: a column an answer.
-            let mut chat = Mat::<f64>::zeros(p, near.len());
-            for (j, &i) in near.iter().enumerate() {
-                let q = pts[i];
-                let gxmax = xs[j].max;
-                let (gx, ex) = xs[j].at(&k, ax);
-                let fy = state
-                    .y
-                    .entry(i)
-                    .or_insert_with(|| AxisFactors::new(&k, y0 - q[1], -res, nr));
-                let gymax = fy.max;
-                let (gy, ey) = fy.at(&k, ay);
-                let sw = sf2 * self.time_weights[i];
-                let es = sw * (ex * gymax + (gxmax + ex) * ey);
-                e2 += es * es;
-                let col = chat.col_as_slice_mut(j);
-                for a in 0..ay.p {
-                    let ya = sw * gy[a];
-                    for b in 0..ax.p {
-                        col[a * ax.p + b] = ya * gx[b];
+        let (iy, ix, e) =
+            loop {
+                let ix = state.axis(nc, order);
+                let iy = state.axis(nr, order);
+                let (ax, ay, s) = (&state.axes[ix], &state.axes[iy], &mut state.s);
+                let (px, p) = (ax.p, ay.p * ax.p);
+                // The x factors at the nodes, and the interpolant's largest error at the cells
+                // (one product for every answer of the patch).
+                s.xnodes.clear();
+                for &i in near {
+                    let d0 = x0 - pts[i][0];
+                    s.xnodes
+                        .extend(ax.nodes.iter().map(|u| k.axis_factor(d0 + u * res)));
+                }
+                product_in(
+                    &mut s.xfit,
+                    ax.basis_m.as_ref(),
+                    MatRef::from_column_major_slice(&s.xnodes, px, ns),
+                );
+                s.xerr.clear();
+                s.xerr
+                    .extend(s.xfit.chunks_exact(nc).zip(s.xcells.chunks_exact(nc)).map(
+                        |(f, c)| {
+                            f.iter()
+                                .zip(c)
+                                .map(|(f, c)| (f - c).abs())
+                                .fold(0.0, f64::max)
+                        },
+                    ));
+                let mut e2 = rest2;
+                // Ĉᵀ: a column an answer.
+                s.chat.clear();
+                s.chat.resize(p * ns, 0.0);
+                for (j, &i) in near.iter().enumerate() {
+                    let q = pts[i];
+                    let (gxmax, ex) = (s.xmax[j], s.xerr[j]);
+                    let gx = &s.xnodes[j * px..(j + 1) * px];
+                    if state.y_of[i] == u32::MAX {
+                        state.y_of[i] = state.y.len() as u32;
+                        state.y.push((i, AxisFactors::new(&k, y0 - q[1], -res, nr)));
+                    }
+                    let fy = &mut state.y[state.y_of[i] as usize].1;
+                    let gymax = fy.max;
+                    let (gy, ey) = fy.at(&k, ay);
+                    let sw = sf2 * self.time_weights[i];
+                    let es = sw * (ex * gymax + (gxmax + ex) * ey);
+                    e2 += es * es;
+                    let col = &mut s.chat[j * p..(j + 1) * p];
+                    for a in 0..ay.p {
+                        let ya = sw * gy[a];
+                        for b in 0..px {
+                            col[a * px + b] = ya * gx[b];
+                        }
                     }
                 }
-            }
-            let e = e2.sqrt();
-            // kᵀB̃k ≤ σf²/(1 − ‖E‖/σn²) bounds every quadratic form here.
-            if interp(e, sf2 * self.min_noise / sn2) <= 0.5 * self.tolerance
-                || (ax.p >= nc && ay.p >= nr)
-                || order >= ORDER_MAX
-            {
-                break (ix, iy, chat, e);
-            }
-            order += 2;
-        };
+                let e = e2.sqrt();
+                // kᵀB̃k ≤ σf²/(1 − ‖E‖/σn²) bounds every quadratic form here.
+                if interp(e, sf2 * self.min_noise / sn2) <= 0.5 * self.tolerance
+                    || (ax.p >= nc && ay.p >= nr)
+                    || order >= ORDER_MAX
+                {
+                    break (iy, ix, e);
+                }
+                order += 2;
+            };
         // M = Ĉᵀ B̃ Ĉ.
-        let bc = product(bnn.as_ref(), chat.transpose(), Par::Seq);
-        let m = product(chat.as_ref(), bc.as_ref(), Par::Seq);
-        crate::simd::clear_upper_vector_state();
-        let mut qm = vec![0.0; nr * nc];
-        quadratic_forms(&m, &state.axes[iy], &state.axes[ix], &mut qm);
+        let (ax, ay, s) = (&state.axes[ix], &state.axes[iy], &mut state.s);
+        let p = ay.p * ax.p;
+        let chat = MatRef::from_column_major_slice(&s.chat, p, ns);
+        product_in(
+            &mut s.bc,
+            MatRef::from_column_major_slice(&s.bnn, ns, ns),
+            chat.transpose(),
+        );
+        product_in(
+            &mut s.m,
+            chat,
+            MatRef::from_column_major_slice(&s.bc, ns, p),
+        );
+        quadratic_forms(&s.m, ay, ax, &mut state.forms);
         let mut worst: f64 = 0.0;
-        let vals: Vec<f64> = qm
-            .iter()
-            .map(|&q| {
+        for (rr, q) in state.forms.qt.chunks_exact(nc).enumerate() {
+            let o = rr * w + cols.start;
+            for (v, &q) in band[o..o + nc].iter_mut().zip(q) {
                 worst = worst.max(truncation + interp(e, q));
-                (sf2 - q).max(0.0)
-            })
-            .collect();
-        write(band, &vals);
-        (worst, near.len())
+                *v = (sf2 - q).max(0.0);
+            }
+        }
+        (worst, ns)
     }
 }
 
