@@ -7,7 +7,9 @@ the streets, each pass jittered by up to ½ m, a third of them crowd; no `t`, so
 with `--time-kernel static`; with `--timed`, `x,y,label,t`: an answer every 3 s within a
 pass, the passes a day apart, for amg's default Gaussian time kernel). Needs NumPy.
 
-    python3 scripts/make_campus16k.py DIR [N] [--timed]     # N defaults to 100000
+    python3 scripts/make_campus16k.py DIR [N] [--timed] [--cells C]
+
+N defaults to 100000; `--cells C` makes a C² map instead (e.g. 4096: a 410 m square).
 """
 import sys
 
@@ -15,11 +17,17 @@ import numpy as np
 
 
 def main():
-    args = [a for a in sys.argv[1:] if a != "--timed"]
-    timed = "--timed" in sys.argv[1:]
+    argv = sys.argv[1:]
+    n = 16384
+    if "--cells" in argv:
+        i = argv.index("--cells")
+        n = int(argv[i + 1])
+        del argv[i : i + 2]
+    args = [a for a in argv if a != "--timed"]
+    timed = "--timed" in argv
     out = args[0]
     count = int(args[1]) if len(args) > 1 else 100_000
-    n, res = 16384, 0.1
+    res = 0.1
     side = n * res
     img = np.full((n, n), 254, np.uint8)
     streets = np.arange(15.0, side, 30.0)
