@@ -10,8 +10,9 @@
 //! the dense model fits (≤ 8,000 answers) its own fit and predict and the local layer's
 //! measured difference from it on a 400×400-cell window around the middle answer.
 //!
-//! **Live** (`AMG_SCALE_LIVE=CELLS:N/N/...,...`, default `4096:1000/4000/10000`): a
-//! `Session` on a free CELLS² map (static kernel, the default `auto` method: dense up to
+//! **Live** (`AMG_SCALE_LIVE=CELLS:N/N/...[:KERNEL],...`, default `4096:1000/4000/10000`): a
+//! `Session` on a free CELLS² map (static kernel, or `gaussian`: the answers' times as
+//! above, the session's clock the newest answer's; the default `auto` method: dense up to
 //! 4,096 answers, then local and grown answer by answer) given the first N answers as a
 //! batch, then 30 more one by one, each `observe` → `update` → `plan` from the west end
 //! of a street to its east end timed; per N the median answer → route with its split
@@ -123,16 +124,24 @@ fn median(v: &mut [f64]) -> f64 {
     v[v.len() / 2]
 }
 
-/// A free `cells`² map, `n` static street answers on it, and the route's ends: along the
-/// street nearest the middle, from end to end.
-fn live_map(cells: usize, n: usize) -> (Vec<Observation>, OccupancyGrid, [f64; 2], [f64; 2]) {
+/// A free `cells`² map, `n` street answers on it (with their times when `timed`), and
+/// the route's ends: along the street nearest the middle, from end to end.
+fn live_map(
+    cells: usize,
+    n: usize,
+    timed: bool,
+) -> (Vec<Observation>, OccupancyGrid, [f64; 2], [f64; 2]) {
     let side = cells as f64 * RES;
-    let all = streets(side, n, false);
+    let all = streets(side, n, timed);
     let obs: Vec<Observation> = all
         .points()
         .iter()
         .zip(all.targets())
-        .map(|(p, y)| Observation::new(p[0], p[1], *y))
+        .zip(all.times())
+        .map(|((p, y), t)| Observation {
+            t: timed.then_some(*t),
+            ..Observation::new(p[0], p[1], *y)
+        })
         .collect();
     let grid = GridSpec::new(cells, cells, RES, [0.0, 0.0]).expect("grid");
     let occ = OccupancyGrid::from_blocks(grid, 0.0, &[]);
@@ -197,28 +206,44 @@ fn live(spec: &str) {
         .parse()
         .expect("AMG_SCALE_METHOD: auto, dense or local");
     println!(
-        "| cells | answers | answer → route, median (p90) | fit | predict | fuse | plan | largest local solve | method | resident memory | heap held | heap gained a live answer |"
+        "| cells | answers | kernel | answer → route, median (p90) | fit | predict | fuse | plan | largest local solve | method | resident memory | heap held | heap gained a live answer |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     let fed: usize = std::env::var("AMG_SCALE_LIVE_ANSWERS")
         .ok()
         .map(|v| v.parse().expect("AMG_SCALE_LIVE_ANSWERS: a count"))
         .unwrap_or(30);
     for case in spec.split(',').filter(|c| !c.trim().is_empty()) {
-        let (cells, counts) = case.trim().split_once(':').expect("CELLS:N/N/...");
-        let cells: usize = cells.parse().expect("cells");
-        let counts: Vec<usize> = counts
+        let f: Vec<&str> = case.trim().split(':').collect();
+        let cells: usize = f[0].parse().expect("CELLS:N/N/...[:KERNEL]");
+        let counts: Vec<usize> = f
+            .get(1)
+            .expect("CELLS:N/N/...[:KERNEL]")
             .split('/')
             .map(|n| n.parse().expect("answers"))
             .collect();
+        let timed = match f.get(2) {
+            None | Some(&"static") => false,
+            Some(&"gaussian") => true,
+            Some(k) => panic!("AMG_SCALE_LIVE: kernel {k}: static or gaussian"),
+        };
+        let hyper = GpHyper {
+            time_kernel: if timed {
+                TimeKernel::Gaussian
+            } else {
+                TimeKernel::Static
+            },
+            time_scale: DEFAULT_TIME_SCALE,
+            ..GpHyper::default()
+        };
         let most = counts.iter().copied().max().unwrap_or(0) + fed;
-        let (obs, occ, start, goal) = live_map(cells, most);
+        let (obs, occ, start, goal) = live_map(cells, most, timed);
         for n in counts {
             let mut s = Session::new(&occ, SessionParams::default(), Box::new(CpuBackend))
                 .expect("session");
             let layer = s.add_gp_layer(LayerSpec {
                 method,
-                ..LayerSpec::new("crowd", GpHyper::default())
+                ..LayerSpec::new("crowd", hyper)
             });
             s.observe(layer, obs[..n].to_vec()).expect("answers");
             s.plan(start, goal).expect("first route");
@@ -240,7 +265,8 @@ fn live(spec: &str) {
             let gained = (held as f64 - before as f64) / (fed - 1).max(1) as f64;
             let method = s.last_report().layers[0].method;
             println!(
-                "| {cells}² | {n} | {} | {} | {method} | {:.2} GiB | {:.1} MiB | {gained:.0} B |",
+                "| {cells}² | {n} | {} | {} | {} | {method} | {:.2} GiB | {:.1} MiB | {gained:.0} B |",
+                if timed { "gaussian" } else { "static" },
                 samples.cells(),
                 if solve.0 > 0 {
                     format!("{} answers, {:.0} m", solve.0, solve.1)
@@ -267,7 +293,7 @@ fn grow(spec: &str) {
     let [cells, from, to, step] = f[..] else {
         panic!("AMG_SCALE_GROW: CELLS:FROM:TO:STEP");
     };
-    let (obs, occ, start, goal) = live_map(cells, to);
+    let (obs, occ, start, goal) = live_map(cells, to, false);
     let mut s =
         Session::new(&occ, SessionParams::default(), Box::new(CpuBackend)).expect("session");
     let layer = s.add_gp_layer(LayerSpec::new("crowd", GpHyper::default()));

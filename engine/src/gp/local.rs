@@ -29,8 +29,9 @@
 //!   halves). α̃ comes from the factor; the entries of `(K̃ + D)⁻¹` on the factor's pattern
 //!   from a **supernodal selected inversion** (Takahashi's equations, from the last
 //!   supernode back: `Z_RJ = −Z_RR·L_RJ·L_JJ⁻¹`, `Z_JJ = L_JJ⁻ᵀL_JJ⁻¹ − (L_RJL_JJ⁻¹)ᵀZ_RJ`),
-//!   which faer does not have. The factor and the inverse together take 16 bytes per
-//!   value of the factor: O(answers near each place), not O(n²).
+//!   which faer does not have, written over the factor supernode by supernode (a
+//!   supernode's L is read by its own step alone): 8 bytes per value of the factor,
+//!   O(answers near each place), not O(n²).
 //!
 //! **Prediction.** The mean is `m + k*ᵀα̃` by the dense path's own code (its compact rule
 //! at τ/2). The variance is predicted over ~3.2 m patches: the kernel of each answer
@@ -67,7 +68,7 @@ use crate::{Error, GridSpec, Result, memory};
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::matmul::triangular::{self, BlockStructure};
 use faer::sparse::linalg::SupernodalThreshold;
-use faer::sparse::linalg::cholesky::supernodal::{SupernodalLltRef, SymbolicSupernodalCholesky};
+use faer::sparse::linalg::cholesky::supernodal::SymbolicSupernodalCholesky;
 use faer::sparse::linalg::cholesky::{
     CholeskySymbolicParams, LltRef, SymbolicCholesky, SymbolicCholeskyRaw, SymmetricOrdering,
     factorize_symbolic_cholesky,
@@ -75,6 +76,7 @@ use faer::sparse::linalg::cholesky::{
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
 use faer::{Accum, Conj, Mat, MatMut, MatRef, Par, Side};
 use rayon::prelude::*;
+use std::sync::{Mutex, OnceLock, PoisonError};
 
 /// The kernel value, relative to σf², below which the sparse system drops a pair.
 pub const TRUNCATION: f64 = 1e-15;
@@ -249,7 +251,9 @@ fn kernel(data: &TrainingSet, hyper: &GpHyper, i: usize, j: usize) -> f64 {
 /// factor's values themselves are let go once α̃ and the inverse are made).
 struct Factor {
     symbolic: SymbolicCholesky<u32>,
-    z: Vec<Vec<f64>>,
+    /// The selected inverse, on the factor's pattern and in its layout (supernode after
+    /// supernode, each column-major over its columns and rows).
+    z: Vec<f64>,
     /// Old index → permuted index.
     inv: Vec<u32>,
     /// Permuted column → its supernode.
@@ -286,7 +290,7 @@ impl Factor {
             k,
             begin,
             end,
-            base: (c - begin) * (nc + np),
+            base: sym.col_ptr_for_val()[k] as usize + (c - begin) * (nc + np),
             cursor: 0,
         }
     }
@@ -308,7 +312,7 @@ impl Column {
     fn at(&mut self, f: &Factor, i: usize) -> Option<f64> {
         let r = f.inv[i] as usize;
         if r < self.end {
-            return Some(f.z[self.k][self.base + r - self.begin]);
+            return Some(f.z[self.base + r - self.begin]);
         }
         let pattern = f.supernodal().supernode(self.k).pattern();
         // Galloping from the cursor: the rows come in increasing order.
@@ -322,7 +326,7 @@ impl Column {
         let pos = lo + found.unwrap_or_else(|e| e);
         self.cursor = pos.min(pattern.len().saturating_sub(1));
         found.ok()?;
-        Some(f.z[self.k][self.base + (self.end - self.begin) + pos])
+        Some(f.z[self.base + (self.end - self.begin) + pos])
     }
 }
 
@@ -335,10 +339,9 @@ impl Column {
 /// tasks of their own once it is done (the subtrees in parallel).
 fn selected_inverse(
     sym: &SymbolicSupernodalCholesky<u32>,
-    l: &[f64],
+    mut l: Vec<f64>,
     sup_of: &[u32],
-) -> Vec<Vec<f64>> {
-    let llt = SupernodalLltRef::<u32, f64>::new(sym, l);
+) -> Vec<f64> {
     let n_sup = sym.n_supernodes();
     let begin = sym.supernode_begin();
     let end = sym.supernode_end();
@@ -347,151 +350,181 @@ fn selected_inverse(
     let mut children: Vec<Vec<usize>> = vec![Vec::new(); n_sup];
     let mut roots = Vec::new();
     for s in 0..n_sup {
-        match llt.supernode(s).pattern().first() {
+        match sym.supernode(s).pattern().first() {
             Some(&r) => children[sup_of[r as usize] as usize].push(s),
             None => roots.push(s),
         }
     }
-    let blocks: Vec<std::sync::OnceLock<Vec<f64>>> =
-        (0..n_sup).map(|_| std::sync::OnceLock::new()).collect();
-    let block = |k: usize| -> &[f64] {
-        blocks[k]
-            .get()
-            .expect("an ancestor's block is made before its descendants'")
-    };
-    let one = |s: usize, par: Par| {
-        let sn = llt.supernode(s);
-        let ls = sn.val();
-        let pattern = sn.pattern();
-        let (nc, np) = (end[s] as usize - begin[s] as usize, pattern.len());
-        let ljj = ls.submatrix(0, 0, nc, nc);
-        let lrj = ls.submatrix(nc, 0, np, nc);
-        let mut linv = Mat::<f64>::zeros(nc, nc);
-        faer::linalg::triangular_inverse::invert_lower_triangular(linv.as_mut(), ljj, par);
-        // Z_JJ is symmetric: its lower half alone is made (a third of the flops of the
-        // full products at the root, whose block is the largest), as is U from the
-        // triangular L_JJ⁻¹ (half).
-        let mut zjj = Mat::<f64>::zeros(nc, nc);
-        triangular::matmul(
-            zjj.as_mut(),
-            BlockStructure::TriangularLower,
-            Accum::Replace,
-            linv.transpose(),
-            BlockStructure::TriangularUpper,
-            linv.as_ref(),
-            BlockStructure::TriangularLower,
-            1.0,
-            par,
-        );
-        let mut zrj = Mat::<f64>::zeros(np, nc);
-        if np > 0 {
-            let mut u = Mat::<f64>::zeros(np, nc);
-            triangular::matmul(
-                u.as_mut(),
-                BlockStructure::Rectangular,
-                Accum::Replace,
-                lrj,
-                BlockStructure::Rectangular,
-                linv.as_ref(),
-                BlockStructure::TriangularLower,
-                1.0,
-                par,
-            );
-            // Z_RR, gathered column by column from the supernodes that hold it.
-            let mut zrr = Mat::<f64>::zeros(np, np);
-            for b in 0..np {
-                let c = pattern[b] as usize;
-                let k = sup_of[c] as usize;
-                let (kb, ke) = (begin[k] as usize, end[k] as usize);
-                let knc = ke - kb;
-                let kpat = llt.supernode(k).pattern();
-                let rows = knc + kpat.len();
-                let col = &block(k)[(c - kb) * rows..][..rows];
-                let mut cursor = 0;
-                for a in b..np {
-                    let r = pattern[a] as usize;
-                    let pos = if r < ke {
-                        r - kb
-                    } else {
-                        while (kpat[cursor] as usize) < r {
-                            cursor += 1;
-                        }
-                        knc + cursor
-                    };
-                    zrr[(a, b)] = col[pos];
-                    zrr[(b, a)] = col[pos];
+    {
+        // Each supernode's values: L's until its turn, then Z's (written over them: a
+        // supernode's L is read by its own step alone, its descendants read its Z).
+        let mut slices: Vec<Mutex<Option<&mut [f64]>>> = Vec::with_capacity(n_sup);
+        let mut rest: &mut [f64] = &mut l;
+        for s in 0..n_sup {
+            let (here, after) =
+                std::mem::take(&mut rest).split_at_mut(ptr[s + 1] as usize - ptr[s] as usize);
+            slices.push(Mutex::new(Some(here)));
+            rest = after;
+        }
+        let blocks: Vec<OnceLock<&[f64]>> = (0..n_sup).map(|_| OnceLock::new()).collect();
+        let block = |k: usize| -> &[f64] {
+            blocks[k]
+                .get()
+                .expect("an ancestor's block is made before its descendants'")
+        };
+        // The steps' scratch (L_JJ⁻¹, Z_JJ, U, Z_RJ, Z_RR), kept from step to step: fresh
+        // pages for each supernode's were a tenth of the fit's time.
+        let pool: Mutex<Vec<Vec<f64>>> = Mutex::new(Vec::new());
+        let one = |s: usize, par: Par| {
+            let vals: &mut [f64] = slices[s]
+                .lock()
+                .unwrap_or_else(PoisonError::into_inner)
+                .take()
+                .expect("each supernode's step runs once");
+            let pattern = sym.supernode(s).pattern();
+            let (nc, np) = (end[s] as usize - begin[s] as usize, pattern.len());
+            let rows = nc + np;
+            let mut buf = pool
+                .lock()
+                .unwrap_or_else(PoisonError::into_inner)
+                .pop()
+                .unwrap_or_default();
+            // Every entry the step reads is written first (the triangular products read
+            // and write their triangles alone), so the scratch is not cleared.
+            buf.resize(2 * nc * nc + 2 * np * nc + np * np, 0.0);
+            let (linv_s, more) = buf.split_at_mut(nc * nc);
+            let (zjj_s, more) = more.split_at_mut(nc * nc);
+            let (u_s, more) = more.split_at_mut(np * nc);
+            let (zrj_s, zrr_s) = more.split_at_mut(np * nc);
+            let mut linv = MatMut::from_column_major_slice_mut(linv_s, nc, nc);
+            let mut zjj = MatMut::from_column_major_slice_mut(zjj_s, nc, nc);
+            let mut u = MatMut::from_column_major_slice_mut(u_s, np, nc);
+            {
+                let ls = MatRef::from_column_major_slice(&*vals, rows, nc);
+                let (ljj, lrj) = (ls.submatrix(0, 0, nc, nc), ls.submatrix(nc, 0, np, nc));
+                faer::linalg::triangular_inverse::invert_lower_triangular(linv.as_mut(), ljj, par);
+                // Z_JJ is symmetric: its lower half alone is made (a third of the flops of
+                // the full products at the root, whose block is the largest), as is U from
+                // the triangular L_JJ⁻¹ (half).
+                triangular::matmul(
+                    zjj.as_mut(),
+                    BlockStructure::TriangularLower,
+                    Accum::Replace,
+                    linv.as_ref().transpose(),
+                    BlockStructure::TriangularUpper,
+                    linv.as_ref(),
+                    BlockStructure::TriangularLower,
+                    1.0,
+                    par,
+                );
+                if np > 0 {
+                    triangular::matmul(
+                        u.as_mut(),
+                        BlockStructure::Rectangular,
+                        Accum::Replace,
+                        lrj,
+                        BlockStructure::Rectangular,
+                        linv.as_ref(),
+                        BlockStructure::TriangularLower,
+                        1.0,
+                        par,
+                    );
                 }
             }
-            faer::linalg::matmul::matmul(
-                zrj.as_mut(),
-                Accum::Replace,
-                zrr.as_ref(),
-                u.as_ref(),
-                -1.0,
-                par,
-            );
-            triangular::matmul(
-                zjj.as_mut(),
-                BlockStructure::TriangularLower,
-                Accum::Add,
-                u.transpose(),
-                BlockStructure::Rectangular,
-                zrj.as_ref(),
-                BlockStructure::Rectangular,
-                -1.0,
-                par,
-            );
-        }
-        crate::simd::clear_upper_vector_state();
-        let rows = nc + np;
-        let mut out = vec![0.0; ptr[s + 1] as usize - ptr[s] as usize];
-        for c in 0..nc {
-            for r in 0..nc {
-                out[c * rows + r] = zjj[(r.max(c), r.min(c))];
+            if np > 0 {
+                // Z_RR, gathered column by column from the supernodes that hold it.
+                for b in 0..np {
+                    let c = pattern[b] as usize;
+                    let k = sup_of[c] as usize;
+                    let (kb, ke) = (begin[k] as usize, end[k] as usize);
+                    let knc = ke - kb;
+                    let kpat = sym.supernode(k).pattern();
+                    let krows = knc + kpat.len();
+                    let col = &block(k)[(c - kb) * krows..][..krows];
+                    let mut cursor = 0;
+                    for a in b..np {
+                        let r = pattern[a] as usize;
+                        let pos = if r < ke {
+                            r - kb
+                        } else {
+                            while (kpat[cursor] as usize) < r {
+                                cursor += 1;
+                            }
+                            knc + cursor
+                        };
+                        zrr_s[a + b * np] = col[pos];
+                        zrr_s[b + a * np] = col[pos];
+                    }
+                }
+                let mut zrj = MatMut::from_column_major_slice_mut(&mut *zrj_s, np, nc);
+                faer::linalg::matmul::matmul(
+                    zrj.as_mut(),
+                    Accum::Replace,
+                    MatRef::from_column_major_slice(&*zrr_s, np, np),
+                    u.as_ref(),
+                    -1.0,
+                    par,
+                );
+                triangular::matmul(
+                    zjj.as_mut(),
+                    BlockStructure::TriangularLower,
+                    Accum::Add,
+                    u.as_ref().transpose(),
+                    BlockStructure::Rectangular,
+                    zrj.as_ref(),
+                    BlockStructure::Rectangular,
+                    -1.0,
+                    par,
+                );
             }
-            for r in 0..np {
-                out[c * rows + nc + r] = zrj[(r, c)];
+            crate::simd::clear_upper_vector_state();
+            for c in 0..nc {
+                for r in 0..nc {
+                    vals[c * rows + r] = zjj_s[r.max(c) + r.min(c) * nc];
+                }
+                vals[c * rows + nc..(c + 1) * rows].copy_from_slice(&zrj_s[c * np..(c + 1) * np]);
+            }
+            let vals: &[f64] = vals;
+            blocks[s]
+                .set(vals)
+                .expect("each supernode's block is made once");
+            pool.lock()
+                .unwrap_or_else(PoisonError::into_inner)
+                .push(buf);
+        };
+        // A supernode's products take every thread where they are large (the root's chain
+        // has no siblings to run beside), one where they are not.
+        let par_of = |s: usize| {
+            let (nc, np) = (
+                (end[s] - begin[s]) as f64,
+                sym.supernode(s).pattern().len() as f64,
+            );
+            if nc * (nc + np) * (nc + np) > 2e8 {
+                Par::rayon(0)
+            } else {
+                Par::Seq
+            }
+        };
+        fn descend<'s>(
+            scope: &rayon::Scope<'s>,
+            one: &'s (dyn Fn(usize) + Sync),
+            children: &'s [Vec<usize>],
+            s: usize,
+        ) {
+            one(s);
+            for &c in &children[s] {
+                scope.spawn(move |scope| descend(scope, one, children, c));
             }
         }
-        blocks[s]
-            .set(out)
-            .expect("each supernode's block is made once");
-    };
-    // A supernode's products take every thread where they are large (the root's chain
-    // has no siblings to run beside), one where they are not.
-    let par_of = |s: usize| {
-        let (nc, np) = (
-            (end[s] - begin[s]) as f64,
-            llt.supernode(s).pattern().len() as f64,
-        );
-        if nc * (nc + np) * (nc + np) > 2e8 {
-            Par::rayon(0)
-        } else {
-            Par::Seq
-        }
-    };
-    fn descend<'s>(
-        scope: &rayon::Scope<'s>,
-        one: &'s (dyn Fn(usize) + Sync),
-        children: &'s [Vec<usize>],
-        s: usize,
-    ) {
-        one(s);
-        for &c in &children[s] {
-            scope.spawn(move |scope| descend(scope, one, children, c));
-        }
+        let run = |s: usize| one(s, par_of(s));
+        let (run, children) = (&run, &children);
+        rayon::scope(|scope| {
+            for &r in &roots {
+                scope.spawn(move |scope| descend(scope, run, children, r));
+            }
+        });
     }
-    let run = |s: usize| one(s, par_of(s));
-    let (run, children) = (&run, &children);
-    rayon::scope(|scope| {
-        for &r in &roots {
-            scope.spawn(move |scope| descend(scope, run, children, r));
-        }
-    });
-    blocks
-        .into_iter()
-        .map(|b| b.into_inner().expect("every supernode's block is made"))
-        .collect()
+    l
 }
 
 /// What the sparse fit holds, with the bounds it gives.
@@ -508,7 +541,7 @@ pub(crate) struct LocalFit {
     pub(crate) alpha_error: f64,
     /// A bound on ‖k(x)‖₂ at any point.
     pub(crate) kernel_norm: f64,
-    /// The factor's values (its memory is twice this, with the selected inverse).
+    /// The factor's values (the selected inverse, written over the factor, takes as many).
     pub(crate) factor_values: usize,
     /// δ of [`variance_delta`]: an answer enters a patch's interpolant where its kernel
     /// there may reach δ.
@@ -642,8 +675,10 @@ pub(crate) fn fit(
     .map_err(|e| Error::Numerical(format!("the sparse factor's analysis failed: {e:?}")))?;
     let len = symbolic.len_val();
     memory::check(
-        format!("the sparse factor of {n} answers and its selected inverse ({len} values each)"),
-        len as u128 * 16,
+        format!(
+            "the sparse factor of {n} answers ({len} values; its selected inverse is written over it)"
+        ),
+        len as u128 * 8,
     )?;
     let mut l = vec![0.0; len];
     let par = Par::rayon(0);
@@ -727,8 +762,7 @@ pub(crate) fn fit(
         );
         sup_of[b..e].fill(s as u32);
     }
-    let z = selected_inverse(sym, &l, &sup_of);
-    drop(l);
+    let z = selected_inverse(sym, l, &sup_of);
     let fit = LocalFit {
         radius,
         truncation_norm,
