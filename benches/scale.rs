@@ -99,6 +99,19 @@ fn streets(side: f64, n: usize, timed: bool) -> TrainingSet {
     TrainingSet::with_times(pts, ys, weights, times).expect("answers")
 }
 
+/// `amg map`'s defaults with the Gaussian time kernel when `timed`, else the static one.
+fn hyper_for(timed: bool) -> GpHyper {
+    GpHyper {
+        time_kernel: if timed {
+            TimeKernel::Gaussian
+        } else {
+            TimeKernel::Static
+        },
+        time_scale: DEFAULT_TIME_SCALE,
+        ..GpHyper::default()
+    }
+}
+
 /// The process's peak resident memory since the last reset, bytes.
 fn peak_rss() -> u64 {
     let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
@@ -227,15 +240,7 @@ fn live(spec: &str) {
             Some(&"gaussian") => true,
             Some(k) => panic!("AMG_SCALE_LIVE: kernel {k}: static or gaussian"),
         };
-        let hyper = GpHyper {
-            time_kernel: if timed {
-                TimeKernel::Gaussian
-            } else {
-                TimeKernel::Static
-            },
-            time_scale: DEFAULT_TIME_SCALE,
-            ..GpHyper::default()
-        };
+        let hyper = hyper_for(timed);
         let most = counts.iter().copied().max().unwrap_or(0) + fed;
         let (obs, occ, start, goal) = live_map(cells, most, timed);
         for n in counts {
@@ -375,15 +380,7 @@ fn main() {
     }
     for (cells, n, timed) in cases {
         let side = cells as f64 * RES;
-        let hyper = GpHyper {
-            time_kernel: if timed {
-                TimeKernel::Gaussian
-            } else {
-                TimeKernel::Static
-            },
-            time_scale: DEFAULT_TIME_SCALE,
-            ..GpHyper::default()
-        };
+        let hyper = hyper_for(timed);
         let all = streets(side, n, timed);
         let at = all.newest().unwrap_or(0.0);
         let (data, _) = all.window(&hyper, at).expect("window");
