@@ -351,14 +351,10 @@ fn outside_observations_warn_or_fail_as_asked() {
     fails_with(&strict, &["obs.csv:8", "outside the map"]);
 }
 
-#[test]
-fn memory_limit_is_checked_before_allocating() {
-    let dir = tempfile::tempdir().unwrap();
-    let d = dir.path();
-    let map = write_map(d);
-    let obs = write(d, "obs.csv", OBS);
-    let o = Command::new(env!("CARGO_BIN_EXE_amg"))
-        .env("AMG_MEMORY_LIMIT_MIB", "0")
+/// `amg map` of `map` and `obs` into `out` with `mib` MiB of memory said to be available.
+fn map_within(mib: &str, map: &Path, obs: &Path, out: &Path) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_amg"))
+        .env("AMG_MEMORY_LIMIT_MIB", mib)
         .args([
             "map",
             "--map",
@@ -366,16 +362,43 @@ fn memory_limit_is_checked_before_allocating() {
             "--observations",
             obs.to_str().unwrap(),
             "--out",
-            d.join("o").to_str().unwrap(),
+            out.to_str().unwrap(),
         ])
         .output()
-        .unwrap();
+        .unwrap()
+}
+
+#[test]
+fn memory_limit_is_checked_before_allocating() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let map = write_map(d);
+    let obs = write(d, "obs.csv", OBS);
+    let o = map_within("0", &map, &obs, &d.join("o"));
     assert_eq!(o.status.code(), Some(1));
     assert!(
         stderr(&o).contains("more than the 0 MiB available"),
         "{}",
         stderr(&o)
     );
+    // A map the machine holds, with more answers than it can fit: the refusal says that the
+    // answers are the cause (not the grid's resolution).
+    let many: String = std::iter::once("x,y,label,t\n".to_string())
+        .chain((0..400).map(|k| {
+            format!(
+                "{},{},{},{k}\n",
+                -4.0 + 0.9 * (k % 20) as f64,
+                3.0 + 0.65 * (k / 20) as f64,
+                if k % 3 == 0 { "crowd" } else { "free" }
+            )
+        }))
+        .collect();
+    let many = write(d, "many.csv", &many);
+    let o = map_within("1", &map, &many, &d.join("many"));
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    for part in ["of 400 answers", "use fewer answers"] {
+        assert!(stderr(&o).contains(part), "{}", stderr(&o));
+    }
 }
 
 /// The default time kernel (Gaussian, ℓt 240 s) at the newest answer's time and at

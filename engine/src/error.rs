@@ -26,12 +26,13 @@ pub enum Error {
         message: String,
     },
     /// A grid or a model would need more memory than this machine has.
-    #[error(
-        "{what} needs {needed_mib} MiB, more than the {available_mib} MiB available; use a coarser resolution or a smaller map"
-    )]
+    #[error("{what} needs {needed_mib} MiB, more than the {available_mib} MiB available; {hint}")]
     TooLarge {
         /// What was about to be allocated.
         what: String,
+        /// What would make it fit: [`crate::memory::GRID_HINT`] or
+        /// [`crate::memory::ANSWERS_HINT`].
+        hint: &'static str,
         /// The memory it needs.
         needed_mib: u64,
         /// The memory available.

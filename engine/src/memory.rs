@@ -27,10 +27,27 @@ pub fn available_bytes() -> u64 {
 
 /// Fails with [`Error::TooLarge`] when `bytes` exceed the available memory.
 pub fn check(what: impl Into<String>, bytes: u128) -> Result<()> {
+    check_with(what, bytes, GRID_HINT)
+}
+
+/// What makes an allocation that grows with the grid fit.
+pub const GRID_HINT: &str = "use a coarser resolution or a smaller map";
+
+/// What makes an allocation that grows with the answers fit.
+pub const ANSWERS_HINT: &str =
+    "use fewer answers, or a time kernel, whose window keeps the newest answers alone";
+
+/// [`check`] for an allocation that grows with the answers: its error says so.
+pub fn check_answers(what: impl Into<String>, bytes: u128) -> Result<()> {
+    check_with(what, bytes, ANSWERS_HINT)
+}
+
+fn check_with(what: impl Into<String>, bytes: u128, hint: &'static str) -> Result<()> {
     let available = available_bytes();
     if bytes > available as u128 {
         return Err(Error::TooLarge {
             what: what.into(),
+            hint,
             needed_mib: u64::try_from(bytes >> 20).unwrap_or(u64::MAX),
             available_mib: available >> 20,
         });

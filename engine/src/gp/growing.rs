@@ -107,7 +107,7 @@ impl Growing {
     /// The system of a fitted local model: `data`, its α̃; the residual is computed.
     pub(crate) fn new(data: &TrainingSet, hyper: &GpHyper, alpha: &[f64]) -> Result<Self> {
         let n = data.len();
-        memory::check(
+        memory::check_answers(
             format!("the growing local model of {n} answers"),
             n as u128 * 64,
         )?;

@@ -35,10 +35,11 @@
 //!
 //! **Prediction.** The mean is `m + k*ᵀα̃` by the dense path's own code (its compact rule
 //! at τ/2). The variance is predicted over ~3.2 m patches: the kernel of each answer
-//! whose kernel may reach δ at the patch (`variance_delta`) is interpolated on p×p
-//! tensor Chebyshev nodes (`k ≈ Ĉφ(x)`, p from 8 until the interpolant's share of the
-//! bound is below τ/2), so a cell costs a p²×p² quadratic form `φᵀ(ĈᵀB̃Ĉ)φ` instead of an
-//! |S|² one (its blocks symmetric: half of them computed). Patches go a band of rows at a
+//! whose kernel may reach δ at the patch (`variance_delta`) is interpolated on py×px
+//! tensor Chebyshev nodes (`k ≈ Ĉφ(x)`, each order from 8, the one whose error is the
+//! larger share raised first, until the interpolant's share of the bound is below τ/2), so
+//! a cell costs a (py·px)² quadratic form `φᵀ(ĈᵀB̃Ĉ)φ` instead of an |S|² one (its blocks
+//! symmetric: half of them computed). Patches go a band of rows at a
 //! time (the bands in parallel): an answer's factors along y once a band, `B̃` over the
 //! answers of four patches read off the selected inverse once for the four.
 //!
@@ -626,7 +627,7 @@ pub(crate) fn fit(
         })
         .collect();
     let nnz: usize = counts.iter().sum();
-    memory::check(
+    memory::check_answers(
         format!("the sparse covariance of {n} answers ({nnz} pairs within {radius:.1} m)"),
         nnz as u128 * 12 * 3 + n as u128 * 64,
     )?;
@@ -650,6 +651,7 @@ pub(crate) fn fit(
         vals.extend_from_slice(&v);
         col_ptr.push(u32::try_from(row_idx.len()).map_err(|_| Error::TooLarge {
             what: format!("the sparse covariance of {n} answers ({nnz} pairs)"),
+            hint: memory::ANSWERS_HINT,
             needed_mib: (nnz as u64 * 12) >> 20,
             available_mib: (u32::MAX as u64 * 12) >> 20,
         })?);
@@ -674,7 +676,7 @@ pub(crate) fn fit(
     )
     .map_err(|e| Error::Numerical(format!("the sparse factor's analysis failed: {e:?}")))?;
     let len = symbolic.len_val();
-    memory::check(
+    memory::check_answers(
         format!(
             "the sparse factor of {n} answers ({len} values; its selected inverse is written over it)"
         ),
@@ -688,6 +690,7 @@ pub(crate) fn fit(
         )
         .map_err(|_| Error::TooLarge {
             what: "the sparse factor's workspace".to_string(),
+            hint: memory::ANSWERS_HINT,
             needed_mib: 0,
             available_mib: memory::available_bytes() >> 20,
         })?;
@@ -1415,15 +1418,19 @@ impl Context<'_> {
                 s.xcells.extend_from_slice(&s.tmp);
             }
         }
-        let mut order = ORDER_START;
-        let (iy, ix, e) =
-            loop {
-                let ix = state.axis(nc, order);
-                let iy = state.axis(nr, order);
-                let (ax, ay, s) = (&state.axes[ix], &state.axes[iy], &mut state.s);
-                let (px, p) = (ax.p, ay.p * ax.p);
-                // The x factors at the nodes, and the interpolant's largest error at the cells
-                // (one product for every answer of the patch).
+        // Each axis's order grows on its own, the one whose error is the larger share first
+        // (along a street one axis's kernels are steep across the patch, the other's flat).
+        let (mut ox, mut oy) = (ORDER_START, ORDER_START);
+        let mut x_made = usize::MAX;
+        let (iy, ix, e) = loop {
+            let ix = state.axis(nc, ox);
+            let iy = state.axis(nr, oy);
+            let (ax, ay, s) = (&state.axes[ix], &state.axes[iy], &mut state.s);
+            let (px, p) = (ax.p, ay.p * ax.p);
+            // The x factors at the nodes, and the interpolant's largest error at the cells
+            // (one product for every answer of the patch), unless this x axis has them.
+            if x_made != ix {
+                x_made = ix;
                 s.xnodes.clear();
                 for &i in near {
                     let d0 = x0 - pts[i][0];
@@ -1445,42 +1452,49 @@ impl Context<'_> {
                                 .fold(0.0, f64::max)
                         },
                     ));
-                let mut e2 = rest2;
-                // Ĉᵀ: a column an answer.
-                s.chat.clear();
-                s.chat.resize(p * ns, 0.0);
-                for (j, &i) in near.iter().enumerate() {
-                    let q = pts[i];
-                    let (gxmax, ex) = (s.xmax[j], s.xerr[j]);
-                    let gx = &s.xnodes[j * px..(j + 1) * px];
-                    if state.y_of[i] == u32::MAX {
-                        state.y_of[i] = state.y.len() as u32;
-                        state.y.push((i, AxisFactors::new(&k, y0 - q[1], -res, nr)));
-                    }
-                    let fy = &mut state.y[state.y_of[i] as usize].1;
-                    let gymax = fy.max;
-                    let (gy, ey) = fy.at(&k, ay);
-                    let sw = sf2 * self.time_weights[i];
-                    let es = sw * (ex * gymax + (gxmax + ex) * ey);
-                    e2 += es * es;
-                    let col = &mut s.chat[j * p..(j + 1) * p];
-                    for a in 0..ay.p {
-                        let ya = sw * gy[a];
-                        for b in 0..px {
-                            col[a * px + b] = ya * gx[b];
-                        }
+            }
+            let mut e2 = rest2;
+            let (mut e2x, mut e2y) = (0.0, 0.0);
+            // Ĉᵀ: a column an answer.
+            s.chat.clear();
+            s.chat.resize(p * ns, 0.0);
+            for (j, &i) in near.iter().enumerate() {
+                let q = pts[i];
+                let (gxmax, ex) = (s.xmax[j], s.xerr[j]);
+                let gx = &s.xnodes[j * px..(j + 1) * px];
+                if state.y_of[i] == u32::MAX {
+                    state.y_of[i] = state.y.len() as u32;
+                    state.y.push((i, AxisFactors::new(&k, y0 - q[1], -res, nr)));
+                }
+                let fy = &mut state.y[state.y_of[i] as usize].1;
+                let gymax = fy.max;
+                let (gy, ey) = fy.at(&k, ay);
+                let sw = sf2 * self.time_weights[i];
+                let (esx, esy) = (sw * ex * gymax, sw * (gxmax + ex) * ey);
+                e2 += (esx + esy) * (esx + esy);
+                e2x += esx * esx;
+                e2y += esy * esy;
+                let col = &mut s.chat[j * p..(j + 1) * p];
+                for a in 0..ay.p {
+                    let ya = sw * gy[a];
+                    for b in 0..px {
+                        col[a * px + b] = ya * gx[b];
                     }
                 }
-                let e = e2.sqrt();
-                // kᵀB̃k ≤ σf²/(1 − ‖E‖/σn²) bounds every quadratic form here.
-                if interp(e, sf2 * self.min_noise / sn2) <= 0.5 * self.tolerance
-                    || (ax.p >= nc && ay.p >= nr)
-                    || order >= ORDER_MAX
-                {
-                    break (iy, ix, e);
-                }
-                order += 2;
-            };
+            }
+            let e = e2.sqrt();
+            let x_done = ax.p >= nc || ox >= ORDER_MAX;
+            let y_done = ay.p >= nr || oy >= ORDER_MAX;
+            // kᵀB̃k ≤ σf²/(1 − ‖E‖/σn²) bounds every quadratic form here.
+            if interp(e, sf2 * self.min_noise / sn2) <= 0.5 * self.tolerance || (x_done && y_done) {
+                break (iy, ix, e);
+            }
+            if (e2x >= e2y && !x_done) || y_done {
+                ox += 2;
+            } else {
+                oy += 2;
+            }
+        };
         // M = Ĉᵀ B̃ Ĉ.
         let (ax, ay, s) = (&state.axes[ix], &state.axes[iy], &mut state.s);
         let p = ay.p * ax.p;

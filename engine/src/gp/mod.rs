@@ -417,7 +417,7 @@ impl TrainingSet {
     fn check_memory(&self) -> Result<()> {
         let n = self.len() as u128;
         // The covariance, its factor and its inverse.
-        memory::check(
+        memory::check_answers(
             format!("a fit of {} observations", self.len()),
             3 * n * n * 8,
         )
