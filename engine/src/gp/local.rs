@@ -1312,19 +1312,17 @@ impl Context<'_> {
         // column in the factor's order, each column's rows found by a forward search (NaN
         // where a pair is off the pattern: no single patch takes such a pair).
         let mut union: Vec<usize> = nears.iter().flat_map(|n| n.0.iter().copied()).collect();
-        let m = {
-            union.sort_unstable();
-            union.dedup();
-            union.len()
-        };
         let b_union = &mut state.s.union;
         b_union.clear();
-        b_union.resize(m * m, 0.0);
+        let mut m = 0;
         if !union.is_empty() {
             let factor = fit.factor.as_ref().ok_or_else(|| {
                 Error::Numerical("the local model grew since its fit: fit it again".to_string())
             })?;
             union.sort_unstable_by_key(|&i| factor.inv[i]);
+            union.dedup();
+            m = union.len();
+            b_union.resize(m * m, 0.0);
             for (u, &i) in union.iter().enumerate() {
                 state.slot[i] = u as u32;
             }
