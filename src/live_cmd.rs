@@ -271,6 +271,13 @@ fn optional_time(params: &Value, what: &str) -> Result<Option<f64>, RpcError> {
     }
 }
 
+/// A cell centre in metres to the micrometre: the shortest decimal that names it rather
+/// than the float noise of `(c + ½)·res + origin` (`3.05`, not `3.0500000000000003`), which
+/// halves a route's bytes on the wire and its parse in the client.
+fn micrometres(p: [f64; 2]) -> [f64; 2] {
+    p.map(|v| (v * 1e6).round() / 1e6)
+}
+
 /// One answer of an `observe`.
 fn answer(i: usize, v: &Value) -> Result<Observation, RpcError> {
     if !v.is_object() {
@@ -363,7 +370,7 @@ impl Live {
             report.layers.iter().filter(|l| l.recomputed).map(f).sum()
         };
         Ok(json!({
-            "route": route.cells.iter().map(|&(r, c)| spec.cell_center(r, c)).collect::<Vec<_>>(),
+            "route": route.cells.iter().map(|&(r, c)| micrometres(spec.cell_center(r, c))).collect::<Vec<_>>(),
             "cost": route.cost,
             "length": route.length,
             "t": self.session.at(),

@@ -365,6 +365,35 @@ fn every_method_and_every_error() {
 
 /// A session killed with SIGKILL mid-run (and a journal line cut short) restarts on its
 /// journal and answers the next plan exactly as an uninterrupted session does.
+/// At 0.1 m cells, `(c + ½)·0.1` is float noise (`3.0500000000000003`); the route's
+/// centres come as the shortest decimals to the micrometre, each within 1e-9 m of the
+/// centre.
+#[test]
+fn route_centres_are_short_decimals() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    common::write_yard(d);
+    let map = d.join("yard_fine.yaml");
+    std::fs::write(
+        &map,
+        "image: yard.pgm\nresolution: 0.1\norigin: [0.0, 0.0, 0.0]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.25\n",
+    )
+    .unwrap();
+    let mut live = Live::start(&map, &d.join("journal.csv"), &[]);
+    let p = live.ok("plan", json!({ "start": [0.3, 5.5], "goal": [6.5, 4.5] }));
+    let route = p["route"].as_array().unwrap();
+    assert!(route.len() > 40, "{p}");
+    for (k, point) in route.iter().enumerate() {
+        for v in point.as_array().unwrap() {
+            let x = v.as_f64().unwrap();
+            assert_eq!((x * 1e6).round() / 1e6, x, "point {k}: {point}");
+            assert!(v.to_string().len() <= 10, "point {k}: {point}");
+            let cell = (x / 0.1 - 0.5).round();
+            assert!((x - (cell + 0.5) * 0.1).abs() < 1e-9, "point {k}: {point}");
+        }
+    }
+}
+
 #[test]
 fn killed_session_restarts_from_its_journal() {
     let dir = tempfile::tempdir().unwrap();

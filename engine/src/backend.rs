@@ -607,31 +607,54 @@ impl Backend for CpuBackend {
             .map(|(ty, (band, runs))| {
                 let mut changed = Vec::new();
                 let mut least = Vec::new();
+                // Σ wₖ·Lₖ of a run's cells in a row, layer after layer (the order of the
+                // whole fusion's sum, so the same bits).
+                let mut acc: Vec<f64> = Vec::new();
                 for &(tx0, tx1) in runs {
                     let (c0, c1) = (tx0 * TILE, (tx1 * TILE).min(w));
                     let mut tiles = vec![f64::INFINITY; tx1 - tx0];
                     for (rr, row) in band.iter_mut().enumerate() {
-                        let r = ty * TILE + rr;
-                        for c in c0..c1 {
-                            let i = r * w + c;
-                            let sum: f64 = layers
-                                .iter()
-                                .map(|(l, wk)| {
-                                    wk * costmap::gp_value(l.mean[i], l.variance[i], inputs.risk)
-                                })
-                                .sum();
-                            let g = geo.data()[i];
-                            let Some(x) =
-                                costmap::fuse_value(g, inputs.geometric_weight, total, sum)
-                            else {
-                                continue;
-                            };
-                            let (v, margin) = costmap::round_with_margin(x);
-                            let m = &mut tiles[c / TILE - tx0];
-                            *m = m.min(margin);
-                            if row[c] != v {
-                                row[c] = v;
-                                changed.push(i as u32);
+                        let base = (ty * TILE + rr) * w;
+                        let cells = base + c0..base + c1;
+                        acc.clear();
+                        acc.resize(c1 - c0, 0.0);
+                        for (l, wk) in &layers {
+                            let mean = &l.mean[cells.clone()];
+                            if inputs.risk == 0.0 {
+                                // The mean alone: the variance is not read.
+                                for (a, &m) in acc.iter_mut().zip(mean) {
+                                    *a += wk * m.clamp(0.0, 1.0);
+                                }
+                            } else {
+                                let var = &l.variance[cells.clone()];
+                                for ((a, &m), &v) in acc.iter_mut().zip(mean).zip(var) {
+                                    *a += wk * costmap::gp_value(m, v, inputs.risk);
+                                }
+                            }
+                        }
+                        let geo_row = &geo.data()[cells.clone()];
+                        let out = &mut row[c0..c1];
+                        for (k, ((out, geo_row), acc)) in out
+                            .chunks_mut(TILE)
+                            .zip(geo_row.chunks(TILE))
+                            .zip(acc.chunks(TILE))
+                            .enumerate()
+                        {
+                            let m = &mut tiles[k];
+                            for (j, ((o, &g), &sum)) in
+                                out.iter_mut().zip(geo_row).zip(acc).enumerate()
+                            {
+                                let Some(x) =
+                                    costmap::fuse_value(g, inputs.geometric_weight, total, sum)
+                                else {
+                                    continue;
+                                };
+                                let (v, margin) = costmap::round_with_margin(x);
+                                *m = m.min(margin);
+                                if *o != v {
+                                    *o = v;
+                                    changed.push((cells.start + k * TILE + j) as u32);
+                                }
                             }
                         }
                     }

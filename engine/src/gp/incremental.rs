@@ -208,23 +208,26 @@ impl GpModel {
             col[k..].copy_from_slice(&self.chol.col_as_slice(k + 1)[k + 1..]);
             let lkk = col[k];
             let r = lkk.hypot(x[k]);
-            let (c, s) = (r / lkk, x[k] / lkk);
+            // The rotation (c, s) = (r, x_k)/l_kk, its 1/c taken once: no division in the
+            // O(n²) sweep.
+            let (c, s, inv_c) = (r / lkk, x[k] / lkk, lkk / r);
             col[k] = r;
-            for i in k + 1..m {
-                let v = (col[i] + s * x[i]) / c;
-                col[i] = v;
-                x[i] = c * x[i] - s * v;
+            for (ci, xi) in col[k + 1..m].iter_mut().zip(&mut x[k + 1..m]) {
+                let v = (*ci + s * *xi) * inv_c;
+                *ci = v;
+                *xi = c * *xi - s * v;
             }
             self.chol.col_as_slice_mut(k)[k..m].copy_from_slice(&col[k..]);
         }
         self.chol.truncate(m, m);
         for (j, &bj) in b12.iter().enumerate() {
+            let f = bj / b11;
             for ((t, v), bi) in col
                 .iter_mut()
                 .zip(&self.inverse.col_as_slice(j + 1)[1..])
                 .zip(&b21)
             {
-                *t = v - bi * bj / b11;
+                *t = v - bi * f;
             }
             self.inverse.col_as_slice_mut(j)[..m].copy_from_slice(&col);
         }
