@@ -63,13 +63,25 @@ fn batch(
     obs: &[Observation],
     at: f64,
 ) -> (Vec<f64>, Vec<f64>, CostMap, usize) {
+    batch_at_risk(occ, hyper, mode, obs, at, 0.0)
+}
+
+/// [`batch`] with the layer fused as `clamp(μ + κσ, 0, 1)`.
+fn batch_at_risk(
+    occ: &OccupancyGrid,
+    hyper: GpHyper,
+    mode: PredictMode,
+    obs: &[Observation],
+    at: f64,
+    risk: f64,
+) -> (Vec<f64>, Vec<f64>, CostMap, usize) {
     let all = TrainingSet::from_observations(obs).unwrap();
     let (window, _) = all.window(&hyper, at).unwrap();
     let mut model = GpModel::fit(&window, hyper).unwrap();
     model.set_at(at).unwrap();
     let layer = model.predict_grid(occ.spec(), mode, None).unwrap();
     let geo = CostMap::geometric(occ, &Inflation::default()).unwrap();
-    let fused = costmap::fuse_gp(&geo, 1.0, &[(&layer, 1.0)], 0.0).unwrap();
+    let fused = costmap::fuse_gp(&geo, 1.0, &[(&layer, 1.0)], risk).unwrap();
     (layer.mean, layer.variance, fused, window.len())
 }
 
@@ -440,6 +452,19 @@ fn incremental_within_the_bound_compact_in_time() {
 /// the reached tiles would do.
 #[test]
 fn tile_skips_keep_every_cost_map_equal_to_the_batch() {
+    tile_skips(0.0);
+}
+
+/// The same where the cost map reads the deviation too (κ = 1, `clamp(μ + σ, 0, 1)`):
+/// the mean and the variance drift together (`HostLayer::advance_both`), and the tiles
+/// skipped keep every cost map the batch's but for cells within `3τ·(1 + κ)` of an edge.
+/// Before, each new time predicted the whole layer again (share 1.0).
+#[test]
+fn tile_skips_at_risk_keep_every_cost_map_equal_to_the_batch() {
+    tile_skips(1.0);
+}
+
+fn tile_skips(risk: f64) {
     let occ = yard(256, 0.25);
     let obs = answers(240, 64.0, 21);
     let tau = 1e-6;
@@ -452,10 +477,15 @@ fn tile_skips_keep_every_cost_map_equal_to_the_batch() {
         mode: PredictMode::Compact { tolerance: tau },
         ..LayerSpec::new("crowd", hyper)
     };
-    let mut s = Session::new(&occ, SessionParams::default(), Box::new(CpuBackend)).unwrap();
+    let params = SessionParams {
+        risk,
+        ..SessionParams::default()
+    };
+    let mut s = Session::new(&occ, params, Box::new(CpuBackend)).unwrap();
     let layer = s.add_gp_layer(spec);
     let (mut predicted, mut reached) = (0u64, 0u64);
     let cells = occ.spec().cells() as u64;
+    let mut checked = 0;
     for (i, o) in obs.iter().enumerate() {
         s.observe(layer, vec![o.clone()]).unwrap();
         let r = s.update(None).unwrap().layers[0].clone();
@@ -467,28 +497,34 @@ fn tile_skips_keep_every_cost_map_equal_to_the_batch() {
         if i % 20 == 0 {
             let at = s.at();
             let live = s.cost_map().unwrap();
-            let (bm, _, bc, _) = batch(
+            let (bm, bv, bc, _) = batch_at_risk(
                 &occ,
                 hyper,
                 PredictMode::Compact { tolerance: tau },
                 &obs[..=i],
                 at,
+                risk,
             );
             let geo = s.geometric().clone();
             for (k, (a, b)) in live.data().iter().zip(bc.data()).enumerate() {
                 if a != b {
-                    let v = (geo.data()[k] as f64 + 252.0 * bm[k].clamp(0.0, 1.0)) / 2.0;
+                    let l = (bm[k] + risk * bv[k].max(0.0).sqrt()).clamp(0.0, 1.0);
+                    let v = (geo.data()[k] as f64 + 252.0 * l) / 2.0;
                     let edge = (v - v.floor() - 0.5).abs();
                     assert!(
-                        edge <= 126.0 * 3.0 * tau + 1e-12,
+                        edge <= 126.0 * 3.0 * tau * (1.0 + risk) + 1e-9,
                         "answer {i}: cell {k}: {a} vs batch {b}, batch value {v} is {edge:e} from a rounding edge"
                     );
                 }
             }
+            checked += 1;
         }
     }
+    assert!(checked >= 9);
     let share = predicted as f64 / reached as f64;
-    println!("tile skips: the mean predicted again on {share:.3} of the grid per answer");
+    println!(
+        "tile skips at κ = {risk}: the layer predicted again on {share:.3} of the grid per answer"
+    );
     assert!(share < 0.9, "the drift bound skipped too little: {share}");
 }
 

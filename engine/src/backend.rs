@@ -203,6 +203,22 @@ pub trait Backend: std::fmt::Debug {
         Ok(None)
     }
 
+    /// [`Backend::predict_mean`] for a cost map that reads the variance (κ = `risk` ≠ 0):
+    /// mean and variance brought to `model` in the tiles where their drift could move a
+    /// fused value by `allowance` (`HostLayer::advance_both`). `None` where this backend
+    /// cannot, and the caller re-predicts the whole layer.
+    fn predict_both(
+        &self,
+        _layer: &mut LayerData,
+        _model: &GpModel,
+        _grid: &GridSpec,
+        _retired: usize,
+        _allowance: &[f64],
+        _risk: f64,
+    ) -> Result<Option<Vec<[usize; 4]>>> {
+        Ok(None)
+    }
+
     /// Per 32×32 tile of a fused cost map (row-major), the least distance of a cell's
     /// fused value (`252·(w_g·G + Σ wₖ·Lₖ)/(w_g + Σ wₖ)`, before rounding) from a rounding
     /// edge, in cost units (infinite for a tile of obstacles alone); `None` where this
@@ -316,6 +332,17 @@ impl<B: Backend + ?Sized> Backend for Arc<B> {
         allowance: Option<&[f64]>,
     ) -> Result<Option<Vec<[usize; 4]>>> {
         (**self).predict_mean(layer, model, grid, retired, allowance)
+    }
+    fn predict_both(
+        &self,
+        layer: &mut LayerData,
+        model: &GpModel,
+        grid: &GridSpec,
+        retired: usize,
+        allowance: &[f64],
+        risk: f64,
+    ) -> Result<Option<Vec<[usize; 4]>>> {
+        (**self).predict_both(layer, model, grid, retired, allowance, risk)
     }
     fn fuse_margins<'a>(&self, fused: &'a CostsData) -> Option<&'a [f64]> {
         (**self).fuse_margins(fused)
@@ -526,6 +553,21 @@ impl Backend for CpuBackend {
     ) -> Result<Option<Vec<[usize; 4]>>> {
         match &mut layer.0 {
             LayerRepr::Host(l) => Ok(Some(l.advance_mean(model, grid, retired, allowance)?)),
+            LayerRepr::Device(_) | LayerRepr::Mirrored { .. } => Ok(None),
+        }
+    }
+
+    fn predict_both(
+        &self,
+        layer: &mut LayerData,
+        model: &GpModel,
+        grid: &GridSpec,
+        retired: usize,
+        allowance: &[f64],
+        risk: f64,
+    ) -> Result<Option<Vec<[usize; 4]>>> {
+        match &mut layer.0 {
+            LayerRepr::Host(l) => l.advance_both(model, grid, retired, allowance, risk),
             LayerRepr::Device(_) | LayerRepr::Mirrored { .. } => Ok(None),
         }
     }

@@ -608,12 +608,10 @@ impl Session {
         }
         let at = self.at();
         let spec = *self.spec();
-        // Only a cost map of risk 0 takes the mean alone, which the allowances serve.
-        let allowances = if self.params.risk == 0.0 {
-            self.allowances()
-        } else {
-            None
-        };
+        // How far each tile's fused value may move (in a layer's units): a cost map of
+        // risk 0 takes the mean alone, any other the variance too.
+        let allowances = self.allowances();
+        let risk = self.params.risk;
         let mut reports = Vec::new();
         let mut refuse = self.refuse.clone();
         // What an update of the layers alone left to fuse is dirty too.
@@ -641,15 +639,19 @@ impl Session {
                     data: &mut l.data,
                     data_at: &mut l.data_at,
                 };
-                let mean_only = (self.params.risk == 0.0)
-                    .then(|| allowances.as_ref().map(|a| a[li].as_slice()));
+                let allowance = allowances.as_ref().map(|a| a[li].as_slice());
+                let reads = if risk == 0.0 {
+                    Reads::Mean(allowance)
+                } else {
+                    Reads::Both(allowance, risk)
+                };
                 let (change, r) = state.bring_up_to_date(
                     &*self.backend,
                     &spec,
                     ls,
                     answers,
                     at,
-                    mean_only,
+                    reads,
                     progress,
                 )?;
                 *report = Some(r);
@@ -986,7 +988,19 @@ fn create_parent(prefix: &Path) -> Result<()> {
 enum Redo {
     Nothing,
     Mean,
+    /// Mean and variance, in the tiles where their drift could move a fused cost.
+    Both,
     All,
+}
+
+/// What the cost map reads of a layer, with each tile's allowance (how far its fused value
+/// may move before a cost could round to another, `None` where none is kept).
+#[derive(Debug, Clone, Copy)]
+enum Reads<'a> {
+    /// The mean alone (κ = 0): a new time predicts the mean again, the variance left stale.
+    Mean(Option<&'a [f64]>),
+    /// The mean and the deviation, at κ ≠ 0.
+    Both(Option<&'a [f64]>, f64),
 }
 
 /// A GP layer's fit and prediction, borrowed from the session to bring up to date.
@@ -1074,12 +1088,12 @@ impl GpState<'_> {
         ls: &LayerSpec,
         answers: &[Observation],
         at: f64,
-        mean_only: Option<Option<&[f64]>>,
+        reads: Reads<'_>,
         progress: Option<&(dyn Fn(u64) + Sync)>,
     ) -> Result<(Refuse, LayerReport)> {
         if self.data.is_some()
             && !ls.fit_hyper
-            && let Some(done) = self.incremental(backend, grid, ls, answers, at, mean_only)?
+            && let Some(done) = self.incremental(backend, grid, ls, answers, at, reads)?
         {
             return Ok(done);
         }
@@ -1087,10 +1101,11 @@ impl GpState<'_> {
     }
 
     /// The incremental path, or `None` where it does not apply (then the caller refits).
-    /// With `mean_only` (a cost map of risk 0) a new time under the Gaussian kernel
-    /// re-predicts the mean alone, the variance left stale until it is read; with an
-    /// allowance per tile in it (`Backend::predict_mean`), only in the tiles where the
-    /// mean's drift could move a fused cost.
+    /// Where the cost map reads the mean alone (risk 0) a new time under the Gaussian
+    /// kernel re-predicts the mean alone, the variance left stale until it is read; with
+    /// an allowance per tile (`Backend::predict_mean`), only in the tiles where the mean's
+    /// drift could move a fused cost. Where it reads the variance too, with an allowance,
+    /// mean and variance in the tiles where either's drift could (`Backend::predict_both`).
     fn incremental(
         &mut self,
         backend: &dyn Backend,
@@ -1098,7 +1113,7 @@ impl GpState<'_> {
         ls: &LayerSpec,
         answers: &[Observation],
         at: f64,
-        mean_only: Option<Option<&[f64]>>,
+        reads: Reads<'_>,
     ) -> Result<Option<(Refuse, LayerReport)>> {
         let (Some(model), Some(data)) = (self.model.as_mut(), self.data.as_mut()) else {
             return Ok(None);
@@ -1132,10 +1147,10 @@ impl GpState<'_> {
         let mut change = Refuse::Nothing;
         // What to predict again: nothing, the mean alone (where that is all the cost map
         // needs; the variance is left stale), or the whole layer.
-        let predict_again = if mean_only.is_some() {
-            Redo::Mean
-        } else {
-            Redo::All
+        let predict_again = match reads {
+            Reads::Mean(_) => Redo::Mean,
+            Reads::Both(Some(_), _) => Redo::Both,
+            Reads::Both(None, _) => Redo::All,
         };
         let mut redo = Redo::Nothing;
         let mut retire_bound: Option<[f64; 2]> = None;
@@ -1197,7 +1212,25 @@ impl GpState<'_> {
         let fit_ms = t_fit.elapsed().as_secs_f64() * 1e3 - t_predict;
         if redo == Redo::Mean {
             let t = Instant::now();
-            match backend.predict_mean(data, model, grid, k, mean_only.flatten())? {
+            let allowance = match reads {
+                Reads::Mean(a) => a,
+                Reads::Both(..) => None,
+            };
+            match backend.predict_mean(data, model, grid, k, allowance)? {
+                Some(ws) => change = change.merge(Refuse::Windows(ws)),
+                None => redo = Redo::All,
+            }
+            t_predict += t.elapsed().as_secs_f64() * 1e3;
+        }
+        if redo == Redo::Both {
+            let t = Instant::now();
+            let step = match reads {
+                Reads::Both(Some(a), risk) => {
+                    backend.predict_both(data, model, grid, k, a, risk)?
+                }
+                _ => None,
+            };
+            match step {
                 Some(ws) => change = change.merge(Refuse::Windows(ws)),
                 None => redo = Redo::All,
             }

@@ -63,6 +63,114 @@ pub struct HostLayer {
     floor_at: Vec<f64>,
     /// The bounds of the prediction this layer was made from (a local model's).
     base_bounds: Option<[f64; 2]>,
+    /// The variance's account of the dense model the variance last followed, kept only
+    /// once an update of both is asked for ([`HostLayer::advance_both`]; `None` after any
+    /// other change of the variance).
+    var_account: Option<VarAccount>,
+    /// Per tile: a bound on how far the exact variance has moved since the tile's
+    /// variance was last predicted, and as [`HostLayer::floor`] for it.
+    var_drift: Vec<f64>,
+    var_floor: f64,
+    var_floor_at: Vec<f64>,
+    /// Per tile: its least variance when [`HostLayer::advance_both`] last predicted it.
+    var_least: Vec<f64>,
+}
+
+/// What the variance of a dense model is made of, answer by answer: `σ² = σf² −
+/// σf⁴·Σᵢⱼ sᵢ(q)·sⱼ(q)·Mᵢⱼ` with `sᵢ(q) = exp(−|q − xᵢ|²/2ℓ²)` and `Mᵢⱼ = wᵢwⱼBᵢⱼ` (w the
+/// time weights at the prediction time, B = (K + Σ)⁻¹).
+#[derive(Debug, Clone)]
+struct VarAccount {
+    points: Vec<[f64; 2]>,
+    /// M, row-major (symmetric).
+    m: Vec<f64>,
+}
+
+impl VarAccount {
+    /// A dense model's account; `None` for a local one (no inverse to read).
+    fn of(model: &GpModel) -> Option<Self> {
+        let n = model.data().len();
+        let b = model.inverse();
+        if model.is_local() || b.nrows() != n || b.ncols() != n {
+            return None;
+        }
+        let w = model.time_weights();
+        let mut m = vec![0.0; n * n];
+        m.par_chunks_mut(n.max(1)).enumerate().for_each(|(i, row)| {
+            // B is symmetric: its column i is row i.
+            for (j, v) in row.iter_mut().enumerate() {
+                *v = w[i] * w[j] * b[(j, i)];
+            }
+        });
+        Some(VarAccount {
+            points: model.data().points().to_vec(),
+            m,
+        })
+    }
+
+    /// Per answer of either account (`old` less its `retired` oldest, then new ones after
+    /// its `kept`): its point and a bound `Rᵢ ≥ Σⱼ |M'ᵢⱼ − Mᵢⱼ|·sⱼ(q)` over both accounts'
+    /// answers j, for every q where answer i's term is scattered. Then
+    /// `|σ'²(q) − σ²(q)| ≤ σf⁴·Σᵢⱼ sᵢ(q)·|ΔMᵢⱼ|·sⱼ(q) ≤ σf⁴·Σᵢ sᵢ(q)·Rᵢ`: the variance's
+    /// drift, scattered as the mean's is. i's term is scattered within `rᵢ`, the radius
+    /// where `σf⁴·Σⱼ|ΔMᵢⱼ|·sᵢ` falls to η (beyond it, at most η a cell, the floor's), so
+    /// there `sⱼ(q) ≤ exp(−max(0, |xᵢ − xⱼ| − rᵢ)²/2ℓ²)`, which `Rᵢ` weighs each term by.
+    fn changes(
+        &self,
+        new: &VarAccount,
+        retired: usize,
+        kept: usize,
+        kernel: &crate::kernel::Rbf,
+        sf4: f64,
+    ) -> Vec<([f64; 2], f64)> {
+        let (n0, n1) = (self.points.len(), new.points.len());
+        // Row i of |ΔM| as (point of j, |ΔMᵢⱼ|): the old row `a` (an old index) and the
+        // new row `i` (a new index), either absent.
+        let row_terms =
+            |a: Option<usize>, i: Option<usize>, visit: &mut dyn FnMut([f64; 2], f64)| {
+                let old = a.map(|a| &self.m[a * n0..(a + 1) * n0]);
+                if let Some(old) = old {
+                    for (p, v) in self.points[..retired].iter().zip(old) {
+                        visit(*p, v.abs());
+                    }
+                }
+                for j in 0..n1 {
+                    let before = match (old, j < kept) {
+                        (Some(old), true) => old[retired + j],
+                        _ => 0.0,
+                    };
+                    let now = i.map_or(0.0, |i| new.m[i * n1 + j]);
+                    visit(new.points[j], (now - before).abs());
+                }
+            };
+        let bound = |p: [f64; 2], a: Option<usize>, i: Option<usize>| {
+            let mut loose = 0.0;
+            row_terms(a, i, &mut |_, d| loose += d);
+            if sf4 * loose <= DRIFT_ETA {
+                return (p, loose);
+            }
+            let r = kernel.radius_for(DRIFT_ETA / (sf4 * loose));
+            let mut damped = 0.0;
+            row_terms(a, i, &mut |q, d| {
+                if d > 0.0 {
+                    let dist = ((q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2)).sqrt();
+                    damped += d * kernel.axis_factor((dist - r).max(0.0));
+                }
+            });
+            (p, damped)
+        };
+        (0..retired + n1)
+            .into_par_iter()
+            .map(|u| {
+                if u < retired {
+                    bound(self.points[u], Some(u), None)
+                } else {
+                    let i = u - retired;
+                    bound(new.points[i], (i < kept).then_some(retired + i), Some(i))
+                }
+            })
+            .collect()
+    }
 }
 
 /// The smallest term the drift bound carries, in μ: an answer's term `σf²·|δ|·k` below it
@@ -169,6 +277,11 @@ impl HostLayer {
             drift: vec![0.0; tiles],
             floor: 0.0,
             floor_at: vec![0.0; tiles],
+            var_account: None,
+            var_drift: vec![0.0; tiles],
+            var_floor: 0.0,
+            var_floor_at: vec![0.0; tiles],
+            var_least: vec![0.0; tiles],
         })
     }
 
@@ -187,6 +300,11 @@ impl HostLayer {
             floor: 0.0,
             floor_at: vec![0.0; tiles],
             base_bounds: None,
+            var_account: None,
+            var_drift: vec![0.0; tiles],
+            var_floor: 0.0,
+            var_floor_at: vec![0.0; tiles],
+            var_least: vec![0.0; tiles],
         }
     }
 
@@ -240,8 +358,10 @@ impl HostLayer {
         if model.is_local() && actions.iter().any(|a| matches!(a, Action::Repredict)) {
             return Ok(None);
         }
-        // The mean now follows the extended model (within the budgets charged above).
+        // The mean now follows the extended model (within the budgets charged above); the
+        // variance too, but not the variance's account.
         self.account = account_of(model);
+        self.var_account = None;
         if let Some(g) = model.grown_bounds() {
             let t = self.tolerance;
             let base = self.base_bounds.map_or(0.0, |b| b[1]);
@@ -326,6 +446,44 @@ impl HostLayer {
         self.variance_stale
     }
 
+    /// How many of this layer's answers `now` (a model's account) keeps after `retired` of
+    /// the oldest went, where the rest are in order; `None` where they are not.
+    fn kept_of(&self, now: &[([f64; 2], f64)], retired: usize) -> Option<usize> {
+        let old = &self.account;
+        let kept = old.len().saturating_sub(retired);
+        (retired <= old.len()
+            && kept <= now.len()
+            && (0..kept).all(|j| old[retired + j].0 == now[j].0))
+        .then_some(kept)
+    }
+
+    /// Adds the mean's move from this layer's account to `now` to each tile's drift bound.
+    fn add_mean_drift(
+        &mut self,
+        now: &[([f64; 2], f64)],
+        retired: usize,
+        kept: usize,
+        grid: &GridSpec,
+        model: &GpModel,
+    ) {
+        let old = &self.account;
+        let changes =
+            old[..retired]
+                .iter()
+                .map(|(p, a)| (*p, a.abs()))
+                .chain(now.iter().enumerate().map(|(j, (p, a))| {
+                    let before = if j < kept { old[retired + j].1 } else { 0.0 };
+                    (*p, (a - before).abs())
+                }));
+        self.floor += scatter_drift(&mut self.drift, grid, model, changes);
+    }
+
+    /// Tile `t`'s bound on how far its mean is from the exact one now: the drift since it
+    /// was predicted, the floor, the budget spent and the two predictions' τ.
+    fn mean_error(&self, t: usize) -> f64 {
+        self.drift[t] + (self.floor - self.floor_at[t]) + self.spent[t][0] + 2.0 * self.tolerance
+    }
+
     /// Brings the mean to `model` (a new time, new answers, `retired` of the oldest gone:
     /// the model this layer last followed, less its first `retired` answers, then new ones),
     /// leaving the variance behind (marked stale): what a cost map of risk 0 needs. Returns
@@ -355,32 +513,18 @@ impl HostLayer {
         allowance: Option<&[f64]>,
     ) -> Result<Vec<[usize; 4]>> {
         let now = account_of(model);
-        let old = &self.account;
-        let kept = old.len().saturating_sub(retired);
-        let aligned = retired <= old.len()
-            && kept <= now.len()
-            && (0..kept).all(|j| old[retired + j].0 == now[j].0);
         let tiles = self.drift.len();
-        let update: Vec<bool> = match (allowance, aligned) {
-            (Some(allow), true) if allow.len() == tiles => {
-                let changes = old[..retired].iter().map(|(p, a)| (*p, a.abs())).chain(
-                    now.iter().enumerate().map(|(j, (p, a))| {
-                        let before = if j < kept { old[retired + j].1 } else { 0.0 };
-                        (*p, (a - before).abs())
-                    }),
-                );
-                self.floor += scatter_drift(&mut self.drift, grid, model, changes);
+        let kept = self.kept_of(&now, retired);
+        let update: Vec<bool> = match (allowance, kept) {
+            (Some(allow), Some(kept)) if allow.len() == tiles => {
+                self.add_mean_drift(&now, retired, kept, grid, model);
                 (0..tiles)
                     .map(|t| {
                         if self.drift[t] == 0.0 && !self.support[t] {
                             // No answer reaches it: the prior, exactly, then and now.
                             return false;
                         }
-                        let err = self.drift[t]
-                            + (self.floor - self.floor_at[t])
-                            + self.spent[t][0]
-                            + 2.0 * self.tolerance;
-                        err >= allow[t]
+                        self.mean_error(t) >= allow[t]
                     })
                     .collect()
             }
@@ -404,7 +548,132 @@ impl HostLayer {
         self.account = now;
         self.at = model.at();
         self.variance_stale = true;
+        self.var_account = None;
         Ok(tile_windows(&changed, grid))
+    }
+
+    /// [`HostLayer::advance_mean`] for a cost map that reads the variance too (κ ≠ 0): the
+    /// mean and the variance are brought to `model` (a dense one) in the tiles where
+    /// either's drift could move a fused value by `allowance[t]` (in the layer's fused
+    /// units, `clamp(μ + κσ, 0, 1)`): where the mean's error bound `eμ` (as
+    /// [`HostLayer::advance_mean`]'s) and the deviation's
+    /// `eσ = 2τ + √spent_σ² + √(drift_σ² + floor_σ²)` (`|σ − σ'| ≤ √|σ² − σ'²|`, the
+    /// variance's drift from [`VarAccount::changes`]) give `eμ + |κ|·eσ ≥ allowance[t]`;
+    /// every tile an answer reaches the first time (no account yet). `None` where it
+    /// cannot (a local model, a stale variance): the caller predicts the layer again.
+    pub(crate) fn advance_both(
+        &mut self,
+        model: &GpModel,
+        grid: &GridSpec,
+        retired: usize,
+        allowance: &[f64],
+        risk: f64,
+    ) -> Result<Option<Vec<[usize; 4]>>> {
+        if self.variance_stale || model.is_local() {
+            return Ok(None);
+        }
+        let Some(new_var) = VarAccount::of(model) else {
+            return Ok(None);
+        };
+        let now = account_of(model);
+        let tiles = self.drift.len();
+        let kept = self.kept_of(&now, retired);
+        let old = &self.account;
+        let var_aligned = self.var_account.take().filter(|v| {
+            kept.is_some()
+                && v.points.len() == old.len()
+                && v.points.iter().zip(old).all(|(p, (q, _))| p == q)
+        });
+        let update: Vec<bool> = match (var_aligned, kept) {
+            (Some(old_var), Some(kept)) if allowance.len() == tiles => {
+                self.add_mean_drift(&now, retired, kept, grid, model);
+                let sf2 = model.hyper().signal_var;
+                let var_changes = old_var
+                    .changes(&new_var, retired, kept, &model.hyper().kernel(), sf2 * sf2)
+                    .into_iter()
+                    .map(|(p, d)| (p, sf2 * sf2 * d));
+                self.var_floor += scatter_drift(&mut self.var_drift, grid, model, var_changes);
+                (0..tiles)
+                    .map(|t| {
+                        if self.drift[t] == 0.0 && self.var_drift[t] == 0.0 && !self.support[t] {
+                            // No answer reaches it: the prior, exactly, then and now.
+                            return false;
+                        }
+                        let e_mean = self.mean_error(t);
+                        // |σ − σ'| ≤ |σ² − σ'²|/(σ + σ') ≤ min(√D, D/σ) for a drift D.
+                        let stored = 2.0 * self.tolerance + self.spent[t][1].sqrt();
+                        let d = self.var_drift[t] + (self.var_floor - self.var_floor_at[t]);
+                        let least = self.var_least[t].sqrt() - stored;
+                        let moved = if least > 0.0 {
+                            d.sqrt().min(d / least)
+                        } else {
+                            d.sqrt()
+                        };
+                        let e_dev = stored + moved;
+                        e_mean + risk.abs() * e_dev >= allowance[t]
+                    })
+                    .collect()
+            }
+            _ => vec![true; tiles],
+        };
+        let (radii, _) = model.mode_radii(predict_mode(self.tolerance))?;
+        let (gw, gh) = (grid.width(), grid.height());
+        let tw = gw.div_ceil(TILE);
+        // Per tile predicted: whether any answer reaches it, and its least variance.
+        let reached: Vec<Vec<(usize, bool, f64)>> = self
+            .layer
+            .mean
+            .par_chunks_mut(TILE * gw)
+            .zip(self.layer.variance.par_chunks_mut(TILE * gw))
+            .zip(update.par_chunks(tw))
+            .enumerate()
+            .map(|(ty, ((mband, vband), marks))| {
+                let rows = ty * TILE..((ty + 1) * TILE).min(gh);
+                let mut scratch = TileScratch::new();
+                marks
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, m)| **m)
+                    .map(|(tx, _)| {
+                        let cols = tx * TILE..((tx + 1) * TILE).min(gw);
+                        let near = model.predict_tile(
+                            grid,
+                            rows.clone(),
+                            cols,
+                            &radii,
+                            mband,
+                            vband,
+                            &mut scratch,
+                        );
+                        let least = rows
+                            .clone()
+                            .flat_map(|r| {
+                                let row = (r - rows.start) * gw;
+                                vband[row + tx * TILE..row + ((tx + 1) * TILE).min(gw)]
+                                    .iter()
+                                    .copied()
+                            })
+                            .fold(f64::INFINITY, f64::min);
+                        (ty * tw + tx, near > 0, least.max(0.0))
+                    })
+                    .collect()
+            })
+            .collect();
+        let mut changed = vec![false; tiles];
+        for (t, near, least) in reached.into_iter().flatten() {
+            changed[t] = near || self.support[t];
+            self.var_least[t] = least;
+            self.support[t] = near;
+            self.drift[t] = 0.0;
+            self.var_drift[t] = 0.0;
+            self.floor_at[t] = self.floor;
+            self.var_floor_at[t] = self.var_floor;
+            self.spent[t] = [0.0; 2];
+        }
+        self.account = now;
+        self.var_account = Some(new_var);
+        self.at = model.at();
+        Ok(Some(tile_windows(&changed, grid)))
     }
 
     /// Moves the layer to time `at` under the exponential kernel, past every answer of
@@ -426,6 +695,7 @@ impl HostLayer {
         }
         self.at = at;
         self.account = account_of(model);
+        self.var_account = None;
         // The prior stays the prior: only the tiles an answer reached moved.
         tile_windows(&self.support, grid)
     }
