@@ -10,7 +10,10 @@
 // A fusion runs band by band of rows: `mode` 0 starts the band's accumulator from the
 // geometric layer, mode 1 adds one layer (μ, σ²) with its weight, mode 2 writes the costs;
 // a dispatch covers `cells` cells from word `word0` on (a whole band, or some of its rows:
-// a re-fusion in place).
+// a re-fusion in place). Mode 2 also takes, per 32×32 tile of the map, the least distance
+// of a cell's fused value from a rounding edge, |x − ⌊x⌋ − ½| (cost units), into `margins`
+// by an atomic min of its bits (non-negative f32s order as their bits do); a tile of
+// obstacles alone keeps what it was cleared to (+∞).
 
 // Keep in sync with engine/src/gpu/fuse.rs `FuseParams`.
 struct Params {
@@ -22,6 +25,10 @@ struct Params {
     risk: f32,       // κ
     total: f32,      // w_g + Σ wₖ
     pad1: f32,
+    width: u32,      // the map's width (cells), for a cell's tile
+    tiles_w: u32,    // tiles a row of tiles
+    pad2: u32,
+    pad3: u32,
 }
 
 @group(0) @binding(0) var<uniform> p: Params;
@@ -29,6 +36,7 @@ struct Params {
 @group(0) @binding(2) var<storage, read> layer: array<vec2<f32>>;
 @group(0) @binding(3) var<storage, read_write> acc: array<f32>;
 @group(0) @binding(4) var<storage, read_write> out: array<u32>;
+@group(0) @binding(5) var<storage, read_write> margins: array<atomic<u32>>;
 
 const MAX_NON_OBSTACLE: u32 = 252u;
 
@@ -59,7 +67,11 @@ fn main(
         } else {
             var c = gk;
             if gk <= MAX_NON_OBSTACLE {
-                c = min(u32(floor(acc[cell] / p.total + 0.5)), MAX_NON_OBSTACLE);
+                let x = acc[cell] / p.total;
+                c = min(u32(floor(x + 0.5)), MAX_NON_OBSTACLE);
+                let gi = p.word0 * 4u + cell;
+                let tile = (gi / p.width / 32u) * p.tiles_w + (gi % p.width) / 32u;
+                atomicMin(&margins[tile], bitcast<u32>(abs(x - floor(x) - 0.5)));
             }
             word = word | (c << (8u * k));
         }

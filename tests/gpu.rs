@@ -755,3 +755,68 @@ fn a_replan_repairs_the_kept_field() {
         assert!(repairs >= 15, "{repairs} repairs");
     }
 }
+
+/// The device fusion's per-tile margins (`Backend::fuse_margins`: each 32×32 tile's least
+/// distance of a fused value from a rounding edge, less the f32 slack) against the CPU
+/// fusion's: never more room than the CPU's exact margin (+ f32 rounding of the value,
+/// 1e-4 cost units), never less than it by more than the slack (1e-3) + that rounding;
+/// after a re-fusion in place of some rows (a new layer there) the same, tile by tile.
+/// On a grid whose sides are not multiples of 32, at κ = 0 and κ = 1.
+#[test]
+fn fusion_margins_match_the_cpu() {
+    use amg_engine::backend::{Backend, CpuBackend, FuseInputs};
+    let Some(gpu) = gpu() else { return };
+    let spec = GridSpec::new(150, 70, 0.5, [0.0, 0.0]).unwrap();
+    let mut r = xorshift(7);
+    let geo_map = CostMap::new(spec, random_costs(&mut r, spec.cells(), 10)).unwrap();
+    let first = random_model(11, 40, &spec, GpHyper::default());
+    let second = random_model(12, 40, &spec, GpHyper::default());
+    let mode = PredictMode::Compact { tolerance: 1e-6 };
+    let (tw, th) = (150usize.div_ceil(32), 70usize.div_ceil(32));
+    for risk in [0.0, 1.0] {
+        let mut margins: Vec<Vec<Vec<f64>>> = Vec::new();
+        for backend in [&CpuBackend as &dyn Backend, gpu as &dyn Backend] {
+            let geo = backend.upload_costs(&geo_map).unwrap();
+            let a = backend.predict(&first, &spec, mode, None).unwrap();
+            let b = backend.predict(&second, &spec, mode, None).unwrap();
+            let mut fused = backend.fuse(&geo, 1.0, &[(&a, 2.0)], risk).unwrap();
+            let whole = backend.fuse_margins(&fused).expect("margins").to_vec();
+            // Rows 40..50 (tile row 1) again, from the second layer, the whole width.
+            let inputs = FuseInputs {
+                geometric: &geo,
+                geometric_weight: 1.0,
+                layers: &[(&b, 2.0)],
+                risk,
+            };
+            assert!(
+                backend
+                    .refuse_windows(&mut fused, inputs, &[[40, 50, 0, 150]])
+                    .unwrap()
+            );
+            let again = backend.fuse_margins(&fused).expect("margins").to_vec();
+            margins.push(vec![whole, again]);
+        }
+        for (step, (cpu, dev)) in margins[0].iter().zip(&margins[1]).enumerate() {
+            assert_eq!((cpu.len(), dev.len()), (tw * th, tw * th));
+            for t in 0..tw * th {
+                let (c, d) = (cpu[t], dev[t]);
+                if c.is_infinite() {
+                    assert!(d.is_infinite(), "κ {risk} step {step} tile {t}: {d} vs ∞");
+                    continue;
+                }
+                assert!(
+                    d <= c + 1e-4 && d >= c - 1e-3 - 1e-4,
+                    "κ {risk} step {step} tile {t}: device {d} vs CPU {c}"
+                );
+            }
+        }
+        // The re-fusion moved the margins of tile row 1 (and only there).
+        let moved: Vec<usize> = (0..tw * th)
+            .filter(|&t| margins[0][0][t] != margins[0][1][t])
+            .collect();
+        assert!(
+            !moved.is_empty() && moved.iter().all(|t| t / tw == 1),
+            "{moved:?}"
+        );
+    }
+}

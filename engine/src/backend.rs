@@ -867,8 +867,9 @@ impl Backend for Gpu {
         Ok(Some(self.extend_on_device(d, model, ext)?))
     }
 
-    /// On the device, the mean of every tile an answer reaches (the GPU keeps no fusion
-    /// margins, so no allowance comes); a mirrored layer's on the host, the windows copied.
+    /// On the device, the mean of every tile an answer reaches (a device layer keeps no
+    /// drift bound yet, so the allowance goes unused); a mirrored layer's on the host in
+    /// the tiles its allowance asks for (the device fusion's margins), the windows copied.
     fn predict_mean(
         &self,
         layer: &mut LayerData,
@@ -906,7 +907,19 @@ impl Backend for Gpu {
         Ok(Some(ws))
     }
 
-    /// In place on the device, whole rows of the windows.
+    /// The margins the last device fusion read back (less its f32 slack).
+    fn fuse_margins<'a>(&self, fused: &'a CostsData) -> Option<&'a [f64]> {
+        match &fused.0 {
+            CostsRepr::Device(d) => d
+                .margins
+                .as_ref()
+                .map(|(_, m)| m.as_slice())
+                .filter(|m| !m.is_empty()),
+            CostsRepr::Host(..) => None,
+        }
+    }
+
+    /// In place on the device, whole rows of the windows' tiles.
     fn refuse_windows(
         &self,
         fused: &mut CostsData,
@@ -919,7 +932,11 @@ impl Backend for Gpu {
             .map(|(l, w)| Ok((self.device_layer(l)?, *w)))
             .collect::<Result<_>>()?;
         let geometric = self.device_costs(inputs.geometric)?;
-        let out = self.device_costs(fused)?;
+        let CostsRepr::Device(out) = &mut fused.0 else {
+            return Err(Error::InvalidArgument(
+                "a host cost map was handed to the GPU backend".into(),
+            ));
+        };
         self.refuse_rows_on_device(
             out,
             geometric,

@@ -21,13 +21,29 @@ pub(crate) struct FuseParams {
     risk: f32,
     total: f32,
     pad1: f32,
+    width: u32,
+    tiles_w: u32,
+    pad2: u32,
+    pad3: u32,
 }
+
+/// The tiles of a fusion's margins: the host's 32×32 (`shaders/fuse.wgsl` has it too).
+const MARGIN_TILE: usize = crate::gp::TILE;
+
+/// What a device fusion's margins give up for f32 (cost units): the fused value is
+/// accumulated, divided and rounded in f32 (each within a few ulps of 252, ~1e-5), so a
+/// margin is trusted only beyond this.
+pub(crate) const FUSE_SLACK: f64 = 1e-3;
 
 /// A u8 cost map on the device, four cells to a u32 word, row-major.
 #[derive(Debug)]
 pub struct DeviceCosts {
     pub(crate) spec: GridSpec,
     pub(crate) buffer: super::Pooled,
+    /// For a fused map: per 32×32 tile (row-major) its least distance of a cell's fused
+    /// value from a rounding edge less [`FUSE_SLACK`] (cost units, 0 at least; infinite
+    /// for a tile of obstacles alone), on the device and as read back.
+    pub(crate) margins: Option<(super::Pooled, Vec<f64>)>,
 }
 
 impl DeviceCosts {
@@ -62,6 +78,7 @@ impl Gpu {
         Ok(DeviceCosts {
             spec: *costs.spec(),
             buffer: self.upload("costs", &words),
+            margins: None,
         })
     }
 
@@ -174,25 +191,46 @@ impl Gpu {
         if self.poison {
             self.fill(&out, super::POISON);
         }
-        self.fuse_rows(&out, geometric, geometric_weight, layers, risk, None)?;
-        Ok(DeviceCosts { spec, buffer: out })
+        let tiles = spec.width().div_ceil(MARGIN_TILE) * spec.height().div_ceil(MARGIN_TILE);
+        let margins = self.storage(
+            "fuse margins",
+            tiles as u64 * 4,
+            wgpu::BufferUsages::empty(),
+        )?;
+        let mut fused = DeviceCosts {
+            spec,
+            buffer: out,
+            margins: Some((margins, Vec::new())),
+        };
+        self.fuse_rows(&mut fused, geometric, geometric_weight, layers, risk, None)?;
+        Ok(fused)
     }
 
     /// Fuses `fused` again in place in the rows of `windows` (`[row0, row1, col0, col1]`;
     /// whole rows are fused, every cell the value a whole fusion gives).
     pub(crate) fn refuse_rows_on_device(
         &self,
-        fused: &DeviceCosts,
+        fused: &mut DeviceCosts,
         geometric: &DeviceCosts,
         geometric_weight: f64,
         layers: &[(&DeviceLayer, f64)],
         risk: f64,
         windows: &[[usize; 4]],
     ) -> Result<()> {
+        // Whole rows of tiles, so that each tile's margin is taken over all its cells.
+        let h = fused.spec.height();
         let mut rows: Vec<(usize, usize)> = windows
             .iter()
             .filter(|w| w[0] < w[1] && w[2] < w[3])
-            .map(|w| (w[0], w[1].min(fused.spec.height())))
+            .map(|w| {
+                (
+                    w[0] / MARGIN_TILE * MARGIN_TILE,
+                    w[1].min(h)
+                        .div_ceil(MARGIN_TILE)
+                        .saturating_mul(MARGIN_TILE)
+                        .min(h),
+                )
+            })
             .collect();
         rows.sort_unstable();
         let mut merged: Vec<(usize, usize)> = Vec::with_capacity(rows.len());
@@ -208,7 +246,7 @@ impl Gpu {
             ));
         }
         self.fuse_rows(
-            &fused.buffer,
+            fused,
             geometric,
             geometric_weight,
             layers,
@@ -217,11 +255,11 @@ impl Gpu {
         )
     }
 
-    /// The fusion into `out`, band by band: every row, or the row ranges given (sorted,
-    /// disjoint).
+    /// The fusion into `fused`, band by band: every row, or the row ranges given (sorted,
+    /// disjoint, whole rows of tiles), and the margins of the tiles fused, read back.
     fn fuse_rows(
         &self,
-        out: &wgpu::Buffer,
+        fused: &mut DeviceCosts,
         geometric: &DeviceCosts,
         geometric_weight: f64,
         layers: &[(&DeviceLayer, f64)],
@@ -247,6 +285,31 @@ impl Gpu {
             }
         }
         let placeholder = self.upload("no layer", &[0.0f32; 2]);
+        let tiles_w = w.div_ceil(MARGIN_TILE);
+        let tiles = tiles_w * spec.height().div_ceil(MARGIN_TILE);
+        let Some((margins, _)) = &fused.margins else {
+            return Err(Error::InvalidArgument(
+                "a cost map with no margins was handed to the fusion".into(),
+            ));
+        };
+        // The tiles to fuse start from +∞ (each tile row's words are contiguous).
+        let inf = f32::INFINITY.to_bits();
+        let tile_rows: Vec<(usize, usize)> = match ranges {
+            None => vec![(0, spec.height().div_ceil(MARGIN_TILE))],
+            Some(rs) => rs
+                .iter()
+                .map(|&(a, b)| (a / MARGIN_TILE, b.div_ceil(MARGIN_TILE)))
+                .collect(),
+        };
+        for &(t0, t1) in &tile_rows {
+            let words = vec![inf; (t1 - t0) * tiles_w];
+            self.queue.write_buffer(
+                margins,
+                (t0 * tiles_w * 4) as u64,
+                bytemuck::cast_slice(&words),
+            );
+        }
+        let out = &fused.buffer;
         let mut enc = self.device.create_command_encoder(&Default::default());
         for row0 in (0..spec.height()).step_by(rows_per_band) {
             let rows = rows_per_band.min(spec.height() - row0);
@@ -298,11 +361,15 @@ impl Gpu {
                         risk: risk as f32,
                         total: total as f32,
                         pad1: 0.0,
+                        width: w as u32,
+                        tiles_w: tiles_w as u32,
+                        pad2: 0,
+                        pad3: 0,
                     };
                     let uni = self.uniform("fuse params", &params);
                     let bg = self.bind(
                         &self.pipelines.fuse,
-                        &[&uni, &geometric.buffer, layer, &acc, out],
+                        &[&uni, &geometric.buffer, layer, &acc, out, margins],
                     );
                     let mut pass = enc.begin_compute_pass(&Default::default());
                     pass.set_pipeline(&self.pipelines.fuse);
@@ -318,6 +385,14 @@ impl Gpu {
             }
         }
         self.queue.submit([enc.finish()]);
+        let bits: Vec<u32> = self.read(margins, 0, tiles as u64 * 4)?;
+        let host: Vec<f64> = bits
+            .iter()
+            .map(|b| (f64::from(f32::from_bits(*b)) - FUSE_SLACK).max(0.0))
+            .collect();
+        if let Some((_, kept)) = &mut fused.margins {
+            *kept = host;
+        }
         Ok(())
     }
 
@@ -355,7 +430,7 @@ mod tests {
 
     #[test]
     fn params_match_the_shader_layout() {
-        assert_eq!(std::mem::size_of::<FuseParams>(), 32);
+        assert_eq!(std::mem::size_of::<FuseParams>(), 48);
     }
 
     #[test]
