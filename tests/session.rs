@@ -452,7 +452,19 @@ fn incremental_within_the_bound_compact_in_time() {
 /// the reached tiles would do.
 #[test]
 fn tile_skips_keep_every_cost_map_equal_to_the_batch() {
-    tile_skips(0.0);
+    tile_skips(Box::new(CpuBackend), 0.0, yard(256, 0.25), 240, 0.0);
+}
+
+/// The same on the GPU backend: the device layer's drift bound against the device
+/// fusion's margins (`advance_mean_on_device`); the cost map the CPU batch's but for cells
+/// within `126·(3τ + 3·1e-4)` (the device mean's error, twice, and the batch's) of an
+/// edge, + 2e-3 cost units (f32 fusion). Before, every tile an answer reaches was
+/// predicted again at each new time.
+#[test]
+fn tile_skips_on_the_gpu_keep_every_cost_map_equal_to_the_batch() {
+    let Some(_) = common::gpu() else { return };
+    let gpu = common::own_gpu().unwrap();
+    tile_skips(Box::new(gpu), 0.0, yard(256, 0.25), 240, GPU_GP_TOL);
 }
 
 /// The same where the cost map reads the deviation too (κ = 1, `clamp(μ + σ, 0, 1)`):
@@ -461,12 +473,22 @@ fn tile_skips_keep_every_cost_map_equal_to_the_batch() {
 /// Before, each new time predicted the whole layer again (share 1.0).
 #[test]
 fn tile_skips_at_risk_keep_every_cost_map_equal_to_the_batch() {
-    tile_skips(1.0);
+    tile_skips(Box::new(CpuBackend), 1.0, yard(256, 0.25), 240, 0.0);
 }
 
-fn tile_skips(risk: f64) {
-    let occ = yard(256, 0.25);
-    let obs = answers(240, 64.0, 21);
+/// Answers one at a time into a session on `backend` at risk κ, checking every 20th cost
+/// map from the 40th against a batch on the CPU: cells may differ only where the batch's
+/// value is within `126·(3τ + 3·device_err)·(1 + κ)` of a rounding edge (+ 2e-3 where the
+/// device fuses in f32).
+fn tile_skips(
+    backend: Box<dyn Backend>,
+    risk: f64,
+    occ: OccupancyGrid,
+    count: usize,
+    device_err: f64,
+) {
+    let side = occ.spec().width() as f64 * occ.spec().resolution();
+    let obs = answers(count, side, 21);
     let tau = 1e-6;
     let hyper = GpHyper {
         time_kernel: TimeKernel::Gaussian,
@@ -481,9 +503,10 @@ fn tile_skips(risk: f64) {
         risk,
         ..SessionParams::default()
     };
-    let mut s = Session::new(&occ, params, Box::new(CpuBackend)).unwrap();
+    let mut s = Session::new(&occ, params, backend).unwrap();
     let layer = s.add_gp_layer(spec);
     let (mut predicted, mut reached) = (0u64, 0u64);
+    let slack = if device_err > 0.0 { 2e-3 } else { 1e-9 };
     let cells = occ.spec().cells() as u64;
     let mut checked = 0;
     for (i, o) in obs.iter().enumerate() {
@@ -512,7 +535,7 @@ fn tile_skips(risk: f64) {
                     let v = (geo.data()[k] as f64 + 252.0 * l) / 2.0;
                     let edge = (v - v.floor() - 0.5).abs();
                     assert!(
-                        edge <= 126.0 * 3.0 * tau * (1.0 + risk) + 1e-9,
+                        edge <= 126.0 * 3.0 * (tau + device_err) * (1.0 + risk) + slack,
                         "answer {i}: cell {k}: {a} vs batch {b}, batch value {v} is {edge:e} from a rounding edge"
                     );
                 }
@@ -520,7 +543,7 @@ fn tile_skips(risk: f64) {
             checked += 1;
         }
     }
-    assert!(checked >= 9);
+    assert!(checked >= (count - 40) / 20);
     let share = predicted as f64 / reached as f64;
     println!(
         "tile skips at κ = {risk}: the layer predicted again on {share:.3} of the grid per answer"

@@ -867,9 +867,9 @@ impl Backend for Gpu {
         Ok(Some(self.extend_on_device(d, model, ext)?))
     }
 
-    /// On the device, the mean of every tile an answer reaches (a device layer keeps no
-    /// drift bound yet, so the allowance goes unused); a mirrored layer's on the host in
-    /// the tiles its allowance asks for (the device fusion's margins), the windows copied.
+    /// On the device, the mean of the tiles whose drift bound reaches the allowance (the
+    /// device fusion's margins; every tile an answer reaches without one); a mirrored
+    /// layer's on the host, the windows copied.
     fn predict_mean(
         &self,
         layer: &mut LayerData,
@@ -887,7 +887,9 @@ impl Backend for Gpu {
         if d.spec != *grid {
             return Ok(None);
         }
-        Ok(Some(self.advance_mean_on_device(d, model)?))
+        Ok(Some(
+            self.advance_mean_on_device(d, model, retired, allowance)?,
+        ))
     }
 
     /// A mirrored layer by the exponential kernel's Markov property on the host (as the

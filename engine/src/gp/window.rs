@@ -51,16 +51,8 @@ pub struct HostLayer {
     /// Per tile: whether any answer reaches it (elsewhere the layer is the prior exactly,
     /// so time moving on changes nothing there).
     support: Vec<bool>,
-    /// Per answer of the model the mean was last brought to: its point and `σf²·αᵢ·wᵢ`,
-    /// its weight in the mean (`μ − m = Σᵢ σf²αᵢwᵢ·exp(−|q − xᵢ|²/2ℓ²)`).
-    account: Vec<([f64; 2], f64)>,
-    /// Per tile: a bound on how far the exact mean has moved since the tile's mean was
-    /// last predicted (see [`HostLayer::advance_mean`]).
-    drift: Vec<f64>,
-    /// What the drift leaves out at every cell, summed over the advances, and its value
-    /// when each tile was last predicted.
-    floor: f64,
-    floor_at: Vec<f64>,
+    /// The mean's drift since each tile was predicted (see [`HostLayer::advance_mean`]).
+    mean_drift: MeanDrift,
     /// The bounds of the prediction this layer was made from (a local model's).
     base_bounds: Option<[f64; 2]>,
     /// The variance's account of the dense model the variance last followed, kept only
@@ -178,6 +170,104 @@ impl VarAccount {
 /// `answers × DRIFT_ETA` there, far below the compact path's τ = 1e-6).
 pub const DRIFT_ETA: f64 = 1e-13;
 
+/// The mean's drift bound, tile by tile, for a layer that skips tiles as time passes (the
+/// host's [`HostLayer`] and the device's layers keep one each).
+#[derive(Debug, Clone)]
+pub(crate) struct MeanDrift {
+    /// Per answer of the model the mean was last brought to: its point and `σf²·αᵢ·wᵢ`,
+    /// its weight in the mean (`μ − m = Σᵢ σf²αᵢwᵢ·exp(−|q − xᵢ|²/2ℓ²)`).
+    account: Vec<([f64; 2], f64)>,
+    /// Per tile: a bound on how far the exact mean has moved since the tile's mean was
+    /// last predicted.
+    drift: Vec<f64>,
+    /// What the drift leaves out at every cell, summed over the advances, and its value
+    /// when each tile was last predicted.
+    floor: f64,
+    floor_at: Vec<f64>,
+}
+
+impl MeanDrift {
+    /// A layer of `tiles` tiles just predicted from `model` (`None`: given as it is).
+    pub(crate) fn new(model: Option<&GpModel>, tiles: usize) -> Self {
+        MeanDrift {
+            account: model.map(account_of).unwrap_or_default(),
+            drift: vec![0.0; tiles],
+            floor: 0.0,
+            floor_at: vec![0.0; tiles],
+        }
+    }
+
+    /// The mean follows `model` now (an update in place, within its budgets).
+    pub(crate) fn follow(&mut self, model: &GpModel) {
+        self.account = account_of(model);
+    }
+
+    /// Where the model (whose account is `now`) keeps this account's answers after
+    /// `retired` of the oldest went, in order: how many it keeps; `None` otherwise.
+    fn kept_of(&self, now: &[([f64; 2], f64)], retired: usize) -> Option<usize> {
+        let old = &self.account;
+        let kept = old.len().saturating_sub(retired);
+        (retired <= old.len()
+            && kept <= now.len()
+            && (0..kept).all(|j| old[retired + j].0 == now[j].0))
+        .then_some(kept)
+    }
+
+    /// Brings the account to `model` with `retired` of its oldest answers gone; with
+    /// the answers in order, adds the mean's move to each tile's drift and returns how
+    /// many answers were kept (`None`: no bound, every tile is to be predicted).
+    pub(crate) fn advance(
+        &mut self,
+        model: &GpModel,
+        grid: &GridSpec,
+        retired: usize,
+    ) -> Option<usize> {
+        let now = account_of(model);
+        let Some(kept) = self.kept_of(&now, retired) else {
+            self.account = now;
+            return None;
+        };
+        let old = &self.account;
+        let changes =
+            old[..retired]
+                .iter()
+                .map(|(p, a)| (*p, a.abs()))
+                .chain(now.iter().enumerate().map(|(j, (p, a))| {
+                    let before = if j < kept { old[retired + j].1 } else { 0.0 };
+                    (*p, (a - before).abs())
+                }));
+        self.floor += scatter_drift(&mut self.drift, grid, model, changes);
+        self.account = now;
+        Some(kept)
+    }
+
+    /// Tile `t`'s bound on how far the exact mean has moved since it was predicted.
+    pub(crate) fn moved(&self, t: usize) -> f64 {
+        self.drift[t] + (self.floor - self.floor_at[t])
+    }
+
+    /// Whether no answer's move reached tile `t` since it was predicted.
+    pub(crate) fn still(&self, t: usize) -> bool {
+        self.drift[t] == 0.0
+    }
+
+    /// Tile `t` was predicted again: its drift starts afresh.
+    pub(crate) fn reset(&mut self, t: usize) {
+        self.drift[t] = 0.0;
+        self.floor_at[t] = self.floor;
+    }
+
+    /// The number of tiles.
+    pub(crate) fn tiles(&self) -> usize {
+        self.drift.len()
+    }
+
+    /// The account's answers' points.
+    fn points(&self) -> impl Iterator<Item = &[f64; 2]> {
+        self.account.iter().map(|(p, _)| p)
+    }
+}
+
 /// Each answer's point and weight in the mean, `σf²·αᵢ·wᵢ`, for the drift bound.
 fn account_of(model: &GpModel) -> Vec<([f64; 2], f64)> {
     let sf2 = model.hyper().signal_var;
@@ -273,10 +363,7 @@ impl HostLayer {
             spent: vec![[0.0; 2]; tiles],
             variance_stale: false,
             support,
-            account: account_of(model),
-            drift: vec![0.0; tiles],
-            floor: 0.0,
-            floor_at: vec![0.0; tiles],
+            mean_drift: MeanDrift::new(Some(model), tiles),
             var_account: None,
             var_drift: vec![0.0; tiles],
             var_floor: 0.0,
@@ -295,10 +382,7 @@ impl HostLayer {
             spent: vec![[0.0; 2]; tiles],
             variance_stale: false,
             support: vec![true; tiles],
-            account: Vec::new(),
-            drift: vec![0.0; tiles],
-            floor: 0.0,
-            floor_at: vec![0.0; tiles],
+            mean_drift: MeanDrift::new(None, tiles),
             base_bounds: None,
             var_account: None,
             var_drift: vec![0.0; tiles],
@@ -360,7 +444,7 @@ impl HostLayer {
         }
         // The mean now follows the extended model (within the budgets charged above); the
         // variance too, but not the variance's account.
-        self.account = account_of(model);
+        self.mean_drift.follow(model);
         self.var_account = None;
         if let Some(g) = model.grown_bounds() {
             let t = self.tolerance;
@@ -446,42 +530,10 @@ impl HostLayer {
         self.variance_stale
     }
 
-    /// How many of this layer's answers `now` (a model's account) keeps after `retired` of
-    /// the oldest went, where the rest are in order; `None` where they are not.
-    fn kept_of(&self, now: &[([f64; 2], f64)], retired: usize) -> Option<usize> {
-        let old = &self.account;
-        let kept = old.len().saturating_sub(retired);
-        (retired <= old.len()
-            && kept <= now.len()
-            && (0..kept).all(|j| old[retired + j].0 == now[j].0))
-        .then_some(kept)
-    }
-
-    /// Adds the mean's move from this layer's account to `now` to each tile's drift bound.
-    fn add_mean_drift(
-        &mut self,
-        now: &[([f64; 2], f64)],
-        retired: usize,
-        kept: usize,
-        grid: &GridSpec,
-        model: &GpModel,
-    ) {
-        let old = &self.account;
-        let changes =
-            old[..retired]
-                .iter()
-                .map(|(p, a)| (*p, a.abs()))
-                .chain(now.iter().enumerate().map(|(j, (p, a))| {
-                    let before = if j < kept { old[retired + j].1 } else { 0.0 };
-                    (*p, (a - before).abs())
-                }));
-        self.floor += scatter_drift(&mut self.drift, grid, model, changes);
-    }
-
     /// Tile `t`'s bound on how far its mean is from the exact one now: the drift since it
     /// was predicted, the floor, the budget spent and the two predictions' τ.
     fn mean_error(&self, t: usize) -> f64 {
-        self.drift[t] + (self.floor - self.floor_at[t]) + self.spent[t][0] + 2.0 * self.tolerance
+        self.mean_drift.moved(t) + self.spent[t][0] + 2.0 * self.tolerance
     }
 
     /// Brings the mean to `model` (a new time, new answers, `retired` of the oldest gone:
@@ -512,22 +564,25 @@ impl HostLayer {
         retired: usize,
         allowance: Option<&[f64]>,
     ) -> Result<Vec<[usize; 4]>> {
-        let now = account_of(model);
-        let tiles = self.drift.len();
-        let kept = self.kept_of(&now, retired);
-        let update: Vec<bool> = match (allowance, kept) {
-            (Some(allow), Some(kept)) if allow.len() == tiles => {
-                self.add_mean_drift(&now, retired, kept, grid, model);
-                (0..tiles)
-                    .map(|t| {
-                        if self.drift[t] == 0.0 && !self.support[t] {
-                            // No answer reaches it: the prior, exactly, then and now.
-                            return false;
-                        }
-                        self.mean_error(t) >= allow[t]
-                    })
-                    .collect()
+        let tiles = self.mean_drift.tiles();
+        let allow = allowance.filter(|a| a.len() == tiles);
+        let bounded = match allow {
+            Some(_) => self.mean_drift.advance(model, grid, retired).is_some(),
+            None => {
+                self.mean_drift.follow(model);
+                false
             }
+        };
+        let update: Vec<bool> = match allow {
+            Some(allow) if bounded => (0..tiles)
+                .map(|t| {
+                    if self.mean_drift.still(t) && !self.support[t] {
+                        // No answer reaches it: the prior, exactly, then and now.
+                        return false;
+                    }
+                    self.mean_error(t) >= allow[t]
+                })
+                .collect(),
             _ => vec![true; tiles],
         };
         let support = model.predict_mean_tiles(
@@ -541,11 +596,9 @@ impl HostLayer {
             changed[t] = support[t] || self.support[t];
             // The variance, when predicted again, is the prior wherever no answer reaches.
             self.support[t] = changed[t];
-            self.drift[t] = 0.0;
-            self.floor_at[t] = self.floor;
+            self.mean_drift.reset(t);
             self.spent[t] = [0.0; 2];
         }
-        self.account = now;
         self.at = model.at();
         self.variance_stale = true;
         self.var_account = None;
@@ -575,18 +628,25 @@ impl HostLayer {
         let Some(new_var) = VarAccount::of(model) else {
             return Ok(None);
         };
-        let now = account_of(model);
-        let tiles = self.drift.len();
-        let kept = self.kept_of(&now, retired);
-        let old = &self.account;
+        let tiles = self.mean_drift.tiles();
+        // The variance's account must be of the answers the mean's is.
         let var_aligned = self.var_account.take().filter(|v| {
-            kept.is_some()
-                && v.points.len() == old.len()
-                && v.points.iter().zip(old).all(|(p, (q, _))| p == q)
+            allowance.len() == tiles
+                && v.points.len() == self.mean_drift.points().count()
+                && v.points
+                    .iter()
+                    .zip(self.mean_drift.points())
+                    .all(|(p, q)| p == q)
         });
+        let kept = match var_aligned {
+            Some(_) => self.mean_drift.advance(model, grid, retired),
+            None => {
+                self.mean_drift.follow(model);
+                None
+            }
+        };
         let update: Vec<bool> = match (var_aligned, kept) {
-            (Some(old_var), Some(kept)) if allowance.len() == tiles => {
-                self.add_mean_drift(&now, retired, kept, grid, model);
+            (Some(old_var), Some(kept)) => {
                 let sf2 = model.hyper().signal_var;
                 let var_changes = old_var
                     .changes(&new_var, retired, kept, &model.hyper().kernel(), sf2 * sf2)
@@ -595,7 +655,8 @@ impl HostLayer {
                 self.var_floor += scatter_drift(&mut self.var_drift, grid, model, var_changes);
                 (0..tiles)
                     .map(|t| {
-                        if self.drift[t] == 0.0 && self.var_drift[t] == 0.0 && !self.support[t] {
+                        if self.mean_drift.still(t) && self.var_drift[t] == 0.0 && !self.support[t]
+                        {
                             // No answer reaches it: the prior, exactly, then and now.
                             return false;
                         }
@@ -664,13 +725,11 @@ impl HostLayer {
             changed[t] = near || self.support[t];
             self.var_least[t] = least;
             self.support[t] = near;
-            self.drift[t] = 0.0;
+            self.mean_drift.reset(t);
             self.var_drift[t] = 0.0;
-            self.floor_at[t] = self.floor;
             self.var_floor_at[t] = self.var_floor;
             self.spent[t] = [0.0; 2];
         }
-        self.account = now;
         self.var_account = Some(new_var);
         self.at = model.at();
         Ok(Some(tile_windows(&changed, grid)))
@@ -694,7 +753,7 @@ impl HostLayer {
             *s = [s[0] * f, s[1] * f * f];
         }
         self.at = at;
-        self.account = account_of(model);
+        self.mean_drift.follow(model);
         self.var_account = None;
         // The prior stays the prior: only the tiles an answer reached moved.
         tile_windows(&self.support, grid)

@@ -65,7 +65,13 @@ pub struct DeviceLayer {
     pub(crate) variance_stale: bool,
     /// A local model's bounds (its layer predicted on the host and uploaded).
     pub(crate) bounds: Option<[f64; 2]>,
+    /// The mean's drift bound since each 32×32 tile was predicted (as the host's).
+    pub(crate) mean_drift: crate::gp::MeanDrift,
 }
+
+/// How far a device prediction's mean may be from the exact posterior's (f32 sums of the
+/// answers' terms; the bound the GPU tests hold the device to against the CPU reference).
+pub(crate) const DEVICE_MEAN_ERROR: f64 = 1e-4;
 
 impl DeviceLayer {
     /// A layer given as it is (uploaded), kept exactly.
@@ -82,6 +88,7 @@ impl DeviceLayer {
             support: vec![true; tiles],
             variance_stale: false,
             bounds: None,
+            mean_drift: crate::gp::MeanDrift::new(None, tiles),
         }
     }
 
@@ -138,6 +145,7 @@ impl Gpu {
         let used = self.predict_into(model, grid, &radii, radius, &mut bands, None)?;
         let tiles = grid.height().div_ceil(TILE) * grid.width().div_ceil(TILE);
         let support = reached(model, grid, &radii);
+        let tiles32 = support.len();
         Ok(DeviceLayer {
             spec: *grid,
             bands,
@@ -148,6 +156,7 @@ impl Gpu {
             support,
             variance_stale: false,
             bounds: None,
+            mean_drift: crate::gp::MeanDrift::new(Some(model), tiles32),
         })
     }
 
@@ -173,32 +182,67 @@ impl Gpu {
         if !plan.windows.is_empty() {
             self.repredict_tiles(layer, model, &plan.changed(), false)?;
         }
+        // The mean follows the extended model (within the budgets charged).
+        layer.mean_drift.follow(model);
         Ok(plan.windows)
     }
 
-    /// Brings `layer`'s mean to `model` on the device: every 32×32 tile that an answer
-    /// reaches, now or before, has its mean predicted again (the variance is left stale);
-    /// the windows of those tiles.
+    /// Brings `layer`'s mean to `model` (the model it followed less its `retired` oldest
+    /// answers, then new ones, at a new time) on the device, the variance left stale: with
+    /// `allowance` (per 32×32 tile, how far the mean may move before a fused cost could
+    /// change: the device fusion's margins) the tiles an answer reaches, now or before,
+    /// whose drift bound (`gp::MeanDrift`, as the host's) plus the budgets, τ and the two
+    /// device predictions' [`DEVICE_MEAN_ERROR`] reaches it; without, every such tile.
+    /// Returns the windows of the tiles predicted again.
     pub(crate) fn advance_mean_on_device(
         &self,
         layer: &mut DeviceLayer,
         model: &GpModel,
+        retired: usize,
+        allowance: Option<&[f64]>,
     ) -> Result<Vec<[usize; 4]>> {
         let grid = layer.spec;
         let (radii, _) = model.mode_radii(layer.mode)?;
-        let marked: Vec<bool> = reached(model, &grid, &radii)
-            .iter()
-            .zip(&layer.support)
-            .map(|(now, before)| *now || *before)
+        let tiles = layer.mean_drift.tiles();
+        let allow = allowance.filter(|a| a.len() == tiles);
+        let bounded = match allow {
+            Some(_) => layer.mean_drift.advance(model, &grid, retired).is_some(),
+            None => {
+                layer.mean_drift.follow(model);
+                false
+            }
+        };
+        let tolerance = crate::gp::mode_tolerance(layer.mode);
+        let now = reached(model, &grid, &radii);
+        let marked: Vec<bool> = (0..tiles)
+            .map(|t| {
+                if !(now[t] || layer.support[t]) {
+                    // No answer reaches it, then or now: the prior, exactly.
+                    return false;
+                }
+                match allow {
+                    Some(a) if bounded => {
+                        let err = layer.mean_drift.moved(t)
+                            + layer.spent[t][0]
+                            + 2.0 * tolerance
+                            + 2.0 * DEVICE_MEAN_ERROR;
+                        err >= a[t]
+                    }
+                    _ => true,
+                }
+            })
             .collect();
         self.repredict_tiles(layer, model, &marked, true)?;
-        // The tiles predicted again start their budgets afresh, as the host's do.
-        for (s, _) in layer.spent.iter_mut().zip(&marked).filter(|(_, m)| **m) {
-            *s = [0.0; 2];
+        // The tiles predicted again start their budgets and drift afresh, as the host's do.
+        for t in (0..tiles).filter(|&t| marked[t]) {
+            layer.spent[t] = [0.0; 2];
+            layer.mean_drift.reset(t);
         }
-        layer.support = marked;
+        for (s, n) in layer.support.iter_mut().zip(&now) {
+            *s = *s || *n;
+        }
         layer.variance_stale = true;
-        Ok(crate::gp::tile_windows(&layer.support, &grid))
+        Ok(crate::gp::tile_windows(&marked, &grid))
     }
 
     /// Predicts `model` again, in `layer`'s mode, in the marked 32×32 tiles of `layer`
