@@ -35,7 +35,8 @@
 //! Run: `cargo bench --bench live` (`AMG_LIVE_SIZES=1024` for the smallest case only;
 //! `AMG_LIVE_WORST=1024,4096,8192` for the worst case's sizes, `AMG_LIVE_CASES=worst` or
 //! `=loop` for one case alone; `AMG_LIVE_GPU=1` to add the GPU rows, which on a software
-//! adapter take minutes; `AMG_LIVE_CPU=0` for the GPU rows alone).
+//! adapter take minutes; `AMG_LIVE_CPU=0` for the GPU rows alone; `AMG_LIVE_RISK=κ` for
+//! the worst case's CPU rows at risk κ instead of 0).
 
 mod common;
 
@@ -120,6 +121,16 @@ fn worst_endpoints(n: usize) -> ([f64; 2], [f64; 2]) {
     ([0.03 * side, 0.5 * side], [0.97 * side, 0.5 * side])
 }
 
+/// κ of the worst case's CPU rows: 0 (amg live's default, the case) unless
+/// `AMG_LIVE_RISK` says otherwise (then the cost map reads the deviation too, and a new
+/// time brings mean and variance up in the tiles where either could move a cost).
+fn worst_risk() -> f64 {
+    std::env::var("AMG_LIVE_RISK")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(0.0)
+}
+
 /// amg live's defaults: the Gaussian time kernel at ℓt 480 s, crowd weight 2.
 fn live_layer() -> LayerSpec {
     let mut spec = LayerSpec::new(
@@ -200,8 +211,11 @@ fn worst_case(
         let label = format!("{n}x{n}/{count}answers");
         g.throughput(Throughput::Elements((n * n) as u64));
         // In-process.
-        let mut session =
-            Session::new(&occ, SessionParams::default(), Box::new(CpuBackend)).expect("session");
+        let params = SessionParams {
+            risk: worst_risk(),
+            ..SessionParams::default()
+        };
+        let mut session = Session::new(&occ, params, Box::new(CpuBackend)).expect("session");
         let layer = session.add_gp_layer(live_layer());
         session
             .observe(layer, answers[..count].to_vec())
@@ -298,7 +312,7 @@ fn worst_case(
         let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_amg"))
             .args(["live", "--map"])
             .arg(&yaml)
-            .args(["--backend", "cpu"])
+            .args(["--backend", "cpu", "--risk", &worst_risk().to_string()])
             .stdin(std::process::Stdio::piped())
             .stdout(std::process::Stdio::piped())
             .stderr(std::process::Stdio::null())

@@ -269,3 +269,51 @@ fn repaired_plans_equal_plans_from_scratch_on_moving_ai_maps() {
         assert!(tally.repairs > ops, "{name}: too few repairs: {tally:?}");
     }
 }
+
+/// A cost below every cost the search has seen (the robot's crowd layer at κ ≠ 0 lowers
+/// the least cost of the map with each answer it makes near itself) lowers the heuristic
+/// and is repaired, not searched anew: on a grid of costs 100–180, windows set to costs
+/// 0–40 one after another; the first plan after the first such window, and most of the
+/// rest, a repair (`work.changed` given; the pause rule may make one a new search where a
+/// repair cost more than the first search did), every plan equal to Dijkstra from the
+/// goal on the same map, cost and cells.
+#[test]
+fn a_cost_below_the_least_is_repaired() {
+    let (w, h) = (60, 40);
+    let spec = GridSpec::new(w, h, 0.1, [0.0, 0.0]).unwrap();
+    let mut r = rng(5);
+    let mut costs: Vec<u8> = (0..w * h).map(|_| 100 + (r() % 81) as u8).collect();
+    let params = PlanParams::default();
+    let (start, goal) = ((20, 2), (20, 57));
+    let mut kept = Planner::new(&CostMap::new(spec, costs.clone()).unwrap(), params).unwrap();
+    assert_eq!(kept.replan(start, goal).unwrap().work.changed, None);
+    let mut repairs = 0;
+    for step in 0..8u64 {
+        let (r0, c0) = (5 + (step as usize * 3) % 25, 6 + (step as usize * 7) % 40);
+        let mut changed = Vec::new();
+        for rr in r0..r0 + 6 {
+            for cc in c0..c0 + 6 {
+                costs[rr * w + cc] = (40 - 5 * step) as u8;
+                changed.push((rr * w + cc) as u32);
+            }
+        }
+        let map = CostMap::new(spec, costs.clone()).unwrap();
+        kept.update_cells(&map, params, &changed);
+        let repaired = kept.replan(start, goal).unwrap();
+        assert!(
+            step > 0 || repaired.work.changed.is_some(),
+            "step {step}: a new search, not a repair"
+        );
+        repairs += usize::from(repaired.work.changed.is_some());
+        let fresh = Planner::new(&map, params)
+            .unwrap()
+            .route_from_goal(start, goal)
+            .unwrap();
+        assert_eq!(
+            (repaired.cost.to_bits(), &repaired.cells),
+            (fresh.cost.to_bits(), &fresh.cells),
+            "step {step}"
+        );
+    }
+    assert!(repairs >= 5, "{repairs} repairs of 8");
+}

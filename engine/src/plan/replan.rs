@@ -51,10 +51,11 @@
 //! [`Planner::update_cells`] takes the cells whose cost changed (the fusion knows them);
 //! at the next [`Planner::replan`] each one and its eight neighbours (a changed cell moves
 //! the steps out of each, and without corner cutting the diagonals beside it) get their
-//! `rhs` recomputed, then the withdrawals and the search run. A new goal, a weight below
-//! the heuristic's, or a change to more than [`RESTART_FRACTION`] of the grid starts a new
-//! search instead, and so do the next queries after a repair that cost more than a new
-//! search would (a pause that doubles each time, up to 64 queries).
+//! `rhs` recomputed, then the withdrawals and the search run. A weight below the
+//! heuristic's lowers the heuristic for the query (the costs to the goal stand; the queue is
+//! keyed anew). A new goal or a change to more than [`RESTART_FRACTION`] of the grid starts
+//! a new search instead, and so do the next queries after a repair that cost more than a
+//! new search would (a pause that doubles each time, up to 64 queries).
 
 use super::radix::RadixHeap;
 use super::{Cell, MOVES, Planner, Route};
@@ -84,7 +85,7 @@ pub(crate) struct DStar {
     inv_pw: f64,
     /// The heuristic's cost per cell of octile distance.
     hscale: f64,
-    /// The least weight the heuristic assumes; a lower one restarts the search.
+    /// The least weight the heuristic assumes; a lower one lowers the heuristic.
     least: f64,
     /// The search's epoch: a cell's g and rhs are its own only where its stamp is it, so a
     /// new search clears nothing.
@@ -236,6 +237,21 @@ impl DStar {
         self.restart = false;
         self.set_rhs(goal, 0.0);
         self.open.push(goal as u32);
+    }
+
+    /// Takes a least weight below the heuristic's into the heuristic. The g-values are
+    /// costs to the goal and do not depend on it; the keys do, and the queue is keyed
+    /// anew at each query, from an open list that holds every cell with a finite rhs not
+    /// yet consistent, so a smaller (still consistent) heuristic only lets the search
+    /// expand cells it left for later, before it stops.
+    fn lower_heuristic(&mut self, p: &Planner) {
+        if p.min_weight < self.least {
+            self.least = p.min_weight;
+            self.hscale = p.min_weight * p.spec.resolution() * (1.0 - HEURISTIC_SLACK);
+            if !self.hscale.is_finite() {
+                self.hscale = 0.0;
+            }
+        }
     }
 
     /// `min_j step(i, j) + g(j)`.
@@ -493,12 +509,12 @@ impl Planner {
             }
         }
         self.min_weight = self.min_weight.min(least);
-        self.note_changes(&changed, least);
+        self.note_changes(&changed);
     }
 
-    /// Records padded cells whose weight changed, with their old weights (the least new
-    /// weight `least`), for the incremental search.
-    fn note_changes(&mut self, changed: &[(u32, f64)], least: f64) {
+    /// Records padded cells whose weight changed, with their old weights, for the
+    /// incremental search.
+    fn note_changes(&mut self, changed: &[(u32, f64)]) {
         let limit = (RESTART_FRACTION * self.weights.len() as f64) as usize;
         let Some(d) = self.dstar.as_mut() else {
             return;
@@ -506,11 +522,13 @@ impl Planner {
         if d.restart {
             return;
         }
-        if least < d.least || d.pending.len() + changed.len() > limit {
+        if d.pending.len() + changed.len() > limit {
             d.restart = true;
             d.pending.clear();
             return;
         }
+        // A weight below the heuristic's lowers the heuristic at the next query (see
+        // `DStar::lower_heuristic`), not the costs to the goal found so far.
         d.pending.extend_from_slice(changed);
     }
 
@@ -580,6 +598,7 @@ impl Planner {
             if d.start != s {
                 d.set_start(self.pw, s);
             }
+            d.lower_heuristic(self);
             let (changed, withdrawn) = d.apply_changes(self);
             work.changed = changed;
             work.expanded = withdrawn + d.search(self);
