@@ -60,10 +60,8 @@ pub struct HostLayer {
     /// other change of the variance).
     var_account: Option<VarAccount>,
     /// Per tile: a bound on how far the exact variance has moved since the tile's
-    /// variance was last predicted, and as [`HostLayer::floor`] for it.
-    var_drift: Vec<f64>,
-    var_floor: f64,
-    var_floor_at: Vec<f64>,
+    /// variance was last predicted.
+    var_drift: TileDrift,
     /// Per tile: its least variance when [`HostLayer::advance_both`] last predicted it.
     var_least: Vec<f64>,
 }
@@ -101,8 +99,8 @@ impl VarAccount {
     }
 
     /// Per answer of either account (`old` less its `retired` oldest, then new ones after
-    /// its `kept`): its point and a bound `Rᵢ ≥ Σⱼ |M'ᵢⱼ − Mᵢⱼ|·sⱼ(q)` over both accounts'
-    /// answers j, for every q where answer i's term is scattered. Then
+    /// its `kept`): its point and `σf⁴·Rᵢ` (`sf4` = σf⁴), with `Rᵢ ≥ Σⱼ |M'ᵢⱼ − Mᵢⱼ|·sⱼ(q)`
+    /// over both accounts' answers j for every q where answer i's term is scattered. Then
     /// `|σ'²(q) − σ²(q)| ≤ σf⁴·Σᵢⱼ sᵢ(q)·|ΔMᵢⱼ|·sⱼ(q) ≤ σf⁴·Σᵢ sᵢ(q)·Rᵢ`: the variance's
     /// drift, scattered as the mean's is. i's term is scattered within `rᵢ`, the radius
     /// where `σf⁴·Σⱼ|ΔMᵢⱼ|·sᵢ` falls to η (beyond it, at most η a cell, the floor's), so
@@ -139,7 +137,7 @@ impl VarAccount {
             let mut loose = 0.0;
             row_terms(a, i, &mut |_, d| loose += d);
             if sf4 * loose <= DRIFT_ETA {
-                return (p, loose);
+                return (p, sf4 * loose);
             }
             let r = kernel.radius_for(DRIFT_ETA / (sf4 * loose));
             let mut damped = 0.0;
@@ -149,7 +147,7 @@ impl VarAccount {
                     damped += d * kernel.axis_factor((dist - r).max(0.0));
                 }
             });
-            (p, damped)
+            (p, sf4 * damped)
         };
         (0..retired + n1)
             .into_par_iter()
@@ -170,15 +168,11 @@ impl VarAccount {
 /// `answers × DRIFT_ETA` there, far below the compact path's τ = 1e-6).
 pub const DRIFT_ETA: f64 = 1e-13;
 
-/// The mean's drift bound, tile by tile, for a layer that skips tiles as time passes (the
-/// host's [`HostLayer`] and the device's layers keep one each).
+/// Per tile, a bound on how far a quantity (the mean, the variance) has moved since the
+/// tile was last predicted: the terms scattered to it ([`scatter_drift`]) and what the
+/// scatter leaves out at every cell (the floor), since then.
 #[derive(Debug, Clone)]
-pub(crate) struct MeanDrift {
-    /// Per answer of the model the mean was last brought to: its point and `σf²·αᵢ·wᵢ`,
-    /// its weight in the mean (`μ − m = Σᵢ σf²αᵢwᵢ·exp(−|q − xᵢ|²/2ℓ²)`).
-    account: Vec<([f64; 2], f64)>,
-    /// Per tile: a bound on how far the exact mean has moved since the tile's mean was
-    /// last predicted.
+struct TileDrift {
     drift: Vec<f64>,
     /// What the drift leaves out at every cell, summed over the advances, and its value
     /// when each tile was last predicted.
@@ -186,14 +180,59 @@ pub(crate) struct MeanDrift {
     floor_at: Vec<f64>,
 }
 
+impl TileDrift {
+    fn new(tiles: usize) -> Self {
+        TileDrift {
+            drift: vec![0.0; tiles],
+            floor: 0.0,
+            floor_at: vec![0.0; tiles],
+        }
+    }
+
+    /// Adds `changes` (point, δ ≥ 0) to each tile's drift.
+    fn add(
+        &mut self,
+        grid: &GridSpec,
+        model: &GpModel,
+        changes: impl Iterator<Item = ([f64; 2], f64)>,
+    ) {
+        self.floor += scatter_drift(&mut self.drift, grid, model, changes);
+    }
+
+    /// Tile `t`'s bound on how far the quantity has moved since it was predicted.
+    fn moved(&self, t: usize) -> f64 {
+        self.drift[t] + (self.floor - self.floor_at[t])
+    }
+
+    /// Whether no term reached tile `t` since it was predicted.
+    fn still(&self, t: usize) -> bool {
+        self.drift[t] == 0.0
+    }
+
+    /// Tile `t` was predicted again: its drift starts afresh.
+    fn reset(&mut self, t: usize) {
+        self.drift[t] = 0.0;
+        self.floor_at[t] = self.floor;
+    }
+}
+
+/// The mean's drift bound, tile by tile, for a layer that skips tiles as time passes (the
+/// host's [`HostLayer`] and the device's layers keep one each).
+#[derive(Debug, Clone)]
+pub(crate) struct MeanDrift {
+    /// Per answer of the model the mean was last brought to: its point and `σf²·αᵢ·wᵢ`,
+    /// its weight in the mean (`μ − m = Σᵢ σf²αᵢwᵢ·exp(−|q − xᵢ|²/2ℓ²)`).
+    account: Vec<([f64; 2], f64)>,
+    /// Per tile: how far the exact mean has moved since the tile's mean was predicted.
+    tiles: TileDrift,
+}
+
 impl MeanDrift {
     /// A layer of `tiles` tiles just predicted from `model` (`None`: given as it is).
     pub(crate) fn new(model: Option<&GpModel>, tiles: usize) -> Self {
         MeanDrift {
             account: model.map(account_of).unwrap_or_default(),
-            drift: vec![0.0; tiles],
-            floor: 0.0,
-            floor_at: vec![0.0; tiles],
+            tiles: TileDrift::new(tiles),
         }
     }
 
@@ -213,15 +252,28 @@ impl MeanDrift {
         .then_some(kept)
     }
 
-    /// Brings the account to `model` with `retired` of its oldest answers gone; with
-    /// the answers in order, adds the mean's move to each tile's drift and returns how
-    /// many answers were kept (`None`: no bound, every tile is to be predicted).
-    pub(crate) fn advance(
+    /// Brings the account to `model` with `retired` of its oldest answers gone. Where an
+    /// `allowance` of one value a tile is given and the answers are in order, adds the
+    /// mean's move to each tile's drift and returns the allowance and how many answers
+    /// were kept; otherwise (`None`) there is no bound, and every tile is to be predicted.
+    pub(crate) fn bound<'a>(
         &mut self,
         model: &GpModel,
         grid: &GridSpec,
         retired: usize,
-    ) -> Option<usize> {
+        allowance: Option<&'a [f64]>,
+    ) -> Option<(&'a [f64], usize)> {
+        let allow = allowance.filter(|a| a.len() == self.tiles.drift.len());
+        let Some(allow) = allow else {
+            self.follow(model);
+            return None;
+        };
+        self.advance(model, grid, retired).map(|kept| (allow, kept))
+    }
+
+    /// [`MeanDrift::bound`]'s update of the account and the drift, returning how many
+    /// answers were kept.
+    fn advance(&mut self, model: &GpModel, grid: &GridSpec, retired: usize) -> Option<usize> {
         let now = account_of(model);
         let Some(kept) = self.kept_of(&now, retired) else {
             self.account = now;
@@ -236,30 +288,26 @@ impl MeanDrift {
                     let before = if j < kept { old[retired + j].1 } else { 0.0 };
                     (*p, (a - before).abs())
                 }));
-        self.floor += scatter_drift(&mut self.drift, grid, model, changes);
+        self.tiles.add(grid, model, changes);
         self.account = now;
         Some(kept)
     }
 
-    /// Tile `t`'s bound on how far the exact mean has moved since it was predicted.
-    pub(crate) fn moved(&self, t: usize) -> f64 {
-        self.drift[t] + (self.floor - self.floor_at[t])
+    /// Tile `t`'s bound on how far its mean is from the exact one now: the drift since it
+    /// was predicted, the budget `spent` on it since, and the error `error` of each of
+    /// the two predictions (the tile's and one made now).
+    pub(crate) fn error(&self, t: usize, spent: f64, error: f64) -> f64 {
+        self.tiles.moved(t) + spent + 2.0 * error
     }
 
     /// Whether no answer's move reached tile `t` since it was predicted.
     pub(crate) fn still(&self, t: usize) -> bool {
-        self.drift[t] == 0.0
+        self.tiles.still(t)
     }
 
     /// Tile `t` was predicted again: its drift starts afresh.
     pub(crate) fn reset(&mut self, t: usize) {
-        self.drift[t] = 0.0;
-        self.floor_at[t] = self.floor;
-    }
-
-    /// The number of tiles.
-    pub(crate) fn tiles(&self) -> usize {
-        self.drift.len()
+        self.tiles.reset(t);
     }
 
     /// The account's answers' points.
@@ -365,9 +413,7 @@ impl HostLayer {
             support,
             mean_drift: MeanDrift::new(Some(model), tiles),
             var_account: None,
-            var_drift: vec![0.0; tiles],
-            var_floor: 0.0,
-            var_floor_at: vec![0.0; tiles],
+            var_drift: TileDrift::new(tiles),
             var_least: vec![0.0; tiles],
         })
     }
@@ -385,9 +431,7 @@ impl HostLayer {
             mean_drift: MeanDrift::new(None, tiles),
             base_bounds: None,
             var_account: None,
-            var_drift: vec![0.0; tiles],
-            var_floor: 0.0,
-            var_floor_at: vec![0.0; tiles],
+            var_drift: TileDrift::new(tiles),
             var_least: vec![0.0; tiles],
         }
     }
@@ -533,7 +577,7 @@ impl HostLayer {
     /// Tile `t`'s bound on how far its mean is from the exact one now: the drift since it
     /// was predicted, the floor, the budget spent and the two predictions' τ.
     fn mean_error(&self, t: usize) -> f64 {
-        self.mean_drift.moved(t) + self.spent[t][0] + 2.0 * self.tolerance
+        self.mean_drift.error(t, self.spent[t][0], self.tolerance)
     }
 
     /// Brings the mean to `model` (a new time, new answers, `retired` of the oldest gone:
@@ -564,17 +608,9 @@ impl HostLayer {
         retired: usize,
         allowance: Option<&[f64]>,
     ) -> Result<Vec<[usize; 4]>> {
-        let tiles = self.mean_drift.tiles();
-        let allow = allowance.filter(|a| a.len() == tiles);
-        let bounded = match allow {
-            Some(_) => self.mean_drift.advance(model, grid, retired).is_some(),
-            None => {
-                self.mean_drift.follow(model);
-                false
-            }
-        };
-        let update: Vec<bool> = match allow {
-            Some(allow) if bounded => (0..tiles)
+        let tiles = self.spent.len();
+        let update: Vec<bool> = match self.mean_drift.bound(model, grid, retired, allowance) {
+            Some((allow, _)) => (0..tiles)
                 .map(|t| {
                     if self.mean_drift.still(t) && !self.support[t] {
                         // No answer reaches it: the prior, exactly, then and now.
@@ -609,9 +645,10 @@ impl HostLayer {
     /// mean and the variance are brought to `model` (a dense one) in the tiles where
     /// either's drift could move a fused value by `allowance[t]` (in the layer's fused
     /// units, `clamp(μ + κσ, 0, 1)`): where the mean's error bound `eμ` (as
-    /// [`HostLayer::advance_mean`]'s) and the deviation's
-    /// `eσ = 2τ + √spent_σ² + √(drift_σ² + floor_σ²)` (`|σ − σ'| ≤ √|σ² − σ'²|`, the
-    /// variance's drift from [`VarAccount::changes`]) give `eμ + |κ|·eσ ≥ allowance[t]`;
+    /// [`HostLayer::advance_mean`]'s) and the deviation's `eσ = s + min(√D, D/(σ_least − s))`
+    /// (`s = 2τ + √spent_σ²`, D the variance's drift from [`VarAccount::changes`] with its
+    /// floor, σ_least the tile's least σ when last predicted; `|σ − σ'| ≤ |σ² − σ'²|/(σ + σ')`,
+    /// and `≤ √|σ² − σ'²|`) give `eμ + |κ|·eσ ≥ allowance[t]`;
     /// every tile an answer reaches the first time (no account yet). `None` where it
     /// cannot (a local model, a stale variance): the caller predicts the layer again.
     pub(crate) fn advance_both(
@@ -628,42 +665,33 @@ impl HostLayer {
         let Some(new_var) = VarAccount::of(model) else {
             return Ok(None);
         };
-        let tiles = self.mean_drift.tiles();
+        let tiles = self.spent.len();
         // The variance's account must be of the answers the mean's is.
         let var_aligned = self.var_account.take().filter(|v| {
-            allowance.len() == tiles
-                && v.points.len() == self.mean_drift.points().count()
+            v.points.len() == self.mean_drift.points().count()
                 && v.points
                     .iter()
                     .zip(self.mean_drift.points())
                     .all(|(p, q)| p == q)
         });
-        let kept = match var_aligned {
-            Some(_) => self.mean_drift.advance(model, grid, retired),
-            None => {
-                self.mean_drift.follow(model);
-                None
-            }
-        };
-        let update: Vec<bool> = match (var_aligned, kept) {
-            (Some(old_var), Some(kept)) => {
+        let allowance = var_aligned.is_some().then_some(allowance);
+        let bound = self.mean_drift.bound(model, grid, retired, allowance);
+        let update: Vec<bool> = match (var_aligned, bound) {
+            (Some(old_var), Some((allowance, kept))) => {
                 let sf2 = model.hyper().signal_var;
-                let var_changes = old_var
-                    .changes(&new_var, retired, kept, &model.hyper().kernel(), sf2 * sf2)
-                    .into_iter()
-                    .map(|(p, d)| (p, sf2 * sf2 * d));
-                self.var_floor += scatter_drift(&mut self.var_drift, grid, model, var_changes);
+                let var_changes =
+                    old_var.changes(&new_var, retired, kept, &model.hyper().kernel(), sf2 * sf2);
+                self.var_drift.add(grid, model, var_changes.into_iter());
                 (0..tiles)
                     .map(|t| {
-                        if self.mean_drift.still(t) && self.var_drift[t] == 0.0 && !self.support[t]
-                        {
+                        if self.mean_drift.still(t) && self.var_drift.still(t) && !self.support[t] {
                             // No answer reaches it: the prior, exactly, then and now.
                             return false;
                         }
                         let e_mean = self.mean_error(t);
                         // |σ − σ'| ≤ |σ² − σ'²|/(σ + σ') ≤ min(√D, D/σ) for a drift D.
                         let stored = 2.0 * self.tolerance + self.spent[t][1].sqrt();
-                        let d = self.var_drift[t] + (self.var_floor - self.var_floor_at[t]);
+                        let d = self.var_drift.moved(t);
                         let least = self.var_least[t].sqrt() - stored;
                         let moved = if least > 0.0 {
                             d.sqrt().min(d / least)
@@ -726,8 +754,7 @@ impl HostLayer {
             self.var_least[t] = least;
             self.support[t] = near;
             self.mean_drift.reset(t);
-            self.var_drift[t] = 0.0;
-            self.var_floor_at[t] = self.var_floor;
+            self.var_drift.reset(t);
             self.spent[t] = [0.0; 2];
         }
         self.var_account = Some(new_var);

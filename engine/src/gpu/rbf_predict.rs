@@ -203,16 +203,10 @@ impl Gpu {
     ) -> Result<Vec<[usize; 4]>> {
         let grid = layer.spec;
         let (radii, _) = model.mode_radii(layer.mode)?;
-        let tiles = layer.mean_drift.tiles();
-        let allow = allowance.filter(|a| a.len() == tiles);
-        let bounded = match allow {
-            Some(_) => layer.mean_drift.advance(model, &grid, retired).is_some(),
-            None => {
-                layer.mean_drift.follow(model);
-                false
-            }
-        };
-        let tolerance = crate::gp::mode_tolerance(layer.mode);
+        let tiles = layer.spent.len();
+        let bound = layer.mean_drift.bound(model, &grid, retired, allowance);
+        // Each prediction, the tile's and a new one, within τ and the device's f32 error.
+        let error = crate::gp::mode_tolerance(layer.mode) + DEVICE_MEAN_ERROR;
         let now = reached(model, &grid, &radii);
         let marked: Vec<bool> = (0..tiles)
             .map(|t| {
@@ -220,15 +214,9 @@ impl Gpu {
                     // No answer reaches it, then or now: the prior, exactly.
                     return false;
                 }
-                match allow {
-                    Some(a) if bounded => {
-                        let err = layer.mean_drift.moved(t)
-                            + layer.spent[t][0]
-                            + 2.0 * tolerance
-                            + 2.0 * DEVICE_MEAN_ERROR;
-                        err >= a[t]
-                    }
-                    _ => true,
+                match bound {
+                    Some((a, _)) => layer.mean_drift.error(t, layer.spent[t][0], error) >= a[t],
+                    None => true,
                 }
             })
             .collect();

@@ -229,11 +229,7 @@ impl DStar {
         self.pending.clear();
         self.goal = goal;
         self.set_start(p.pw, start);
-        self.least = p.min_weight;
-        self.hscale = p.min_weight * p.spec.resolution() * (1.0 - HEURISTIC_SLACK);
-        if !self.hscale.is_finite() {
-            self.hscale = 0.0;
-        }
+        self.set_least(p, p.min_weight);
         self.restart = false;
         self.set_rhs(goal, 0.0);
         self.open.push(goal as u32);
@@ -246,11 +242,17 @@ impl DStar {
     /// expand cells it left for later, before it stops.
     fn lower_heuristic(&mut self, p: &Planner) {
         if p.min_weight < self.least {
-            self.least = p.min_weight;
-            self.hscale = p.min_weight * p.spec.resolution() * (1.0 - HEURISTIC_SLACK);
-            if !self.hscale.is_finite() {
-                self.hscale = 0.0;
-            }
+            self.set_least(p, p.min_weight);
+        }
+    }
+
+    /// The heuristic for a least weight `least`: octile cells × `least` × the resolution,
+    /// less [`HEURISTIC_SLACK`] (none where that is not finite).
+    fn set_least(&mut self, p: &Planner, least: f64) {
+        self.least = least;
+        self.hscale = least * p.spec.resolution() * (1.0 - HEURISTIC_SLACK);
+        if !self.hscale.is_finite() {
+            self.hscale = 0.0;
         }
     }
 
