@@ -279,3 +279,46 @@ fn mean_of_tile(tx: u32, ty: u32, lid: vec3<u32>, li: u32, start: u32, count: u3
         out[cell] = vec2<f32>(p.prior_mean + (mu.x - mu.y), out[cell].y);
     }
 }
+
+// tile_least: per 32×32 tile in `list` (grid tile indices, `tiles_x` of them a row of
+// tiles; `n` of them), the least σ² of its cells in this band (rows row0 .. row0 + rows)
+// into least[k]: what the host's bound on the deviation's drift divides by
+// (`VarDrift::marks`). One workgroup per tile; a tile outside the band gives +∞.
+@group(0) @binding(6) var<storage, read_write> least: array<f32>;
+
+const BIG: u32 = 32u;
+const LANES: u32 = 256u;
+var<workgroup> sh_least: array<f32, LANES>;
+
+@compute @workgroup_size(256)
+fn tile_least(
+    @builtin(workgroup_id) wg: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_index) li: u32,
+) {
+    let k = wg.y * nwg.x + wg.x;
+    var m = 3.4028235e38;
+    if k < p.n {
+        let t = list[k];
+        let r0 = (t / p.tiles_x) * BIG;
+        let c0 = (t % p.tiles_x) * BIG;
+        for (var i = li; i < BIG * BIG; i += LANES) {
+            let row = r0 + i / BIG;
+            let col = c0 + i % BIG;
+            if row >= p.row0 && row < p.row0 + p.rows && col < p.width {
+                m = min(m, out[(row - p.row0) * p.width + col].y);
+            }
+        }
+    }
+    sh_least[li] = m;
+    workgroupBarrier();
+    for (var s = LANES / 2u; s > 0u; s = s / 2u) {
+        if li < s {
+            sh_least[li] = min(sh_least[li], sh_least[li + s]);
+        }
+        workgroupBarrier();
+    }
+    if li == 0u && k < p.n {
+        least[k] = sh_least[0];
+    }
+}

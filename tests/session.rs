@@ -452,7 +452,7 @@ fn incremental_within_the_bound_compact_in_time() {
 /// the reached tiles would do.
 #[test]
 fn tile_skips_keep_every_cost_map_equal_to_the_batch() {
-    tile_skips(Box::new(CpuBackend), 0.0, yard(256, 0.25), 240, 0.0);
+    tile_skips(Box::new(CpuBackend), 0.0, yard(256, 0.25), 240, 0.0, false);
 }
 
 /// The same on the GPU backend: the device layer's drift bound against the device
@@ -464,7 +464,7 @@ fn tile_skips_keep_every_cost_map_equal_to_the_batch() {
 fn tile_skips_on_the_gpu_keep_every_cost_map_equal_to_the_batch() {
     let Some(_) = common::gpu() else { return };
     let gpu = common::own_gpu().unwrap();
-    tile_skips(Box::new(gpu), 0.0, yard(256, 0.25), 240, GPU_GP_TOL);
+    tile_skips(Box::new(gpu), 0.0, yard(256, 0.25), 240, GPU_GP_TOL, false);
 }
 
 /// The same where the cost map reads the deviation too (κ = 1, `clamp(μ + σ, 0, 1)`):
@@ -473,22 +473,47 @@ fn tile_skips_on_the_gpu_keep_every_cost_map_equal_to_the_batch() {
 /// Before, each new time predicted the whole layer again (share 1.0).
 #[test]
 fn tile_skips_at_risk_keep_every_cost_map_equal_to_the_batch() {
-    tile_skips(Box::new(CpuBackend), 1.0, yard(256, 0.25), 240, 0.0);
+    tile_skips(Box::new(CpuBackend), 1.0, yard(256, 0.25), 240, 0.0, false);
 }
 
-/// Answers one at a time into a session on `backend` at risk κ, checking every 20th cost
-/// map from the 40th against a batch on the CPU: cells may differ only where the batch's
-/// value is within `126·(3τ + 3·device_err)·(1 + κ)` of a rounding edge (+ 2e-3 where the
-/// device fuses in f32).
+/// κ = 1 where every answer is `free`, the prior mean: the mean stays the prior exactly,
+/// and what moves a cost is the deviation alone (σ falling where answers come, rising
+/// again as they age), so a tile is predicted again only where the variance's drift bound
+/// (`VarDrift::marks`) reaches the margins. On the CPU, then on the GPU backend (the device
+/// layer's bound, each tile's least variance taken on the device; the cost map the CPU
+/// batch's but for cells within `126·(3τ + 3·GPU_GP_TOL)·(1 + κ)` of an edge, + 2e-3).
+/// Before, the device predicted the whole layer at each new time (share 1.0).
+#[test]
+fn tile_skips_of_the_deviation_alone_keep_every_cost_map_equal_to_the_batch() {
+    tile_skips(Box::new(CpuBackend), 1.0, yard(256, 0.25), 120, 0.0, true);
+}
+
+#[test]
+fn tile_skips_at_risk_on_the_gpu_keep_every_cost_map_equal_to_the_batch() {
+    let Some(_) = common::gpu() else { return };
+    let gpu = common::own_gpu().unwrap();
+    tile_skips(Box::new(gpu), 1.0, yard(256, 0.25), 120, GPU_GP_TOL, true);
+}
+
+/// Answers one at a time (every one `free` where asked) into a session on `backend` at
+/// risk κ, checking every 20th cost map from the 40th against a batch on the CPU: cells
+/// may differ only where the batch's value is within `126·(3τ + 3·device_err)·(1 + κ)` of
+/// a rounding edge (+ 2e-3 where the device fuses in f32).
 fn tile_skips(
     backend: Box<dyn Backend>,
     risk: f64,
     occ: OccupancyGrid,
     count: usize,
     device_err: f64,
+    free: bool,
 ) {
     let side = occ.spec().width() as f64 * occ.spec().resolution();
-    let obs = answers(count, side, 21);
+    let mut obs = answers(count, side, 21);
+    if free {
+        for o in &mut obs {
+            o.label = Observation::new(o.x, o.y, 0.0).label;
+        }
+    }
     let tau = 1e-6;
     let hyper = GpHyper {
         time_kernel: TimeKernel::Gaussian,

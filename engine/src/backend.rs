@@ -892,6 +892,33 @@ impl Backend for Gpu {
         ))
     }
 
+    /// On the device, mean and variance of the tiles whose drift bounds reach the
+    /// allowance (`advance_both_on_device`); a mirrored layer's on the host, the windows
+    /// copied.
+    fn predict_both(
+        &self,
+        layer: &mut LayerData,
+        model: &GpModel,
+        grid: &GridSpec,
+        retired: usize,
+        allowance: &[f64],
+        risk: f64,
+    ) -> Result<Option<Vec<[usize; 4]>>> {
+        if let LayerRepr::Mirrored { host, device, .. } = &mut layer.0 {
+            let Some(ws) = host.advance_both(model, grid, retired, allowance, risk)? else {
+                return Ok(None);
+            };
+            self.write_windows(device, &host.layer, &ws)?;
+            return Ok(Some(ws));
+        }
+        let fits = self.host_reason(model).is_none();
+        let d = self.device_layer_mut(layer)?;
+        if d.spec != *grid || !fits {
+            return Ok(None);
+        }
+        self.advance_both_on_device(d, model, retired, allowance, risk)
+    }
+
     /// A mirrored layer by the exponential kernel's Markov property on the host (as the
     /// CPU backend), the windows copied; `None` for a layer on the device.
     fn advance_layer(

@@ -58,7 +58,7 @@ mod window;
 pub use hyperfit::{FitReport, HyperBounds, fit_hyper, lml_and_gradient};
 pub use incremental::Extension;
 pub use window::{DRIFT_ETA, HostLayer, mode_tolerance};
-pub(crate) use window::{MeanDrift, plan_extension, tile_windows};
+pub(crate) use window::{MeanDrift, PredictionError, VarDrift, plan_extension, tile_windows};
 
 use crate::kernel::{Rbf, TimeKernel};
 use crate::observation::Observation;

@@ -55,22 +55,15 @@ pub struct HostLayer {
     mean_drift: MeanDrift,
     /// The bounds of the prediction this layer was made from (a local model's).
     base_bounds: Option<[f64; 2]>,
-    /// The variance's account of the dense model the variance last followed, kept only
-    /// once an update of both is asked for ([`HostLayer::advance_both`]; `None` after any
-    /// other change of the variance).
-    var_account: Option<VarAccount>,
-    /// Per tile: a bound on how far the exact variance has moved since the tile's
-    /// variance was last predicted.
-    var_drift: TileDrift,
-    /// Per tile: its least variance when [`HostLayer::advance_both`] last predicted it.
-    var_least: Vec<f64>,
+    /// The variance's drift bound (see [`HostLayer::advance_both`]).
+    var: VarDrift,
 }
 
 /// What the variance of a dense model is made of, answer by answer: `σ² = σf² −
 /// σf⁴·Σᵢⱼ sᵢ(q)·sⱼ(q)·Mᵢⱼ` with `sᵢ(q) = exp(−|q − xᵢ|²/2ℓ²)` and `Mᵢⱼ = wᵢwⱼBᵢⱼ` (w the
 /// time weights at the prediction time, B = (K + Σ)⁻¹).
 #[derive(Debug, Clone)]
-struct VarAccount {
+pub(crate) struct VarAccount {
     points: Vec<[f64; 2]>,
     /// M, row-major (symmetric).
     m: Vec<f64>,
@@ -213,6 +206,117 @@ impl TileDrift {
     fn reset(&mut self, t: usize) {
         self.drift[t] = 0.0;
         self.floor_at[t] = self.floor;
+    }
+}
+
+/// The errors of one prediction of a layer, for the drift bounds: the mean's, the
+/// tolerance τ of its mode, and the variance's (beyond τ: the device's f32 error).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct PredictionError {
+    pub(crate) mean: f64,
+    pub(crate) tau: f64,
+    pub(crate) variance: f64,
+}
+
+/// The variance's drift bound, tile by tile, for a layer whose cost map reads the
+/// deviation (κ ≠ 0) and that skips tiles as time passes: the account of the dense model
+/// the variance last followed (kept only once an update of both is asked for; `None`
+/// after any other change of the variance), each tile's drift since it was predicted,
+/// and its least variance then. The host's [`HostLayer`] and the device's layers keep one
+/// each.
+#[derive(Debug, Clone)]
+pub(crate) struct VarDrift {
+    account: Option<VarAccount>,
+    tiles: TileDrift,
+    least: Vec<f64>,
+}
+
+impl VarDrift {
+    pub(crate) fn new(tiles: usize) -> Self {
+        VarDrift {
+            account: None,
+            tiles: TileDrift::new(tiles),
+            least: vec![0.0; tiles],
+        }
+    }
+
+    /// The variance changed otherwise than by [`VarDrift::marks`]' tiles: no account.
+    pub(crate) fn forget(&mut self) {
+        self.account = None;
+    }
+
+    /// Which tiles to predict again, mean and variance, to bring a layer to `model` (the
+    /// model it last followed less its `retired` oldest answers, then new ones) so that
+    /// no skipped tile's fused value `clamp(μ + κσ, 0, 1)` (κ = `risk`) moves by its
+    /// `allowance`: a tile whose mean's error bound `eμ` ([`MeanDrift::error`], `mean`
+    /// bringing the mean's account along) and deviation's `eσ = s + min(√D, D/(σ_least −
+    /// s))` give `eμ + |κ|·eσ ≥ allowance[t]`, with `s = 2τ + √spent_σ²`, D the variance's
+    /// drift ([`VarAccount::changes`], with its floor) plus twice the variance's error of a
+    /// prediction, σ_least the tile's least σ when last predicted less that error
+    /// (`|σ − σ'| ≤ |σ² − σ'²|/(σ + σ')`, and `≤ √|σ² − σ'²|`). Every tile where there is no
+    /// account yet (the first such update) or the answers are out of order. Returns the
+    /// marks and the new model's account, for [`VarDrift::follow`] once predicted; `None`
+    /// for a local model (no inverse to account for).
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn marks(
+        &mut self,
+        mean: &mut MeanDrift,
+        model: &GpModel,
+        grid: &GridSpec,
+        retired: usize,
+        allowance: &[f64],
+        risk: f64,
+        spent: &[[f64; 2]],
+        support: &[bool],
+        error: PredictionError,
+    ) -> Option<(Vec<bool>, VarAccount)> {
+        let new = VarAccount::of(model)?;
+        let tiles = spent.len();
+        // The variance's account must be of the answers the mean's is.
+        let aligned = self.account.take().filter(|v| {
+            v.points.len() == mean.points().count()
+                && v.points.iter().zip(mean.points()).all(|(p, q)| p == q)
+        });
+        let allowance = aligned.is_some().then_some(allowance);
+        let update = match (aligned, mean.bound(model, grid, retired, allowance)) {
+            (Some(old), Some((allowance, kept))) => {
+                let sf2 = model.hyper().signal_var;
+                let changes = old.changes(&new, retired, kept, &model.hyper().kernel(), sf2 * sf2);
+                self.tiles.add(grid, model, changes.into_iter());
+                (0..tiles)
+                    .map(|t| {
+                        if mean.still(t) && self.tiles.still(t) && !support[t] {
+                            // No answer reaches it: the prior, exactly, then and now.
+                            return false;
+                        }
+                        let e_mean = mean.error(t, spent[t][0], error.mean);
+                        // |σ − σ'| ≤ |σ² − σ'²|/(σ + σ') ≤ min(√D, D/σ) for a drift D.
+                        let stored = 2.0 * error.tau + spent[t][1].sqrt();
+                        let d = self.tiles.moved(t) + 2.0 * error.variance;
+                        let least = (self.least[t] - error.variance).max(0.0).sqrt() - stored;
+                        let moved = if least > 0.0 {
+                            d.sqrt().min(d / least)
+                        } else {
+                            d.sqrt()
+                        };
+                        e_mean + risk.abs() * (stored + moved) >= allowance[t]
+                    })
+                    .collect()
+            }
+            _ => vec![true; tiles],
+        };
+        Some((update, new))
+    }
+
+    /// Tile `t` was predicted again, its least variance `least`: its drift starts afresh.
+    pub(crate) fn predicted(&mut self, t: usize, least: f64) {
+        self.least[t] = least;
+        self.tiles.reset(t);
+    }
+
+    /// The variance follows the model whose account [`VarDrift::marks`] returned.
+    pub(crate) fn follow(&mut self, account: VarAccount) {
+        self.account = Some(account);
     }
 }
 
@@ -412,9 +516,7 @@ impl HostLayer {
             variance_stale: false,
             support,
             mean_drift: MeanDrift::new(Some(model), tiles),
-            var_account: None,
-            var_drift: TileDrift::new(tiles),
-            var_least: vec![0.0; tiles],
+            var: VarDrift::new(tiles),
         })
     }
 
@@ -430,9 +532,7 @@ impl HostLayer {
             support: vec![true; tiles],
             mean_drift: MeanDrift::new(None, tiles),
             base_bounds: None,
-            var_account: None,
-            var_drift: TileDrift::new(tiles),
-            var_least: vec![0.0; tiles],
+            var: VarDrift::new(tiles),
         }
     }
 
@@ -489,7 +589,7 @@ impl HostLayer {
         // The mean now follows the extended model (within the budgets charged above); the
         // variance too, but not the variance's account.
         self.mean_drift.follow(model);
-        self.var_account = None;
+        self.var.forget();
         if let Some(g) = model.grown_bounds() {
             let t = self.tolerance;
             let base = self.base_bounds.map_or(0.0, |b| b[1]);
@@ -637,20 +737,16 @@ impl HostLayer {
         }
         self.at = model.at();
         self.variance_stale = true;
-        self.var_account = None;
+        self.var.forget();
         Ok(tile_windows(&changed, grid))
     }
 
     /// [`HostLayer::advance_mean`] for a cost map that reads the variance too (κ ≠ 0): the
     /// mean and the variance are brought to `model` (a dense one) in the tiles where
-    /// either's drift could move a fused value by `allowance[t]` (in the layer's fused
-    /// units, `clamp(μ + κσ, 0, 1)`): where the mean's error bound `eμ` (as
-    /// [`HostLayer::advance_mean`]'s) and the deviation's `eσ = s + min(√D, D/(σ_least − s))`
-    /// (`s = 2τ + √spent_σ²`, D the variance's drift from [`VarAccount::changes`] with its
-    /// floor, σ_least the tile's least σ when last predicted; `|σ − σ'| ≤ |σ² − σ'²|/(σ + σ')`,
-    /// and `≤ √|σ² − σ'²|`) give `eμ + |κ|·eσ ≥ allowance[t]`;
-    /// every tile an answer reaches the first time (no account yet). `None` where it
-    /// cannot (a local model, a stale variance): the caller predicts the layer again.
+    /// either's drift could move a fused value (`clamp(μ + κσ, 0, 1)`) by `allowance[t]`
+    /// ([`VarDrift::marks`], the errors of a prediction here τ alone); every tile an
+    /// answer reaches the first time (no account yet). `None` where it cannot (a local
+    /// model, a stale variance): the caller predicts the layer again.
     pub(crate) fn advance_both(
         &mut self,
         model: &GpModel,
@@ -662,49 +758,25 @@ impl HostLayer {
         if self.variance_stale || model.is_local() {
             return Ok(None);
         }
-        let Some(new_var) = VarAccount::of(model) else {
+        let error = PredictionError {
+            mean: self.tolerance,
+            tau: self.tolerance,
+            variance: 0.0,
+        };
+        let Some((update, account)) = self.var.marks(
+            &mut self.mean_drift,
+            model,
+            grid,
+            retired,
+            allowance,
+            risk,
+            &self.spent,
+            &self.support,
+            error,
+        ) else {
             return Ok(None);
         };
         let tiles = self.spent.len();
-        // The variance's account must be of the answers the mean's is.
-        let var_aligned = self.var_account.take().filter(|v| {
-            v.points.len() == self.mean_drift.points().count()
-                && v.points
-                    .iter()
-                    .zip(self.mean_drift.points())
-                    .all(|(p, q)| p == q)
-        });
-        let allowance = var_aligned.is_some().then_some(allowance);
-        let bound = self.mean_drift.bound(model, grid, retired, allowance);
-        let update: Vec<bool> = match (var_aligned, bound) {
-            (Some(old_var), Some((allowance, kept))) => {
-                let sf2 = model.hyper().signal_var;
-                let var_changes =
-                    old_var.changes(&new_var, retired, kept, &model.hyper().kernel(), sf2 * sf2);
-                self.var_drift.add(grid, model, var_changes.into_iter());
-                (0..tiles)
-                    .map(|t| {
-                        if self.mean_drift.still(t) && self.var_drift.still(t) && !self.support[t] {
-                            // No answer reaches it: the prior, exactly, then and now.
-                            return false;
-                        }
-                        let e_mean = self.mean_error(t);
-                        // |σ − σ'| ≤ |σ² − σ'²|/(σ + σ') ≤ min(√D, D/σ) for a drift D.
-                        let stored = 2.0 * self.tolerance + self.spent[t][1].sqrt();
-                        let d = self.var_drift.moved(t);
-                        let least = self.var_least[t].sqrt() - stored;
-                        let moved = if least > 0.0 {
-                            d.sqrt().min(d / least)
-                        } else {
-                            d.sqrt()
-                        };
-                        let e_dev = stored + moved;
-                        e_mean + risk.abs() * e_dev >= allowance[t]
-                    })
-                    .collect()
-            }
-            _ => vec![true; tiles],
-        };
         let (radii, _) = model.mode_radii(predict_mode(self.tolerance))?;
         let (gw, gh) = (grid.width(), grid.height());
         let tw = gw.div_ceil(TILE);
@@ -751,13 +823,12 @@ impl HostLayer {
         let mut changed = vec![false; tiles];
         for (t, near, least) in reached.into_iter().flatten() {
             changed[t] = near || self.support[t];
-            self.var_least[t] = least;
+            self.var.predicted(t, least);
             self.support[t] = near;
             self.mean_drift.reset(t);
-            self.var_drift.reset(t);
             self.spent[t] = [0.0; 2];
         }
-        self.var_account = Some(new_var);
+        self.var.follow(account);
         self.at = model.at();
         Ok(Some(tile_windows(&changed, grid)))
     }
@@ -781,7 +852,7 @@ impl HostLayer {
         }
         self.at = at;
         self.mean_drift.follow(model);
-        self.var_account = None;
+        self.var.forget();
         // The prior stays the prior: only the tiles an answer reached moved.
         tile_windows(&self.support, grid)
     }

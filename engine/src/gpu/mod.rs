@@ -228,6 +228,8 @@ impl std::fmt::Debug for Gpu {
 
 struct Pipelines {
     rbf_predict: wgpu::ComputePipeline,
+    /// `rbf_predict.wgsl`'s entry point `tile_least`.
+    tile_least: wgpu::ComputePipeline,
     fuse: wgpu::ComputePipeline,
     path_field: wgpu::ComputePipeline,
     path_field_ordered: wgpu::ComputePipeline,
@@ -352,6 +354,7 @@ impl Gpu {
         let make = |name: &str| make_with(name, &[]);
         let pipelines = Pipelines {
             rbf_predict: make("rbf_predict")?,
+            tile_least: make_entry("rbf_predict", "tile_least", &[])?,
             fuse: make("fuse")?,
             path_field: make("path_field")?,
             path_field_ordered: make_with(

@@ -67,11 +67,17 @@ pub struct DeviceLayer {
     pub(crate) bounds: Option<[f64; 2]>,
     /// The mean's drift bound since each 32×32 tile was predicted (as the host's).
     pub(crate) mean_drift: crate::gp::MeanDrift,
+    /// The variance's, where a cost map reads it ([`Gpu::advance_both_on_device`]).
+    pub(crate) var_drift: crate::gp::VarDrift,
 }
 
 /// How far a device prediction's mean may be from the exact posterior's (f32 sums of the
 /// answers' terms; the bound the GPU tests hold the device to against the CPU reference).
 pub(crate) const DEVICE_MEAN_ERROR: f64 = 1e-4;
+
+/// How far a device prediction's variance may be from the exact posterior's (f32 sums of
+/// the chunk pairs' terms; the bound the GPU tests hold it to, as the mean's).
+pub(crate) const DEVICE_VARIANCE_ERROR: f64 = 1e-4;
 
 impl DeviceLayer {
     /// A layer given as it is (uploaded), kept exactly.
@@ -89,6 +95,7 @@ impl DeviceLayer {
             variance_stale: false,
             bounds: None,
             mean_drift: crate::gp::MeanDrift::new(None, tiles),
+            var_drift: crate::gp::VarDrift::new(tiles),
         }
     }
 
@@ -157,6 +164,7 @@ impl Gpu {
             variance_stale: false,
             bounds: None,
             mean_drift: crate::gp::MeanDrift::new(Some(model), tiles32),
+            var_drift: crate::gp::VarDrift::new(tiles32),
         })
     }
 
@@ -182,8 +190,10 @@ impl Gpu {
         if !plan.windows.is_empty() {
             self.repredict_tiles(layer, model, &plan.changed(), false)?;
         }
-        // The mean follows the extended model (within the budgets charged).
+        // The mean follows the extended model (within the budgets charged); the variance's
+        // account is of a model before.
         layer.mean_drift.follow(model);
+        layer.var_drift.forget();
         Ok(plan.windows)
     }
 
@@ -230,7 +240,126 @@ impl Gpu {
             *s = *s || *n;
         }
         layer.variance_stale = true;
+        layer.var_drift.forget();
         Ok(crate::gp::tile_windows(&marked, &grid))
+    }
+
+    /// [`Gpu::advance_mean_on_device`] for a cost map that reads the variance too (κ =
+    /// `risk` ≠ 0): mean and variance predicted again on the device in the tiles an answer
+    /// reaches, now or before, where either's drift could move a fused value by the
+    /// allowance (the device fusion's margins; the bound of the host's
+    /// [`crate::gp::VarDrift::marks`], each prediction's errors τ plus
+    /// [`DEVICE_MEAN_ERROR`] and [`DEVICE_VARIANCE_ERROR`]), each such tile's least
+    /// variance taken on the device (`tile_least`). Returns the windows of the tiles
+    /// predicted again; `None` where it cannot (a stale variance, a local model): the
+    /// caller predicts the layer again.
+    pub(crate) fn advance_both_on_device(
+        &self,
+        layer: &mut DeviceLayer,
+        model: &GpModel,
+        retired: usize,
+        allowance: &[f64],
+        risk: f64,
+    ) -> Result<Option<Vec<[usize; 4]>>> {
+        if layer.variance_stale || model.is_local() || layer.bounds.is_some() {
+            return Ok(None);
+        }
+        let grid = layer.spec;
+        let tau = crate::gp::mode_tolerance(layer.mode);
+        let error = crate::gp::PredictionError {
+            mean: tau + DEVICE_MEAN_ERROR,
+            tau,
+            variance: DEVICE_VARIANCE_ERROR,
+        };
+        let Some((mut marked, account)) = layer.var_drift.marks(
+            &mut layer.mean_drift,
+            model,
+            &grid,
+            retired,
+            allowance,
+            risk,
+            &layer.spent,
+            &layer.support,
+            error,
+        ) else {
+            return Ok(None);
+        };
+        let (radii, _) = model.mode_radii(layer.mode)?;
+        let now = reached(model, &grid, &radii);
+        for (t, m) in marked.iter_mut().enumerate() {
+            // No answer reaches it, then or now: the prior, exactly.
+            *m = *m && (now[t] || layer.support[t]);
+        }
+        self.repredict_tiles(layer, model, &marked, false)?;
+        for (t, least) in self.tile_least(layer, &marked)? {
+            layer.var_drift.predicted(t, least);
+            layer.mean_drift.reset(t);
+            layer.spent[t] = [0.0; 2];
+        }
+        for (s, n) in layer.support.iter_mut().zip(&now) {
+            *s = *s || *n;
+        }
+        layer.var_drift.follow(account);
+        Ok(Some(crate::gp::tile_windows(&marked, &grid)))
+    }
+
+    /// Per marked 32×32 tile of `layer`, its least variance on the device: the
+    /// `tile_least` kernel over each band the tile overlaps, the least of those.
+    fn tile_least(&self, layer: &DeviceLayer, marked: &[bool]) -> Result<Vec<(usize, f64)>> {
+        let big = crate::gp::TILE;
+        let w = layer.spec.width();
+        let btw = w.div_ceil(big);
+        let mut least = vec![f64::INFINITY; marked.len()];
+        let mut outputs = Vec::new();
+        let mut enc = self.device.create_command_encoder(&Default::default());
+        for band in &layer.bands {
+            let rows = band.row0 / big * btw..((band.row0 + band.rows).div_ceil(big) * btw);
+            let list: Vec<u32> = rows
+                .filter(|&t| marked.get(t).copied().unwrap_or(false))
+                .map(|t| t as u32)
+                .collect();
+            if list.is_empty() {
+                continue;
+            }
+            let params = RbfParams {
+                width: w as u32,
+                rows: band.rows as u32,
+                row0: band.row0 as u32,
+                tiles_x: btw as u32,
+                n: list.len() as u32,
+                ..bytemuck::Zeroable::zeroed()
+            };
+            let uni = self.uniform("tile_least params", &params);
+            let list_buf = self.upload("tile_least tiles", &list);
+            let out = self.storage(
+                "tile_least output",
+                (list.len() * 4) as u64,
+                wgpu::BufferUsages::empty(),
+            )?;
+            let bg = self.bind_at(
+                &self.pipelines.tile_least,
+                &[(0, &uni), (4, &band.buffer), (5, &list_buf), (6, &out)],
+            );
+            let x = list.len().min(65_535);
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            pass.set_pipeline(&self.pipelines.tile_least);
+            pass.set_bind_group(0, &bg, &[]);
+            pass.dispatch_workgroups(x as u32, list.len().div_ceil(x) as u32, 1);
+            drop(pass);
+            outputs.push((list, out));
+        }
+        self.queue.submit([enc.finish()]);
+        for (list, out) in outputs {
+            let values: Vec<f32> = self.read(&out, 0, (list.len() * 4) as u64)?;
+            for (t, v) in list.iter().zip(values) {
+                let t = *t as usize;
+                least[t] = least[t].min(f64::from(v));
+            }
+        }
+        Ok((0..marked.len())
+            .filter(|&t| marked[t])
+            .map(|t| (t, least[t].max(0.0)))
+            .collect())
     }
 
     /// Predicts `model` again, in `layer`'s mode, in the marked 32×32 tiles of `layer`
