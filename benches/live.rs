@@ -36,7 +36,7 @@
 //! `AMG_LIVE_WORST=1024,4096,8192` for the worst case's sizes, `AMG_LIVE_CASES=worst` or
 //! `=loop` for one case alone; `AMG_LIVE_GPU=1` to add the GPU rows, which on a software
 //! adapter take minutes; `AMG_LIVE_CPU=0` for the GPU rows alone; `AMG_LIVE_RISK=κ` for
-//! the worst case's CPU rows at risk κ instead of 0).
+//! the worst case's rows at risk κ instead of 0).
 
 mod common;
 
@@ -121,7 +121,7 @@ fn worst_endpoints(n: usize) -> ([f64; 2], [f64; 2]) {
     ([0.03 * side, 0.5 * side], [0.97 * side, 0.5 * side])
 }
 
-/// κ of the worst case's CPU rows: 0 (amg live's default, the case) unless
+/// κ of the worst case's rows: 0 (amg live's default, the case) unless
 /// `AMG_LIVE_RISK` says otherwise (then the cost map reads the deviation too, and a new
 /// time brings mean and variance up in the tiles where either could move a cost).
 fn worst_risk() -> f64 {
@@ -391,8 +391,11 @@ fn worst_case_gpu(
     let (start, goal) = worst_endpoints(n);
     let label = format!("{n}x{n}/{count}answers");
     let fresh = |k: usize| {
-        let mut s =
-            Session::new(&occ, SessionParams::default(), Box::new(gpu.clone())).expect("session");
+        let params = SessionParams {
+            risk: worst_risk(),
+            ..SessionParams::default()
+        };
+        let mut s = Session::new(&occ, params, Box::new(gpu.clone())).expect("session");
         let layer = s.add_gp_layer(live_layer());
         s.observe(layer, answers[..k].to_vec()).expect("answers");
         let t = Instant::now();
