@@ -495,6 +495,20 @@ fn tile_skips_at_risk_on_the_gpu_keep_every_cost_map_equal_to_the_batch() {
     tile_skips(Box::new(gpu), 1.0, yard(256, 0.25), 120, GPU_GP_TOL, true);
 }
 
+/// The same where the model outgrows what the device binds (a 64 KB binding limit: past
+/// 128 answers the inverse no longer fits, and the layer is the host's, mirrored to the
+/// device): the host's layer brings mean and variance up in the tiles its bound marks
+/// (`HostLayer::advance_both`), the windows copied to the device. Before, such a layer was
+/// predicted whole at each new time (share 1.0 over the 112 answers past 128 of the 200
+/// counted).
+#[test]
+fn tile_skips_at_risk_of_a_mirrored_layer_keep_every_cost_map_equal_to_the_batch() {
+    let Some(_) = common::gpu() else { return };
+    let mut gpu = common::own_gpu().unwrap();
+    gpu.set_binding_limit(64 * 1024);
+    tile_skips(Box::new(gpu), 1.0, yard(256, 0.25), 240, GPU_GP_TOL, true);
+}
+
 /// Answers one at a time (every one `free` where asked) into a session on `backend` at
 /// risk κ, checking every 20th cost map from the 40th against a batch on the CPU: cells
 /// may differ only where the batch's value is within `126·(3τ + 3·device_err)·(1 + κ)` of
