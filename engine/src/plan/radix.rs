@@ -42,6 +42,12 @@ impl RadixHeap {
         self.push(key.max(self.last), value);
     }
 
+    /// Every item's value, in no order (what is left in a queue whose order no longer
+    /// matters: no bucket is redistributed).
+    pub(crate) fn into_values(self) -> impl Iterator<Item = u32> {
+        self.buckets.into_iter().flatten().map(|(_, v)| v)
+    }
+
     /// Removes an item with the least key.
     #[inline]
     pub(crate) fn pop(&mut self) -> Option<(u64, u32)> {
@@ -96,5 +102,20 @@ mod tests {
             }
         }
         assert_eq!(popped.len(), 5000);
+    }
+
+    #[test]
+    fn into_values_gives_every_item_left() {
+        let mut h = RadixHeap::new();
+        for (i, k) in [5.0f64, 1.5, 9.25, 3.0, 1.5, 7.0, 2.0].iter().enumerate() {
+            h.push(k.to_bits(), i as u32);
+        }
+        // The two least (1.5, twice) go; what is left moved between buckets on the way.
+        assert_eq!(h.pop().map(|p| f64::from_bits(p.0)), Some(1.5));
+        assert_eq!(h.pop().map(|p| f64::from_bits(p.0)), Some(1.5));
+        h.push(4.0f64.to_bits(), 7);
+        let mut left: Vec<u32> = h.into_values().collect();
+        left.sort_unstable();
+        assert_eq!(left, vec![0, 2, 3, 5, 6, 7]);
     }
 }

@@ -470,11 +470,12 @@ impl DStar {
                 }
             }
         }
-        // The queue's cells, once each, are the next search's open list.
+        // The queue's cells, once each, are the next search's open list; its order does
+        // not matter (the next search keys them anew), so the buckets are read as they are.
         let mut open = open;
         open.clear();
         self.new_marks();
-        while let Some((_, v)) = heap.pop() {
+        for v in heap.into_values() {
             let v = v as usize;
             if self.g(v) > self.rhs(v) && self.mark(v) {
                 open.push(v as u32);
