@@ -282,8 +282,9 @@ fn mean_of_tile(tx: u32, ty: u32, lid: vec3<u32>, li: u32, start: u32, count: u3
 
 // tile_least: per 32×32 tile in `list` (grid tile indices, `tiles_x` of them a row of
 // tiles; `n` of them), the least σ² of its cells in this band (rows row0 .. row0 + rows)
-// into least[k]: what the host's bound on the deviation's drift divides by
-// (`VarDrift::marks`). One workgroup per tile; a tile outside the band gives +∞.
+// into least[pair0 + k] (the bands of one readback each at its own offset): what the
+// host's bound on the deviation's drift divides by (`VarDrift::marks`). One workgroup per
+// tile; a tile outside the band gives +∞.
 @group(0) @binding(6) var<storage, read_write> least: array<f32>;
 
 const BIG: u32 = 32u;
@@ -319,6 +320,6 @@ fn tile_least(
         workgroupBarrier();
     }
     if li == 0u && k < p.n {
-        least[k] = sh_least[0];
+        least[p.pair0 + k] = sh_least[0];
     }
 }

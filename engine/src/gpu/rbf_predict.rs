@@ -304,20 +304,35 @@ impl Gpu {
     }
 
     /// Per marked 32×32 tile of `layer`, its least variance on the device: the
-    /// `tile_least` kernel over each band the tile overlaps, the least of those.
+    /// `tile_least` kernel over each band the tile overlaps (each band's entries at their
+    /// own offset of one output, read back once), the least of those.
     fn tile_least(&self, layer: &DeviceLayer, marked: &[bool]) -> Result<Vec<(usize, f64)>> {
         let big = crate::gp::TILE;
         let w = layer.spec.width();
         let btw = w.div_ceil(big);
-        let mut least = vec![f64::INFINITY; marked.len()];
-        let mut outputs = Vec::new();
+        // Per band, the marked tiles it overlaps.
+        let lists: Vec<Vec<u32>> = layer
+            .bands
+            .iter()
+            .map(|band| {
+                (band.row0 / big * btw..(band.row0 + band.rows).div_ceil(big) * btw)
+                    .filter(|&t| marked.get(t).copied().unwrap_or(false))
+                    .map(|t| t as u32)
+                    .collect()
+            })
+            .collect();
+        let total: usize = lists.iter().map(Vec::len).sum();
+        if total == 0 {
+            return Ok(Vec::new());
+        }
+        let out = self.storage(
+            "tile_least output",
+            (total * 4) as u64,
+            wgpu::BufferUsages::empty(),
+        )?;
         let mut enc = self.device.create_command_encoder(&Default::default());
-        for band in &layer.bands {
-            let rows = band.row0 / big * btw..((band.row0 + band.rows).div_ceil(big) * btw);
-            let list: Vec<u32> = rows
-                .filter(|&t| marked.get(t).copied().unwrap_or(false))
-                .map(|t| t as u32)
-                .collect();
+        let mut base = 0;
+        for (band, list) in layer.bands.iter().zip(&lists) {
             if list.is_empty() {
                 continue;
             }
@@ -327,15 +342,11 @@ impl Gpu {
                 row0: band.row0 as u32,
                 tiles_x: btw as u32,
                 n: list.len() as u32,
+                pair0: base as u32,
                 ..bytemuck::Zeroable::zeroed()
             };
             let uni = self.uniform("tile_least params", &params);
-            let list_buf = self.upload("tile_least tiles", &list);
-            let out = self.storage(
-                "tile_least output",
-                (list.len() * 4) as u64,
-                wgpu::BufferUsages::empty(),
-            )?;
+            let list_buf = self.upload("tile_least tiles", list);
             let bg = self.bind_at(
                 &self.pipelines.tile_least,
                 &[(0, &uni), (4, &band.buffer), (5, &list_buf), (6, &out)],
@@ -346,15 +357,14 @@ impl Gpu {
             pass.set_bind_group(0, &bg, &[]);
             pass.dispatch_workgroups(x as u32, list.len().div_ceil(x) as u32, 1);
             drop(pass);
-            outputs.push((list, out));
+            base += list.len();
         }
         self.queue.submit([enc.finish()]);
-        for (list, out) in outputs {
-            let values: Vec<f32> = self.read(&out, 0, (list.len() * 4) as u64)?;
-            for (t, v) in list.iter().zip(values) {
-                let t = *t as usize;
-                least[t] = least[t].min(f64::from(v));
-            }
+        let values: Vec<f32> = self.read(&out, 0, (total * 4) as u64)?;
+        let mut least = vec![f64::INFINITY; marked.len()];
+        for (t, v) in lists.iter().flatten().zip(values) {
+            let t = *t as usize;
+            least[t] = least[t].min(f64::from(v));
         }
         Ok((0..marked.len())
             .filter(|&t| marked[t])
