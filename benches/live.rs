@@ -131,6 +131,14 @@ fn worst_risk() -> f64 {
         .unwrap_or(0.0)
 }
 
+/// The worst case's session: the defaults at [`worst_risk`].
+fn worst_params() -> SessionParams {
+    SessionParams {
+        risk: worst_risk(),
+        ..SessionParams::default()
+    }
+}
+
 /// amg live's defaults: the Gaussian time kernel at ℓt 480 s, crowd weight 2.
 fn live_layer() -> LayerSpec {
     let mut spec = LayerSpec::new(
@@ -211,11 +219,8 @@ fn worst_case(
         let label = format!("{n}x{n}/{count}answers");
         g.throughput(Throughput::Elements((n * n) as u64));
         // In-process.
-        let params = SessionParams {
-            risk: worst_risk(),
-            ..SessionParams::default()
-        };
-        let mut session = Session::new(&occ, params, Box::new(CpuBackend)).expect("session");
+        let mut session =
+            Session::new(&occ, worst_params(), Box::new(CpuBackend)).expect("session");
         let layer = session.add_gp_layer(live_layer());
         session
             .observe(layer, answers[..count].to_vec())
@@ -391,11 +396,7 @@ fn worst_case_gpu(
     let (start, goal) = worst_endpoints(n);
     let label = format!("{n}x{n}/{count}answers");
     let fresh = |k: usize| {
-        let params = SessionParams {
-            risk: worst_risk(),
-            ..SessionParams::default()
-        };
-        let mut s = Session::new(&occ, params, Box::new(gpu.clone())).expect("session");
+        let mut s = Session::new(&occ, worst_params(), Box::new(gpu.clone())).expect("session");
         let layer = s.add_gp_layer(live_layer());
         s.observe(layer, answers[..k].to_vec()).expect("answers");
         let t = Instant::now();
