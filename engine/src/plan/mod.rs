@@ -336,13 +336,49 @@ impl Planner {
     /// The step costs out of padded cell `i`, calling `visit(j, step_cost, step_length_cells)`.
     #[inline]
     fn for_each_step(&self, i: usize, mut visit: impl FnMut(usize, f64, f64)) {
-        let pw = self.pw as isize;
-        let wi = self.weights[i];
+        self.for_each_move(i, |_, j, step, d| visit(j, step, d));
+    }
+
+    /// [`Planner::for_each_step`] with each step's index `k` in [`MOVES`]:
+    /// `visit(k, j, step_cost, step_length_cells)`, in move order. The nine weights of the
+    /// neighbourhood are read once (the same values, and the same rule, as
+    /// [`Planner::step_length`] and [`step_cost`]).
+    #[inline]
+    fn for_each_move(&self, i: usize, mut visit: impl FnMut(usize, usize, f64, f64)) {
+        let pw = self.pw;
+        let w = &self.weights;
+        let (up, down) = (i - pw, i + pw);
+        let above: &[f64; 3] = w[up - 1..up + 2].try_into().unwrap_or(&[f64::INFINITY; 3]);
+        let level: &[f64; 3] = w[i - 1..i + 2].try_into().unwrap_or(&[f64::INFINITY; 3]);
+        let below: &[f64; 3] = w[down - 1..down + 2]
+            .try_into()
+            .unwrap_or(&[f64::INFINITY; 3]);
+        let wi = level[1];
         let res = self.spec.resolution();
-        for (dr, dc) in MOVES {
-            if let Some(d) = self.step_length(i, dr, dc) {
-                let j = (i as isize + dr * pw + dc) as usize;
-                visit(j, step_cost(d, res, wi, self.weights[j]), d);
+        // MOVES: up, down, left, right, then the diagonals up-left, up-right, down-left,
+        // down-right.
+        let straight = [
+            (up, above[1]),
+            (down, below[1]),
+            (i - 1, level[0]),
+            (i + 1, level[2]),
+        ];
+        for (k, &(j, wj)) in straight.iter().enumerate() {
+            if wj.is_finite() {
+                visit(k, j, step_cost(1.0, res, wi, wj), 1.0);
+            }
+        }
+        let open = |a: f64, b: f64| self.corner_cutting || (a.is_finite() && b.is_finite());
+        let diagonal = [
+            (up - 1, above[0], open(above[1], level[0])),
+            (up + 1, above[2], open(above[1], level[2])),
+            (down - 1, below[0], open(below[1], level[0])),
+            (down + 1, below[2], open(below[1], level[2])),
+        ];
+        let d = std::f64::consts::SQRT_2;
+        for (k, &(j, wj, open)) in diagonal.iter().enumerate() {
+            if wj.is_finite() && open {
+                visit(4 + k, j, step_cost(d, res, wi, wj), d);
             }
         }
     }

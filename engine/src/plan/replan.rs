@@ -426,7 +426,6 @@ impl DStar {
     /// back to the open list.
     fn search(&mut self, p: &Planner) -> usize {
         let pw = p.pw;
-        let res = p.spec.resolution();
         let (s, goal) = (self.start, self.goal);
         let mut heap = RadixHeap::new();
         let open = std::mem::take(&mut self.open);
@@ -453,22 +452,18 @@ impl DStar {
             // The neighbours' heuristics from u's row and column (the key is rhs + h).
             let (r, c) = self.row_col(pw, u);
             let (dr0, dc0) = (r - self.start_rc.0, c - self.start_rc.1);
-            let wu = p.weights[u];
-            for (dr, dc) in MOVES {
-                let Some(d) = p.step_length(u, dr, dc) else {
-                    continue;
-                };
-                let v = (u as isize + dr * pw as isize + dc) as usize;
+            p.for_each_move(u, |k, v, step, _| {
                 if v == goal {
-                    continue;
+                    return;
                 }
-                let nv = super::step_cost(d, res, wu, p.weights[v]) + ru;
+                let nv = step + ru;
                 if nv < self.rhs(v) {
                     self.set_rhs(v, nv);
+                    let (dr, dc) = MOVES[k];
                     let h = self.h(dr0 + dr as f64, dc0 + dc as f64);
                     heap.push_clamped((nv + h).to_bits(), v as u32);
                 }
-            }
+            });
         }
         // The queue's cells, once each, are the next search's open list; its order does
         // not matter (the next search keys them anew), so the buckets are read as they are.
