@@ -167,6 +167,12 @@ impl DStar {
         }
     }
 
+    /// Whether padded cell `i` has values of this search (the search offered it a cost).
+    #[inline]
+    fn reached(&self, i: usize) -> bool {
+        self.state[i][0] == u64::from(self.epoch)
+    }
+
     #[inline]
     fn touch(&mut self, i: usize) {
         let epoch = u64::from(self.epoch);
@@ -312,10 +318,16 @@ impl DStar {
         let mut moved: Vec<usize> = Vec::with_capacity(pending.len());
         for &(x, old) in &pending {
             let x = x as usize;
-            if self.mark(x) {
+            let flip = old.is_finite() != p.weights[x].is_finite();
+            // A cell the search never reached (no value this epoch) has no neighbour with
+            // a cost to the goal that steps into it: each expansion offers its cost to
+            // every neighbour it may step to, and a neighbour becomes one it may step to
+            // only when a passability changes, which recomputes the cells around it. So
+            // its rhs stays infinite unless its own passability changed.
+            if (flip || self.reached(x)) && self.mark(x) {
                 whole.push(x);
             }
-            if old.is_finite() != p.weights[x].is_finite() {
+            if flip {
                 for m in MOVES {
                     let u = step(x, m);
                     if self.mark(u) {
