@@ -285,14 +285,14 @@ fn bad_inputs_fail_clearly() {
     );
 }
 
-/// The incremental planner's search state (28 bytes a cell beside the planner's 24) is
+/// The incremental planner's search state (20 bytes a cell beside the planner's 8) is
 /// checked against the memory available before it is allocated: with room for the
 /// planner but not for its search, `amg plan` fails naming it, with exit status 1.
 #[test]
 fn the_incremental_search_checks_memory_before_allocating() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    // 1022² free cells: 1024² padded, 24 MiB for the planner, 28 MiB for its search.
+    // 1022² free cells: 1024² padded, 8 MiB for the planner, 20 MiB for its search.
     let img = image::GrayImage::from_pixel(1022, 1022, image::Luma([254]));
     img.save(d.join("big.pgm")).unwrap();
     let yaml = d.join("big.yaml");
@@ -307,12 +307,12 @@ fn the_incremental_search_checks_memory_before_allocating() {
             .output()
             .unwrap()
     };
-    let o = run("26");
+    let o = run("16");
     let err = common::stderr(&o);
     assert_eq!(o.status.code(), Some(1), "{err}");
     assert!(
-        err.contains("the incremental planner's search on a 1022×1022 grid needs 28 MiB")
-            && err.contains("more than the 26 MiB available"),
+        err.contains("the incremental planner's search on a 1022×1022 grid needs 20 MiB")
+            && err.contains("more than the 16 MiB available"),
         "{err}"
     );
     let o = run("64");

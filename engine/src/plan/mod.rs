@@ -244,9 +244,10 @@ impl Planner {
                 "a {w}×{h} grid is too large to plan on"
             )));
         }
+        // The padded weights; each kind of search checks its own buffers.
         crate::memory::check(
             format!("planning on a {w}×{h} grid"),
-            ((w + 2) * (h + 2)) as u128 * 24,
+            ((w + 2) * (h + 2)) as u128 * 8,
         )?;
         let pw = w + 2;
         let mut padded = vec![f64::INFINITY; pw * (h + 2)];
@@ -482,12 +483,22 @@ impl Planner {
         self.check_cell(start, Endpoint::Start)?;
         self.check_cell(goal, Endpoint::Goal)?;
         let (s, g) = (self.pad(start), self.pad(goal));
-        let mut sc = self
-            .scratch
-            .lock()
-            .ok()
-            .and_then(|mut pool| pool.pop())
-            .unwrap_or_else(|| Search::new(self.weights.len()));
+        let pooled = self.scratch.lock().ok().and_then(|mut pool| pool.pop());
+        let mut sc = match pooled {
+            Some(sc) => sc,
+            None => {
+                // Stamp, closed mark, cost and parent: 20 bytes a cell.
+                crate::memory::check(
+                    format!(
+                        "A*'s search on a {}×{} grid",
+                        self.spec.width(),
+                        self.spec.height()
+                    ),
+                    self.weights.len() as u128 * 20,
+                )?;
+                Search::new(self.weights.len())
+            }
+        };
         let result = self.astar(&mut sc, s, g);
         if let Ok(mut pool) = self.scratch.lock() {
             pool.push(sc);

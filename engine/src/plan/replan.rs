@@ -87,11 +87,13 @@ pub(crate) struct DStar {
     hscale: f64,
     /// The least weight the heuristic assumes; a lower one lowers the heuristic.
     least: f64,
-    /// The search's epoch: a cell's g and rhs are its own only where its stamp is it, so a
-    /// new search clears nothing.
-    epoch: u32,
-    /// Per padded cell: (stamp, g, rhs), together so that a visit reads one cache line.
+    /// Per padded cell: (g, rhs), together so that a visit reads one cache line.
     state: Vec<CellState>,
+    /// The cells given a value since the last search from scratch (each once, or more
+    /// where one was withdrawn to no value and given one again): what a new search clears.
+    touched: Vec<u32>,
+    /// The length at which `touched` is next rid of its repeats (see `DStar::compact`).
+    touched_limit: usize,
     /// The cells left inconsistent (`g > rhs`, never the other way) when the last search
     /// stopped, and those a repair made so: the next search's queue.
     open: Vec<u32>,
@@ -111,10 +113,17 @@ pub(crate) struct DStar {
     backoff: u32,
 }
 
-/// A cell's search state, `[stamp, g bits, rhs bits]`: its values are valid only where
-/// the stamp is the search's epoch. Plain words, so that a new state vector is zeroed
-/// memory the allocator maps lazily (stamp 0 is never an epoch).
-type CellState = [u64; 3];
+/// A cell's search state, `[g, rhs]`, each as its bits XOR the bits of infinity
+/// ([`NO_VALUE`]): plain words, so that a new state vector is zeroed memory the allocator
+/// maps lazily, and zero reads as no value.
+type CellState = [u64; 2];
+
+/// What a value is stored XOR'd with: no value (infinity) is stored as zero.
+const NO_BITS: u64 = 0x7ff0_0000_0000_0000;
+
+/// How far the list of touched cells may grow past twice its distinct length before its
+/// repeats are removed.
+const TOUCHED_SLACK: usize = 1 << 16;
 
 /// What one query did: cells expanded (and, in a repair, cells whose cost to the goal was
 /// withdrawn) and cells whose cost changed since the last one.
@@ -134,8 +143,9 @@ impl DStar {
             inv_pw: 1.0 / pw as f64,
             hscale: 0.0,
             least: 0.0,
-            epoch: 0,
-            state: vec![[0; 3]; n],
+            state: vec![[0; 2]; n],
+            touched: Vec::new(),
+            touched_limit: TOUCHED_SLACK,
             open: Vec::new(),
             pending: Vec::new(),
             mark_epoch: 0,
@@ -149,49 +159,46 @@ impl DStar {
 
     #[inline]
     fn g(&self, i: usize) -> f64 {
-        let c = &self.state[i];
-        if c[0] == u64::from(self.epoch) {
-            f64::from_bits(c[1])
-        } else {
-            NO_VALUE
-        }
+        f64::from_bits(self.state[i][0] ^ NO_BITS)
     }
 
     #[inline]
     fn rhs(&self, i: usize) -> f64 {
-        let c = &self.state[i];
-        if c[0] == u64::from(self.epoch) {
-            f64::from_bits(c[2])
-        } else {
-            NO_VALUE
-        }
-    }
-
-    /// Whether padded cell `i` has values of this search (the search offered it a cost).
-    #[inline]
-    fn reached(&self, i: usize) -> bool {
-        self.state[i][0] == u64::from(self.epoch)
+        f64::from_bits(self.state[i][1] ^ NO_BITS)
     }
 
     #[inline]
-    fn touch(&mut self, i: usize) {
-        let epoch = u64::from(self.epoch);
+    fn set(&mut self, i: usize, k: usize, v: f64) {
         let c = &mut self.state[i];
-        if c[0] != epoch {
-            *c = [epoch, NO_VALUE.to_bits(), NO_VALUE.to_bits()];
+        if *c == [0, 0] {
+            self.touched.push(i as u32);
         }
+        c[k] = v.to_bits() ^ NO_BITS;
+    }
+
+    /// Rids the list of touched cells of repeats and of cells back to no value, once it
+    /// has grown to twice what it held the last time (a cell withdrawn to no value and
+    /// given one again is listed again): sorting it then costs O(log) a listing, and the
+    /// list stays within about twice the cells that hold a value.
+    fn compact(&mut self) {
+        if self.touched.len() <= self.touched_limit {
+            return;
+        }
+        let state = &self.state;
+        self.touched.retain(|&i| state[i as usize] != [0, 0]);
+        self.touched.sort_unstable();
+        self.touched.dedup();
+        self.touched_limit = 2 * self.touched.len() + TOUCHED_SLACK;
     }
 
     #[inline]
     fn set_g(&mut self, i: usize, v: f64) {
-        self.touch(i);
-        self.state[i][1] = v.to_bits();
+        self.set(i, 0, v);
     }
 
     #[inline]
     fn set_rhs(&mut self, i: usize, v: f64) {
-        self.touch(i);
-        self.state[i][2] = v.to_bits();
+        self.set(i, 1, v);
     }
 
     /// A padded cell's (row, column), exactly: `(i + ½)/pw` is at least `½/pw` from an
@@ -226,11 +233,11 @@ impl DStar {
 
     /// Starts a new search for `goal` from `start`.
     fn begin(&mut self, p: &Planner, start: usize, goal: usize) {
-        self.epoch = self.epoch.wrapping_add(1);
-        if self.epoch == 0 {
-            self.state.iter_mut().for_each(|s| s[0] = 0);
-            self.epoch = 1;
+        for &i in &self.touched {
+            self.state[i as usize] = [0, 0];
         }
+        self.touched.clear();
+        self.touched_limit = TOUCHED_SLACK;
         self.open.clear();
         self.pending.clear();
         self.goal = goal;
@@ -319,12 +326,11 @@ impl DStar {
         for &(x, old) in &pending {
             let x = x as usize;
             let flip = old.is_finite() != p.weights[x].is_finite();
-            // A cell the search never reached (no value this epoch) has no neighbour with
-            // a cost to the goal that steps into it: each expansion offers its cost to
-            // every neighbour it may step to, and a neighbour becomes one it may step to
-            // only when a passability changes, which recomputes the cells around it. So
-            // its rhs stays infinite unless its own passability changed.
-            if (flip || self.reached(x)) && self.mark(x) {
+            // A cell whose rhs is infinite has no neighbour with a cost to the goal that
+            // it may step to (every rhs is the one-step lookahead of the g-values), and a
+            // change of its weight alone keeps it so; a change of passability changes which
+            // steps are allowed, and recomputes the cells around it.
+            if (flip || self.rhs(x).is_finite()) && self.mark(x) {
                 whole.push(x);
             }
             if flip {
@@ -580,7 +586,7 @@ impl Planner {
         let mut d = match self.dstar.take() {
             Some(d) => d,
             None => {
-                // The search's state: g, rhs and a stamp (24 bytes) and a mark (4) a cell.
+                // The search's state: g and rhs (16 bytes) and a mark (4) a cell.
                 let n = self.weights.len();
                 crate::memory::check(
                     format!(
@@ -588,7 +594,7 @@ impl Planner {
                         self.spec.width(),
                         self.spec.height()
                     ),
-                    n as u128 * 28,
+                    n as u128 * 20,
                 )?;
                 Box::new(DStar::new(n, self.pw))
             }
@@ -624,6 +630,7 @@ impl Planner {
             }
         }
         let result = self.descend(s, g, |i| d.g(i), work);
+        d.compact();
         self.dstar = Some(d);
         result.ok_or_else(|| super::unreachable(start, goal))?
     }
@@ -697,5 +704,52 @@ impl Planner {
                 ..Default::default()
             },
         }))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn touched_cells_are_listed_once_after_compaction_and_cleared_by_a_new_search() {
+        let (n, pw) = (1000, 40);
+        let mut d = DStar::new(n, pw);
+        // Cells 0..100 given a value, withdrawn to none and given one again, over and over:
+        // each comes back listed; cells 0..50 end with a value, 50..100 with none.
+        let rounds = TOUCHED_SLACK / 100 + 2;
+        for round in 0..rounds {
+            for i in 0..100 {
+                d.set_rhs(i, 1.0 + i as f64);
+                d.set_g(i, 2.0);
+                if round + 1 < rounds || i >= 50 {
+                    d.set_rhs(i, NO_VALUE);
+                    d.set_g(i, NO_VALUE);
+                }
+            }
+        }
+        assert_eq!(d.touched.len(), 100 * rounds);
+        d.compact();
+        assert_eq!(d.touched, (0..50).collect::<Vec<u32>>());
+        assert_eq!(d.touched_limit, 100 + TOUCHED_SLACK);
+        assert_eq!(
+            (d.g(7), d.rhs(7), d.g(70), d.rhs(70)),
+            (2.0, 8.0, NO_VALUE, NO_VALUE)
+        );
+        // Below the limit nothing is done.
+        d.set_rhs(500, 3.0);
+        d.set_rhs(500, NO_VALUE);
+        d.set_rhs(500, 4.0);
+        d.compact();
+        assert_eq!(d.touched.len(), 52);
+        // A new search clears every listed cell: the state is all zeros again.
+        let spec = crate::GridSpec::new(pw - 2, n / pw - 2, 1.0, [0.0, 0.0]).unwrap();
+        let costs = crate::costmap::CostMap::new(spec, vec![0; spec.cells()]).unwrap();
+        let p = Planner::new(&costs, super::super::PlanParams::default()).unwrap();
+        d.begin(&p, pw + 1, 2 * pw + 2);
+        assert_eq!(d.touched, vec![2 * pw as u32 + 2]);
+        let nonzero: Vec<usize> = (0..n).filter(|&i| d.state[i] != [0, 0]).collect();
+        assert_eq!(nonzero, vec![2 * pw + 2]);
+        assert_eq!(d.rhs(2 * pw + 2), 0.0);
     }
 }
