@@ -65,14 +65,16 @@ impl GpModel {
             .collect();
         let noise = noise_term(&h, weight) + self.jitter;
         let a = h.signal_var + noise;
-        // l = L⁻¹k, column-oriented forward substitution.
+        // l = L⁻¹k, column-oriented forward substitution (each column's update a slice
+        // operation, so that it runs in vector registers).
         let mut l = k.clone();
         for j in 0..n {
-            l[j] /= self.chol[(j, j)];
-            let lj = l[j];
-            let col = self.chol.col(j);
-            for i in j + 1..n {
-                l[i] -= col[i] * lj;
+            let col = self.chol.col_as_slice(j);
+            l[j] /= col[j];
+            let (head, tail) = l.split_at_mut(j + 1);
+            let lj = head[j];
+            for (li, ci) in tail.iter_mut().zip(&col[j + 1..n]) {
+                *li -= ci * lj;
             }
         }
         let s = a - l.iter().map(|v| v * v).sum::<f64>();
@@ -81,15 +83,13 @@ impl GpModel {
                 "the answer's variance given the others is {s:e}; refit"
             )));
         }
-        // b = L⁻ᵀl, backward substitution along columns.
+        // b = L⁻ᵀl, backward substitution along columns: each a dot product of a column
+        // below its diagonal with what is solved, in four running sums.
         let mut b = l.clone();
         for j in (0..n).rev() {
-            let col = self.chol.col(j);
-            let mut v = b[j];
-            for i in j + 1..n {
-                v -= col[i] * b[i];
-            }
-            b[j] = v / self.chol[(j, j)];
+            let col = self.chol.col_as_slice(j);
+            let v = b[j] - dot(&col[j + 1..n], &b[j + 1..n]);
+            b[j] = v / col[j];
         }
         let r = target - h.prior_mean;
         let c = (r - k.iter().zip(&self.alpha).map(|(x, y)| x * y).sum::<f64>()) / s;
@@ -201,35 +201,33 @@ impl GpModel {
         let b21: Vec<f64> = (1..n).map(|i| self.inverse[(i, 0)]).collect();
         let b12: Vec<f64> = (1..n).map(|j| self.inverse[(0, j)]).collect();
         let b11 = self.inverse[(0, 0)];
-        let mut col = vec![0.0; m];
         for k in 0..m {
             // Column k of L₂₂: old column k + 1 from its diagonal down (above it both are
-            // the zeros of a lower factor), rotated.
-            col[k..].copy_from_slice(&self.chol.col_as_slice(k + 1)[k + 1..]);
-            let lkk = col[k];
+            // the zeros of a lower factor), rotated, written straight into column k.
+            let (dst, src) = columns(&mut self.chol, k);
+            let lkk = src[k + 1];
             let r = lkk.hypot(x[k]);
             // The rotation (c, s) = (r, x_k)/l_kk, its 1/c taken once: no division in the
             // O(n²) sweep.
             let (c, s, inv_c) = (r / lkk, x[k] / lkk, lkk / r);
-            col[k] = r;
-            for (ci, xi) in col[k + 1..m].iter_mut().zip(&mut x[k + 1..m]) {
-                let v = (*ci + s * *xi) * inv_c;
-                *ci = v;
+            dst[k] = r;
+            for ((di, &si), xi) in dst[k + 1..m]
+                .iter_mut()
+                .zip(&src[k + 2..n])
+                .zip(&mut x[k + 1..m])
+            {
+                let v = (si + s * *xi) * inv_c;
+                *di = v;
                 *xi = c * *xi - s * v;
             }
-            self.chol.col_as_slice_mut(k)[k..m].copy_from_slice(&col[k..]);
         }
         self.chol.truncate(m, m);
         for (j, &bj) in b12.iter().enumerate() {
             let f = bj / b11;
-            for ((t, v), bi) in col
-                .iter_mut()
-                .zip(&self.inverse.col_as_slice(j + 1)[1..])
-                .zip(&b21)
-            {
+            let (dst, src) = columns(&mut self.inverse, j);
+            for ((t, v), bi) in dst[..m].iter_mut().zip(&src[1..n]).zip(&b21) {
                 *t = v - bi * f;
             }
-            self.inverse.col_as_slice_mut(j)[..m].copy_from_slice(&col);
         }
         self.inverse.truncate(m, m);
         let a1 = self.alpha[0] / b11;
@@ -246,6 +244,42 @@ impl GpModel {
         self.time_weights = time_weights(&self.hyper, self.data.times(), self.at);
         Ok([bm, bv])
     }
+}
+
+/// Columns `k` (to write) and `k + 1` (to read) of `m`, whole.
+fn columns(m: &mut Mat<f64>, k: usize) -> (&mut [f64], &[f64]) {
+    let (left, right) = m.as_mut().split_at_col_mut(k + 1);
+    let dst = left
+        .col_mut(k)
+        .try_as_col_major_mut()
+        .expect("a column of an owned matrix")
+        .as_slice_mut();
+    let src = right
+        .col(0)
+        .try_as_col_major()
+        .expect("a column of an owned matrix")
+        .as_slice();
+    (dst, src)
+}
+
+/// `Σ xᵢyᵢ` over two slices of one length, in four running sums (which a compiler may keep
+/// in vector registers, as it may not reorder one sum).
+fn dot(x: &[f64], y: &[f64]) -> f64 {
+    debug_assert_eq!(x.len(), y.len());
+    let mut acc = [0.0f64; 4];
+    let (xc, yc) = (x.chunks_exact(4), y.chunks_exact(4));
+    let tail: f64 = xc
+        .remainder()
+        .iter()
+        .zip(yc.remainder())
+        .map(|(a, b)| a * b)
+        .sum();
+    for (a, b) in xc.zip(yc) {
+        for k in 0..4 {
+            acc[k] += a[k] * b[k];
+        }
+    }
+    (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
 }
 
 /// `m[i, j] = op(m[i, j], x[i]·y[j])` over the square matrix `m`, its columns in parallel.
