@@ -156,7 +156,7 @@ fn live_layer() -> LayerSpec {
 /// Per answer: total, fit, predict, fuse, plan (ms), cells changed, cells expanded, cells
 /// whose mean was predicted again (NaN where the reply does not say).
 #[derive(Default)]
-struct Stages(Vec<[f64; 8]>);
+struct Stages(Vec<[f64; 9]>);
 
 impl Stages {
     /// The median of column `k` (the rows must not be empty).
@@ -184,8 +184,16 @@ impl Stages {
                 );
             }
         }
+        // Through `amg live`: what its replies say it spent on the two requests, the rest
+        // being the pipes and JSON on both sides.
+        let served = median(8);
+        let served = if served.is_finite() {
+            format!("; amg live's own handling {served:.2} ms")
+        } else {
+            String::new()
+        };
         println!(
-            "{row}: {} answers, median answer → route {:.2} ms (p90 {p90:.2}): fit {:.2}, predict {:.2}, fuse {:.2}, plan {:.2} ms; cells changed {:.0}, expanded {:.0}, predicted {:.0}",
+            "{row}: {} answers, median answer → route {:.2} ms (p90 {p90:.2}): fit {:.2}, predict {:.2}, fuse {:.2}, plan {:.2} ms; cells changed {:.0}, expanded {:.0}, predicted {:.0}{served}",
             self.0.len(),
             median(0),
             median(1),
@@ -248,61 +256,64 @@ fn worst_case(
         stages.print(&format!("worst/session {label}"));
         // The planner alone, on the cost maps of the next answers, interleaved in one run:
         // the kept planner's repair, against A* from scratch (`Planner::route`, what
-        // `Session::plan` ran before) and a new D* Lite search on a new planner.
-        let params = session.params().plan;
-        let mut prev = session.cost_map().expect("costs");
-        let mut kept = Planner::new(&prev, params).expect("planner");
-        // A* from scratch as `Session::plan` ran it before: its weights patched, its search
-        // buffers warm.
-        let mut astar_planner = Planner::new(&prev, params).expect("planner");
-        let (sc, gc) = (cell(&session, start), cell(&session, goal));
-        kept.replan(sc, gc).expect("route");
-        astar_planner.route(sc, gc).expect("route");
-        let mut rows: Vec<[f64; 5]> = Vec::new();
-        for a in &answers[from..from + 15] {
-            session.observe(layer, vec![a.clone()]).expect("answer");
-            let costs = session.cost_map().expect("costs");
-            // The cells whose cost changed, as the fusion lists them for the session's own.
-            let changed: Vec<u32> = (0..costs.data().len())
-                .filter(|&i| costs.data()[i] != prev.data()[i])
-                .map(|i| i as u32)
-                .collect();
-            kept.update_cells(&costs, params, &changed);
-            astar_planner.update_cells(&costs, params, &changed);
-            let t = Instant::now();
-            let repaired = kept.replan(sc, gc).expect("route");
-            let repair = t.elapsed().as_secs_f64() * 1e3;
-            let t = Instant::now();
-            let astar = astar_planner.route(sc, gc).expect("route");
-            let astar_ms = t.elapsed().as_secs_f64() * 1e3;
-            let mut fresh = Planner::new(&costs, params).expect("planner");
-            let t = Instant::now();
-            let dstar = fresh.replan(sc, gc).expect("route");
-            let dstar_ms = t.elapsed().as_secs_f64() * 1e3;
-            assert_eq!(repaired.cost, dstar.cost);
-            assert!((repaired.cost - astar.cost).abs() <= 1e-9 * astar.cost);
-            prev = costs;
-            rows.push([
-                repair,
-                astar_ms,
-                dstar_ms,
-                repaired.work.changed.unwrap_or(0) as f64,
-                repaired.work.expanded.unwrap_or(0) as f64,
-            ]);
+        // `Session::plan` ran before) and a new D* Lite search on a new planner. In a block
+        // of its own: its planners (gigabytes at 8192²) are let go before `amg live` runs.
+        {
+            let params = session.params().plan;
+            let mut prev = session.cost_map().expect("costs");
+            let mut kept = Planner::new(&prev, params).expect("planner");
+            // A* from scratch as `Session::plan` ran it before: its weights patched, its search
+            // buffers warm.
+            let mut astar_planner = Planner::new(&prev, params).expect("planner");
+            let (sc, gc) = (cell(&session, start), cell(&session, goal));
+            kept.replan(sc, gc).expect("route");
+            astar_planner.route(sc, gc).expect("route");
+            let mut rows: Vec<[f64; 5]> = Vec::new();
+            for a in &answers[from..from + 15] {
+                session.observe(layer, vec![a.clone()]).expect("answer");
+                let costs = session.cost_map().expect("costs");
+                // The cells whose cost changed, as the fusion lists them for the session's own.
+                let changed: Vec<u32> = (0..costs.data().len())
+                    .filter(|&i| costs.data()[i] != prev.data()[i])
+                    .map(|i| i as u32)
+                    .collect();
+                kept.update_cells(&costs, params, &changed);
+                astar_planner.update_cells(&costs, params, &changed);
+                let t = Instant::now();
+                let repaired = kept.replan(sc, gc).expect("route");
+                let repair = t.elapsed().as_secs_f64() * 1e3;
+                let t = Instant::now();
+                let astar = astar_planner.route(sc, gc).expect("route");
+                let astar_ms = t.elapsed().as_secs_f64() * 1e3;
+                let mut fresh = Planner::new(&costs, params).expect("planner");
+                let t = Instant::now();
+                let dstar = fresh.replan(sc, gc).expect("route");
+                let dstar_ms = t.elapsed().as_secs_f64() * 1e3;
+                assert_eq!(repaired.cost, dstar.cost);
+                assert!((repaired.cost - astar.cost).abs() <= 1e-9 * astar.cost);
+                prev = costs;
+                rows.push([
+                    repair,
+                    astar_ms,
+                    dstar_ms,
+                    repaired.work.changed.unwrap_or(0) as f64,
+                    repaired.work.expanded.unwrap_or(0) as f64,
+                ]);
+            }
+            let median = |i: usize| {
+                let mut v: Vec<f64> = rows.iter().map(|r| r[i]).collect();
+                v.sort_by(f64::total_cmp);
+                v[v.len() / 2]
+            };
+            println!(
+                "worst/planner {label}: median kept planner {:.2} ms ({:.0} cells changed, {:.0} expanded), A* from scratch (warm) {:.2} ms, a new planner's first D* Lite search {:.2} ms",
+                median(0),
+                median(3),
+                median(4),
+                median(1),
+                median(2)
+            );
         }
-        let median = |i: usize| {
-            let mut v: Vec<f64> = rows.iter().map(|r| r[i]).collect();
-            v.sort_by(f64::total_cmp);
-            v[v.len() / 2]
-        };
-        println!(
-            "worst/planner {label}: median kept planner {:.2} ms ({:.0} cells changed, {:.0} expanded), A* from scratch (warm) {:.2} ms, a new planner's first D* Lite search {:.2} ms",
-            median(0),
-            median(3),
-            median(4),
-            median(1),
-            median(2)
-        );
         drop(session);
         // Through `amg live`, a subprocess.
         let dir = tempdir();
@@ -354,7 +365,7 @@ fn worst_case(
                     let a = wire(&answers[*k]);
                     *k += 1;
                     let t = Instant::now();
-                    call("observe", serde_json::json!({ "answers": [a] }));
+                    let o = call("observe", serde_json::json!({ "answers": [a] }));
                     let r = call("plan", serde_json::json!({"start": start, "goal": goal}));
                     let dt = t.elapsed();
                     total += dt;
@@ -370,6 +381,7 @@ fn worst_case(
                         w("changed"),
                         w("expanded"),
                         f64::NAN,
+                        o["ms"].as_f64().unwrap_or(f64::NAN) + f("total"),
                     ]);
                 }
                 total
@@ -471,6 +483,7 @@ fn session_row(
                     route.work.changed.unwrap_or(0) as f64,
                     work(&route.work) as f64,
                     l.predicted_cells as f64,
+                    f64::NAN,
                 ]);
             }
             total
