@@ -345,9 +345,10 @@ fn worst_case(
             stdin.flush().expect("flush");
             let mut line = String::new();
             stdout.read_line(&mut line).expect("response");
-            let v: serde_json::Value = serde_json::from_str(&line).expect("JSON");
+            let mut v: serde_json::Value = serde_json::from_str(&line).expect("JSON");
             assert!(v.get("error").is_none(), "amg live: {v}");
-            v["result"].clone()
+            // Taken, not copied: a client reads its route once.
+            v["result"].take()
         };
         let wire = |a: &Observation| serde_json::json!({"x": a.x, "y": a.y, "label": if a.label.value() == Some(1.0) { "crowd" } else { "free" }, "t": a.t});
         let first: Vec<serde_json::Value> = answers[..count].iter().map(wire).collect();
