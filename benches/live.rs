@@ -154,7 +154,8 @@ fn live_layer() -> LayerSpec {
 }
 
 /// Per answer: total, fit, predict, fuse, plan (ms), cells changed, cells expanded, cells
-/// whose mean was predicted again (NaN where the reply does not say).
+/// whose mean was predicted again (NaN where the reply does not say), and through `amg
+/// live` what its two replies' `ms` add to (NaN in-process).
 #[derive(Default)]
 struct Stages(Vec<[f64; 9]>);
 

@@ -312,28 +312,6 @@ impl Planner {
         Ok(())
     }
 
-    /// The length in cells (1 or √2) of the step from padded cell `i` by `(dr, dc)`, or
-    /// `None` where the step is not allowed: its target is blocked, or it is a diagonal
-    /// past a blocked orthogonal neighbour without corner cutting.
-    #[inline]
-    fn step_length(&self, i: usize, dr: isize, dc: isize) -> Option<f64> {
-        let pw = self.pw as isize;
-        if !self.weights[(i as isize + dr * pw + dc) as usize].is_finite() {
-            return None;
-        }
-        if dr == 0 || dc == 0 {
-            return Some(1.0);
-        }
-        if !self.corner_cutting {
-            let a = (i as isize + dr * pw) as usize;
-            let b = (i as isize + dc) as usize;
-            if !(self.weights[a].is_finite() && self.weights[b].is_finite()) {
-                return None;
-            }
-        }
-        Some(std::f64::consts::SQRT_2)
-    }
-
     /// The step costs out of padded cell `i`, calling `visit(j, step_cost, step_length_cells)`.
     #[inline]
     fn for_each_step(&self, i: usize, mut visit: impl FnMut(usize, f64, f64)) {
@@ -341,9 +319,10 @@ impl Planner {
     }
 
     /// [`Planner::for_each_step`] with each step's index `k` in [`MOVES`]:
-    /// `visit(k, j, step_cost, step_length_cells)`, in move order. The nine weights of the
-    /// neighbourhood are read once (the same values, and the same rule, as
-    /// [`Planner::step_length`] and [`step_cost`]).
+    /// `visit(k, j, step_cost, step_length_cells)`, in move order, the nine weights of the
+    /// neighbourhood read once. A step is allowed where its target is passable and, for a
+    /// diagonal without corner cutting, both orthogonal neighbours beside it are too; it is
+    /// 1 or √2 cells long and costs [`step_cost`].
     #[inline]
     fn for_each_move(&self, i: usize, mut visit: impl FnMut(usize, usize, f64, f64)) {
         let pw = self.pw;

@@ -119,7 +119,7 @@ pub(crate) struct DStar {
 type CellState = [u64; 2];
 
 /// What a value is stored XOR'd with: no value (infinity) is stored as zero.
-const NO_BITS: u64 = 0x7ff0_0000_0000_0000;
+const NO_BITS: u64 = NO_VALUE.to_bits();
 
 /// How far the list of touched cells may grow past twice its distinct length before its
 /// repeats are removed.
@@ -351,21 +351,13 @@ impl DStar {
                 // blocked now has its neighbours recomputed whole.
                 continue;
             }
-            for (dr, dc) in MOVES {
-                let u = step(x, (dr, dc));
+            // The step u → x costs what x → u does, bit for bit (passability, so the corner
+            // rule, is unchanged here).
+            p.for_each_move(x, |_, u, new_step, d| {
                 if self.mark[u] == self.mark_epoch || u == self.goal {
-                    continue;
+                    return;
                 }
-                // The step u → x is the step x → u (passability, so the corner rule, is
-                // unchanged here).
-                let wu = p.weights[u];
-                let Some(d) = p.step_length(x, dr, dc) else {
-                    continue;
-                };
-                let (new_step, old_step) = (
-                    super::step_cost(d, res, wu, wx),
-                    super::step_cost(d, res, wu, old),
-                );
+                let old_step = super::step_cost(d, res, p.weights[u], old);
                 let ru = self.rhs(u);
                 if new_step < old_step {
                     let v = new_step + gx;
@@ -376,7 +368,7 @@ impl DStar {
                 } else if ru == old_step + gx && self.mark(u) {
                     whole.push(u);
                 }
-            }
+            });
         }
         for &u in &whole {
             if u == self.goal || !p.on_grid(u) {
