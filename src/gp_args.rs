@@ -41,9 +41,10 @@ pub(crate) struct GpArgs {
     /// over the three scenes the defaults were chosen on) it reached 0.69× at 1.075× the
     /// length, the static kernel 0.70× (within the ±0.04 noise: crowds here keep their
     /// paths for minutes) and the exponential 0.90×; a Gaussian forgets what a static map
-    /// would keep forever.
-    #[arg(long, value_name = "static|gaussian|exponential", default_value_t = gp::DEFAULT_TIME_KERNEL, value_parser = parse_time_kernel)]
-    pub(crate) time_kernel: TimeKernel,
+    /// would keep forever. `amg map` given no flag and answers none of which has a `t`
+    /// makes a static layer (and says so).
+    #[arg(long, value_name = "static|gaussian|exponential", value_parser = parse_time_kernel)]
+    pub(crate) time_kernel: Option<TimeKernel>,
 
     /// ℓt, the time scale of the time factor, seconds. 480 s: on the crowd replay 480 s
     /// reached 0.69× exposure, 240 s 0.75×, 120 s 0.89×, 60 s 0.95×: an answer carries
@@ -97,7 +98,7 @@ impl GpArgs {
             length_scale: self.length_scale,
             noise_var: self.noise_var,
             prior_mean: self.prior_mean,
-            time_kernel: self.time_kernel,
+            time_kernel: self.time_kernel.unwrap_or(gp::DEFAULT_TIME_KERNEL),
             time_scale: self.time_scale,
         }
     }

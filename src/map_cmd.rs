@@ -1,6 +1,7 @@
 //! `amg map`: observations CSV + geometric map → crowd layer files and a picture.
 
 use amg_engine::formats::{self as fmt, observations};
+use amg_engine::kernel::TimeKernel;
 use amg_engine::observation::{Label, Observation};
 use amg_engine::session::{LayerSpec, Rejection, Session, SessionParams};
 use anyhow::{Context, Result, bail};
@@ -95,13 +96,48 @@ fn select_layer(obs: Vec<Observation>, args: &MapArgs) -> Result<Vec<Observation
     })
 }
 
+/// The time kernel for `obs` when none was asked for: the default where every fitted answer
+/// has a time, static where none has (said on stderr; the layer's YAML records the kernel),
+/// an error naming the lines where some have and some have not.
+fn time_kernel_for(obs: &[Observation], args: &MapArgs) -> Result<TimeKernel> {
+    let fitted = || obs.iter().filter(|o| o.label != Label::Unknown);
+    let timed = fitted().find(|o| o.t.is_some());
+    let untimed = fitted().find(|o| o.t.is_none());
+    Ok(match (timed, untimed) {
+        (Some(a), Some(b)) => bail!(
+            "{}: the answer on line {} has no time t but the one on line {} has one: give every answer a `t`, or none (a static layer), or pass --time-kernel static to leave the times out",
+            args.observations.display(),
+            b.line,
+            a.line
+        ),
+        (None, Some(_)) => {
+            if !args.quiet {
+                eprintln!(
+                    "note: no answer in {} has a time t: the crowd layer is static (--time-kernel static){}",
+                    args.observations.display(),
+                    if args.at.is_some() {
+                        "; --at changes nothing"
+                    } else {
+                        ""
+                    }
+                );
+            }
+            TimeKernel::Static
+        }
+        _ => amg_engine::gp::DEFAULT_TIME_KERNEL,
+    })
+}
+
 pub(crate) fn run(args: &MapArgs) -> Result<()> {
-    let start = args.gp.hyper();
+    let mut start = args.gp.hyper();
     start.validate()?;
     let occ = fmt::read_geometric_map(&args.map)?;
     let read = observations::read(&args.observations)?;
     let n_read = read.len();
     let obs = select_layer(read, args)?;
+    if args.gp.time_kernel.is_none() {
+        start.time_kernel = time_kernel_for(&obs, args)?;
+    }
     // The layer alone: no fusion, so no inflation either.
     let params = SessionParams {
         inflation: None,

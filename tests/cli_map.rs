@@ -466,7 +466,8 @@ fn map_in_space_time_matches_the_engine_and_needs_times() {
     let yaml = std::fs::read_to_string(d.join("st.yaml")).unwrap();
     assert!(yaml.contains("at: 200"), "{yaml}");
 
-    // An answer without t: an error naming the file and line, and the way out.
+    // Some answers with t and one without: an error naming the file and both lines, and
+    // the ways out; under a time kernel asked for, the kernel that needs the time.
     let untimed = write(d, "untimed.csv", "x,y,label,t\n0,5,crowd,0\n1,5,free,\n");
     let base = [
         "map",
@@ -479,6 +480,16 @@ fn map_in_space_time_matches_the_engine_and_needs_times() {
     ];
     fails_with(
         &base,
+        &[
+            "untimed.csv",
+            "line 3 has no time t but the one on line 2 has one",
+            "--time-kernel static",
+        ],
+    );
+    let mut gauss = base.to_vec();
+    gauss.extend(["--time-kernel", "gaussian"]);
+    fails_with(
+        &gauss,
         &[
             "untimed.csv",
             "line 3 has no time t",
@@ -644,5 +655,65 @@ fn the_local_method_is_within_its_reported_bounds_of_the_dense_one() {
         v[2] < 0.1,
         "the answers lower the variance somewhere: {}",
         v[2]
+    );
+}
+
+/// The paper's inputs, an observations file without a `t` column, under the defaults: a
+/// static layer (said on stderr, recorded in the layer's YAML) equal to `--time-kernel
+/// static`'s, cell for cell; `--time-kernel gaussian` asked for still needs the times.
+#[test]
+fn map_without_times_makes_a_static_layer_with_no_flag() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let map = write_map(d);
+    let obs = write(
+        d,
+        "paper.csv",
+        "x,y,label\n0,5,crowd\n1.5,6,crowd\n3,8,free\n8,12,free\n10,15,0\n-2,14,1\n",
+    );
+    let run = |out: &str, extra: &[&str]| {
+        let prefix = d.join(out);
+        let mut args = vec![
+            "map",
+            "--map",
+            map.to_str().unwrap(),
+            "--observations",
+            obs.to_str().unwrap(),
+            "--out",
+            prefix.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        let o = amg(&args);
+        (o, prefix)
+    };
+    let (o, default) = run("default", &[]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("no answer in") && stderr(&o).contains("the crowd layer is static"),
+        "{}",
+        stderr(&o)
+    );
+    let yaml = std::fs::read_to_string(default.with_extension("yaml")).unwrap();
+    assert!(yaml.contains("time_kernel: static"), "{yaml}");
+    assert!(
+        !yaml.contains("\n  at: "),
+        "a static layer has no time: {yaml}"
+    );
+    let (o, stat) = run("static", &["--time-kernel", "static"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let read = |p: &Path| amg_engine::formats::layer::read(&p.with_extension("yaml")).unwrap();
+    let (a, b) = (read(&default), read(&stat));
+    assert_eq!(a.mean, b.mean);
+    assert_eq!(a.variance, b.variance);
+    assert!(
+        a.mean.iter().any(|&m| m > 0.5),
+        "the crowd answers lift the mean"
+    );
+    let (o, _) = run("gauss", &["--time-kernel", "gaussian"]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("line 2 has no time t"),
+        "{}",
+        stderr(&o)
     );
 }
