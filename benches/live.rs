@@ -372,7 +372,11 @@ fn worst_case(
                     let dt = t.elapsed();
                     total += dt;
                     let ms = &r["ms"];
-                    let f = |k: &str| ms[k].as_f64().unwrap_or(0.0);
+                    // The layer's stages run in the observe (it holds the answers once
+                    // the layer took them), the rest in the plan.
+                    let f = |k: &str| {
+                        ms[k].as_f64().unwrap_or(0.0) + o["stages"][k].as_f64().unwrap_or(0.0)
+                    };
                     let w = |k: &str| r["work"][k].as_f64().unwrap_or(0.0);
                     stages.borrow_mut().0.push([
                         dt.as_secs_f64() * 1e3,

@@ -10,7 +10,7 @@ use amg_engine::formats::{self as fmt, observations};
 use amg_engine::observation::{Label, Observation};
 use amg_engine::session::{self, LayerSpec, Rejection, Session, SessionParams};
 use amg_engine::{Error, PlanFailure};
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use clap::Args;
 use serde_json::{Value, json};
 use std::io::{BufRead, Write};
@@ -25,7 +25,9 @@ use std::time::Instant;
 /// {"prefix": P}, `status`. Bad input never ends the session: it is answered with an
 /// error (-32700 not JSON, -32600 not a request, -32601 unknown method, -32602 bad
 /// params; 1001 an answer outside the map, 1002 a start or goal outside it, 1003 one that
-/// is blocked, 1004 a goal that cannot be reached, 1005 files that cannot be written) and
+/// is blocked, 1004 a goal that cannot be reached, 1005 files that cannot be written (or a
+/// journal), 1006 an answer's time more than a week from the newest answer's, 1007 answers
+/// the session cannot hold: memory, the device) and
 /// nothing already accepted is lost. A request without an id is a notification: it is
 /// carried out, and not answered. End of input ends the session with exit status 0.
 #[derive(Args, Debug)]
@@ -42,7 +44,10 @@ Protocol: JSON-RPC 2.0, one request object a line on stdin, one response a line 
       -> answers held, cells, backend, prediction time, dirty window, timings
 Errors: -32700 not JSON, -32600 not a request, -32601 unknown method, -32602 bad params;
 1001 answer outside the map, 1002 start/goal outside, 1003 blocked, 1004 unreachable
-(data.cell = [row, col]), 1005 cannot write. A request without id is a notification.
+(data.cell = [row, col]), 1005 cannot write (files, the journal: the answers not taken),
+1007 answers the session cannot hold (memory, the device), 1006 an answer's t more than a week from the
+newest answer's (data: index, t, newest, limit; send \"accept_time_jump\": true with the
+observe that means it). A request without id is a notification.
 Each new answer extends the GP's factor by one row and updates the layer, the cost map and
 the planner in the window it changes (README: \"The live session\").")]
 pub(crate) struct LiveArgs {
@@ -62,6 +67,14 @@ pub(crate) struct LiveArgs {
     /// crowd; 9:1 neglected it); 4 gained nothing more (0.69×) for longer routes (1.099×).
     #[arg(long, value_name = "G:C", default_value_t = format!("1:{}", session::DEFAULT_CROWD_WEIGHT))]
     weights: String,
+
+    /// Take answers whatever their time. By default an answer whose `t` lies more than a
+    /// week from the newest answer's, ahead or behind (nanoseconds read as seconds, another
+    /// clock), is refused: under a time kernel it would move the session's clock there and
+    /// forget every earlier answer. A client that means one jump sends `"accept_time_jump":
+    /// true` with that `observe` instead.
+    #[arg(long)]
+    pub(crate) accept_time_jump: bool,
 
     /// Append every accepted answer to FILE (the observations CSV, with `t`), flushed one
     /// by one; a session started on an existing journal replays it first, so a session
@@ -85,6 +98,8 @@ mod code {
     pub(super) const BLOCKED: i64 = 1003;
     pub(super) const UNREACHABLE: i64 = 1004;
     pub(super) const CANNOT_WRITE: i64 = 1005;
+    pub(super) const TIME_JUMP: i64 = 1006;
+    pub(super) const CANNOT_HOLD: i64 = 1007;
 }
 
 /// A JSON-RPC error object.
@@ -155,6 +170,18 @@ fn engine_error(e: Error) -> RpcError {
             format!("answers[{index}]: {}", rejection_text(&e)),
         )
         .with(json!({ "index": index, "cell": [cell.0, cell.1] })),
+        Error::Answer {
+            index,
+            rejection: Rejection::TimeJump { t, newest, limit },
+            ..
+        } => RpcError::new(
+            code::TIME_JUMP,
+            format!(
+                "answers[{index}]: {}; nothing was accepted (send \"accept_time_jump\": true to take it)",
+                rejection_text(&e)
+            ),
+        )
+        .with(json!({ "index": index, "t": t, "newest": newest, "limit": limit })),
         Error::Answer { index, .. } => {
             RpcError::params(format!("answers[{index}]: {}", rejection_text(&e)))
                 .with(json!({ "index": index }))
@@ -225,14 +252,24 @@ impl Journal {
         ))
     }
 
-    /// Appends answers, one write and flush each.
+    /// Appends answers, one write and flush each; where a write fails (a full disk), the
+    /// file is cut back to what it held before, so that it never keeps part of a call's
+    /// answers nor a partial line for the next append to run into.
     pub(crate) fn append(&mut self, answers: &[Observation]) -> std::io::Result<()> {
-        for a in answers {
-            self.file
-                .write_all(&observations::line_bytes(&observations::record(a)))?;
-            self.file.flush()?;
+        let before = self.file.metadata()?.len();
+        let written = (|| {
+            for a in answers {
+                self.file
+                    .write_all(&observations::line_bytes(&observations::record(a)))?;
+                self.file.flush()?;
+            }
+            Ok(())
+        })();
+        if written.is_err() {
+            // Best effort: a cut that fails too leaves the error below to say so.
+            let _ = self.file.set_len(before);
         }
-        Ok(())
+        written
     }
 }
 
@@ -331,27 +368,62 @@ impl Live {
             .map(|(i, v)| answer(i, v))
             .collect::<Result<_, _>>()?;
         let kept = answers.clone();
-        let done = self
-            .session
-            .observe(self.layer, answers)
-            .map_err(engine_error)?;
+        let jump = match params.get("accept_time_jump") {
+            None | Some(Value::Bool(false)) => false,
+            Some(Value::Bool(true)) => true,
+            Some(v) => {
+                return Err(RpcError::params(format!(
+                    "`accept_time_jump` must be true or false, got {v}"
+                )));
+            }
+        };
+        let limit = self.session.time_jump_limit();
+        if jump {
+            self.session
+                .set_time_jump_limit(None)
+                .map_err(engine_error)?;
+        }
+        // Held (the layer brought up to date with them) before anything is journalled or
+        // acknowledged: answers the session cannot hold are refused, not kept.
+        let done = self.session.admit(self.layer, answers);
+        if jump {
+            self.session
+                .set_time_jump_limit(limit)
+                .map_err(engine_error)?;
+        }
+        let done = done.map_err(|e| match e {
+            e @ Error::Answer { .. } => engine_error(e),
+            other => RpcError::new(
+                code::CANNOT_HOLD,
+                format!("the session cannot hold these answers, none was accepted: {other}"),
+            ),
+        })?;
         if let Some(j) = &mut self.journal
             && let Err(e) = j.append(&kept)
         {
-            // Accepted in memory; the journal is what a restart would miss.
+            // Not journalled, so not kept: a restart would not have them.
             eprintln!("amg live: {}: {e}", j.path.display());
+            self.session
+                .withdraw_newest(self.layer, kept.len())
+                .map_err(engine_error)?;
             return Err(RpcError::new(
                 code::CANNOT_WRITE,
                 format!(
-                    "the answers were accepted but not journalled: {}: {e}",
+                    "the journal cannot be written, none of the answers was accepted: {}: {e}",
                     j.path.display()
                 ),
             ));
         }
+        let report = self.session.last_report();
+        let sum = |f: &dyn Fn(&amg_engine::session::LayerReport) -> f64| -> f64 {
+            report.layers.iter().filter(|l| l.recomputed).map(f).sum()
+        };
         Ok(json!({
             "accepted": done.accepted,
             "answers": done.held,
             "ms": t0.elapsed().as_secs_f64() * 1e3,
+            // The layer's update with them (the plan's `ms` has what is left).
+            "stages": { "fit": sum(&|l| l.fit_ms), "predict": sum(&|l| l.predict_ms) },
         }))
     }
 
@@ -537,23 +609,68 @@ pub(crate) fn open_session(
     let journal = match &args.journal {
         Some(path) => {
             let (j, answers) = Journal::open(path, who)?;
-            let n = answers.len();
-            if let Err(e) = session.observe(layer, answers) {
-                match e {
-                    Error::Answer { line, .. } => bail!(
-                        "{}:{line}: the journal's answer cannot enter this session: {}",
-                        path.display(),
-                        rejection_text(&e)
-                    ),
-                    other => return Err(other.into()),
-                }
-            }
-            eprintln!("{who}: replayed {n} answers from {}", path.display());
+            replay(&mut session, layer, answers, path, who)?;
             Some(j)
         }
         None => None,
     };
+    // After the replay: what the journal holds was accepted once, jumps and all.
+    if !args.accept_time_jump {
+        session.set_time_jump_limit(Some(session::DEFAULT_TIME_JUMP_S))?;
+    }
     Ok((session, layer, journal))
+}
+
+/// Replays a journal into a new session, starting with what it can hold: an answer that
+/// cannot enter this session (outside this map, no time under a time kernel) is left out,
+/// its line named; where the session cannot hold them all (memory), it keeps the newest
+/// half, then a quarter, …, naming the lines left out. Each way ends: never a loop.
+fn replay(
+    session: &mut Session,
+    layer: usize,
+    answers: Vec<Observation>,
+    path: &Path,
+    who: &str,
+) -> Result<()> {
+    let total = answers.len();
+    let mut good = Vec::with_capacity(total);
+    for a in answers {
+        match session.check_answer(layer, &a)? {
+            None => good.push(a),
+            Some(r) => eprintln!(
+                "{who}: {}:{}: the journal's answer cannot enter this session ({r}): left out",
+                path.display(),
+                a.line
+            ),
+        }
+    }
+    let mut from = 0;
+    loop {
+        let part = good[from..].to_vec();
+        let n = part.len();
+        match session.admit(layer, part) {
+            Ok(_) => {
+                eprintln!(
+                    "{who}: replayed {n} of the {total} answers in {}",
+                    path.display()
+                );
+                return Ok(());
+            }
+            Err(e) if n > 0 => {
+                let keep = n / 2;
+                let cut = good.len() - keep;
+                eprintln!(
+                    "{who}: {}: the session cannot hold the journal's {n} answers from line {} ({e}); starting from line {} instead",
+                    path.display(),
+                    good[from].line,
+                    good.get(cut)
+                        .map_or_else(|| "(none)".to_string(), |a| a.line.to_string())
+                );
+                from = cut;
+            }
+            Err(e) => return Err(e.into()),
+        }
+    }
 }
 
 pub(crate) fn run(args: &LiveArgs) -> Result<()> {

@@ -500,34 +500,68 @@ pub(crate) fn run(args: &RosArgs) -> Result<()> {
             }
         }
         let mut replan = false;
-        if !accepted.is_empty() {
-            let kept = accepted.clone();
-            match n.session.observe(n.layer, accepted) {
+        // One by one, so that an answer the session refuses (a stamp a week from the
+        // others, one it cannot hold) is dropped alone, with a line in the log; each held
+        // (the layer brought up to date with it) before it is journalled.
+        let mut kept = Vec::with_capacity(accepted.len());
+        for a in accepted {
+            match n.session.admit(n.layer, vec![a.clone()]) {
                 Ok(_) => {
                     if let Some(j) = &mut n.journal
-                        && let Err(e) = j.append(&kept)
+                        && let Err(e) = j.append(std::slice::from_ref(&a))
                     {
-                        eprintln!("amg ros: the journal: {e}");
-                    }
-                    if let Some((crowd, free)) = &camera_pubs {
-                        for a in &seen {
-                            let p = ros::point(
-                                [a.x, a.y],
-                                n.header(msg::Time::from_secs(a.t.unwrap_or(0.0))),
-                            );
-                            let r = match a.label {
-                                Label::Crowd => crowd.publish(p),
-                                Label::Free => free.publish(p),
-                                Label::Unknown => Ok(()),
-                            };
-                            if let Err(e) = r {
-                                eprintln!("amg ros: /amg/camera: {e:?}");
-                            }
+                        eprintln!(
+                            "amg ros: the journal: {e}: the answer at ({}, {}) dropped",
+                            a.x, a.y
+                        );
+                        if let Err(e) = n.session.withdraw_newest(n.layer, 1) {
+                            eprintln!("amg ros: {e}");
                         }
+                        seen.retain(|s| s != &a);
+                        continue;
                     }
-                    n.session.set_time(None)?;
-                    let report = n.session.update(None)?;
-                    if let Some(w) = report.dirty {
+                    kept.push(a);
+                }
+                Err(e) => {
+                    seen.retain(|s| s != &a);
+                    eprintln!(
+                        "amg ros: an answer at ({}, {}) dropped: {}",
+                        a.x,
+                        a.y,
+                        match &e {
+                            amg_engine::Error::Answer { rejection, .. } => rejection.to_string(),
+                            other => other.to_string(),
+                        }
+                    );
+                }
+            }
+        }
+        if !kept.is_empty() {
+            if let Some((crowd, free)) = &camera_pubs {
+                for a in &seen {
+                    let p = ros::point(
+                        [a.x, a.y],
+                        n.header(msg::Time::from_secs(a.t.unwrap_or(0.0))),
+                    );
+                    let r = match a.label {
+                        Label::Crowd => crowd.publish(p),
+                        Label::Free => free.publish(p),
+                        Label::Unknown => Ok(()),
+                    };
+                    if let Err(e) = r {
+                        eprintln!("amg ros: /amg/camera: {e:?}");
+                    }
+                }
+            }
+            // An engine error here (memory, the device) is logged and the node
+            // goes on: the answers are held and the next tick updates again.
+            match n
+                .session
+                .set_time(None)
+                .and_then(|()| n.session.update(None).map(|r| r.dirty))
+            {
+                Ok(dirty) => {
+                    if let Some(w) = dirty {
                         pending = Some(match pending {
                             Some(p) => [
                                 p[0].min(w[0]),
@@ -540,7 +574,7 @@ pub(crate) fn run(args: &RosArgs) -> Result<()> {
                     }
                     replan = true;
                 }
-                Err(e) => eprintln!("amg ros: answers dropped: {e}"),
+                Err(e) => eprintln!("amg ros: updating the crowd layer: {e}"),
             }
         }
         // Goals.
@@ -593,11 +627,20 @@ pub(crate) fn run(args: &RosArgs) -> Result<()> {
             && last_full.is_none_or(|t| t.elapsed() >= period);
         // The cost map read back once a tick, for the update and the full grid alike.
         let costs = if pending.is_some() || full {
-            Some(n.session.cost_map()?)
+            match n.session.cost_map() {
+                Ok(c) => Some(c),
+                Err(e) => {
+                    // Logged, and tried again next tick (what changed stays pending).
+                    eprintln!("amg ros: the cost map: {e}");
+                    None
+                }
+            }
         } else {
             None
         };
-        if let (Some(w), Some(costs)) = (pending.take(), &costs) {
+        if let Some(costs) = &costs
+            && let Some(w) = pending.take()
+        {
             if let Err(e) = updates_pub.publish(ros::cost_update(costs, w, n.header(now()))) {
                 eprintln!("amg ros: /amg/costmap_updates: {e:?}");
             }
@@ -605,7 +648,14 @@ pub(crate) fn run(args: &RosArgs) -> Result<()> {
         }
         if let (true, Some(costs)) = (full, &costs) {
             let stamp = now();
-            let layer = n.session.layer(n.layer)?;
+            let layer = match n.session.layer(n.layer) {
+                Ok(l) => l,
+                Err(e) => {
+                    eprintln!("amg ros: the crowd layer: {e}");
+                    std::thread::sleep(Duration::from_millis(20));
+                    continue;
+                }
+            };
             costmap_pub
                 .publish(ros::cost_mask(costs, n.header(stamp), load_time))
                 .map_err(|e| anyhow!("/amg/costmap: {e:?}"))?;

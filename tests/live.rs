@@ -23,7 +23,12 @@ struct Live {
 
 impl Live {
     fn start(map: &Path, journal: &Path, extra: &[&str]) -> Live {
-        let mut child = Command::new(env!("CARGO_BIN_EXE_amg"))
+        Self::start_in(Command::new(env!("CARGO_BIN_EXE_amg")), map, journal, extra)
+    }
+
+    /// [`Live::start`] by `command` (the binary, or a shell that runs it under limits).
+    fn start_in(mut command: Command, map: &Path, journal: &Path, extra: &[&str]) -> Live {
+        let mut child = command
             .args(["live", "--map", map.to_str().unwrap(), "--backend", "cpu"])
             .arg("--journal")
             .arg(journal)
@@ -444,4 +449,228 @@ fn killed_session_restarts_from_its_journal() {
         std::fs::read(&whole).unwrap(),
         "the journals are byte-equal"
     );
+}
+
+/// A stamp far from the session's clock (nanoseconds read as seconds, a zero after real
+/// stamps) is refused with code 1006, nothing of its request accepted or journalled, and
+/// the session's clock and answers as they were; `"accept_time_jump": true` takes it, and
+/// `--accept-time-jump` takes any, also after a restart on the journal.
+#[test]
+fn a_stamp_far_from_the_clock_is_refused_unless_meant() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let map = common::write_yard(d);
+    let journal = d.join("journal.csv");
+    let mut live = Live::start(&map, &journal, &[]);
+    let all = answers();
+    live.ok("observe", json!({ "answers": all[..10] }));
+    let before = live.ok("status", json!({}));
+    let t9 = 27.0;
+    // Ahead: 27 s in nanoseconds; behind: more than a week before the newest.
+    for (t, side) in [(t9 * 1e9, "ahead of"), (t9 - 8.0 * 86_400.0, "behind")] {
+        let bad = json!({ "x": 5.0, "y": 5.0, "label": "crowd", "t": t });
+        let e = live.fails(
+            "observe",
+            json!({ "answers": [all[10], bad] }),
+            1006,
+            // The newest before it: answers[0] of the same call, at 30 s.
+            &["answers[1]", side, "the newest answer's (30 s)", "604800 s"],
+        );
+        assert_eq!(e["data"]["index"], 1, "{e}");
+        assert_eq!(e["data"]["newest"], 30.0, "{e}");
+        assert_eq!(live.ok("status", json!({}))["answers"], before["answers"]);
+    }
+    // A day's gap is not a jump.
+    let next_day = json!({ "x": 5.0, "y": 5.0, "label": "free", "t": t9 + 86_400.0 });
+    assert_eq!(
+        live.ok("observe", json!({ "answers": [next_day] }))["answers"],
+        11
+    );
+    // Meant: taken, and the clock moves there.
+    let far = json!({ "x": 6.0, "y": 5.0, "label": "free", "t": 1e12 });
+    live.fails(
+        "observe",
+        json!({ "answers": [far], "accept_time_jump": "yes" }),
+        -32602,
+        &["`accept_time_jump` must be true or false"],
+    );
+    let r = live.ok(
+        "observe",
+        json!({ "answers": [far], "accept_time_jump": true }),
+    );
+    assert_eq!(r["answers"], 12);
+    assert_eq!(live.ok("status", json!({}))["at"], 1e12);
+    // The limit is back for the next request.
+    let back = json!({ "x": 6.0, "y": 5.0, "label": "free", "t": 0.0 });
+    live.fails("observe", json!({ "answers": [back] }), 1006, &["behind"]);
+    assert!(live.finish().success());
+    let lines = std::fs::read_to_string(&journal).unwrap().lines().count();
+    assert_eq!(lines, 1 + 12, "the header and the twelve answers taken");
+    // Restarted on the journal (which holds the jump): replayed whole; with
+    // --accept-time-jump any stamp is taken.
+    let mut again = Live::start(&map, &journal, &["--accept-time-jump"]);
+    assert_eq!(again.ok("status", json!({}))["answers"], 12);
+    assert_eq!(
+        again.ok("observe", json!({ "answers": [back] }))["answers"],
+        13
+    );
+    assert!(again.finish().success());
+}
+
+/// Answers `n` free ones every 3 s along rows of the yard's open half (no two alike).
+fn many(n: usize) -> Vec<Value> {
+    (0..n)
+        .map(|i| {
+            let x = 1.0 + (i % 36) as f64;
+            let y = 1.0 + 0.5 * (i / 36) as f64;
+            json!({ "x": x, "y": y, "label": if i % 5 == 0 { "crowd" } else { "free" }, "t": 3.0 * i as f64 })
+        })
+        .collect()
+}
+
+/// Answers the session cannot hold (its memory, forced small by AMG_MEMORY_LIMIT_MIB) are
+/// refused with 1007 before they are acknowledged or journalled; the session goes on with
+/// what it held, plans on it, and a restart on its journal holds exactly that.
+#[test]
+fn answers_the_session_cannot_hold_are_refused_not_journalled() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let map = common::write_yard(d);
+    let journal = d.join("journal.csv");
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_amg"));
+    // 1 MiB: a dense fit of 200 answers (24n² bytes) fits, the factor's and inverse's room
+    // for 320 (16·320² bytes, taken at the 257th) does not.
+    cmd.env("AMG_MEMORY_LIMIT_MIB", "1");
+    let all = many(300);
+    let mut live = Live::start_in(
+        cmd,
+        &map,
+        &journal,
+        &["--gp-method", "dense", "--time-kernel", "static"],
+    );
+    assert_eq!(
+        live.ok("observe", json!({ "answers": all[..200] }))["answers"],
+        200
+    );
+    let mut held = 200;
+    let mut refused = None;
+    for (i, a) in all.iter().enumerate().skip(200) {
+        let r = live.call("observe", json!({ "answers": [a] }));
+        if r.get("error").is_some() {
+            assert_eq!(r["error"]["code"], 1007, "{r}");
+            let msg = r["error"]["message"].as_str().unwrap();
+            assert!(
+                msg.contains("none was accepted") && msg.contains("for 257 answers"),
+                "{msg}"
+            );
+            refused = Some(i);
+            break;
+        }
+        held += 1;
+        assert_eq!(r["result"]["answers"], held, "{r}");
+    }
+    assert_eq!(refused, Some(256), "the 257th answer is the one refused");
+    assert_eq!(live.ok("status", json!({}))["answers"], 256);
+    // The session goes on: a route on the answers it holds, and the next refusal alike.
+    let route = live.ok("plan", json!({ "start": [2.0, 2.0], "goal": [38.0, 8.0] }));
+    assert!(route["cost"].as_f64().unwrap() > 0.0, "{route}");
+    live.fails(
+        "observe",
+        json!({ "answers": [all[256]] }),
+        1007,
+        &["none was accepted"],
+    );
+    assert!(live.finish().success());
+    let lines = std::fs::read_to_string(&journal).unwrap().lines().count();
+    assert_eq!(lines, 1 + 256, "the header and the answers held, no more");
+    let mut again = Live::start(
+        &map,
+        &journal,
+        &["--gp-method", "dense", "--time-kernel", "static"],
+    );
+    assert_eq!(again.ok("status", json!({}))["answers"], 256);
+    assert!(again.finish().success());
+}
+
+/// A journal that cannot be written (a file-size limit stands for a full disk): the
+/// answer is refused with 1005, neither held nor left in part in the file; once room
+/// returns, answers are journalled again, and a restart holds exactly what was
+/// acknowledged, none lost, none twice.
+#[test]
+fn a_journal_that_cannot_be_written_refuses_the_answer_and_recovers() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let map = common::write_yard(d);
+    let journal = d.join("journal.csv");
+    // Writes past 1 KiB fail with EFBIG (SIGXFSZ ignored, so the write returns an error);
+    // the soft limit alone, so that it can be lifted from outside.
+    let mut cmd = Command::new("sh");
+    cmd.args([
+        "-c",
+        "trap '' XFSZ; ulimit -S -f 2 && exec \"$@\"",
+        "sh",
+        env!("CARGO_BIN_EXE_amg"),
+    ]);
+    let all = many(120);
+    let mut live = Live::start_in(cmd, &map, &journal, &[]);
+    let mut held = 0;
+    let mut refused = None;
+    for (i, a) in all.iter().enumerate() {
+        let r = live.call("observe", json!({ "answers": [a] }));
+        if r.get("error").is_some() {
+            assert_eq!(r["error"]["code"], 1005, "{r}");
+            assert!(
+                r["error"]["message"]
+                    .as_str()
+                    .unwrap()
+                    .contains("none of the answers was accepted"),
+                "{r}"
+            );
+            refused = Some(i);
+            break;
+        }
+        held += 1;
+    }
+    let refused = refused.expect("the journal filled up");
+    assert_eq!(live.ok("status", json!({}))["answers"], held);
+    let text = std::fs::read_to_string(&journal).unwrap();
+    assert!(text.ends_with('\n'), "no partial line is left: {text:?}");
+    assert_eq!(text.lines().count(), 1 + held);
+    // Still full: refused again, the session going on.
+    live.fails(
+        "observe",
+        json!({ "answers": [all[refused]] }),
+        1005,
+        &["cannot be written"],
+    );
+    // Room again: the soft limit lifted.
+    let pid = live.child.id().to_string();
+    let st = Command::new("prlimit")
+        .args(["--pid", &pid, "--fsize=unlimited"])
+        .status()
+        .unwrap();
+    assert!(st.success(), "prlimit");
+    for a in &all[refused..] {
+        held += 1;
+        assert_eq!(
+            live.ok("observe", json!({ "answers": [a] }))["answers"],
+            held
+        );
+    }
+    assert!(live.finish().success());
+    assert_eq!(held, all.len());
+    let mut again = Live::start(&map, &journal, &[]);
+    assert_eq!(again.ok("status", json!({}))["answers"], all.len());
+    assert!(again.finish().success());
+    let journal_text = std::fs::read_to_string(&journal).unwrap();
+    let ts: Vec<String> = journal_text
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(3).unwrap().to_string())
+        .collect();
+    let sent: Vec<String> = all.iter().map(|a| a["t"].to_string()).collect();
+    assert_eq!(ts.len(), sent.len());
+    for (a, b) in ts.iter().zip(&sent) {
+        assert_eq!(a.parse::<f64>().unwrap(), b.parse::<f64>().unwrap());
+    }
 }

@@ -215,6 +215,7 @@ fn a_cyclone_dds_peer_reads_the_cost_map_and_the_route_and_sends_answers() {
         "/amg/crowd: a point in frame `odom`",
         "an answer dropped: (NaN, 1): its position or time is not finite",
         "an answer dropped: (1000000, 1) lies outside the map",
+        "an answer at (20, 24) dropped: has time t = 0 s,",
         "/goal_pose: a goal in frame `odom`",
         "no route, the goal dropped: goal (1000000, 5) m is outside the map",
         "no route, the goal dropped: goal cell (row 3, col 74) cannot be reached",

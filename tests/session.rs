@@ -755,3 +755,66 @@ fn updating_the_layers_alone_leaves_the_fusion_to_the_next_read() {
     assert_eq!(alone.cost_map().unwrap(), fused.cost_map().unwrap());
     assert!(alone.last_report().fused);
 }
+
+/// A session that limits time jumps refuses an answer whose `t` lies beyond the limit
+/// from the newest answer held or before it in the same call, names it, and holds nothing
+/// of that call; without a limit (a new session, `amg map`) any times are taken.
+#[test]
+fn a_time_jump_beyond_the_limit_is_refused_whole() {
+    use amg_engine::Error;
+    use amg_engine::session::{DEFAULT_TIME_JUMP_S, Rejection};
+    let occ = yard(40, 0.5);
+    let mut s = Session::new(&occ, SessionParams::default(), Box::new(CpuBackend)).unwrap();
+    let l = s.add_gp_layer(LayerSpec::new("crowd", GpHyper::default()));
+    let at = |t: f64| {
+        let mut o = Observation::new(5.0, 5.0, 1.0);
+        o.t = Some(t);
+        o
+    };
+    // No limit: a batch spanning a month is taken.
+    s.observe(l, vec![at(0.0), at(30.0 * 86_400.0)]).unwrap();
+    assert!(s.set_time_jump_limit(Some(0.0)).is_err());
+    assert!(s.set_time_jump_limit(Some(f64::NAN)).is_err());
+    s.set_time_jump_limit(Some(DEFAULT_TIME_JUMP_S)).unwrap();
+    let newest = 30.0 * 86_400.0;
+    for (batch, index, t) in [
+        (vec![at(newest + 1.0), at(newest * 1e9)], 1, newest * 1e9),
+        (
+            vec![at(newest - DEFAULT_TIME_JUMP_S - 1.0)],
+            0,
+            newest - DEFAULT_TIME_JUMP_S - 1.0,
+        ),
+        // Against the first of the same call: within a week of the held, not of it.
+        (
+            vec![at(newest + 6.0 * 86_400.0), at(newest - 2.0 * 86_400.0)],
+            1,
+            newest - 2.0 * 86_400.0,
+        ),
+    ] {
+        match s.observe(l, batch) {
+            Err(Error::Answer {
+                index: i,
+                rejection: Rejection::TimeJump { t: rt, limit, .. },
+                ..
+            }) => {
+                assert_eq!((i, rt, limit), (index, t, DEFAULT_TIME_JUMP_S));
+            }
+            other => panic!("{other:?}"),
+        }
+        assert_eq!(
+            s.answers(l).unwrap().len(),
+            2,
+            "nothing held of a refused call"
+        );
+        assert_eq!(s.newest(), Some(newest));
+    }
+    // Within the limit either way, and an answer with no time, pass.
+    let mut unknown = Observation::new(6.0, 6.0, 0.0);
+    unknown.label = amg_engine::observation::Label::Unknown;
+    s.observe(
+        l,
+        vec![at(newest - 86_400.0), at(newest + 86_400.0), unknown],
+    )
+    .unwrap();
+    assert_eq!(s.answers(l).unwrap().len(), 5);
+}

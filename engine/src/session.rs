@@ -54,6 +54,14 @@ use std::time::Instant;
 /// replay, `crate::replay`, chose 2 over the paper's 1:1).
 pub const DEFAULT_CROWD_WEIGHT: f64 = 2.0;
 
+/// How far an answer's time may lie from the newest answer's, ahead or behind, in a
+/// session that limits it ([`Session::set_time_jump_limit`]; `amg live` and `amg ros` do):
+/// a week, seconds. A robot switched off over a weekend comes back within it; the common
+/// clock mistakes do not: nanoseconds read as seconds (10⁹× the stamp), a clock from the
+/// epoch after one from boot (~1.7·10⁹ s), a zero stamp after real ones. Under the default
+/// Gaussian time kernel (ℓt 480 s) a jump of an hour already retires every earlier answer.
+pub const DEFAULT_TIME_JUMP_S: f64 = 7.0 * 86_400.0;
+
 /// κ by default: the mean alone enters the fusion (the paper's setting; the crowd replay
 /// kept it).
 pub const DEFAULT_RISK: f64 = 0.0;
@@ -135,6 +143,17 @@ pub enum Rejection {
     /// It has no time, and the layer's time kernel needs one.
     #[error("has no time t, and the {0} time kernel needs one (the static kernel does not)")]
     NoTime(TimeKernel),
+    /// Its time lies farther from the newest answer's than the session allows
+    /// ([`Session::set_time_jump_limit`]).
+    #[error("has time t = {t} s, {} s {} the newest answer's ({newest} s): more than the {limit} s a stamp may jump (nanoseconds read as seconds, or another clock?)", (t - newest).abs(), if t > newest { "ahead of" } else { "behind" })]
+    TimeJump {
+        /// The answer's time, seconds.
+        t: f64,
+        /// The newest answer's time before it, seconds.
+        newest: f64,
+        /// The limit, seconds.
+        limit: f64,
+    },
 }
 
 /// What [`Session::observe`] did.
@@ -310,6 +329,8 @@ pub struct Session {
     geometric_data: CostsData,
     params: SessionParams,
     at: Option<f64>,
+    /// How far an answer's time may lie from the newest answer's (`None`: any).
+    time_jump_limit: Option<f64>,
     layers: Vec<Layer>,
     /// `None` with layers: to be fused whole (no layer: the geometric map is planned on).
     fused: Option<CostsData>,
@@ -359,6 +380,7 @@ impl Session {
             geometric_data,
             params,
             at: None,
+            time_jump_limit: None,
             layers: Vec::new(),
             fused: None,
             refuse: Refuse::Nothing,
@@ -479,11 +501,47 @@ impl Session {
         Ok(None)
     }
 
+    /// Refuses answers whose time lies more than `limit` seconds from the newest answer's
+    /// held (or before them in the same [`Session::observe`]), ahead or behind
+    /// ([`Rejection::TimeJump`]); `None` (a new session's setting) takes any time. A live
+    /// session sets it after replaying what it had ([`DEFAULT_TIME_JUMP_S`]), so that one
+    /// wrong stamp cannot move its clock and, under a time kernel, forget every answer.
+    pub fn set_time_jump_limit(&mut self, limit: Option<f64>) -> Result<()> {
+        if let Some(l) = limit
+            && !(l.is_finite() && l > 0.0)
+        {
+            return Err(Error::InvalidArgument(format!(
+                "the time jump limit must be a positive number of seconds, got {l}"
+            )));
+        }
+        self.time_jump_limit = limit;
+        Ok(())
+    }
+
+    /// The limit of [`Session::set_time_jump_limit`].
+    pub fn time_jump_limit(&self) -> Option<f64> {
+        self.time_jump_limit
+    }
+
     /// Adds answers to GP layer `layer`: all of them, or none when one cannot enter
     /// ([`Error::Answer`] names the first such, by its index in `answers`).
     pub fn observe(&mut self, layer: usize, answers: Vec<Observation>) -> Result<Observed> {
+        let mut newest = self.time_jump_limit.and_then(|_| self.newest());
         for (index, a) in answers.iter().enumerate() {
-            if let Some(rejection) = self.check_answer(layer, a)? {
+            let mut rejection = self.check_answer(layer, a)?;
+            if let (None, Some(limit), Some(t)) = (rejection, self.time_jump_limit, a.t) {
+                match newest {
+                    Some(n) if (t - n).abs() > limit => {
+                        rejection = Some(Rejection::TimeJump {
+                            t,
+                            newest: n,
+                            limit,
+                        });
+                    }
+                    _ => newest = Some(newest.map_or(t, |n| n.max(t))),
+                }
+            }
+            if let Some(rejection) = rejection {
                 return Err(Error::Answer {
                     index,
                     line: a.line,
@@ -503,6 +561,98 @@ impl Session {
             self.layers[layer].pending = true;
         }
         Ok(Observed { accepted, held })
+    }
+
+    /// Adds answers to GP layer `layer` as [`Session::observe`] does and brings the layers
+    /// up to date ([`Session::update_layers`]): the session holds them once this returns
+    /// `Ok`. Where the update fails (memory, the device), the answers are taken out again
+    /// ([`Session::withdraw_newest`]) and the error returned: an answer the session cannot
+    /// hold is refused, not kept to fail every later update.
+    pub fn admit(&mut self, layer: usize, answers: Vec<Observation>) -> Result<Observed> {
+        let n = answers.len();
+        let done = self.observe(layer, answers)?;
+        let before = self.progress(layer);
+        if let Err(e) = self.update_layers(None) {
+            self.withdraw_newest(layer, n)?;
+            // Where the update stopped half way (answers retired, some taken in), the layer
+            // is fitted and predicted anew; where it changed nothing (a memory check before
+            // the model grew), it stands as it was.
+            if self.progress(layer) != before {
+                self.reset_layer(layer);
+            }
+            return Err(e);
+        }
+        Ok(done)
+    }
+
+    /// How far a GP layer's model has come: its answers, those fitted, those taken in.
+    fn progress(&self, layer: usize) -> (usize, usize, usize) {
+        match self.layers.get(layer).map(|l| &l.source) {
+            Some(Source::Gp {
+                model,
+                fitted,
+                incorporated,
+                ..
+            }) => (
+                model.as_ref().map_or(0, |m| m.data().len()),
+                fitted.len(),
+                *incorporated,
+            ),
+            _ => (0, 0, 0),
+        }
+    }
+
+    /// Drops a GP layer's model and prediction: the next update fits and predicts it whole.
+    fn reset_layer(&mut self, layer: usize) {
+        let Some(l) = self.layers.get_mut(layer) else {
+            return;
+        };
+        if let Source::Gp {
+            model,
+            report,
+            fitted,
+            incorporated,
+            ..
+        } = &mut l.source
+        {
+            *model = None;
+            *report = None;
+            fitted.clear();
+            *incorporated = 0;
+            l.data = None;
+            l.pending = true;
+            self.fused = None;
+            self.refuse = Refuse::All;
+        }
+    }
+
+    /// Takes the newest `count` answers out of GP layer `layer` (those a caller could not
+    /// keep: an update or a journal that failed). Where the layer's model had taken any of
+    /// them in, the layer is fitted and predicted anew at the next update.
+    pub fn withdraw_newest(&mut self, layer: usize, count: usize) -> Result<()> {
+        let l = self
+            .layers
+            .get_mut(layer)
+            .ok_or_else(|| Error::InvalidArgument(format!("layer {layer} does not exist")))?;
+        let Source::Gp {
+            answers,
+            fitted,
+            incorporated,
+            ..
+        } = &mut l.source
+        else {
+            return Err(Error::InvalidArgument(format!(
+                "layer {layer} is given, not fitted from answers"
+            )));
+        };
+        let keep = answers.len().saturating_sub(count);
+        answers.truncate(keep);
+        let taken_in = *incorporated > keep || fitted.iter().any(|&i| i >= keep);
+        l.pending = true;
+        if taken_in {
+            self.reset_layer(layer);
+        }
+        Ok(())
     }
 
     /// A GP layer's answers.

@@ -90,6 +90,8 @@ try:
     crowd_w.write(PointStamped(header=header(frame="odom"), point=Point(x=crowd[0], y=crowd[1], z=0.0)))
     crowd_w.write(PointStamped(header=header(), point=Point(x=float("nan"), y=1.0, z=0.0)))
     crowd_w.write(PointStamped(header=header(), point=Point(x=1e6, y=1.0, z=0.0)))
+    # A zero stamp (a header left unset) after the wall-clock ones: a jump of decades.
+    crowd_w.write(PointStamped(header=header(t=0.0), point=Point(x=crowd[0], y=crowd[1], z=0.0)))
     before = result.get("costmap")
     if before is not None:
         w = before["width"]

@@ -97,6 +97,13 @@ impl GpModel {
         // In place: the factor gains a row, the inverse a rank-one term and a row and a
         // column (room for 64 more answers is kept, so that an answer copies nothing).
         let cap = (n + 1).next_multiple_of(64);
+        if n.is_multiple_of(64) {
+            // The room grows: two new cap² buffers before the old ones go.
+            crate::memory::check_answers(
+                format!("the GP's factor and inverse for {} answers", n + 1),
+                2 * 8 * (cap as u128).pow(2),
+            )?;
+        }
         self.chol.reserve(cap, cap);
         self.inverse.reserve(cap, cap);
         self.chol
