@@ -673,6 +673,48 @@ fn replay(
     }
 }
 
+/// The longest request line read: 64 MiB, about a million answers in one `observe`. A
+/// longer one is skipped to its end, never held.
+const MAX_LINE_BYTES: usize = 64 << 20;
+
+/// Reads one line into `buf` (its newline included), up to `limit` bytes: `None` at the end
+/// of input, `Some(false)` where the line was longer (the rest of it read and dropped, so
+/// that the next request starts on a line of its own), `Some(true)` otherwise.
+fn read_request_line(
+    input: &mut impl BufRead,
+    buf: &mut Vec<u8>,
+    limit: usize,
+) -> Result<Option<bool>> {
+    let n = std::io::Read::take(&mut *input, limit as u64)
+        .read_until(b'\n', buf)
+        .context("reading stdin")?;
+    if n == 0 {
+        return Ok(None);
+    }
+    if buf.last() == Some(&b'\n') || n < limit {
+        return Ok(Some(true));
+    }
+    // Too long: the rest of the line goes, a buffer at a time.
+    loop {
+        let chunk = input.fill_buf().context("reading stdin")?;
+        if chunk.is_empty() {
+            break;
+        }
+        match chunk.iter().position(|&b| b == b'\n') {
+            Some(i) => {
+                input.consume(i + 1);
+                break;
+            }
+            None => {
+                let len = chunk.len();
+                input.consume(len);
+            }
+        }
+    }
+    buf.clear();
+    Ok(Some(false))
+}
+
 pub(crate) fn run(args: &LiveArgs) -> Result<()> {
     let (session, layer, journal) = open_session(args, "amg live")?;
     let spec = *session.spec();
@@ -695,16 +737,29 @@ pub(crate) fn run(args: &LiveArgs) -> Result<()> {
     let mut buf = Vec::new();
     loop {
         buf.clear();
-        if input.read_until(b'\n', &mut buf).context("reading stdin")? == 0 {
+        let Some(whole) = read_request_line(&mut input, &mut buf, MAX_LINE_BYTES)? else {
             return Ok(());
-        }
-        let response = match std::str::from_utf8(&buf) {
-            Ok(line) if line.trim().is_empty() => continue,
-            Ok(line) => live.handle_line(line),
-            Err(e) => Some(failure(
+        };
+        let response = if !whole {
+            Some(failure(
                 &Value::Null,
-                &RpcError::new(code::PARSE, format!("not UTF-8: {e}")),
-            )),
+                &RpcError::new(
+                    code::INVALID_REQUEST,
+                    format!(
+                        "a request line longer than {} MiB: not read (send fewer answers a request)",
+                        MAX_LINE_BYTES >> 20
+                    ),
+                ),
+            ))
+        } else {
+            match std::str::from_utf8(&buf) {
+                Ok(line) if line.trim().is_empty() => continue,
+                Ok(line) => live.handle_line(line),
+                Err(e) => Some(failure(
+                    &Value::Null,
+                    &RpcError::new(code::PARSE, format!("not UTF-8: {e}")),
+                )),
+            }
         };
         if let Some(r) = response {
             let mut text = serde_json::to_string(&r)?;
@@ -712,5 +767,33 @@ pub(crate) fn run(args: &LiveArgs) -> Result<()> {
             out.write_all(text.as_bytes()).context("writing stdout")?;
             out.flush().context("writing stdout")?;
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Lines within the limit come whole; a longer one is dropped to its end and the next
+    /// line read as it was sent; the end of input ends.
+    #[test]
+    fn a_request_line_is_read_up_to_its_limit() {
+        let text = format!("{{\"a\":1}}\n{}\n{{\"b\":2}}\nlast", "x".repeat(100));
+        let mut input = std::io::BufReader::with_capacity(7, text.as_bytes());
+        let mut buf = Vec::new();
+        let mut got = Vec::new();
+        while let Some(whole) = read_request_line(&mut input, &mut buf, 16).unwrap() {
+            got.push((whole, String::from_utf8(buf.clone()).unwrap()));
+            buf.clear();
+        }
+        assert_eq!(
+            got,
+            vec![
+                (true, "{\"a\":1}\n".to_string()),
+                (false, String::new()),
+                (true, "{\"b\":2}\n".to_string()),
+                (true, "last".to_string()),
+            ]
+        );
     }
 }

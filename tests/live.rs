@@ -674,3 +674,28 @@ fn a_journal_that_cannot_be_written_refuses_the_answer_and_recovers() {
         assert_eq!(a.parse::<f64>().unwrap(), b.parse::<f64>().unwrap());
     }
 }
+
+/// A request line longer than amg live reads (64 MiB) is answered -32600 and skipped to its
+/// end, never held whole; the next line is read as sent.
+#[test]
+fn an_overlong_request_line_is_refused_and_skipped() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let map = common::write_yard(d);
+    let mut live = Live::start(&map, &d.join("journal.csv"), &[]);
+    let long = format!(
+        "{{\"jsonrpc\": \"2.0\", \"id\": 7, \"method\": \"status\", \"pad\": \"{}\"}}",
+        "x".repeat(64 << 20)
+    );
+    let r = live.ask_raw(&long);
+    assert_eq!(r["error"]["code"], -32600, "{r}");
+    assert!(
+        r["error"]["message"]
+            .as_str()
+            .unwrap()
+            .contains("longer than 64 MiB"),
+        "{r}"
+    );
+    assert_eq!(live.ok("status", json!({}))["answers"], 0);
+    assert!(live.finish().success());
+}
