@@ -6,6 +6,10 @@
 
 use crate::{Error, Result};
 
+/// The most cells a grid may have: 2³¹ (a 46,340-cell square, 4.6 km at 0.1 m). Every
+/// stage indexes cells (a planner's padded grid included) in 32 bits, as the device does.
+pub const MAX_CELLS: usize = 1 << 31;
+
 /// The size, resolution and placement of a grid.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GridSpec {
@@ -31,6 +35,27 @@ impl GridSpec {
         if !(origin[0].is_finite() && origin[1].is_finite()) {
             return Err(Error::InvalidArgument(format!(
                 "origin must be finite, got [{}, {}]",
+                origin[0], origin[1]
+            )));
+        }
+        // Each side below 2³¹ with room for a planner's border, and the product within
+        // MAX_CELLS, so that no count of cells wraps and every index fits in 32 bits.
+        let cells = width.checked_mul(height).filter(|&n| {
+            n <= MAX_CELLS && width < MAX_CELLS - 2 && height < MAX_CELLS - 2
+        });
+        if cells.is_none() {
+            return Err(Error::InvalidArgument(format!(
+                "a {width}×{height} grid has {} cells, more than the {MAX_CELLS} amg can index; use a coarser resolution or a smaller map",
+                width as u128 * height as u128
+            )));
+        }
+        let (x1, y1) = (
+            origin[0] + width as f64 * resolution,
+            origin[1] + height as f64 * resolution,
+        );
+        if !(x1.is_finite() && y1.is_finite()) {
+            return Err(Error::InvalidArgument(format!(
+                "a {width}×{height} grid of {resolution} m cells from [{}, {}] reaches beyond any finite coordinate",
                 origin[0], origin[1]
             )));
         }
@@ -121,6 +146,26 @@ impl GridSpec {
 
 #[cfg(test)]
 mod tests {
+    /// Sizes whose cell count would wrap or overflow 32-bit indices, and extents beyond
+    /// f64, are refused with the sizes named; the largest allowed is taken.
+    #[test]
+    fn grids_beyond_what_amg_can_index_are_refused() {
+        for (w, h) in [
+            (usize::MAX, 2),
+            (1 << 32, 1 << 32),
+            (1 << 16, 1 << 16),
+            (MAX_CELLS, 1),
+            (1, MAX_CELLS - 1),
+        ] {
+            let e = GridSpec::new(w, h, 0.1, [0.0, 0.0]).unwrap_err().to_string();
+            assert!(e.contains(&format!("a {w}×{h} grid")), "{e}");
+        }
+        assert!(GridSpec::new(46_340, 46_340, 0.1, [0.0, 0.0]).is_ok());
+        assert!(GridSpec::new(MAX_CELLS - 3, 1, 0.1, [0.0, 0.0]).is_ok());
+        let e = GridSpec::new(10, 10, 1e308, [0.0, 0.0]).unwrap_err().to_string();
+        assert!(e.contains("beyond any finite coordinate"), "{e}");
+    }
+
     use super::*;
 
     #[test]
