@@ -119,6 +119,16 @@ fn input() -> QosProfile {
         .history(History::KeepLast { depth: 10 })
 }
 
+/// Answers: reliable, volatile, keep the last 10,000 — what arrives while the node is busy
+/// (a long update, a burst from a fleet) waits to be taken rather than being overwritten
+/// (at 10, a burst of 200 lost 127 of them); 10,000 answers are ~1 MB.
+fn answers_qos() -> QosProfile {
+    QosProfile::publisher_default()
+        .reliability_reliable(WhenFull::DEFAULT)
+        .durability(Durability::Volatile)
+        .history(History::KeepLast { depth: 10_000 })
+}
+
 /// Sensors (camera, pose): best effort, volatile, keep the last 5, as camera drivers
 /// publish; it also matches a reliable publisher.
 fn sensor() -> QosProfile {
@@ -307,13 +317,13 @@ pub(crate) fn run(args: &RosArgs) -> Result<()> {
         &mut node,
         "/amg/crowd",
         ("geometry_msgs", "PointStamped"),
-        input(),
+        answers_qos(),
     )?;
     let free_sub = subscription::<msg::PointStamped>(
         &mut node,
         "/amg/free",
         ("geometry_msgs", "PointStamped"),
-        input(),
+        answers_qos(),
     )?;
     let goal_sub = subscription::<msg::PoseStamped>(
         &mut node,

@@ -145,7 +145,8 @@ fn a_cyclone_dds_peer_reads_the_cost_map_and_the_route_and_sends_answers() {
     assert_eq!(r["errors"], serde_json::json!([]), "amg ros said:\n{log}");
     // Stopped by the peer's SIGTERM: a clean exit, the answers counted.
     assert_eq!(r["amg_status"], 0, "{log}");
-    assert!(log.contains("amg ros: stopped, 17 answers held"), "{log}");
+    // The journal's 16, the crowd answer and the burst of 200 free ones.
+    assert!(log.contains("amg ros: stopped, 217 answers held"), "{log}");
 
     // The cost map, decoded: nav2's mask encoding, row 0 at the bottom.
     let g = &r["costmap"];
@@ -223,12 +224,9 @@ fn a_cyclone_dds_peer_reads_the_cost_map_and_the_route_and_sends_answers() {
         assert!(log.contains(what), "no log of {what}:\n{log}");
     }
     let journal = std::fs::read_to_string(d.join("journal.csv")).expect("journal");
-    assert_eq!(journal.lines().count(), 16 + 2, "{journal}");
+    assert_eq!(journal.lines().count(), 1 + 16 + 1 + 200, "{journal}");
     assert!(
-        journal
-            .lines()
-            .last()
-            .is_some_and(|l| l.starts_with("20,24,crowd")),
+        journal.lines().any(|l| l.starts_with("20,24,crowd")),
         "{journal}"
     );
 }

@@ -17,6 +17,8 @@ import subprocess
 import sys
 import time
 
+import ros_types
+
 from cyclonedds.domain import DomainParticipant
 from cyclonedds.pub import DataWriter
 from cyclonedds.sub import DataReader
@@ -39,6 +41,9 @@ plan = DataReader(dp, Topic(dp, "rt/amg/plan", Path), qos=latched)
 pose_w = DataWriter(dp, Topic(dp, "rt/amcl_pose", PoseWithCovarianceStamped), qos=plain)
 goal_w = DataWriter(dp, Topic(dp, "rt/goal_pose", PoseStamped), qos=plain)
 crowd_w = DataWriter(dp, Topic(dp, "rt/amg/crowd", PointStamped), qos=plain)
+# The burst's writer keeps all it sends until acknowledged, so that a loss is the node's.
+free_w = DataWriter(dp, Topic(dp, "rt/amg/free", PointStamped), qos=ros_types.plain(1000))
+BURST = 200
 
 
 def wait(reader, what, seconds, accept=lambda s: True):
@@ -92,6 +97,9 @@ try:
     crowd_w.write(PointStamped(header=header(), point=Point(x=1e6, y=1.0, z=0.0)))
     # A zero stamp (a header left unset) after the wall-clock ones: a jump of decades.
     crowd_w.write(PointStamped(header=header(t=0.0), point=Point(x=crowd[0], y=crowd[1], z=0.0)))
+    # A burst of free answers, faster than the node takes them: none may be lost.
+    for k in range(BURST):
+        free_w.write(PointStamped(header=header(), point=Point(x=1.0 + 0.25 * (k % 40), y=20.0 + 0.5 * (k // 40), z=0.0)))
     before = result.get("costmap")
     if before is not None:
         w = before["width"]
