@@ -317,4 +317,22 @@ fn the_incremental_search_checks_memory_before_allocating() {
     );
     let o = run("64");
     assert!(o.status.success(), "{}", common::stderr(&o));
+    // Dijkstra's field to every cell (--field-out): 32 bytes a padded cell, checked too.
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_amg"))
+        .env("AMG_MEMORY_LIMIT_MIB", "24")
+        .args(["plan", "--backend", "cpu", "--map"])
+        .arg(&yaml)
+        .args(["--start", "1,1", "--goal", "50,50", "--out"])
+        .arg(d.join("p.csv"))
+        .arg("--field-out")
+        .arg(d.join("f.npy"))
+        .output()
+        .unwrap();
+    let err = common::stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("Dijkstra's field on a 1022×1022 grid needs 32 MiB")
+            && err.contains("more than the 24 MiB available"),
+        "{err}"
+    );
 }

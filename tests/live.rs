@@ -699,3 +699,61 @@ fn an_overlong_request_line_is_refused_and_skipped() {
     assert_eq!(live.ok("status", json!({}))["answers"], 0);
     assert!(live.finish().success());
 }
+
+/// A journal this session cannot hold whole (its memory, forced small) is not replayed into
+/// a failure at every start: the session says which lines it leaves out, starts with the
+/// newest it can hold, and serves requests.
+#[test]
+fn a_journal_too_large_to_hold_starts_with_what_it_can() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let map = common::write_yard(d);
+    let journal = d.join("journal.csv");
+    let dense = ["--gp-method", "dense", "--time-kernel", "static"];
+    // 300 answers, journalled by a session without the limit.
+    let mut live = Live::start(&map, &journal, &dense);
+    assert_eq!(
+        live.ok("observe", json!({ "answers": many(300) }))["answers"],
+        300
+    );
+    assert!(live.finish().success());
+    // Under 1 MiB a dense fit of 300 answers (24n² bytes, 2.2 MB) does not fit, of 150 it
+    // does: the newest half is replayed, the lines before it named.
+    let out = Command::new(env!("CARGO_BIN_EXE_amg"))
+        .args([
+            "live",
+            "--map",
+            map.to_str().unwrap(),
+            "--backend",
+            "cpu",
+            "--journal",
+        ])
+        .arg(&journal)
+        .args(dense)
+        .env("AMG_MEMORY_LIMIT_MIB", "1")
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut out = out;
+    {
+        let mut stdin = out.stdin.take().unwrap();
+        writeln!(
+            stdin,
+            r#"{{"jsonrpc": "2.0", "id": 1, "method": "status"}}"#
+        )
+        .unwrap();
+    }
+    let o = out.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(
+        err.contains("cannot hold the journal's 300 answers from line 2")
+            && err.contains("starting from line 152 instead")
+            && err.contains("replayed 150 of the 300 answers"),
+        "{err}"
+    );
+    let status: Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(status["result"]["answers"], 150, "{status}");
+}

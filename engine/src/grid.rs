@@ -40,9 +40,9 @@ impl GridSpec {
         }
         // Each side below 2³¹ with room for a planner's border, and the product within
         // MAX_CELLS, so that no count of cells wraps and every index fits in 32 bits.
-        let cells = width.checked_mul(height).filter(|&n| {
-            n <= MAX_CELLS && width < MAX_CELLS - 2 && height < MAX_CELLS - 2
-        });
+        let cells = width
+            .checked_mul(height)
+            .filter(|&n| n <= MAX_CELLS && width < MAX_CELLS - 2 && height < MAX_CELLS - 2);
         if cells.is_none() {
             return Err(Error::InvalidArgument(format!(
                 "a {width}×{height} grid has {} cells, more than the {MAX_CELLS} amg can index; use a coarser resolution or a smaller map",
@@ -157,12 +157,16 @@ mod tests {
             (MAX_CELLS, 1),
             (1, MAX_CELLS - 1),
         ] {
-            let e = GridSpec::new(w, h, 0.1, [0.0, 0.0]).unwrap_err().to_string();
+            let e = GridSpec::new(w, h, 0.1, [0.0, 0.0])
+                .unwrap_err()
+                .to_string();
             assert!(e.contains(&format!("a {w}×{h} grid")), "{e}");
         }
         assert!(GridSpec::new(46_340, 46_340, 0.1, [0.0, 0.0]).is_ok());
         assert!(GridSpec::new(MAX_CELLS - 3, 1, 0.1, [0.0, 0.0]).is_ok());
-        let e = GridSpec::new(10, 10, 1e308, [0.0, 0.0]).unwrap_err().to_string();
+        let e = GridSpec::new(10, 10, 1e308, [0.0, 0.0])
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("beyond any finite coordinate"), "{e}");
     }
 

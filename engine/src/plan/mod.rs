@@ -367,6 +367,16 @@ impl Planner {
     pub fn field(&self, start: Cell) -> Result<Field> {
         self.check_cell(start, Endpoint::Start)?;
         let n = self.weights.len();
+        // The padded costs and the returned ones, 8 bytes a cell each, and the queue, which
+        // holds up to about a cell's worth of 16-byte items at once: 32 bytes a cell.
+        crate::memory::check(
+            format!(
+                "Dijkstra's field on a {}×{} grid",
+                self.spec.width(),
+                self.spec.height()
+            ),
+            n as u128 * 32,
+        )?;
         let mut dist = vec![f64::INFINITY; n];
         let s = self.pad(start);
         dist[s] = 0.0;
