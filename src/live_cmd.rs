@@ -213,7 +213,7 @@ impl Journal {
             Ok(bytes) if !bytes.is_empty() => {
                 let end = bytes.iter().rposition(|b| *b == b'\n').map_or(0, |i| i + 1);
                 if end < bytes.len() {
-                    eprintln!(
+                    say!(
                         "{who}: {}: dropping a partial last line ({} bytes)",
                         path.display(),
                         bytes.len() - end
@@ -402,7 +402,7 @@ impl Live {
             && let Err(e) = j.append(&kept)
         {
             // Not journalled, so not kept: a restart would not have them.
-            eprintln!("amg live: {}: {e}", j.path.display());
+            say!("amg live: {}: {e}", j.path.display());
             self.session
                 .withdraw_newest(self.layer, kept.len())
                 .map_err(engine_error)?;
@@ -637,7 +637,7 @@ fn replay(
     for a in answers {
         match session.check_answer(layer, &a)? {
             None => good.push(a),
-            Some(r) => eprintln!(
+            Some(r) => say!(
                 "{who}: {}:{}: the journal's answer cannot enter this session ({r}): left out",
                 path.display(),
                 a.line
@@ -650,7 +650,7 @@ fn replay(
         let n = part.len();
         match session.admit(layer, part) {
             Ok(_) => {
-                eprintln!(
+                say!(
                     "{who}: replayed {n} of the {total} answers in {}",
                     path.display()
                 );
@@ -659,7 +659,7 @@ fn replay(
             Err(e) if n > 0 => {
                 let keep = n / 2;
                 let cut = good.len() - keep;
-                eprintln!(
+                say!(
                     "{who}: {}: the session cannot hold the journal's {n} answers from line {} ({e}); starting from line {} instead",
                     path.display(),
                     good[from].line,
@@ -718,7 +718,7 @@ fn read_request_line(
 pub(crate) fn run(args: &LiveArgs) -> Result<()> {
     let (session, layer, journal) = open_session(args, "amg live")?;
     let spec = *session.spec();
-    eprintln!(
+    say!(
         "amg live: {}×{} cells of {} m, backend {}; reading JSON-RPC requests from stdin",
         spec.width(),
         spec.height(),

@@ -4,6 +4,16 @@
 // `[,t,yaw,…]` and a bare URL there are meant as written.
 #![allow(rustdoc::broken_intra_doc_links, rustdoc::bare_urls)]
 
+/// `eprintln!` for the commands that run unattended (`amg live`, `amg ros`): a log line that
+/// cannot be written (stderr on a full disk) is lost, where `eprintln!` would end the
+/// process.
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stderr(), $($arg)*);
+    }};
+}
+
 mod backend;
 mod cost_cmd;
 mod demo_cmd;

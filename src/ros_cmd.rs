@@ -176,7 +176,7 @@ fn drain<M: 'static + DeserializeOwned>(sub: &Subscription<M>, topic: &str) -> V
             Ok(Some((m, _))) => out.push(m),
             Ok(None) => return out,
             Err(e) => {
-                eprintln!("amg ros: {topic}: a message that does not read: {e:?}");
+                say!("amg ros: {topic}: a message that does not read: {e:?}");
                 return out;
             }
         }
@@ -255,7 +255,7 @@ pub(crate) fn run(args: &RosArgs) -> Result<()> {
         && distro != built.as_str()
         && distro != "rolling"
     {
-        eprintln!(
+        say!(
             "amg ros: warning: ROS_DISTRO is {distro}, and this amg speaks ROS 2 {built}{}",
             if distro == "humble" {
                 " (for Humble build it with --features ros-humble)"
@@ -375,7 +375,7 @@ pub(crate) fn run(args: &RosArgs) -> Result<()> {
         )),
         None => None,
     };
-    eprintln!(
+    say!(
         "amg ros: node /amg (ROS 2 {built}), {}×{} cells of {} m in frame `{}`; answers on /amg/crowd and /amg/free, goals on /goal_pose, pose on {}",
         spec.width(),
         spec.height(),
@@ -384,7 +384,7 @@ pub(crate) fn run(args: &RosArgs) -> Result<()> {
         args.pose
     );
     if let (Some(topic), Some(vlm)) = (&args.camera, args.vlm) {
-        eprintln!(
+        say!(
             "amg ros: the camera on {topic}: a frame to the model ({}) every {} m of travel, its answer {} m ahead",
             vlm.to_possible_value()
                 .map_or_else(String::new, |v| v.get_name().to_string()),
@@ -449,7 +449,7 @@ pub(crate) fn run(args: &RosArgs) -> Result<()> {
             };
             if let Some(why) = why {
                 if said.insert(why.clone()) {
-                    eprintln!("amg ros: {}: {why}: dropped (said once)", args.pose);
+                    say!("amg ros: {}: {why}: dropped (said once)", args.pose);
                 }
                 continue;
             }
@@ -472,14 +472,14 @@ pub(crate) fn run(args: &RosArgs) -> Result<()> {
             for m in drain(sub, topic) {
                 match n.answer(&m, label, topic) {
                     Ok(a) => accepted.push(a),
-                    Err(e) => eprintln!("amg ros: {e:#}"),
+                    Err(e) => say!("amg ros: {e:#}"),
                 }
             }
         }
         let mut seen = Vec::new();
         for e in camera.as_mut().map(CameraLoop::poll).unwrap_or_default() {
             match e {
-                CameraEvent::Notice(m) => eprintln!("amg ros: camera: {m}"),
+                CameraEvent::Notice(m) => say!("amg ros: camera: {m}"),
                 CameraEvent::Answer {
                     observation: a,
                     tries,
@@ -499,9 +499,9 @@ pub(crate) fn run(args: &RosArgs) -> Result<()> {
                         a.image.as_deref().unwrap_or("?")
                     );
                     match n.session.check_answer(n.layer, &a)? {
-                        Some(r) => eprintln!("amg ros: camera: {what}: dropped, {r}"),
+                        Some(r) => say!("amg ros: camera: {what}: dropped, {r}"),
                         None => {
-                            eprintln!("amg ros: camera: {what}");
+                            say!("amg ros: camera: {what}");
                             seen.push(a.clone());
                             accepted.push(a);
                         }
@@ -520,12 +520,13 @@ pub(crate) fn run(args: &RosArgs) -> Result<()> {
                     if let Some(j) = &mut n.journal
                         && let Err(e) = j.append(std::slice::from_ref(&a))
                     {
-                        eprintln!(
+                        say!(
                             "amg ros: the journal: {e}: the answer at ({}, {}) dropped",
-                            a.x, a.y
+                            a.x,
+                            a.y
                         );
                         if let Err(e) = n.session.withdraw_newest(n.layer, 1) {
-                            eprintln!("amg ros: {e}");
+                            say!("amg ros: {e}");
                         }
                         seen.retain(|s| s != &a);
                         continue;
@@ -534,7 +535,7 @@ pub(crate) fn run(args: &RosArgs) -> Result<()> {
                 }
                 Err(e) => {
                     seen.retain(|s| s != &a);
-                    eprintln!(
+                    say!(
                         "amg ros: an answer at ({}, {}) dropped: {}",
                         a.x,
                         a.y,
@@ -559,7 +560,7 @@ pub(crate) fn run(args: &RosArgs) -> Result<()> {
                         Label::Unknown => Ok(()),
                     };
                     if let Err(e) = r {
-                        eprintln!("amg ros: /amg/camera: {e:?}");
+                        say!("amg ros: /amg/camera: {e:?}");
                     }
                 }
             }
@@ -584,15 +585,16 @@ pub(crate) fn run(args: &RosArgs) -> Result<()> {
                     }
                     replan = true;
                 }
-                Err(e) => eprintln!("amg ros: updating the crowd layer: {e}"),
+                Err(e) => say!("amg ros: updating the crowd layer: {e}"),
             }
         }
         // Goals.
         for g in drain(&goal_sub, "/goal_pose") {
             if g.header.frame_id != n.frame {
-                eprintln!(
+                say!(
                     "amg ros: /goal_pose: a goal in frame `{}`, not the map frame `{}`: dropped",
-                    g.header.frame_id, n.frame
+                    g.header.frame_id,
+                    n.frame
                 );
                 continue;
             }
@@ -600,7 +602,7 @@ pub(crate) fn run(args: &RosArgs) -> Result<()> {
             n.route = None;
             replan = true;
             if n.pose.is_none() {
-                eprintln!(
+                say!(
                     "amg ros: a goal, and no pose yet on {}: planned when one arrives",
                     args.pose
                 );
@@ -616,14 +618,14 @@ pub(crate) fn run(args: &RosArgs) -> Result<()> {
                         let stamp = now();
                         let path = ros::path(&spec, &cells, n.header(stamp));
                         if let Err(e) = plan_pub.publish(path) {
-                            eprintln!("amg ros: /amg/plan: {e:?}");
+                            say!("amg ros: /amg/plan: {e:?}");
                         }
                         n.route = Some(cells);
                     }
                 }
                 Ok(None) => {}
                 Err(e) => {
-                    eprintln!("amg ros: no route, the goal dropped: {e:#}");
+                    say!("amg ros: no route, the goal dropped: {e:#}");
                     // Unreachable or outside: forget the goal rather than retry every tick.
                     n.goal = None;
                     n.route = None;
@@ -641,7 +643,7 @@ pub(crate) fn run(args: &RosArgs) -> Result<()> {
                 Ok(c) => Some(c),
                 Err(e) => {
                     // Logged, and tried again next tick (what changed stays pending).
-                    eprintln!("amg ros: the cost map: {e}");
+                    say!("amg ros: the cost map: {e}");
                     None
                 }
             }
@@ -652,7 +654,7 @@ pub(crate) fn run(args: &RosArgs) -> Result<()> {
             && let Some(w) = pending.take()
         {
             if let Err(e) = updates_pub.publish(ros::cost_update(costs, w, n.header(now()))) {
-                eprintln!("amg ros: /amg/costmap_updates: {e:?}");
+                say!("amg ros: /amg/costmap_updates: {e:?}");
             }
             stale = true;
         }
@@ -661,7 +663,7 @@ pub(crate) fn run(args: &RosArgs) -> Result<()> {
             let layer = match n.session.layer(n.layer) {
                 Ok(l) => l,
                 Err(e) => {
-                    eprintln!("amg ros: the crowd layer: {e}");
+                    say!("amg ros: the crowd layer: {e}");
                     std::thread::sleep(Duration::from_millis(20));
                     continue;
                 }
@@ -689,7 +691,7 @@ pub(crate) fn run(args: &RosArgs) -> Result<()> {
     }
     // The camera's requests in flight are abandoned with it.
     drop(camera);
-    eprintln!(
+    say!(
         "amg ros: stopped, {} answers held",
         n.session.answers(n.layer).map_or(0, |a| a.len())
     );

@@ -603,11 +603,12 @@ fn a_journal_that_cannot_be_written_refuses_the_answer_and_recovers() {
     let map = common::write_yard(d);
     let journal = d.join("journal.csv");
     // Writes past 1 KiB fail with EFBIG (SIGXFSZ ignored, so the write returns an error);
-    // the soft limit alone, so that it can be lifted from outside.
+    // the soft limit alone, so that it can be lifted from outside. Its log goes to a file
+    // under the same limit: a log that cannot be written must not end it either.
     let mut cmd = Command::new("sh");
-    cmd.args([
+    cmd.current_dir(d).args([
         "-c",
-        "trap '' XFSZ; ulimit -S -f 2 && exec \"$@\"",
+        "trap '' XFSZ; ulimit -S -f 2 && exec \"$@\" 2>>amg.log",
         "sh",
         env!("CARGO_BIN_EXE_amg"),
     ]);
@@ -659,6 +660,11 @@ fn a_journal_that_cannot_be_written_refuses_the_answer_and_recovers() {
     }
     assert!(live.finish().success());
     assert_eq!(held, all.len());
+    let log = std::fs::read_to_string(d.join("amg.log")).unwrap();
+    assert!(
+        log.contains("amg live: ") && log.len() <= 1024,
+        "the log, cut at the limit: {log:?}"
+    );
     let mut again = Live::start(&map, &journal, &[]);
     assert_eq!(again.ok("status", json!({}))["answers"], all.len());
     assert!(again.finish().success());
