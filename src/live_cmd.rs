@@ -45,9 +45,9 @@ Protocol: JSON-RPC 2.0, one request object a line on stdin, one response a line 
 Errors: -32700 not JSON, -32600 not a request, -32601 unknown method, -32602 bad params;
 1001 answer outside the map, 1002 start/goal outside, 1003 blocked, 1004 unreachable
 (data.cell = [row, col]), 1005 cannot write (files, the journal: the answers not taken),
-1007 answers the session cannot hold (memory, the device), 1006 an answer's t more than a week from the
-newest answer's (data: index, t, newest, limit; send \"accept_time_jump\": true with the
-observe that means it). A request without id is a notification.
+1006 an answer's t more than a week from the newest answer's (data: index, t, newest,
+limit; send \"accept_time_jump\": true with the observe that means it), 1007 answers the
+session cannot hold (memory, the device). A request without id is a notification.
 Each new answer extends the GP's factor by one row and updates the layer, the cost map and
 the planner in the window it changes (README: \"The live session\").")]
 pub(crate) struct LiveArgs {
@@ -255,7 +255,7 @@ impl Journal {
     /// Appends answers, one write and flush each; where a write fails (a full disk), the
     /// file is cut back to what it held before, so that it never keeps part of a call's
     /// answers nor a partial line for the next append to run into.
-    pub(crate) fn append(&mut self, answers: &[Observation]) -> std::io::Result<()> {
+    fn append(&mut self, answers: &[Observation]) -> std::io::Result<()> {
         let before = self.file.metadata()?.len();
         let written = (|| {
             for a in answers {
@@ -271,6 +271,42 @@ impl Journal {
         }
         written
     }
+}
+
+/// Why answers were not taken: the session refused them or could not hold them, or the
+/// journal (its path) could not be written.
+pub(crate) enum NotTaken {
+    Session(Error),
+    Journal(PathBuf, std::io::Error),
+}
+
+/// Takes answers as `amg live` and `amg ros` do: held by the session (the layer brought up
+/// to date with them, [`Session::admit`]) before they are journalled, and taken out again
+/// where the journal cannot be written, so that what is held is what a restart replays and
+/// nothing is acknowledged that either could not keep.
+pub(crate) fn take(
+    session: &mut Session,
+    layer: usize,
+    journal: Option<&mut Journal>,
+    answers: Vec<Observation>,
+) -> Result<session::Observed, NotTaken> {
+    let n = answers.len();
+    let copy = journal.is_some().then(|| answers.clone());
+    let done = session.admit(layer, answers).map_err(NotTaken::Session)?;
+    if let (Some(j), Some(copy)) = (journal, copy)
+        && let Err(e) = j.append(&copy)
+    {
+        session
+            .withdraw_newest(layer, n)
+            .map_err(NotTaken::Session)?;
+        return Err(NotTaken::Journal(j.path.clone(), e));
+    }
+    Ok(done)
+}
+
+/// The sum of `f` over the layers an update recomputed (its stages' milliseconds).
+fn recomputed_ms(report: &session::UpdateReport, f: impl Fn(&session::LayerReport) -> f64) -> f64 {
+    report.layers.iter().filter(|l| l.recomputed).map(f).sum()
 }
 
 /// The live session: the engine's session and its one crowd layer, and the journal.
@@ -367,7 +403,6 @@ impl Live {
             .enumerate()
             .map(|(i, v)| answer(i, v))
             .collect::<Result<_, _>>()?;
-        let kept = answers.clone();
         let jump = match params.get("accept_time_jump") {
             None | Some(Value::Bool(false)) => false,
             Some(Value::Bool(true)) => true,
@@ -383,47 +418,44 @@ impl Live {
                 .set_time_jump_limit(None)
                 .map_err(engine_error)?;
         }
-        // Held (the layer brought up to date with them) before anything is journalled or
-        // acknowledged: answers the session cannot hold are refused, not kept.
-        let done = self.session.admit(self.layer, answers);
+        let done = take(
+            &mut self.session,
+            self.layer,
+            self.journal.as_mut(),
+            answers,
+        );
         if jump {
             self.session
                 .set_time_jump_limit(limit)
                 .map_err(engine_error)?;
         }
         let done = done.map_err(|e| match e {
-            e @ Error::Answer { .. } => engine_error(e),
-            other => RpcError::new(
+            NotTaken::Session(e @ Error::Answer { .. }) => engine_error(e),
+            NotTaken::Session(other) => RpcError::new(
                 code::CANNOT_HOLD,
                 format!("the session cannot hold these answers, none was accepted: {other}"),
             ),
+            NotTaken::Journal(path, e) => {
+                say!("amg live: {}: {e}", path.display());
+                RpcError::new(
+                    code::CANNOT_WRITE,
+                    format!(
+                        "the journal cannot be written, none of the answers was accepted: {}: {e}",
+                        path.display()
+                    ),
+                )
+            }
         })?;
-        if let Some(j) = &mut self.journal
-            && let Err(e) = j.append(&kept)
-        {
-            // Not journalled, so not kept: a restart would not have them.
-            say!("amg live: {}: {e}", j.path.display());
-            self.session
-                .withdraw_newest(self.layer, kept.len())
-                .map_err(engine_error)?;
-            return Err(RpcError::new(
-                code::CANNOT_WRITE,
-                format!(
-                    "the journal cannot be written, none of the answers was accepted: {}: {e}",
-                    j.path.display()
-                ),
-            ));
-        }
         let report = self.session.last_report();
-        let sum = |f: &dyn Fn(&amg_engine::session::LayerReport) -> f64| -> f64 {
-            report.layers.iter().filter(|l| l.recomputed).map(f).sum()
-        };
         Ok(json!({
             "accepted": done.accepted,
             "answers": done.held,
             "ms": t0.elapsed().as_secs_f64() * 1e3,
             // The layer's update with them (the plan's `ms` has what is left).
-            "stages": { "fit": sum(&|l| l.fit_ms), "predict": sum(&|l| l.predict_ms) },
+            "stages": {
+                "fit": recomputed_ms(report, |l| l.fit_ms),
+                "predict": recomputed_ms(report, |l| l.predict_ms),
+            },
         }))
     }
 
@@ -438,9 +470,6 @@ impl Live {
         let route = self.session.plan(start, goal).map_err(engine_error)?;
         let plan_ms = t1.elapsed().as_secs_f64() * 1e3;
         let spec = *self.session.spec();
-        let sum = |f: &dyn Fn(&amg_engine::session::LayerReport) -> f64| -> f64 {
-            report.layers.iter().filter(|l| l.recomputed).map(f).sum()
-        };
         Ok(json!({
             "route": route.cells.iter().map(|&(r, c)| micrometres(spec.cell_center(r, c))).collect::<Vec<_>>(),
             "cost": route.cost,
@@ -448,8 +477,8 @@ impl Live {
             "t": self.session.at(),
             "work": route.work,
             "ms": {
-                "fit": sum(&|l| l.fit_ms),
-                "predict": sum(&|l| l.predict_ms),
+                "fit": recomputed_ms(&report, |l| l.fit_ms),
+                "predict": recomputed_ms(&report, |l| l.predict_ms),
                 "fuse": report.fuse_ms,
                 "plan": plan_ms,
                 "total": t0.elapsed().as_secs_f64() * 1e3,

@@ -4,7 +4,7 @@
 //! route. Everything it computes is the engine's `Session` (through `amg live`'s setup)
 //! and `amg_engine::ros`'s encoders; this file moves messages.
 
-use crate::live_cmd::{Journal, LiveArgs, open_session};
+use crate::live_cmd::{Journal, LiveArgs, NotTaken, open_session, take};
 use crate::vlm_args::{Vlm, VlmArgs};
 use amg_engine::label::camera::{CameraEvent, CameraLoop, CameraOptions, Image};
 use amg_engine::label::trajectory::Pose;
@@ -515,24 +515,8 @@ pub(crate) fn run(args: &RosArgs) -> Result<()> {
         // (the layer brought up to date with it) before it is journalled.
         let mut kept = Vec::with_capacity(accepted.len());
         for a in accepted {
-            match n.session.admit(n.layer, vec![a.clone()]) {
-                Ok(_) => {
-                    if let Some(j) = &mut n.journal
-                        && let Err(e) = j.append(std::slice::from_ref(&a))
-                    {
-                        say!(
-                            "amg ros: the journal: {e}: the answer at ({}, {}) dropped",
-                            a.x,
-                            a.y
-                        );
-                        if let Err(e) = n.session.withdraw_newest(n.layer, 1) {
-                            say!("amg ros: {e}");
-                        }
-                        seen.retain(|s| s != &a);
-                        continue;
-                    }
-                    kept.push(a);
-                }
+            match take(&mut n.session, n.layer, n.journal.as_mut(), vec![a.clone()]) {
+                Ok(_) => kept.push(a),
                 Err(e) => {
                     seen.retain(|s| s != &a);
                     say!(
@@ -540,8 +524,12 @@ pub(crate) fn run(args: &RosArgs) -> Result<()> {
                         a.x,
                         a.y,
                         match &e {
-                            amg_engine::Error::Answer { rejection, .. } => rejection.to_string(),
-                            other => other.to_string(),
+                            NotTaken::Session(amg_engine::Error::Answer { rejection, .. }) => {
+                                rejection.to_string()
+                            }
+                            NotTaken::Session(other) => other.to_string(),
+                            NotTaken::Journal(path, e) =>
+                                format!("the journal {}: {e}", path.display()),
                         }
                     );
                 }
@@ -564,8 +552,9 @@ pub(crate) fn run(args: &RosArgs) -> Result<()> {
                     }
                 }
             }
-            // An engine error here (memory, the device) is logged and the node
-            // goes on: the answers are held and the next tick updates again.
+            // The layers took the answers in `take`; this fuses them. An engine error here
+            // (memory, the device) is logged and the node goes on: the answers are held,
+            // and what was left to fuse is fused by the next update.
             match n
                 .session
                 .set_time(None)

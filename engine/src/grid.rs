@@ -146,6 +146,8 @@ impl GridSpec {
 
 #[cfg(test)]
 mod tests {
+    use super::*;
+
     /// Sizes whose cell count would wrap or overflow 32-bit indices, and extents beyond
     /// f64, are refused with the sizes named; the largest allowed is taken.
     #[test]
@@ -169,8 +171,6 @@ mod tests {
             .to_string();
         assert!(e.contains("beyond any finite coordinate"), "{e}");
     }
-
-    use super::*;
 
     #[test]
     fn centres_follow_the_convention() {

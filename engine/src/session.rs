@@ -573,11 +573,12 @@ impl Session {
         let done = self.observe(layer, answers)?;
         let before = self.progress(layer);
         if let Err(e) = self.update_layers(None) {
-            self.withdraw_newest(layer, n)?;
             // Where the update stopped half way (answers retired, some taken in), the layer
             // is fitted and predicted anew; where it changed nothing (a memory check before
             // the model grew), it stands as it was.
-            if self.progress(layer) != before {
+            let moved = self.progress(layer) != before;
+            self.withdraw_newest(layer, n)?;
+            if moved {
                 self.reset_layer(layer);
             }
             return Err(e);
@@ -630,10 +631,8 @@ impl Session {
     /// keep: an update or a journal that failed). Where the layer's model had taken any of
     /// them in, the layer is fitted and predicted anew at the next update.
     pub fn withdraw_newest(&mut self, layer: usize, count: usize) -> Result<()> {
-        let l = self
-            .layers
-            .get_mut(layer)
-            .ok_or_else(|| Error::InvalidArgument(format!("layer {layer} does not exist")))?;
+        self.layer_at(layer)?;
+        let l = &mut self.layers[layer];
         let Source::Gp {
             answers,
             fitted,
