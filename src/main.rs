@@ -20,6 +20,7 @@ mod demo_cmd;
 mod gp_args;
 mod label_cmd;
 mod live_cmd;
+mod live_rpc;
 mod map_cmd;
 mod plan_cmd;
 #[cfg(any(feature = "ros", feature = "ros-humble"))]

@@ -4,7 +4,8 @@
 //! route. Everything it computes is the engine's `Session` (through `amg live`'s setup)
 //! and `amg_engine::ros`'s encoders; this file moves messages.
 
-use crate::live_cmd::{Journal, LiveArgs, NotTaken, open_session, take};
+use crate::live_cmd::{LiveArgs, open_session};
+use crate::live_rpc::{Journal, NotTaken, take};
 use crate::vlm_args::{Vlm, VlmArgs};
 use amg_engine::label::camera::{CameraEvent, CameraLoop, CameraOptions, Image};
 use amg_engine::label::trajectory::Pose;

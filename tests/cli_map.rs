@@ -219,6 +219,20 @@ fn bad_inputs_fail_clearly() {
         &[],
         &["trunc.pgm", "truncated", "40×30"],
     );
+    // A header that fits in memory but not in the file: refused before the decoder
+    // allocates its 900 MB.
+    let y = pgm_yaml("short", b"P5\n30000 30000\n255\n1234");
+    run(
+        y.to_str().unwrap(),
+        ob,
+        &[],
+        &[
+            "short.pgm",
+            "truncated",
+            "30000×30000",
+            "the file has 23 bytes",
+        ],
+    );
     let y = pgm_yaml("huge", b"P5\n300000 300000\n255\n");
     run(
         y.to_str().unwrap(),

@@ -266,6 +266,20 @@ fn movingai_symbols_line_endings_and_round_trip() {
     }
 }
 
+/// A header that promises more cells than the file has bytes is refused before anything
+/// is allocated for them (found by the `movingai` fuzz target: 8 bytes asked for 8 GiB).
+#[test]
+fn movingai_header_larger_than_the_file_is_refused_before_allocating() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("big.map");
+    std::fs::write(&p, "type octile\nheight 65536\nwidth 65536\nmap\n....\n").unwrap();
+    let e = movingai::read(&p, 1.0).unwrap_err().to_string();
+    assert!(
+        e.contains("the header says 65536×65536 cells; the file has 46 bytes") && e.contains(":3"),
+        "{e}"
+    );
+}
+
 #[test]
 fn observations_round_trip() {
     let dir = tempfile::tempdir().unwrap();
@@ -307,6 +321,27 @@ fn observations_round_trip() {
             .collect::<Vec<_>>()
     };
     assert_eq!(strip(&back), strip(&obs));
+}
+
+/// A shape whose element count overflows 64 bits is refused by name (found by the `npy`
+/// fuzz target: npyz multiplies the shape unchecked, a panic where overflow checks are on).
+#[test]
+fn npy_shape_overflowing_64_bits_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("big.npy");
+    let dict = "{'descr': '<f8', 'fortran_order': False, 'shape': (8589934592, 8589934592), }";
+    let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
+    let pad = 64 - (10 + dict.len() + 1) % 64;
+    bytes.extend(((dict.len() + pad + 1) as u16).to_le_bytes());
+    bytes.extend(dict.bytes());
+    bytes.extend(std::iter::repeat_n(b' ', pad));
+    bytes.push(b'\n');
+    std::fs::write(&p, &bytes).unwrap();
+    let e = npy::read(&p).unwrap_err().to_string();
+    assert!(
+        e.contains("shape (8589934592, 8589934592) has more elements than a 64-bit count holds"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -513,4 +548,125 @@ fn crowd_tracks_match_their_stated_statistics() {
     std::fs::write(&p, "2\t1\t0.5\t0.5\n1\t2\t0.6\tx\n").unwrap();
     let e = Tracks::read(&p, 0.4).unwrap_err().to_string();
     assert!(e.contains("t.txt:2") && e.contains("y is `x`"), "{e}");
+}
+
+/// Frame numbers beyond 2⁵³ and ids beyond u32 are refused by line (found by the `tracks`
+/// fuzz target: frames ±9·10¹⁸ overflowed the step between frames).
+#[test]
+fn tracks_frame_numbers_and_ids_out_of_range_are_named() {
+    use amg_engine::formats::tracks::Tracks;
+    let d = tempfile::tempdir().unwrap();
+    let p = d.path().join("t.txt");
+    for (text, line) in [
+        ("1 1 0 0\n-9e18 1 0 0\n9e18 1 0 0\n", 2),
+        ("1 4294967296 0 0\n1 4294967297 0 0\n", 1),
+        ("9007199254740994 1 0 0\n", 1),
+    ] {
+        std::fs::write(&p, text).unwrap();
+        let e = Tracks::read(&p, 0.4).unwrap_err().to_string();
+        assert!(
+            e.contains(&format!("t.txt:{line}")) && e.contains("out of range"),
+            "{text:?}: {e}"
+        );
+    }
+    std::fs::write(&p, "9007199254740992 4294967295 0 0\n").unwrap();
+    assert_eq!(Tracks::read(&p, 0.4).unwrap().frames.len(), 1);
+}
+
+/// A PNG whose header promises more pixels than its bytes can hold (deflate compresses at
+/// most 1032:1, a pixel takes a bit at least) is refused before the decoder allocates for
+/// them (found by the `map_server` fuzz target: a few hundred bytes asked for 2.3 GB).
+#[test]
+fn map_image_header_larger_than_its_file_is_refused_before_decoding() {
+    fn crc32(bytes: &[u8]) -> u32 {
+        let mut c = !0u32;
+        for b in bytes {
+            c ^= u32::from(*b);
+            for _ in 0..8 {
+                c = if c & 1 == 1 {
+                    (c >> 1) ^ 0xedb8_8320
+                } else {
+                    c >> 1
+                };
+            }
+        }
+        !c
+    }
+    let chunk = |kind: &[u8], data: &[u8]| {
+        let mut body = kind.to_vec();
+        body.extend(data);
+        let mut out = (data.len() as u32).to_be_bytes().to_vec();
+        out.extend(&body);
+        out.extend(crc32(&body).to_be_bytes());
+        out
+    };
+    let mut ihdr = 20000u32.to_be_bytes().to_vec();
+    ihdr.extend(20000u32.to_be_bytes());
+    ihdr.extend([8, 0, 0, 0, 0]); // 8-bit grey, no interlace
+    let mut png = b"\x89PNG\r\n\x1a\n".to_vec();
+    png.extend(chunk(b"IHDR", &ihdr));
+    // The start of the pixels: an empty zlib stream.
+    png.extend(chunk(
+        b"IDAT",
+        &[0x78, 0x9c, 0x03, 0x00, 0x00, 0x00, 0x00, 0x01],
+    ));
+    png.extend(chunk(b"IEND", &[]));
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("m.png"), &png).unwrap();
+    let yaml = dir.path().join("m.yaml");
+    std::fs::write(
+        &yaml,
+        "image: m.png\nresolution: 0.05\norigin: [0, 0, 0]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.25\n",
+    )
+    .unwrap();
+    let e = map_server::read(&yaml).unwrap_err().to_string();
+    assert!(
+        e.contains("m.png")
+            && e.contains("the header says 20000×20000 pixels, the file has 65 bytes"),
+        "{e}"
+    );
+}
+
+/// Every finite number amg writes into a map_server YAML reads back as itself, integers
+/// beyond i64 included (found by the `map_server` fuzz target: an origin of −2⁶³ m was
+/// written as an integer literal its own reader refused).
+#[test]
+fn map_yaml_numbers_read_back_as_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let grid =
+        OccupancyGrid::new(GridSpec::new(2, 1, 0.05, [0.0, 0.0]).unwrap(), vec![0, 100]).unwrap();
+    for origin in [
+        [-9.223372036854776e18, 1e300],
+        [1.5e19, -0.0],
+        [1e-300, 123456789.0],
+    ] {
+        let mut meta = MapYaml::new(dir.path().join("m.png"), 0.05, origin);
+        meta.free_thresh = 1e-7;
+        let yaml = dir.path().join("m.yaml");
+        map_server::write(&yaml, &meta, &grid, "").unwrap();
+        let back = map_server::read_yaml(&yaml).unwrap();
+        assert_eq!(
+            (back.origin, back.free_thresh, back.resolution),
+            (meta.origin, meta.free_thresh, meta.resolution),
+            "{}",
+            std::fs::read_to_string(&yaml).unwrap()
+        );
+    }
+}
+
+/// A header of brackets nested 20 deep is refused at once (found by the `npy` fuzz target:
+/// npyz's parser took 44 s over a 124-byte file, exponential in the depth).
+#[test]
+fn npy_header_nested_deep_is_refused_at_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("deep.npy");
+    let mut bytes = b"\x93NUMPY\x03\x00\x34\x00\x00\x00".to_vec();
+    bytes.extend("{".repeat(20).bytes());
+    bytes.extend(std::iter::repeat_n(b' ', 31));
+    bytes.push(b'\n');
+    std::fs::write(&p, &bytes).unwrap();
+    let t = std::time::Instant::now();
+    let e = npy::read(&p).unwrap_err().to_string();
+    assert!(e.contains("nests brackets 20 deep"), "{e}");
+    assert!(t.elapsed().as_secs_f64() < 1.0, "{:?}", t.elapsed());
 }

@@ -818,3 +818,28 @@ fn a_time_jump_beyond_the_limit_is_refused_whole() {
     .unwrap();
     assert_eq!(s.answers(l).unwrap().len(), 5);
 }
+
+/// An answer astronomically far outside the map is refused naming a cell beyond the grid
+/// on its side (found by the `live_rpc` fuzz target: y = −1e300 overflowed the row).
+#[test]
+fn an_answer_astronomically_far_is_outside_on_its_side() {
+    use amg_engine::session::Rejection;
+    let mut s = Session::new(
+        &yard(16, 0.5),
+        SessionParams::default(),
+        Box::new(CpuBackend),
+    )
+    .unwrap();
+    let layer = s.add_gp_layer(LayerSpec::new("crowd", GpHyper::default()));
+    for (y, below) in [(-1e300, true), (1e300, false)] {
+        match s
+            .check_answer(layer, &Observation::new(1.0, y, 1.0))
+            .unwrap()
+        {
+            Some(Rejection::Outside { cell: (row, _), .. }) => {
+                assert!(if below { row >= 16 } else { row < 0 }, "y {y}: row {row}");
+            }
+            other => panic!("y {y}: {other:?}"),
+        }
+    }
+}

@@ -487,7 +487,9 @@ impl Session {
             let o = spec.origin();
             let res = spec.resolution();
             let col = ((answer.x - o[0]) / res).floor() as i64;
-            let row = spec.height() as i64 - 1 - ((answer.y - o[1]) / res).floor() as i64;
+            // Saturating: a point 1e300 m away names a cell beyond i64, not an overflow.
+            let row =
+                (spec.height() as i64 - 1).saturating_sub(((answer.y - o[1]) / res).floor() as i64);
             return Ok(Some(Rejection::Outside {
                 point: [answer.x, answer.y],
                 cell: (row, col),

@@ -209,7 +209,9 @@ fn decode(path: &Path) -> Result<image::DynamicImage> {
             .with_guessed_format()
             .map_err(|e| Error::io(path, e))
     };
-    let (w, h) = reader()?
+    let guessed = reader()?;
+    let format = guessed.format();
+    let (w, h) = guessed
         .into_dimensions()
         .map_err(|e| image_error(path, e))?;
     let (w, h) = (w as usize, h as usize);
@@ -218,6 +220,29 @@ fn decode(path: &Path) -> Result<image::DynamicImage> {
         format!("the {w}×{h} map image {}", path.display()),
         w as u128 * h as u128 * 9,
     )?;
+    // A header that promises more pixels than the file can hold is refused before the
+    // decoder allocates for them (found by the `map_server` fuzz target: a few hundred
+    // bytes asked for 2.3 GB). PGM/PPM/PBM store every pixel, a bit at least; PNG's
+    // deflate compresses at most 1032:1, and no pixel takes less than a bit (JPEG's
+    // smallest 8×8 block takes bits, not a byte, for 64 pixels): so a file of n bytes
+    // holds at most 8n pixels as PNM, 8·1032·n otherwise.
+    let len = std::fs::metadata(path)
+        .map_err(|e| Error::io(path, e))?
+        .len();
+    let per_byte: u128 = if format == Some(image::ImageFormat::Pnm) {
+        8
+    } else {
+        8 * 1032
+    };
+    if w as u128 * h as u128 > per_byte * u128::from(len) + 4096 {
+        return Err(Error::format(
+            path,
+            None,
+            format!(
+                "the image data is truncated: the header says {w}×{h} pixels, the file has {len} bytes"
+            ),
+        ));
+    }
     let mut r = reader()?;
     r.no_limits();
     r.decode().map_err(|e| match e {
@@ -424,6 +449,19 @@ pub fn write(yaml_path: &Path, meta: &MapYaml, grid: &OccupancyGrid, extra: &str
     write_yaml(yaml_path, meta, extra)
 }
 
+/// A number as YAML that reads back as the same number: as Rust writes it (`0.05`, `-12`)
+/// where that is a float or an integer within i64, in exponent form (`-9.223372036854776e18`)
+/// where it would be an integer literal beyond i64, which YAML readers refuse or round
+/// (found by the `map_server` fuzz target: an origin of −2⁶³ m written, then refused).
+fn yaml_number(v: f64) -> String {
+    let text = v.to_string();
+    if text.contains(['.', 'e', 'N', 'i']) || v.abs() < 9.2e18 {
+        text
+    } else {
+        format!("{v:e}")
+    }
+}
+
 /// Writes the map_server YAML for an image already written.
 pub fn write_yaml(yaml_path: &Path, meta: &MapYaml, extra: &str) -> Result<()> {
     let dir = yaml_path.parent().unwrap_or(Path::new(""));
@@ -434,13 +472,13 @@ pub fn write_yaml(yaml_path: &Path, meta: &MapYaml, extra: &str) -> Result<()> {
             .map_err(|e| Error::InvalidArgument(e.to_string()))?
             .trim_end(),
         meta.mode.as_str(),
-        meta.resolution,
-        meta.origin[0],
-        meta.origin[1],
-        meta.origin[2],
+        yaml_number(meta.resolution),
+        yaml_number(meta.origin[0]),
+        yaml_number(meta.origin[1]),
+        yaml_number(meta.origin[2]),
         u8::from(meta.negate),
-        meta.occupied_thresh,
-        meta.free_thresh,
+        yaml_number(meta.occupied_thresh),
+        yaml_number(meta.free_thresh),
     );
     std::fs::write(yaml_path, text).map_err(|e| Error::io(yaml_path, e))
 }

@@ -52,10 +52,20 @@ pub fn read(path: &Path, resolution: f64) -> Result<OccupancyGrid> {
     let height = parse_dim(header("height")?, 2, "height")?;
     let width = parse_dim(header("width")?, 3, "width")?;
     header("map")?;
-    memory::check(
-        format!("a {width}×{height} Moving AI map"),
-        width as u128 * height as u128,
-    )?;
+    // Each cell is a byte of the file: a header that promises more is refused before any
+    // allocation it asks for (a 9-byte `.map` cannot ask for gigabytes).
+    let cells = width as u128 * height as u128;
+    if cells > text.len() as u128 {
+        return Err(Error::format(
+            path,
+            Some(3),
+            format!(
+                "the header says {width}×{height} cells; the file has {} bytes",
+                text.len()
+            ),
+        ));
+    }
+    memory::check(format!("a {width}×{height} Moving AI map"), cells)?;
     let mut data = Vec::with_capacity(width * height);
     for row in 0..height {
         let (i, line) = lines.next().ok_or_else(|| {

@@ -7,6 +7,7 @@ use std::path::Path;
 
 /// Reads a 2-D float array; returns `(height, width, row-major values)`.
 pub fn read(path: &Path) -> Result<(usize, usize, Vec<f64>)> {
+    check_header(path)?;
     let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
     let npy = npyz::NpyFile::new(std::io::BufReader::new(file))
         .map_err(|e| Error::format(path, None, format!("not a .npy file: {e}")))?;
@@ -58,6 +59,78 @@ pub fn read(path: &Path) -> Result<(usize, usize, Vec<f64>)> {
         values
     };
     Ok((h, w, values))
+}
+
+/// The deepest nesting of brackets a header may have: its dict (1), the shape's tuple (2),
+/// and a structured dtype's list of tuples (4), with room.
+const MAX_HEADER_DEPTH: usize = 8;
+
+/// Checks the header's text for what npyz cannot be trusted with (both found by the `npy`
+/// fuzz target): brackets nested deeper than [`MAX_HEADER_DEPTH`], which its parser takes
+/// time exponential in (20 levels in a 124-byte file: 44 s); and a `shape` whose element
+/// count could overflow a u64, which it multiplies unchecked (a panic where overflow
+/// checks are on, a wrong count where they are off). A scan, not a parse: a shape written
+/// with more than 19 digits in all (in any base, any separators) is refused, which no array
+/// that fits in memory needs; anything else is left to npyz, which says what is wrong.
+fn check_header(path: &Path) -> Result<()> {
+    use std::io::Read;
+    let mut head = Vec::with_capacity(1 << 12);
+    std::fs::File::open(path)
+        .and_then(|f| f.take(1 << 16).read_to_end(&mut head))
+        .map_err(|e| Error::io(path, e))?;
+    let Some(text) = head
+        .strip_prefix(b"\x93NUMPY")
+        .and_then(|rest| rest.get(4..))
+        .map(String::from_utf8_lossy)
+    else {
+        return Ok(());
+    };
+    let (mut depth, mut deepest, mut quote, mut escaped) = (0usize, 0usize, None, false);
+    for c in text.chars() {
+        match (quote, c) {
+            (Some(_), _) if escaped => escaped = false,
+            (Some(_), '\\') => escaped = true,
+            (Some(q), c) if c == q => quote = None,
+            (Some(_), _) => {}
+            (None, '\'' | '"') => quote = Some(c),
+            (None, '(' | '[' | '{') => {
+                depth += 1;
+                deepest = deepest.max(depth);
+            }
+            (None, ')' | ']' | '}') => depth = depth.saturating_sub(1),
+            (None, '\n') => break,
+            _ => {}
+        }
+    }
+    if deepest > MAX_HEADER_DEPTH {
+        return Err(Error::format(
+            path,
+            None,
+            format!(
+                "the header nests brackets {deepest} deep; a .npy header is a dict of descr, fortran_order and shape"
+            ),
+        ));
+    }
+    let Some(rest) = text.find("shape").map(|i| &text[i..]) else {
+        return Ok(());
+    };
+    let Some(open) = rest.find(['(', '[']) else {
+        return Ok(());
+    };
+    let close = rest[open..]
+        .find([')', ']'])
+        .map_or(rest.len(), |c| open + c + 1);
+    let shape = &rest[open..close];
+    if shape.chars().filter(char::is_ascii_alphanumeric).count() > 19 {
+        return Err(Error::format(
+            path,
+            None,
+            format!(
+                "shape {shape} has more elements than a 64-bit count holds, or than any array amg reads"
+            ),
+        ));
+    }
+    Ok(())
 }
 
 /// Writes a (height, width) f64 array in C order.

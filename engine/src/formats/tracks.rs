@@ -6,6 +6,9 @@ use super::read_text;
 use crate::{Error, Result};
 use std::path::Path;
 
+/// The largest frame number read: 2⁵³, the last of the whole numbers an f64 holds exactly.
+const MAX_FRAME: f64 = 9_007_199_254_740_992.0;
+
 /// One annotated frame: its time and the pedestrians in view.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Frame {
@@ -63,6 +66,14 @@ impl Tracks {
             let id = num(1, "ped_id")?;
             if frame.fract() != 0.0 || id.fract() != 0.0 || id < 0.0 {
                 return Err(bad("frame and ped_id must be whole numbers"));
+            }
+            // Whole numbers a float holds exactly (so that frames a step apart stay a step
+            // apart, and their differences fit), and ids that fit the u32 they are kept in.
+            if frame.abs() > MAX_FRAME || id > f64::from(u32::MAX) {
+                return Err(bad(&format!(
+                    "frame {} or ped_id {} is out of range (|frame| ≤ 2⁵³, ped_id < 2³²)",
+                    fields[0], fields[1]
+                )));
             }
             let (frame, id) = (frame as i64, id as u32);
             let p = [num(2, "x")?, num(3, "y")?];
