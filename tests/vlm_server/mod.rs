@@ -177,18 +177,22 @@ impl Server {
         std::thread::spawn(move || {
             for stream in listener.incoming() {
                 let Ok(mut stream) = stream else { continue };
-                let (seen, script, default) = (s2.clone(), q2.clone(), d2.clone());
+                // The reply is chosen as the connection is accepted, not once its request
+                // has been read: a request a killed client sent before a test changes the
+                // default keeps the reply it was sent under (on a busy machine its thread
+                // can read it after the change, and answer a client that is gone).
+                let reply = q2
+                    .lock()
+                    .unwrap()
+                    .pop_front()
+                    .unwrap_or_else(|| d2.lock().unwrap().clone());
+                let seen = s2.clone();
                 std::thread::spawn(move || {
                     let Some((path, auth, body)) = read_request(&mut stream) else {
                         return;
                     };
                     let body: serde_json::Value =
                         serde_json::from_slice(&body).unwrap_or(serde_json::Value::Null);
-                    let reply = script
-                        .lock()
-                        .unwrap()
-                        .pop_front()
-                        .unwrap_or_else(|| default.lock().unwrap().clone());
                     let image_label = || label_of(&image_of(wire, &body)).to_string();
                     seen.lock().unwrap().push(Seen {
                         path,
