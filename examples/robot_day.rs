@@ -14,8 +14,13 @@
 //!
 //! ```text
 //! cargo build --release && cargo run --release --example robot_day -- [static|gaussian] [HOURS]
+//! cargo run --release --example robot_day -- [static|gaussian] [HOURS] [FROM]
 //! cargo run --release --example robot_day -- verify JOURNAL
 //! ```
+//! With `FROM`, the day's first `FROM` hours are written to the journal as `amg live`
+//! would have journalled them (their answers count as sent) and the day goes on from
+//! hour `FROM + 1` with a start on that journal, timed as the hourly restarts are: the
+//! later hours of a day too long for one sitting.
 //! (the time kernel: `gaussian` is `amg live`'s default.) BENCHMARKS.md has the table.
 
 #![allow(clippy::unwrap_used, missing_docs)]
@@ -24,6 +29,7 @@
 mod common;
 
 use amg_engine::formats::{map_server, observations};
+use amg_engine::observation::{Label, Observation};
 use serde_json::{Value, json};
 use std::io::{BufRead, BufReader, Write};
 use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
@@ -184,6 +190,8 @@ fn main() {
     }
     let kernel = args.get(1).map_or("gaussian", String::as_str).to_string();
     let hours: usize = args.get(2).map_or(8, |h| h.parse().unwrap());
+    let from: usize = args.get(3).map_or(0, |h| h.parse().unwrap());
+    assert!(from < hours, "FROM {from} is not before HOURS {hours}");
     let exe = std::env::current_exe()
         .unwrap()
         .parent()
@@ -215,17 +223,41 @@ fn main() {
         "robot day: {hours} h, {kernel} time kernel, {n}² cells of {res} m, a loop of {} points 3 m apart; an answer every {SPACING_S} s",
         loop_points.len()
     );
-    let mut live = Live::start(&exe, &map, &journal, &kernel, &log);
     let mut noise = Noise(7);
     let mut sent: Vec<[f64; 4]> = Vec::new();
     let mut lost_acks = 0;
+    let (mut restarts, mut restart_s) = (0, f64::NAN);
+    let first: Vec<Observation> = (0..from * PER_HOUR)
+        .map(|i| {
+            let (p, is_crowd, t) = day_answer(&loop_points, side, &mut noise, i);
+            sent.push([p[0], p[1], if is_crowd { 1.0 } else { 0.0 }, t]);
+            let label = if is_crowd { Label::Crowd } else { Label::Free };
+            Observation::labelled(p[0], p[1], label, Some(t))
+        })
+        .collect();
+    if from > 0 {
+        observations::write(&journal, &first).unwrap();
+        println!(
+            "the first {from} h ({} answers) journalled before the start",
+            first.len()
+        );
+    }
+    let t0 = Instant::now();
+    let mut live = Live::start(&exe, &map, &journal, &kernel, &log);
+    if from > 0 {
+        let held = live.call("status", json!({}))["result"]["answers"]
+            .as_u64()
+            .unwrap();
+        assert_eq!(held as usize, first.len(), "the start holds the journal");
+        restart_s = t0.elapsed().as_secs_f64();
+        restarts += 1;
+    }
     println!(
         "| hour | answers held | RSS MiB (peak) | p50 ms | p99 ms | restart s | restarts | bad requests answered |"
     );
     println!("|---|---|---|---|---|---|---|---|");
-    let (mut restarts, mut restart_s) = (0, f64::NAN);
     let t_day = Instant::now();
-    for hour in 0..hours {
+    for hour in from..hours {
         let mut latencies = Vec::with_capacity(PER_HOUR);
         // The hour's mean milliseconds of the observe's fit and prediction, and the plan's
         // fuse and search.

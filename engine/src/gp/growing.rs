@@ -317,7 +317,7 @@ impl Growing {
             // The true residual: on S, and on the ring.
             let mut res: Vec<(usize, f64)> = Vec::new();
             let mut ax = vec![0.0; m];
-            sys.apply(&x, &mut ax);
+            sys.apply(&x, &mut ax, &mut Vec::new());
             for s in 0..m {
                 let v = b_loc[s] - ax[s];
                 if v != 0.0 {
@@ -466,22 +466,81 @@ impl Growing {
     }
 }
 
+/// Below this many stored values a product runs on one thread (a split's own vectors and
+/// its join cost more than they save).
+const PARALLEL_VALUES: usize = 1 << 15;
+/// The runs a larger product is split into, whatever the threads: the sums, and so the
+/// solves, are the same on every machine.
+const PRODUCT_RUNS: usize = 4;
+
 impl Local {
     /// `y = Ã_SS x`, from the upper triangle (half the memory traffic of both: the
-    /// product is bound by it).
-    fn apply(&self, x: &[f64], y: &mut [f64]) {
-        for (s, out) in y.iter_mut().enumerate() {
-            *out = self.diag[s] * x[s];
+    /// product is bound by it). A large system's rows are split into runs of equal stored
+    /// values, run in parallel, each scattering into its own vector from its first row on
+    /// (`scratch`, kept by the caller), summed after.
+    fn apply(&self, x: &[f64], y: &mut [f64], scratch: &mut Vec<Vec<f64>>) {
+        let m = x.len();
+        let runs = if self.vals.len() < PARALLEL_VALUES {
+            1
+        } else {
+            PRODUCT_RUNS
+        };
+        if runs == 1 {
+            for (s, out) in y.iter_mut().enumerate() {
+                *out = self.diag[s] * x[s];
+            }
+            self.rows(0..m, x, y);
+            return;
         }
-        for s in 0..x.len() {
+        // Run c covers rows bounds[c]..bounds[c + 1] and writes from bounds[c] on.
+        let total = self.vals.len();
+        let mut bounds = vec![0];
+        for c in 1..runs {
+            let want = total * c / runs;
+            let row = self.ptr.partition_point(|&p| p < want).min(m);
+            bounds.push(row.max(*bounds.last().unwrap_or(&0)));
+        }
+        bounds.push(m);
+        scratch.resize_with(runs - 1, Vec::new);
+        rayon::scope(|sc| {
+            for (c, part) in scratch.iter_mut().enumerate() {
+                let (a, b) = (bounds[c + 1], bounds[c + 2]);
+                sc.spawn(move |_| {
+                    part.clear();
+                    part.resize(m - a, 0.0);
+                    self.rows_from(a..b, a, x, part);
+                });
+            }
+            for (s, out) in y.iter_mut().enumerate() {
+                *out = self.diag[s] * x[s];
+            }
+            self.rows(0..bounds[1], x, y);
+        });
+        for (c, part) in scratch.iter().enumerate() {
+            let a = bounds[c + 1];
+            for (out, v) in y[a..].iter_mut().zip(part) {
+                *out += v;
+            }
+        }
+    }
+
+    /// The upper triangle's rows `rows` added to `y` (indexed from 0).
+    fn rows(&self, rows: std::ops::Range<usize>, x: &[f64], y: &mut [f64]) {
+        self.rows_from(rows, 0, x, y);
+    }
+
+    /// The upper triangle's rows `rows` added to `y`, whose index 0 is row `first`
+    /// (every row and column touched is at or after it).
+    fn rows_from(&self, rows: std::ops::Range<usize>, first: usize, x: &[f64], y: &mut [f64]) {
+        for s in rows {
             let xs = x[s];
             let mut v = 0.0;
             for p in self.ptr[s]..self.ptr[s + 1] {
                 let j = self.cols[p] as usize;
                 v += self.vals[p] * x[j];
-                y[j] += self.vals[p] * xs;
+                y[j - first] += self.vals[p] * xs;
             }
-            y[s] += v;
+            y[s - first] += v;
         }
     }
 }
@@ -494,8 +553,9 @@ fn conjugate_gradients(sys: &Local, b: &[f64], x: &mut [f64], tol: f64) -> usize
     // the vector registers dirty, which slows every instruction below up to twofold.
     crate::simd::clear_upper_vector_state();
     let m = b.len();
+    let mut scratch = Vec::new();
     let mut ax = vec![0.0; m];
-    sys.apply(x, &mut ax);
+    sys.apply(x, &mut ax, &mut scratch);
     let mut r: Vec<f64> = b.iter().zip(&ax).map(|(b, a)| b - a).collect();
     let mut z: Vec<f64> = r.iter().zip(&sys.diag).map(|(r, d)| r / d).collect();
     let mut p = z.clone();
@@ -517,7 +577,7 @@ fn conjugate_gradients(sys: &Local, b: &[f64], x: &mut [f64], tol: f64) -> usize
                 return it;
             }
         }
-        sys.apply(&p, &mut ap);
+        sys.apply(&p, &mut ap, &mut scratch);
         let pap: f64 = p.iter().zip(&ap).map(|(a, b)| a * b).sum();
         if pap.is_nan() || pap <= 0.0 {
             return it;
@@ -562,6 +622,53 @@ mod tests {
             data.times()[r].to_vec(),
         )
         .unwrap()
+    }
+
+    /// The product `Ã_SS x` split into runs (a system past [`super::PARALLEL_VALUES`])
+    /// equals the truncated covariance written out pair by pair, to rounding.
+    #[test]
+    fn a_split_product_equals_the_truncated_covariance() {
+        let data = streets(90.0, 11, 20, 18);
+        let hyper = GpHyper::default();
+        let mut g = super::Growing::new(&data, &hyper, &vec![0.0; data.len()]).unwrap();
+        let sys = g.local(&data, &hyper, [45.0, 45.0], 200.0);
+        let m = sys.ids.len();
+        assert!(
+            sys.vals.len() >= super::PARALLEL_VALUES,
+            "{} stored values: the product is not split",
+            sys.vals.len()
+        );
+        let x: Vec<f64> = (0..m)
+            .map(|i| ((i * 7919) % 101) as f64 / 50.0 - 1.0)
+            .collect();
+        let mut y = vec![f64::NAN; m];
+        let mut scratch = vec![vec![f64::NAN; 3]; 9];
+        sys.apply(&x, &mut y, &mut scratch);
+        let k = hyper.kernel();
+        let r2 = g.radius * g.radius;
+        let pts = data.points();
+        let mut worst_rel: f64 = 0.0;
+        for (s, &i) in sys.ids.iter().enumerate() {
+            let mut want = (hyper.signal_var + super::noise_term(&hyper, data.weights()[i])) * x[s];
+            let mut scale = want.abs();
+            for (t, &j) in sys.ids.iter().enumerate() {
+                let d2 = (pts[i][0] - pts[j][0]).powi(2) + (pts[i][1] - pts[j][1]).powi(2);
+                if t != s && d2 <= r2 {
+                    let v = k.eval(pts[i], pts[j]) * x[t];
+                    want += v;
+                    scale += v.abs();
+                }
+            }
+            worst_rel = worst_rel.max((y[s] - want).abs() / scale);
+        }
+        assert!(
+            worst_rel <= 1e-13,
+            "worst relative error {worst_rel:e} ({m} answers)"
+        );
+        // The same product twice with the scratch kept: the same sums.
+        let mut again = vec![0.0; m];
+        sys.apply(&x, &mut again, &mut scratch);
+        assert_eq!(y, again);
     }
 
     /// About 2,000 answers (one pass with lone answers between the streets; eleven passes
