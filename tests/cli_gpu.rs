@@ -315,3 +315,35 @@ fn the_demo_walks_the_same_routes_on_both_backends() {
     assert!(tables[0].lines().count() >= 7, "{}", tables[0]);
     assert_eq!(tables[0], tables[1], "the CPU's table, then the GPU's");
 }
+
+/// A layer read back from the device is checked against the memory before it is
+/// allocated, as the host's prediction is: a 512² map (its layer 4 MiB in f64) under a
+/// limit of 3 MiB is refused, exit 1, naming what it needed, on either backend.
+#[test]
+fn a_layer_read_back_is_checked_against_the_memory_first() {
+    if gpu().is_none() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let map = write_map(d, 512, 512, 0.1);
+    let obs = write_obs(d, 20, 51.2);
+    for (backend, what) in [
+        ("gpu", "reading a 512×512 layer back from the device"),
+        ("cpu", "a 512×512 layer (mean and variance, f64)"),
+    ] {
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_amg"))
+            .args(["map", "--map", s(&map), "--observations", s(&obs)])
+            .args(["--time-kernel", "static", "--backend", backend, "-q"])
+            .arg("--out")
+            .arg(d.join(backend))
+            .env("AMG_MEMORY_LIMIT_MIB", "3")
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "--backend {backend}: {err}");
+        for part in [what, "more than the 3 MiB available"] {
+            assert!(err.contains(part), "--backend {backend}: {err}");
+        }
+    }
+}

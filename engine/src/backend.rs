@@ -415,6 +415,14 @@ fn host_layer(layer: &LayerData) -> Result<&GpLayer> {
     }
 }
 
+/// Checks the memory for a new cost map of `spec` (one byte a cell) made in `doing`.
+fn check_cost_copy(spec: &GridSpec, doing: &str) -> Result<()> {
+    crate::memory::check(
+        format!("{doing} a {} cost map", crate::memory::dims(spec)),
+        spec.cells() as u128,
+    )
+}
+
 fn host_costs(costs: &CostsData) -> Result<(&CostMap, &PlannerCache)> {
     match &costs.0 {
         CostsRepr::Host(m, c, _) => Ok((m, c)),
@@ -490,7 +498,9 @@ impl Backend for CpuBackend {
     }
 
     fn read_costs(&self, costs: &CostsData) -> Result<CostMap> {
-        Ok(host_costs(costs)?.0.clone())
+        let (map, _) = host_costs(costs)?;
+        check_cost_copy(map.spec(), "a copy of")?;
+        Ok(map.clone())
     }
 
     fn fuse(
@@ -503,6 +513,7 @@ impl Backend for CpuBackend {
         // The geometric layer, fused over the whole grid in place (with the margins).
         let (geo, _) = host_costs(geometric)?;
         let spec = *geo.spec();
+        check_cost_copy(&spec, "fusing")?;
         let mut fused = CostsData::host(geo.clone());
         let inputs = FuseInputs {
             geometric,

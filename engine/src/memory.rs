@@ -1,7 +1,7 @@
 //! Memory checks made *before* a large allocation, so that a map too large for the
 //! machine is refused with a message rather than killed by the kernel.
 
-use crate::{Error, Result};
+use crate::{Error, GridSpec, Result};
 
 /// Bytes of memory available to this process: `MemAvailable` from `/proc/meminfo` on
 /// Linux, or `AMG_MEMORY_LIMIT_MIB` when set (tests use it to force the refusal); on
@@ -28,6 +28,11 @@ pub fn available_bytes() -> u64 {
 /// Fails with [`Error::TooLarge`] when `bytes` exceed the available memory.
 pub fn check(what: impl Into<String>, bytes: u128) -> Result<()> {
     check_with(what, bytes, GRID_HINT)
+}
+
+/// A grid's size as the messages name it, `W×H`.
+pub(crate) fn dims(spec: &GridSpec) -> String {
+    format!("{}×{}", spec.width(), spec.height())
 }
 
 /// What makes an allocation that grows with the grid fit.

@@ -1037,9 +1037,8 @@ impl GpModel {
     ) -> Result<GpLayer> {
         memory::check(
             format!(
-                "a {}×{} layer (mean and variance, f64)",
-                grid.width(),
-                grid.height()
+                "a {} layer (mean and variance, f64)",
+                crate::memory::dims(grid)
             ),
             grid.cells() as u128 * 16,
         )?;

@@ -85,6 +85,13 @@ impl Gpu {
     /// Reads a cost map back.
     pub fn read_costs(&self, costs: &DeviceCosts) -> Result<CostMap> {
         let cells = costs.spec.cells();
+        crate::memory::check(
+            format!(
+                "reading a {} cost map back from the device (its staging and its copy)",
+                crate::memory::dims(&costs.spec)
+            ),
+            cells as u128 * 3,
+        )?;
         let words: Vec<u32> = self.read(&costs.buffer, 0, (cells.div_ceil(4) * 4) as u64)?;
         let data = (0..cells)
             .map(|i| (words[i / 4] >> (8 * (i % 4))) as u8)

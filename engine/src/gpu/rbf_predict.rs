@@ -602,6 +602,14 @@ impl Gpu {
     /// Reads a device layer back as mean and variance in f64.
     pub fn read_layer(&self, layer: &DeviceLayer) -> Result<GpLayer> {
         let w = layer.spec.width();
+        let band_cells = layer.bands.iter().map(|b| w * b.rows).max().unwrap_or(0);
+        crate::memory::check(
+            format!(
+                "reading a {} layer back from the device (mean and variance in f64, and a band's staging)",
+                crate::memory::dims(&layer.spec)
+            ),
+            layer.spec.cells() as u128 * 16 + band_cells as u128 * 16,
+        )?;
         let mut mean = Vec::with_capacity(layer.spec.cells());
         let mut variance = Vec::with_capacity(layer.spec.cells());
         for b in &layer.bands {

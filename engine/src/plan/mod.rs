@@ -371,9 +371,8 @@ impl Planner {
         // holds up to about a cell's worth of 16-byte items at once: 32 bytes a cell.
         crate::memory::check(
             format!(
-                "Dijkstra's field on a {}×{} grid",
-                self.spec.width(),
-                self.spec.height()
+                "Dijkstra's field on a {} grid",
+                crate::memory::dims(&self.spec)
             ),
             n as u128 * 32,
         )?;
@@ -478,11 +477,7 @@ impl Planner {
             None => {
                 // Stamp, closed mark, cost and parent: 20 bytes a cell.
                 crate::memory::check(
-                    format!(
-                        "A*'s search on a {}×{} grid",
-                        self.spec.width(),
-                        self.spec.height()
-                    ),
+                    format!("A*'s search on a {} grid", crate::memory::dims(&self.spec)),
                     self.weights.len() as u128 * 20,
                 )?;
                 Search::new(self.weights.len())

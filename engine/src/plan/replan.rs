@@ -582,9 +582,8 @@ impl Planner {
                 let n = self.weights.len();
                 crate::memory::check(
                     format!(
-                        "the incremental planner's search on a {}×{} grid",
-                        self.spec.width(),
-                        self.spec.height()
+                        "the incremental planner's search on a {} grid",
+                        crate::memory::dims(&self.spec)
                     ),
                     n as u128 * 20,
                 )?;
