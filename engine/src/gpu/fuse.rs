@@ -412,6 +412,15 @@ impl Gpu {
         layers: &[FusionLayer<'_>],
     ) -> Result<CostMap> {
         let spec = *geometric.spec();
+        // The zero variances (8 bytes a cell), the cost words uploaded and read back (1 and
+        // 1), the costs returned (1).
+        crate::memory::check(
+            format!(
+                "fusing a {} cost map on the device",
+                crate::memory::dims(&spec)
+            ),
+            spec.cells() as u128 * 11,
+        )?;
         let zeros = vec![0.0; spec.cells()];
         let geo = self.upload_costs(geometric)?;
         let mut device_layers = Vec::with_capacity(layers.len());

@@ -510,6 +510,13 @@ impl Gpu {
     pub fn read_field(&self, field: &DeviceField) -> Result<Vec<f64>> {
         let cells = field.params.width as u64 * field.params.height as u64;
         let band_cells = field.params.band_cells as u64;
+        crate::memory::check(
+            format!(
+                "reading a {}×{} field back from the device (its words, the costs in f64, and a band's staging)",
+                field.params.width, field.params.height
+            ),
+            cells as u128 * 16 + band_cells as u128 * 8,
+        )?;
         let mut v: Vec<[u32; 2]> = Vec::with_capacity(cells as usize);
         for (b, band) in field.dist.iter().enumerate() {
             let n = band_len(cells, band_cells, b as u64);
