@@ -112,7 +112,7 @@ impl CostsData {
 }
 
 /// Where the heavy stages run.
-pub trait Backend: std::fmt::Debug {
+pub trait Backend: std::fmt::Debug + Send + Sync {
     /// `cpu` or `gpu`.
     fn name(&self) -> &'static str;
 

@@ -1490,3 +1490,12 @@ impl GpState<'_> {
         Ok((Refuse::All, report))
     }
 }
+
+/// A session crosses threads (a Python caller releases the GIL around it); its backend is
+/// shared by reference from several.
+const _: () = {
+    const fn send<T: Send>() {}
+    const fn sync<T: Send + Sync>() {}
+    send::<Session>();
+    sync::<Box<dyn Backend>>();
+};

@@ -246,21 +246,21 @@ struct Pipelines {
 pub const SHADERS: [(&str, &str); 4] = [
     (
         "rbf_predict",
-        include_str!("../../../shaders/rbf_predict.wgsl"),
+        include_str!("../../shaders/rbf_predict.wgsl"),
     ),
-    ("fuse", include_str!("../../../shaders/fuse.wgsl")),
+    ("fuse", include_str!("../../shaders/fuse.wgsl")),
     (
         "path_field",
         concat!(
-            include_str!("../../../shaders/shared/field_common.wgsl"),
-            include_str!("../../../shaders/path_field.wgsl")
+            include_str!("../../shaders/shared/field_common.wgsl"),
+            include_str!("../../shaders/path_field.wgsl")
         ),
     ),
     (
         "path_route",
         concat!(
-            include_str!("../../../shaders/shared/field_common.wgsl"),
-            include_str!("../../../shaders/path_route.wgsl")
+            include_str!("../../shaders/shared/field_common.wgsl"),
+            include_str!("../../shaders/path_route.wgsl")
         ),
     ),
 ];
