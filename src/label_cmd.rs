@@ -2,8 +2,8 @@
 //! vision-language model.
 
 use crate::vlm_args::{Vlm, VlmArgs};
-use amg_engine::label::run::{self, Progress, RunOptions};
-use amg_engine::label::trajectory::{self, Trajectory};
+use amg_label::run::{self, Progress, RunOptions};
+use amg_label::trajectory::{self, Trajectory};
 use anyhow::{Result, bail};
 use clap::{Args, ValueEnum};
 use std::path::PathBuf;

@@ -7,13 +7,13 @@
 use crate::live_cmd::{LiveArgs, open_session};
 use crate::live_rpc::{Journal, NotTaken, take};
 use crate::vlm_args::{Vlm, VlmArgs};
-use amg_engine::label::camera::{CameraEvent, CameraLoop, CameraOptions, Image};
-use amg_engine::label::trajectory::Pose;
 use amg_engine::observation::{Label, Observation};
 use amg_engine::plan::{Cell, cell_of};
 use amg_engine::ros::{self, msg};
 use amg_engine::session::{Rejection, Session};
 use amg_engine::{Endpoint, GridSpec};
+use amg_label::camera::{CameraEvent, CameraLoop, CameraOptions, Image};
+use amg_label::trajectory::Pose;
 use anyhow::{Result, anyhow};
 use clap::{Args, ValueEnum};
 use ros2_client::qos::{Durability, History, WhenFull};

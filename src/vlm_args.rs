@@ -2,8 +2,8 @@
 //! endpoint, model and prompt, the timeouts and retries, the answer cache, and how often
 //! and where frames are asked and placed.
 
-use amg_engine::label::answer::DEFAULT_PROMPT;
-use amg_engine::label::vlm::{Classifier, HttpClassifier, HttpPolicy, ModelSpec, Replay, Wire};
+use amg_label::answer::DEFAULT_PROMPT;
+use amg_label::vlm::{Classifier, HttpClassifier, HttpPolicy, ModelSpec, Replay, Wire};
 use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
 use std::path::PathBuf;
@@ -69,7 +69,7 @@ pub(crate) struct VlmArgs {
     #[arg(
         long,
         value_name = "M",
-        default_value_t = amg_engine::label::DEFAULT_LOOK_AHEAD,
+        default_value_t = amg_label::DEFAULT_LOOK_AHEAD,
         allow_negative_numbers = true
     )]
     pub(crate) look_ahead: f64,

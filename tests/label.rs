@@ -13,7 +13,7 @@ use std::process::{Command, Output};
 use std::time::{Duration, Instant};
 use vlm_server::{Reply, Server, Wire};
 
-const PROMPT: &str = amg_engine::label::answer::DEFAULT_PROMPT;
+const PROMPT: &str = amg_label::answer::DEFAULT_PROMPT;
 
 /// A recorded run in a temporary folder: poses along a straight line at 1 m/s (20 Hz),
 /// frames at 5 Hz (every 0.2 m), images 800×600, red where `crowd(i)`.

@@ -341,7 +341,7 @@ fn the_camera_loop_asks_the_model_every_spacing_through_outages_and_bad_images()
     for q in requests {
         assert_eq!(q["path"], "/v1/chat/completions");
         assert_eq!(q["model"], "test-vlm");
-        assert_eq!(q["prompt"], amg_engine::label::answer::DEFAULT_PROMPT);
+        assert_eq!(q["prompt"], amg_label::answer::DEFAULT_PROMPT);
     }
     // In the journal (with the model's text), and in the cache as `amg label` keeps it.
     let journal = std::fs::read_to_string(d.join("journal.csv")).expect("journal");

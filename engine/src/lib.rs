@@ -33,7 +33,6 @@ pub mod gp;
 pub mod gpu;
 pub mod grid;
 pub mod kernel;
-pub mod label;
 pub mod memory;
 pub mod observation;
 pub mod plan;

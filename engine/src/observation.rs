@@ -1,6 +1,10 @@
 //! What a robot's vision-language model answered, where and when: [`Observation`] and its
 //! [`Label`]. The observations CSV that holds them is `formats::observations`.
 
+/// Metres ahead of the robot an answer is placed by default (`amg label --look-ahead`):
+/// the middle of a front camera's useful range (the crowd replay, `crate::replay`, chose it).
+pub const DEFAULT_LOOK_AHEAD: f64 = 2.5;
+
 /// What the VLM answered.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Label {

@@ -18,8 +18,8 @@
 use amg_engine::formats::{
     self, OccupancyGrid, layer, map_server, movingai, npy, observations, tracks::Tracks,
 };
-use amg_engine::label::trajectory;
 use amg_engine::observation::Observation;
+use amg_label::trajectory;
 use arbitrary::{Result as Got, Unstructured};
 use std::path::Path;
 

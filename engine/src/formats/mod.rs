@@ -110,7 +110,7 @@ pub fn read_geometric_map(path: &Path) -> Result<OccupancyGrid> {
 }
 
 /// Reads a whole file into a string, naming the file on failure.
-pub(crate) fn read_text(path: &Path) -> Result<String> {
+pub fn read_text(path: &Path) -> Result<String> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
     String::from_utf8(bytes).map_err(|e| {
         Error::format(
@@ -122,7 +122,7 @@ pub(crate) fn read_text(path: &Path) -> Result<String> {
 }
 
 /// Opens a CSV with a header row: fields trimmed, lines starting with `#` skipped.
-pub(crate) fn csv_reader(path: &Path) -> Result<csv::Reader<std::io::BufReader<std::fs::File>>> {
+pub fn csv_reader(path: &Path) -> Result<csv::Reader<std::io::BufReader<std::fs::File>>> {
     let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
     Ok(csv::ReaderBuilder::new()
         .trim(csv::Trim::All)
@@ -131,7 +131,7 @@ pub(crate) fn csv_reader(path: &Path) -> Result<csv::Reader<std::io::BufReader<s
 }
 
 /// A CSV reader's error as the engine's, naming the file and line.
-pub(crate) fn csv_error(path: &Path, e: csv::Error) -> Error {
+pub fn csv_error(path: &Path, e: csv::Error) -> Error {
     let line = e.position().map(|p| p.line() as usize);
     match e.into_kind() {
         csv::ErrorKind::Io(io) => Error::io(path, io),
@@ -151,7 +151,7 @@ pub(crate) fn csv_error(path: &Path, e: csv::Error) -> Error {
 
 /// The header's index of each required column (case-insensitive), or an error naming the
 /// first missing one, the required set and the header as found.
-pub(crate) fn required_columns(
+pub fn required_columns(
     path: &Path,
     headers: &csv::StringRecord,
     want: &[&str],

@@ -203,7 +203,7 @@ pub struct Defaults {
 /// The defaults every amg command uses (each flag's `--help` says why, with the figure
 /// from this replay).
 pub const DEFAULTS: Defaults = Defaults {
-    look_ahead: crate::label::DEFAULT_LOOK_AHEAD,
+    look_ahead: crate::observation::DEFAULT_LOOK_AHEAD,
     time_kernel: crate::gp::DEFAULT_TIME_KERNEL,
     time_scale: crate::gp::DEFAULT_TIME_SCALE,
     fit_hyper: crate::gp::DEFAULT_FIT_HYPER,

@@ -1,4 +1,4 @@
-//! Seeing crowds: a recorded run (camera frames and poses) into pose-stamped crowd/free
+//! amg-label, seeing crowds: a recorded run (camera frames and poses) into pose-stamped crowd/free
 //! observations through a vision-language model, the paper's first stage.
 //!
 //! - [`trajectory`]: the frames and poses of a run, the pose at each frame's time (yaw on
@@ -18,8 +18,8 @@
 //!
 //! ```
 //! use amg_engine::observation::Label;
-//! use amg_engine::label::answer::parse_answer;
-//! use amg_engine::label::trajectory::{Frame, Pose, Trajectory, choose};
+//! use amg_label::answer::parse_answer;
+//! use amg_label::trajectory::{Frame, Pose, Trajectory, choose};
 //!
 //! // A robot driving east at 1 m/s for 10 s, a frame every 0.5 s.
 //! let traj = Trajectory::new(vec![
@@ -45,9 +45,8 @@
 //! assert_eq!(parse_answer("There is no crowd."), Label::Unknown);
 //! ```
 
-/// Metres ahead of the robot an answer is placed by default (`amg label --look-ahead`):
-/// the middle of a front camera's useful range (the crowd replay, `crate::replay`, chose it).
-pub const DEFAULT_LOOK_AHEAD: f64 = 2.5;
+/// Metres ahead of the robot an answer is placed by default (`amg label --look-ahead`).
+pub use amg_engine::observation::DEFAULT_LOOK_AHEAD;
 
 pub mod answer;
 pub mod camera;

@@ -1,6 +1,6 @@
 //! The prompt and the reading of a model's answer.
 
-use crate::observation::Label;
+use amg_engine::observation::Label;
 
 /// The paper's prompt, word for word (Saito et al., RCAR 2025, Table I).
 pub const DEFAULT_PROMPT: &str = "You are an expert on robot drivability. The given image was taken by a camera placed in front of the robot. Analyze if there are any crowds in this image that would be an obstacle to the robot's traveling. If a crowd is determined to be present, return \"crowd\"; otherwise, return \"free\".";

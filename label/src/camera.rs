@@ -14,8 +14,8 @@
 use super::run::{AnswerCache, ask, encode_jpeg};
 use super::trajectory::Pose;
 use super::vlm::{Classifier, ClassifyError, Query};
-use crate::Result;
-use crate::observation::Observation;
+use amg_engine::Result;
+use amg_engine::observation::Observation;
 use std::collections::VecDeque;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -426,8 +426,8 @@ fn worker(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::label::vlm::Answer;
-    use crate::observation::Label;
+    use crate::vlm::Answer;
+    use amg_engine::observation::Label;
 
     /// Answers `crowd` for a red centre pixel, else `free`; fails the first `down`
     /// requests as a model that is down would, after its retries; refuses a green image

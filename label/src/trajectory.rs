@@ -1,8 +1,8 @@
 //! The recorded run: camera frames and the robot's poses, the pose at each frame's time,
 //! and the frames chosen every so many metres of travel.
 
-use crate::formats::{csv_error, csv_reader, required_columns};
-use crate::{Error, Result};
+use amg_engine::formats::{csv_error, csv_reader, required_columns};
+use amg_engine::{Error, Result};
 use std::path::{Path, PathBuf};
 
 /// A pose: time (s), position (m), heading (rad, counter-clockwise from +x).

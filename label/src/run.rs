@@ -4,9 +4,9 @@
 
 use super::trajectory::Chosen;
 use super::vlm::{Answer, Classifier, ClassifyError, Query};
-use crate::formats::observations;
-use crate::observation::{Label, Observation};
-use crate::{Error, Result};
+use amg_engine::formats::observations;
+use amg_engine::observation::{Label, Observation};
+use amg_engine::{Error, Result};
 use sha2::{Digest, Sha256};
 use std::collections::HashMap;
 use std::io::Write;

@@ -7,9 +7,9 @@
 //! into the `Authorization` header: it is never part of a message this module returns.
 
 use super::answer::parse_answer;
-use crate::formats::{csv_error, csv_reader, required_columns};
-use crate::observation::Label;
-use crate::{Error, Result};
+use amg_engine::formats::{csv_error, csv_reader, required_columns};
+use amg_engine::observation::Label;
+use amg_engine::{Error, Result};
 use base64::Engine as _;
 use std::collections::HashMap;
 use std::path::Path;
