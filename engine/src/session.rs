@@ -1491,11 +1491,9 @@ impl GpState<'_> {
     }
 }
 
-/// A session crosses threads (a Python caller releases the GIL around it); its backend is
-/// shared by reference from several.
+/// A session crosses threads (a Python caller releases the GIL around it): every field,
+/// the backend (`Backend: Send + Sync`) included, must be `Send`.
 const _: () = {
     const fn send<T: Send>() {}
-    const fn sync<T: Send + Sync>() {}
     send::<Session>();
-    sync::<Box<dyn Backend>>();
 };

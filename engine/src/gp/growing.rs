@@ -480,28 +480,23 @@ impl Local {
     /// (`scratch`, kept by the caller), summed after.
     fn apply(&self, x: &[f64], y: &mut [f64], scratch: &mut Vec<Vec<f64>>) {
         let m = x.len();
-        let runs = if self.vals.len() < PARALLEL_VALUES {
-            1
-        } else {
-            PRODUCT_RUNS
-        };
-        if runs == 1 {
-            for (s, out) in y.iter_mut().enumerate() {
-                *out = self.diag[s] * x[s];
-            }
-            self.rows(0..m, x, y);
+        for (s, out) in y.iter_mut().enumerate() {
+            *out = self.diag[s] * x[s];
+        }
+        if self.vals.len() < PARALLEL_VALUES {
+            self.rows_from(0..m, 0, x, y);
             return;
         }
-        // Run c covers rows bounds[c]..bounds[c + 1] and writes from bounds[c] on.
+        // Run c covers rows bounds[c]..bounds[c + 1] and writes from bounds[c] on (the
+        // rows' first stored values rise, so the bounds do).
         let total = self.vals.len();
         let mut bounds = vec![0];
-        for c in 1..runs {
-            let want = total * c / runs;
-            let row = self.ptr.partition_point(|&p| p < want).min(m);
-            bounds.push(row.max(*bounds.last().unwrap_or(&0)));
+        for c in 1..PRODUCT_RUNS {
+            let want = total * c / PRODUCT_RUNS;
+            bounds.push(self.ptr.partition_point(|&p| p < want).min(m));
         }
         bounds.push(m);
-        scratch.resize_with(runs - 1, Vec::new);
+        scratch.resize_with(PRODUCT_RUNS - 1, Vec::new);
         rayon::scope(|sc| {
             for (c, part) in scratch.iter_mut().enumerate() {
                 let (a, b) = (bounds[c + 1], bounds[c + 2]);
@@ -511,10 +506,7 @@ impl Local {
                     self.rows_from(a..b, a, x, part);
                 });
             }
-            for (s, out) in y.iter_mut().enumerate() {
-                *out = self.diag[s] * x[s];
-            }
-            self.rows(0..bounds[1], x, y);
+            self.rows_from(0..bounds[1], 0, x, y);
         });
         for (c, part) in scratch.iter().enumerate() {
             let a = bounds[c + 1];
@@ -522,11 +514,6 @@ impl Local {
                 *out += v;
             }
         }
-    }
-
-    /// The upper triangle's rows `rows` added to `y` (indexed from 0).
-    fn rows(&self, rows: std::ops::Range<usize>, x: &[f64], y: &mut [f64]) {
-        self.rows_from(rows, 0, x, y);
     }
 
     /// The upper triangle's rows `rows` added to `y`, whose index 0 is row `first`
