@@ -1,5 +1,5 @@
 //! The crowd replay: the ETH/UCY pedestrian recordings replayed through amg's live
-//! session (`amg_engine::replay` has the protocol), for the paper's setting, amg's
+//! session (`amg_replay` has the protocol), for the paper's setting, amg's
 //! defaults, every setting tried one knob at a time from the defaults, the setting chosen
 //! on the choice scenes, and the oracle. Prints the table, writes it (`table.md`), the
 //! figures (`replay.json`), one picture per scene and the trade-off plot.
@@ -8,8 +8,9 @@
 //! cargo run --release --example crowd_replay -- --data ../shared/data/crowds --out out/replay
 //! ```
 
-use amg_engine::replay::{
-    self, CHOICE_SCENES, DEFAULTS, Knob, Outcome, Prepared, Protocol, Scene, SceneFigures, picture,
+use amg_replay::{
+    self as replay, CHOICE_SCENES, DEFAULTS, Knob, Outcome, Prepared, Protocol, Scene,
+    SceneFigures, picture,
 };
 use anyhow::{Context, Result, bail};
 use clap::Parser;
@@ -23,7 +24,7 @@ use std::time::Instant;
 #[derive(Parser, Debug)]
 #[command(after_help = "\
 Each scene: the robot surveys the first 60% of the recording, then drives start→goal pairs
-in the rest, answering every 3 m and replanning (see amg_engine::replay). Exposure is the
+in the rest, answering every 3 m and replanning (see amg_replay). Exposure is the
 person-seconds within 1 m of a pedestrian, against the shortest route departing at the
 same time; a scene's ratio sums its pairs; the overall ratio is the mean over scenes.
 Settings are chosen on eth, hotel and zara01; zara02 and univ are held out.")]

@@ -42,6 +42,9 @@ export NODEVICE_SELECT=1
 cargo fmt --all -- --check
 # Every feature: `ros` (the ROS 2 node on RustDDS) is built, linted and tested too.
 cargo clippy --release --workspace --all-targets --all-features --locked -- -D warnings
+# The engine as a library user gets it without its default `gpu` feature: linted alone
+# (tests/engine_alone.rs builds and runs a program on it).
+cargo clippy --release -p amg-engine --no-default-features --all-targets --locked -- -D warnings
 # The API docs build without a warning (broken links among them).
 RUSTDOCFLAGS="-D warnings" cargo doc --release --workspace --all-features --no-deps --locked
 cargo test --release --workspace --all-features --locked

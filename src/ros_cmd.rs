@@ -2,18 +2,18 @@
 //! (RustDDS): no ROS install. It takes crowd/free answers as points and goals as poses,
 //! and publishes the fused cost map as a nav2 costmap-filter mask, the crowd mean and the
 //! route. Everything it computes is the engine's `Session` (through `amg live`'s setup)
-//! and `amg_engine::ros`'s encoders; this file moves messages.
+//! and `amg_ros`'s encoders; this file moves messages.
 
 use crate::live_cmd::{LiveArgs, open_session};
 use crate::live_rpc::{Journal, NotTaken, take};
 use crate::vlm_args::{Vlm, VlmArgs};
 use amg_engine::observation::{Label, Observation};
 use amg_engine::plan::{Cell, cell_of};
-use amg_engine::ros::{self, msg};
 use amg_engine::session::{Rejection, Session};
 use amg_engine::{Endpoint, GridSpec};
 use amg_label::camera::{CameraEvent, CameraLoop, CameraOptions, Image};
 use amg_label::trajectory::Pose;
+use amg_ros::{self as ros, msg};
 use anyhow::{Result, anyhow};
 use clap::{Args, ValueEnum};
 use ros2_client::qos::{Durability, History, WhenFull};

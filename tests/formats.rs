@@ -464,7 +464,7 @@ fn gp_layer_round_trip() {
 /// pedestrians, annotated frames, duration and extent, computed there with NumPy).
 #[test]
 fn crowd_tracks_match_their_stated_statistics() {
-    use amg_engine::formats::tracks::Tracks;
+    use amg_replay::tracks::Tracks;
     let Some(dir) = common::shared_data("crowds") else {
         return;
     };
@@ -554,7 +554,7 @@ fn crowd_tracks_match_their_stated_statistics() {
 /// fuzz target: frames ±9·10¹⁸ overflowed the step between frames).
 #[test]
 fn tracks_frame_numbers_and_ids_out_of_range_are_named() {
-    use amg_engine::formats::tracks::Tracks;
+    use amg_replay::tracks::Tracks;
     let d = tempfile::tempdir().unwrap();
     let p = d.path().join("t.txt");
     for (text, line) in [

@@ -1,4 +1,4 @@
-//! The crowd replay (`amg_engine::replay`) on the ETH/UCY recordings in `../shared/data`:
+//! The crowd replay (`amg_replay`) on the ETH/UCY recordings in `../shared/data`:
 //! the scenes' obstacles against what `SOURCES.md` states of them, the exposure recounted
 //! by NumPy from the raw tracks file, and the short replay CI runs (one scene, three
 //! pairs) with its drives checked and its pictures opened by Pillow.
@@ -6,7 +6,7 @@
 mod common;
 
 use amg_engine::formats::OCCUPIED;
-use amg_engine::replay::{self, Drive, Prepared, Protocol, Scene, picture, scene::SCENES};
+use amg_replay::{self as replay, Drive, Prepared, Protocol, Scene, picture, scene::SCENES};
 use std::io::Write as _;
 use std::path::Path;
 use std::process::Command;

@@ -3,7 +3,7 @@
 //! Humble, written by `gen_golden.py` there):
 //! serialized with the CDR serializer RustDDS uses, and read back from the golden bytes.
 
-use amg_engine::ros::msg::*;
+use amg_ros::msg::*;
 use byteorder::LittleEndian;
 use serde::Serialize;
 use serde::de::DeserializeOwned;

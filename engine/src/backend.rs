@@ -15,9 +15,8 @@
 
 use crate::costmap::{self, CostMap};
 use crate::gp::{Extension, GpLayer, GpModel, HostLayer, PredictMode, TILE, mode_tolerance};
-use crate::gpu::fuse::DeviceCosts;
-use crate::gpu::rbf_predict::DeviceLayer;
-use crate::gpu::{BackendChoice, Gpu};
+#[cfg(feature = "gpu")]
+use crate::gpu::{Gpu, fuse::DeviceCosts, rbf_predict::DeviceLayer};
 use crate::plan::{Cell, PlanParams, Planner, Route};
 use crate::{Error, GridSpec, Result};
 use rayon::prelude::*;
@@ -31,11 +30,13 @@ pub struct LayerData(LayerRepr);
 #[derive(Debug)]
 enum LayerRepr {
     Host(HostLayer),
+    #[cfg(feature = "gpu")]
     Device(DeviceLayer),
     /// A layer the device cannot compute (a local model's; a dense model whose inverse is
     /// larger than a device binding): made and updated on the host exactly as the CPU
     /// backend does, each window it changes copied to the device, which fuses from that
     /// copy. `why` says so in the layer's report.
+    #[cfg(feature = "gpu")]
     Mirrored {
         host: Box<HostLayer>,
         device: DeviceLayer,
@@ -47,17 +48,23 @@ impl LayerData {
     /// Whether the variance is behind the mean (a mean-only update); it is predicted again
     /// before it is read.
     pub fn variance_stale(&self) -> bool {
-        match self.kept() {
-            Ok(l) => l.variance_stale(),
-            Err(d) => d.variance_stale,
+        match &self.0 {
+            LayerRepr::Host(l) => l.variance_stale(),
+            #[cfg(feature = "gpu")]
+            LayerRepr::Mirrored { host, .. } => host.variance_stale(),
+            #[cfg(feature = "gpu")]
+            LayerRepr::Device(d) => d.variance_stale,
         }
     }
 
     /// A local model's computed bounds `[|Δμ|, |Δσ²|]` against the exact GP.
     pub fn bounds(&self) -> Option<[f64; 2]> {
-        match self.kept() {
-            Ok(l) => l.layer.bounds,
-            Err(d) => d.bounds,
+        match &self.0 {
+            LayerRepr::Host(l) => l.layer.bounds,
+            #[cfg(feature = "gpu")]
+            LayerRepr::Mirrored { host, .. } => host.layer.bounds,
+            #[cfg(feature = "gpu")]
+            LayerRepr::Device(d) => d.bounds,
         }
     }
 
@@ -65,6 +72,7 @@ impl LayerData {
     /// where the backend computes it itself).
     pub fn on_host(&self) -> Option<&str> {
         match &self.0 {
+            #[cfg(feature = "gpu")]
             LayerRepr::Mirrored { why, .. } => Some(why),
             _ => None,
         }
@@ -72,19 +80,12 @@ impl LayerData {
 
     /// Answers that entered a tile of the prediction, on average.
     pub fn mean_neighbours(&self) -> f64 {
-        match self.kept() {
-            Ok(l) => l.layer.mean_neighbours,
-            Err(d) => d.mean_neighbours,
-        }
-    }
-
-    /// Where the layer's own values are kept: on the host (a CPU layer, or a mirrored
-    /// one's host half), else on the device.
-    fn kept(&self) -> std::result::Result<&HostLayer, &DeviceLayer> {
         match &self.0 {
-            LayerRepr::Host(l) => Ok(l),
-            LayerRepr::Mirrored { host, .. } => Ok(host),
-            LayerRepr::Device(d) => Err(d),
+            LayerRepr::Host(l) => l.layer.mean_neighbours,
+            #[cfg(feature = "gpu")]
+            LayerRepr::Mirrored { host, .. } => host.layer.mean_neighbours,
+            #[cfg(feature = "gpu")]
+            LayerRepr::Device(d) => d.mean_neighbours,
         }
     }
 }
@@ -102,6 +103,7 @@ enum CostsRepr {
     /// The map, the planner made from it, and per 32×32 tile the fusion's margins
     /// (`Backend::fuse_margins`; empty for a map not fused here).
     Host(CostMap, PlannerCache, Vec<f64>),
+    #[cfg(feature = "gpu")]
     Device(DeviceCosts),
 }
 
@@ -357,6 +359,32 @@ impl<B: Backend + ?Sized> Backend for Arc<B> {
     }
 }
 
+/// Which compute backend runs the heavy stages.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum BackendChoice {
+    /// A hardware adapter when there is one, the CPU otherwise.
+    #[default]
+    Auto,
+    /// Any adapter, software ones included; an error when there is none.
+    Gpu,
+    /// The CPU.
+    Cpu,
+}
+
+impl std::str::FromStr for BackendChoice {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s.to_ascii_lowercase().as_str() {
+            "auto" => Ok(BackendChoice::Auto),
+            "gpu" => Ok(BackendChoice::Gpu),
+            "cpu" => Ok(BackendChoice::Cpu),
+            other => Err(Error::InvalidArgument(format!(
+                "unknown backend {other:?}: use auto, gpu or cpu"
+            ))),
+        }
+    }
+}
+
 /// What a fusion takes: the geometric layer and its weight, the layers and theirs, κ.
 #[derive(Debug, Clone, Copy)]
 pub struct FuseInputs<'a> {
@@ -373,6 +401,9 @@ pub struct FuseInputs<'a> {
 /// Opens the backend `choice` names: the CPU, a GPU adapter (`gpu`: any, software ones
 /// included), or for `auto` a hardware adapter when there is one and the CPU otherwise.
 /// Returns it with a one-line notice for the user where a choice was made for them.
+///
+/// Built without the `gpu` feature, `auto` is the CPU (and says so) and `gpu` an error.
+#[cfg(feature = "gpu")]
 pub fn open(choice: BackendChoice) -> Result<(Box<dyn Backend>, Option<String>)> {
     let (compute, note) = crate::gpu::Compute::select(choice)?;
     let backend: Box<dyn Backend> = match compute {
@@ -380,6 +411,22 @@ pub fn open(choice: BackendChoice) -> Result<(Box<dyn Backend>, Option<String>)>
         crate::gpu::Compute::Gpu(g) => g,
     };
     Ok((backend, note))
+}
+
+/// Opens the backend `choice` names (see the `gpu` build's `open`): this build has no GPU.
+#[cfg(not(feature = "gpu"))]
+pub fn open(choice: BackendChoice) -> Result<(Box<dyn Backend>, Option<String>)> {
+    match choice {
+        BackendChoice::Cpu => Ok((Box::new(CpuBackend), None)),
+        BackendChoice::Auto => Ok((
+            Box::new(CpuBackend),
+            Some("backend auto: amg-engine was built without its `gpu` feature, computing on the CPU".into()),
+        )),
+        BackendChoice::Gpu => Err(Error::Gpu(
+            "the gpu backend: amg-engine was built without its `gpu` feature (default-features = false)"
+                .into(),
+        )),
+    }
 }
 
 /// The engine's CPU paths.
@@ -409,6 +456,7 @@ fn with_planner<T>(
 fn host_layer(layer: &LayerData) -> Result<&GpLayer> {
     match &layer.0 {
         LayerRepr::Host(l) => Ok(&l.layer),
+        #[cfg(feature = "gpu")]
         LayerRepr::Device(_) | LayerRepr::Mirrored { .. } => Err(Error::InvalidArgument(
             "a device layer was handed to the CPU backend".into(),
         )),
@@ -426,6 +474,7 @@ fn check_cost_copy(spec: &GridSpec, doing: &str) -> Result<()> {
 fn host_costs(costs: &CostsData) -> Result<(&CostMap, &PlannerCache)> {
     match &costs.0 {
         CostsRepr::Host(m, c, _) => Ok((m, c)),
+        #[cfg(feature = "gpu")]
         CostsRepr::Device(_) => Err(Error::InvalidArgument(
             "a device cost map was handed to the CPU backend".into(),
         )),
@@ -550,6 +599,7 @@ impl Backend for CpuBackend {
     ) -> Result<Option<Vec<[usize; 4]>>> {
         match &mut layer.0 {
             LayerRepr::Host(l) => l.try_extend(model, ext, grid),
+            #[cfg(feature = "gpu")]
             LayerRepr::Device(_) | LayerRepr::Mirrored { .. } => Ok(None),
         }
     }
@@ -564,6 +614,7 @@ impl Backend for CpuBackend {
     ) -> Result<Option<Vec<[usize; 4]>>> {
         match &mut layer.0 {
             LayerRepr::Host(l) => Ok(Some(l.advance_mean(model, grid, retired, allowance)?)),
+            #[cfg(feature = "gpu")]
             LayerRepr::Device(_) | LayerRepr::Mirrored { .. } => Ok(None),
         }
     }
@@ -579,6 +630,7 @@ impl Backend for CpuBackend {
     ) -> Result<Option<Vec<[usize; 4]>>> {
         match &mut layer.0 {
             LayerRepr::Host(l) => l.advance_both(model, grid, retired, allowance, risk),
+            #[cfg(feature = "gpu")]
             LayerRepr::Device(_) | LayerRepr::Mirrored { .. } => Ok(None),
         }
     }
@@ -599,6 +651,7 @@ impl Backend for CpuBackend {
     ) -> Result<Option<Vec<[usize; 4]>>> {
         match &mut layer.0 {
             LayerRepr::Host(l) => Ok(Some(l.advance_markov(model, at, grid))),
+            #[cfg(feature = "gpu")]
             LayerRepr::Device(_) | LayerRepr::Mirrored { .. } => Ok(None),
         }
     }
@@ -617,6 +670,7 @@ impl Backend for CpuBackend {
             .collect::<Result<_>>()?;
         let weights: Vec<f64> = layers.iter().map(|l| l.1).collect();
         let total = costmap::fusion_total(inputs.geometric_weight, &weights)?;
+        #[cfg_attr(not(feature = "gpu"), allow(irrefutable_let_patterns))]
         let CostsRepr::Host(map, cache, margins) = &mut fused.0 else {
             return Ok(false);
         };
@@ -741,6 +795,7 @@ impl Backend for CpuBackend {
     }
 }
 
+#[cfg(feature = "gpu")]
 impl Gpu {
     fn device_layer<'a>(&self, layer: &'a LayerData) -> Result<&'a DeviceLayer> {
         match &layer.0 {
@@ -794,6 +849,7 @@ impl Gpu {
     }
 }
 
+#[cfg(feature = "gpu")]
 impl Backend for Gpu {
     fn name(&self) -> &'static str {
         "gpu"

@@ -30,6 +30,7 @@ pub mod error;
 mod font;
 pub mod formats;
 pub mod gp;
+#[cfg(feature = "gpu")]
 pub mod gpu;
 pub mod grid;
 pub mod kernel;
@@ -37,8 +38,6 @@ pub mod memory;
 pub mod observation;
 pub mod plan;
 pub mod render;
-pub mod replay;
-pub mod ros;
 pub mod session;
 mod simd;
 

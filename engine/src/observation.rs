@@ -2,7 +2,7 @@
 //! [`Label`]. The observations CSV that holds them is `formats::observations`.
 
 /// Metres ahead of the robot an answer is placed by default (`amg label --look-ahead`):
-/// the middle of a front camera's useful range (the crowd replay, `crate::replay`, chose it).
+/// the middle of a front camera's useful range (the crowd replay, `amg_replay`, chose it).
 pub const DEFAULT_LOOK_AHEAD: f64 = 2.5;
 
 /// What the VLM answered.

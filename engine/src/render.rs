@@ -16,15 +16,21 @@ pub const MAX_PANEL: usize = 1600;
 /// The smallest panel side, pixels: smaller maps are magnified by an integer factor.
 pub const MIN_PANEL: usize = 480;
 
-/// Cells per pixel as a fraction `down / up`, and the panel size.
-#[derive(Clone, Copy)]
-pub(crate) struct Scale {
-    pub(crate) down: usize,
-    pub(crate) up: usize,
+/// Cells per pixel as a fraction `down / up`, and the panel size: the drawing kit amg's
+/// pictures are made with (panels, colour bars, text, scale bars, lines and discs), for
+/// a picture of one's own in the same look (the crowd replay draws its scenes with it).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Scale {
+    /// Cells averaged into a pixel along each axis.
+    pub down: usize,
+    /// Pixels a cell is magnified to along each axis.
+    pub up: usize,
 }
 
 impl Scale {
-    pub(crate) fn for_grid(grid: &GridSpec) -> Self {
+    /// The scale of `grid`'s panels: averaged down past [`MAX_PANEL`] cells, magnified
+    /// below [`MIN_PANEL`].
+    pub fn for_grid(grid: &GridSpec) -> Self {
         let side = grid.width().max(grid.height());
         if side > MAX_PANEL {
             Scale {
@@ -39,12 +45,13 @@ impl Scale {
         }
     }
 
-    pub(crate) fn pixels(&self, cells: usize) -> usize {
+    /// The pixels `cells` cells take.
+    pub fn pixels(&self, cells: usize) -> usize {
         (cells * self.up).div_ceil(self.down)
     }
 
     /// A panel of `grid` in pixels, (width, height), and its pixels per metre.
-    pub(crate) fn panel(&self, grid: &GridSpec) -> (u32, u32, f64) {
+    pub fn panel(&self, grid: &GridSpec) -> (u32, u32, f64) {
         (
             self.pixels(grid.width()) as u32,
             self.pixels(grid.height()) as u32,
@@ -59,8 +66,10 @@ impl Scale {
         a..b
     }
 }
-pub(crate) const GAP: u32 = 8;
-pub(crate) const BAR: u32 = 14;
+/// The gap between panels, pixels.
+pub const GAP: u32 = 8;
+/// The height of a panel's colour bar, pixels.
+pub const BAR: u32 = 14;
 
 pub(crate) fn colour(map: colorous::Gradient, t: f64) -> Rgb<u8> {
     let c = map.eval_continuous(if t.is_finite() {
@@ -72,19 +81,12 @@ pub(crate) fn colour(map: colorous::Gradient, t: f64) -> Rgb<u8> {
 }
 
 /// Width in pixels of `text` at `scale` (5×7 glyphs, one pixel apart).
-pub(crate) fn text_width(text: &str, scale: u32) -> u32 {
+pub fn text_width(text: &str, scale: u32) -> u32 {
     text.chars().count() as u32 * 6 * scale
 }
 
 /// Draws `text` with its top-left corner at (x, y); characters the font lacks are skipped.
-pub(crate) fn draw_text(
-    img: &mut RgbImage,
-    x: u32,
-    y: u32,
-    text: &str,
-    scale: u32,
-    colour: Rgb<u8>,
-) {
+pub fn draw_text(img: &mut RgbImage, x: u32, y: u32, text: &str, scale: u32, colour: Rgb<u8>) {
     for (k, ch) in text.chars().enumerate() {
         let Some(g) = crate::font::glyph(ch) else {
             continue;
@@ -111,7 +113,7 @@ pub(crate) fn draw_text(
 }
 
 /// Draws `text` with its top-right corner at (x_right, y).
-pub(crate) fn draw_text_right(
+pub fn draw_text_right(
     img: &mut RgbImage,
     x_right: u32,
     y: u32,
@@ -130,13 +132,13 @@ pub(crate) fn draw_text_right(
 }
 
 /// The text scale for a picture `width` pixels wide.
-pub(crate) fn text_scale(width: u32) -> u32 {
+pub fn text_scale(width: u32) -> u32 {
     (width / 500).clamp(1, 3)
 }
 
 /// A scale bar: the roundest length (1, 2 or 5 × 10ⁿ m) no longer than a fifth of the
 /// picture, drawn with its label at (x, y); returns the width used.
-pub(crate) fn scale_bar(img: &mut RgbImage, x: u32, y: u32, px_per_m: f64, scale: u32) -> u32 {
+pub fn scale_bar(img: &mut RgbImage, x: u32, y: u32, px_per_m: f64, scale: u32) -> u32 {
     let max_m = img.width() as f64 / 5.0 / px_per_m;
     let mut len = 1.0;
     for exp in -2..6 {
@@ -166,9 +168,10 @@ pub(crate) fn scale_bar(img: &mut RgbImage, x: u32, y: u32, px_per_m: f64, scale
 }
 
 /// Draws one panel of `value` (a cell's, by row-major index) scaled to `[lo, hi]` with
-/// `map` into `img` at x offset `x0`.
+/// `map` into `img` at x offset `x0`, its occupied cells (from `occ`) greyed, and its
+/// colour bar under it.
 #[allow(clippy::too_many_arguments)]
-pub(crate) fn panel(
+pub fn panel(
     img: &mut RgbImage,
     x0: u32,
     grid: &GridSpec,
@@ -211,7 +214,7 @@ pub(crate) fn panel(
 
 /// A line of width `2·r` pixels from `a` to `b` (a pixel wide where `r ≤ 0.6`): discs
 /// half a pixel apart.
-pub(crate) fn line(img: &mut RgbImage, a: (f64, f64), b: (f64, f64), r: f64, c: Rgb<u8>) {
+pub fn line(img: &mut RgbImage, a: (f64, f64), b: (f64, f64), r: f64, c: Rgb<u8>) {
     let steps = ((b.0 - a.0).abs().max((b.1 - a.1).abs()) * 2.0)
         .ceil()
         .max(1.0) as usize;
@@ -228,7 +231,8 @@ pub(crate) fn line(img: &mut RgbImage, a: (f64, f64), b: (f64, f64), r: f64, c: 
     }
 }
 
-pub(crate) fn disc(img: &mut RgbImage, cx: f64, cy: f64, r: f64, fill: Rgb<u8>, ring: Rgb<u8>) {
+/// A disc of radius `r` pixels at (cx, cy): `fill` inside, a `ring` 1.3 pixels wide.
+pub fn disc(img: &mut RgbImage, cx: f64, cy: f64, r: f64, fill: Rgb<u8>, ring: Rgb<u8>) {
     let (x0, x1) = ((cx - r - 1.0).floor() as i64, (cx + r + 1.0).ceil() as i64);
     let (y0, y1) = ((cy - r - 1.0).floor() as i64, (cy + r + 1.0).ceil() as i64);
     for y in y0..=y1 {

@@ -51,7 +51,7 @@ use std::path::Path;
 use std::time::Instant;
 
 /// A crowd layer's fusion weight by default, against the geometric layer's 1 (the crowd
-/// replay, `crate::replay`, chose 2 over the paper's 1:1).
+/// replay, `amg_replay`, chose 2 over the paper's 1:1).
 pub const DEFAULT_CROWD_WEIGHT: f64 = 2.0;
 
 /// How far an answer's time may lie from the newest answer's, ahead or behind, in a

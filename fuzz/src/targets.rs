@@ -15,11 +15,10 @@
 //!
 //! Included as it is by the kept-corpus test (`tests/fuzz_corpus.rs`).
 
-use amg_engine::formats::{
-    self, OccupancyGrid, layer, map_server, movingai, npy, observations, tracks::Tracks,
-};
+use amg_engine::formats::{self, OccupancyGrid, layer, map_server, movingai, npy, observations};
 use amg_engine::observation::Observation;
 use amg_label::trajectory;
+use amg_replay::tracks::Tracks;
 use arbitrary::{Result as Got, Unstructured};
 use std::path::Path;
 
@@ -859,7 +858,7 @@ mod live {
 }
 
 mod ros {
-    use amg_engine::ros::msg;
+    use amg_ros::msg;
     use cdr_encoding::{from_bytes, to_vec};
     use serde::{Serialize, de::DeserializeOwned};
 

@@ -7,7 +7,6 @@ pub mod map_server;
 pub mod movingai;
 pub mod npy;
 pub mod observations;
-pub mod tracks;
 
 use crate::{Error, GridSpec, Result};
 use std::path::Path;

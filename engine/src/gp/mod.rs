@@ -58,6 +58,7 @@ mod window;
 pub use hyperfit::{FitReport, HyperBounds, fit_hyper, lml_and_gradient};
 pub use incremental::Extension;
 pub use window::{DRIFT_ETA, HostLayer, mode_tolerance};
+#[cfg(feature = "gpu")]
 pub(crate) use window::{MeanDrift, PredictionError, VarDrift, plan_extension, tile_windows};
 
 use crate::kernel::{Rbf, TimeKernel};
@@ -81,7 +82,7 @@ pub const MIN_RELATIVE_NOISE: f64 = 1e-8;
 pub const RETIRE_WEIGHT: f64 = 1e-6;
 
 /// The default time scale ℓt, seconds (see `GpHyper::time_scale`): amg's commands use it
-/// (the crowd replay, `crate::replay`, chose it).
+/// (the crowd replay, `amg_replay`, chose it).
 pub const DEFAULT_TIME_SCALE: f64 = 480.0;
 
 /// The time kernel amg's commands default to (the crowd replay chose it; a bare

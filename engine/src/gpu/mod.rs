@@ -20,31 +20,7 @@ pub mod rbf_predict;
 use crate::{Error, Result};
 use std::sync::{Arc, Mutex, mpsc};
 
-/// Which compute backend runs the heavy stages.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum BackendChoice {
-    /// A hardware adapter when there is one, the CPU otherwise.
-    #[default]
-    Auto,
-    /// Any adapter, software ones included; an error when there is none.
-    Gpu,
-    /// The CPU.
-    Cpu,
-}
-
-impl std::str::FromStr for BackendChoice {
-    type Err = Error;
-    fn from_str(s: &str) -> Result<Self> {
-        match s.to_ascii_lowercase().as_str() {
-            "auto" => Ok(BackendChoice::Auto),
-            "gpu" => Ok(BackendChoice::Gpu),
-            "cpu" => Ok(BackendChoice::Cpu),
-            other => Err(Error::InvalidArgument(format!(
-                "unknown backend {other:?}: use auto, gpu or cpu"
-            ))),
-        }
-    }
-}
+pub use crate::backend::BackendChoice;
 
 /// What wgpu reports about one adapter, and the limits that matter to amg.
 #[derive(Debug, Clone, serde::Serialize)]

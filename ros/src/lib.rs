@@ -1,7 +1,8 @@
-//! What `amg ros` publishes, built from what the session computed: the fused cost map as a
-//! nav2 costmap-filter mask, the crowd mean for RViz, the dirty window as an update, and
-//! routes as paths. Plain data ([`msg`]); the DDS node lives in the `amg` binary behind
-//! its `ros` feature.
+//! amg-ros: what `amg ros` publishes, built from what the engine's session computed: the
+//! fused cost map as a nav2 costmap-filter mask, the crowd mean for RViz, the dirty window
+//! as an update, and routes as paths. Plain data ([`msg`]) with no DDS stack: the node that
+//! moves these messages lives in the `amg` binary behind its `ros` feature (it shares
+//! `amg live`'s journal and setup), and any CDR serializer writes them.
 //!
 //! # The mask encoding
 //!
@@ -12,7 +13,7 @@
 //! amg's, the lethal 254 exactly, the inscribed 253 as 254.
 //!
 //! ```
-//! use amg_engine::ros::{keepout_cost, mask_value};
+//! use amg_ros::{keepout_cost, mask_value};
 //! assert_eq!(mask_value(254), 100);
 //! assert_eq!(keepout_cost(mask_value(126)), Some(127));
 //! assert_eq!(mask_value(255), -1);
@@ -20,9 +21,9 @@
 
 pub mod msg;
 
-use crate::GridSpec;
-use crate::costmap::{CostMap, LETHAL, NO_INFORMATION};
-use crate::plan::Cell;
+use amg_engine::GridSpec;
+use amg_engine::costmap::{CostMap, LETHAL, NO_INFORMATION};
+use amg_engine::plan::Cell;
 use msg::{
     CostmapFilterInfo, Header, MapMetaData, OccupancyGrid, OccupancyGridUpdate, Path, Point,
     PointStamped, Pose, PoseStamped, Quaternion, Time,

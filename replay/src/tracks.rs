@@ -2,8 +2,8 @@
 //! separated, metres on the ground plane, sorted by frame), read as a sequence of frames
 //! in time with each pedestrian's position, for replaying real crowds through a session.
 
-use super::read_text;
-use crate::{Error, Result};
+use amg_engine::formats::read_text;
+use amg_engine::{Error, Result};
 use std::path::Path;
 
 /// The largest frame number read: 2⁵³, the last of the whole numbers an f64 holds exactly.

@@ -3,8 +3,8 @@
 //! trade-off plot of exposure against length over the settings tried.
 
 use super::{Drive, Prepared};
-use crate::gp::GpLayer;
-use crate::render::{
+use amg_engine::gp::GpLayer;
+use amg_engine::render::{
     BAR, GAP, Scale, disc, draw_text, draw_text_right, line, panel, scale_bar, text_scale,
     text_width,
 };

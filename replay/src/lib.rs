@@ -28,14 +28,15 @@
 
 pub mod picture;
 pub mod scene;
+pub mod tracks;
 
-use crate::backend::CpuBackend;
-use crate::gp::{self, GpHyper, GpLayer, HyperBounds, TrainingSet};
-use crate::kernel::TimeKernel;
-use crate::observation::{Label, Observation};
-use crate::plan::Route;
-use crate::session::{LayerSpec, Session, SessionParams};
-use crate::{Error, Result};
+use amg_engine::backend::CpuBackend;
+use amg_engine::gp::{self, GpHyper, GpLayer, HyperBounds, TrainingSet};
+use amg_engine::kernel::TimeKernel;
+use amg_engine::observation::{Label, Observation};
+use amg_engine::plan::Route;
+use amg_engine::session::{LayerSpec, Session, SessionParams};
+use amg_engine::{Error, Result};
 pub use scene::Scene;
 
 /// The simulated front camera and the VLM behind it.
@@ -203,12 +204,12 @@ pub struct Defaults {
 /// The defaults every amg command uses (each flag's `--help` says why, with the figure
 /// from this replay).
 pub const DEFAULTS: Defaults = Defaults {
-    look_ahead: crate::observation::DEFAULT_LOOK_AHEAD,
-    time_kernel: crate::gp::DEFAULT_TIME_KERNEL,
-    time_scale: crate::gp::DEFAULT_TIME_SCALE,
-    fit_hyper: crate::gp::DEFAULT_FIT_HYPER,
-    crowd_weight: crate::session::DEFAULT_CROWD_WEIGHT,
-    risk: crate::session::DEFAULT_RISK,
+    look_ahead: amg_engine::observation::DEFAULT_LOOK_AHEAD,
+    time_kernel: amg_engine::gp::DEFAULT_TIME_KERNEL,
+    time_scale: amg_engine::gp::DEFAULT_TIME_SCALE,
+    fit_hyper: amg_engine::gp::DEFAULT_FIT_HYPER,
+    crowd_weight: amg_engine::session::DEFAULT_CROWD_WEIGHT,
+    risk: amg_engine::session::DEFAULT_RISK,
 };
 
 impl Defaults {
@@ -805,8 +806,10 @@ impl Prepared {
             if !arrived.is_empty() && at_point < path.len() {
                 session.observe(layer, arrived)?;
                 session.set_time(Some(t))?;
-                let here = crate::plan::cell_of(scene.spec(), pos, crate::Endpoint::Start)?;
-                let goal = crate::plan::cell_of(scene.spec(), pair.goal, crate::Endpoint::Goal)?;
+                let here =
+                    amg_engine::plan::cell_of(scene.spec(), pos, amg_engine::Endpoint::Start)?;
+                let goal =
+                    amg_engine::plan::cell_of(scene.spec(), pair.goal, amg_engine::Endpoint::Goal)?;
                 let route = session.plan_cells(here, goal)?;
                 path = route_path(scene, pos, &route);
                 at_point = 1;
@@ -1229,9 +1232,9 @@ pub fn search(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::GridSpec;
-    use crate::formats::OccupancyGrid;
-    use crate::formats::tracks::{Frame, Tracks};
+    use crate::tracks::{Frame, Tracks};
+    use amg_engine::GridSpec;
+    use amg_engine::formats::OccupancyGrid;
 
     /// A 20 m × 10 m yard with a wall at x 12…12.5 m, y 0…10 m, and `people` in its one
     /// frame at t = 0.

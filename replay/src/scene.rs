@@ -1,9 +1,9 @@
 //! A recorded scene: the pedestrians' tracks, the static obstacles as an occupancy grid
 //! around them, and who stands where at any time.
 
-use crate::formats::tracks::Tracks;
-use crate::formats::{FREE, OCCUPIED, OccupancyGrid, read_text};
-use crate::{Error, GridSpec, Result};
+use crate::tracks::Tracks;
+use amg_engine::formats::{FREE, OCCUPIED, OccupancyGrid, read_text};
+use amg_engine::{Error, GridSpec, Result};
 use std::path::Path;
 
 /// The five ETH/UCY scenes of the benchmark, in the order the replay reports them.
