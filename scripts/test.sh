@@ -24,7 +24,7 @@ fi
 # Outside readers (Pillow, NumPy) for the files amg writes and the ROS 2 oracles (cyclonedds,
 # rosbags), in a venv of the tests' own.
 venv=target/oracle-venv
-if ! "$venv/bin/python" -c "import PIL, numpy, cyclonedds, rosbags" >/dev/null 2>&1; then
+if ! "$venv/bin/python" -c "import PIL, numpy, cyclonedds, rosbags, sklearn, pytest, dask.distributed, matplotlib, maturin" >/dev/null 2>&1; then
   echo "test.sh: installing the tests' Python readers into $venv (tests/oracles/requirements.txt)"
   python3 -m venv "$venv"
   "$venv/bin/pip" install --quiet --disable-pip-version-check -r tests/oracles/requirements.txt
@@ -55,3 +55,8 @@ cargo clippy --release --locked --features ros-humble -- -D warnings
 # example end to end, as its README section runs it in full.
 cargo run --release --all-features --locked --example crowd_replay -- \
   --data ../shared/data/crowds --scenes zara01 --short --quiet --out target/replay-short
+# amg from Python: the package built from python/ into the tests' venv (maturin, the venv's
+# own, as pip's build backend), then its tests: scikit-learn, the CLI, threads, Dask.
+PATH="$PWD/$venv/bin:$PATH" "$venv/bin/pip" install --quiet --disable-pip-version-check \
+  --no-build-isolation ./python
+AMG_BIN="$PWD/target/release/amg" "$venv/bin/python" -m pytest -q -p no:cacheprovider python/tests

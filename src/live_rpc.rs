@@ -495,15 +495,7 @@ impl Live {
             .as_str()
             .filter(|s| !s.is_empty())
             .ok_or_else(|| RpcError::params("`prefix` must be a non-empty string"))?;
-        let with = |suffix: &str| PathBuf::from(format!("{prefix}{suffix}"));
-        let written = (|| -> amg_engine::Result<Vec<PathBuf>> {
-            let l = self.session.write_layer(self.layer, &with("_crowd"))?;
-            let (c, _) = self.session.write_cost_map(&with("_cost"))?;
-            let mut files = vec![l.mean, l.variance, l.yaml, l.pgm, l.png];
-            files.extend(c);
-            Ok(files)
-        })();
-        match written {
+        match self.session.save(self.layer, prefix) {
             Ok(files) => Ok(json!({ "files": files })),
             Err(e @ (Error::Io { .. } | Error::Format { .. })) => {
                 Err(RpcError::new(code::CANNOT_WRITE, e.to_string()))
@@ -513,24 +505,9 @@ impl Live {
     }
 
     fn status(&self) -> Value {
-        let spec = self.session.spec();
-        let (backend, device) = self.session.backend();
-        let report = self.session.last_report();
-        json!({
-            "answers": self.session.answers(self.layer).map_or(0, <[Observation]>::len),
-            "cells": spec.cells(),
-            "width": spec.width(),
-            "height": spec.height(),
-            "resolution": spec.resolution(),
-            "backend": backend,
-            "device": device,
-            "at": self.session.at(),
-            "dirty": report.dirty,
-            "fused": report.fused,
-            "fuse_ms": report.fuse_ms,
-            "layers": report.layers,
-            "journal": self.journal.as_ref().map(|j| j.path.clone()),
-        })
+        let mut status = json!(self.session.status(self.layer));
+        status["journal"] = json!(self.journal.as_ref().map(|j| j.path.clone()));
+        status
     }
 
     /// The response to one request object, or `None` for a notification.

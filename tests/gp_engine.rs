@@ -244,3 +244,69 @@ fn the_mean_alone_stays_within_its_tolerance() {
         assert_all_close("exact mean alone", &mean, &exact.mean, 1e-12);
     }
 }
+
+/// Scattered points: `predict_points` at every cell centre, in a shuffled order, equals the
+/// reference's grid (exact mode, to rounding), and the compact mode stays within τ of it;
+/// a point that is not finite is an error naming it.
+#[test]
+fn points_in_any_order_match_the_reference_grid() {
+    let mut r = rng(7);
+    for seed in [3, 11] {
+        let c = case(seed, 120);
+        let (ref_mean, ref_var) = reference_layer(&c);
+        let m = model(&c);
+        let g = &c.grid;
+        let mut order: Vec<usize> = (0..g.cells()).collect();
+        for i in (1..order.len()).rev() {
+            order.swap(i, (r() * (i + 1) as f64) as usize % (i + 1));
+        }
+        let points: Vec<[f64; 2]> = order
+            .iter()
+            .map(|&i| [g.col_x(i % g.width()), g.row_y(i / g.width())])
+            .collect();
+        let back = |v: &[f64]| {
+            let mut out = vec![0.0; v.len()];
+            for (k, &i) in order.iter().enumerate() {
+                out[i] = v[k];
+            }
+            out
+        };
+        let (mean, var) = m.predict_points(&points, PredictMode::Exact).unwrap();
+        assert_all_close("exact mean at points", &back(&mean), &ref_mean, EXACT_TOL);
+        assert_all_close("exact variance at points", &back(&var), &ref_var, EXACT_TOL);
+        let tol = 1e-4;
+        let (mean, var) = m
+            .predict_points(&points, PredictMode::Compact { tolerance: tol })
+            .unwrap();
+        let (dm, ds) = (
+            max_abs_diff(&back(&mean), &ref_mean),
+            max_abs_diff(&sd(&back(&var)), &sd(&ref_var)),
+        );
+        println!(
+            "seed {seed}: {} points, compact τ {tol:e}: max |Δμ| {dm:.2e}, max |Δσ| {ds:.2e}",
+            points.len()
+        );
+        assert!(dm <= tol && ds <= tol, "|Δμ| {dm}, |Δσ| {ds}");
+    }
+    // Scattered points (one exponential a pair, not the grid's factors) against the
+    // dense model's point-by-point posterior.
+    let c = case(5, 150);
+    let m = model(&c);
+    let (o, ext) = (c.grid.origin(), 30.0);
+    let scattered: Vec<[f64; 2]> = (0..3000)
+        .map(|_| [o[0] - 2.0 + r() * ext, o[1] - 2.0 + r() * ext])
+        .collect();
+    let (mean, var) = m.predict_points(&scattered, PredictMode::Exact).unwrap();
+    let (pm, pv): (Vec<f64>, Vec<f64>) = scattered
+        .iter()
+        .map(|q| m.predict_point(*q).unwrap())
+        .unzip();
+    assert_all_close("scattered mean", &mean, &pm, EXACT_TOL);
+    assert_all_close("scattered variance", &var, &pv, EXACT_TOL);
+    let c = case(5, 20);
+    let e = model(&c)
+        .predict_points(&[[0.0, 0.0], [f64::NAN, 1.0]], PredictMode::Exact)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("point 1"), "{e}");
+}

@@ -232,6 +232,36 @@ pub struct UpdateReport {
     pub dirty: Option<[usize; 4]>,
 }
 
+/// Where a session stands ([`Session::status`]): what `amg live`'s `status` answers and
+/// Python's `Session.status()` returns.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Status {
+    /// Answers the layer asked about holds.
+    pub answers: usize,
+    /// The grid's cells, width and height.
+    pub cells: usize,
+    /// Columns.
+    pub width: usize,
+    /// Rows.
+    pub height: usize,
+    /// Metres a cell.
+    pub resolution: f64,
+    /// `cpu` or `gpu`.
+    pub backend: &'static str,
+    /// The device's name (`cpu` on the CPU).
+    pub device: String,
+    /// The prediction time, seconds.
+    pub at: f64,
+    /// The last update's dirty window `[row0, row1, col0, col1]`, `None` when nothing was.
+    pub dirty: Option<[usize; 4]>,
+    /// Whether the last update re-fused the cost map.
+    pub fused: bool,
+    /// Milliseconds the last fusion took.
+    pub fuse_ms: f64,
+    /// Per crowd layer, the last update's report.
+    pub layers: Vec<LayerReport>,
+}
+
 /// Where a layer's values come from.
 #[derive(Debug)]
 #[allow(
@@ -925,6 +955,28 @@ impl Session {
         )
     }
 
+    /// Where the session stands, without updating: the grid, the backend, the answers
+    /// `layer` holds and the last update's report (an unknown layer holds 0 answers).
+    pub fn status(&self, layer: usize) -> Status {
+        let spec = self.spec();
+        let (backend, device) = self.backend();
+        let report = self.last_report();
+        Status {
+            answers: self.answers(layer).map_or(0, <[Observation]>::len),
+            cells: spec.cells(),
+            width: spec.width(),
+            height: spec.height(),
+            resolution: spec.resolution(),
+            backend,
+            device,
+            at: self.at(),
+            dirty: report.dirty,
+            fused: report.fused,
+            fuse_ms: report.fuse_ms,
+            layers: report.layers.clone(),
+        }
+    }
+
     /// The last update's report as it stands, without updating.
     pub fn last_report(&self) -> &UpdateReport {
         &self.report
@@ -1102,6 +1154,25 @@ impl Session {
         written?;
         render::save_png(&img, &paths.png)?;
         Ok(paths)
+    }
+
+    /// Writes what the session holds under `prefix` (a path prefix, not a folder): crowd
+    /// layer `layer` as `amg map` does (`PREFIX_crowd_mean.npy`, `_crowd_var.npy`,
+    /// `_crowd.yaml`, `_crowd.pgm`, `_crowd.png`) and the fused cost map as `amg cost`
+    /// does (`PREFIX_cost.yaml`, `_cost.pgm`, `_cost.png`); returns the paths in that
+    /// order. `amg live`'s `save` and Python's `Session.save`.
+    pub fn save(&mut self, layer: usize, prefix: &str) -> Result<Vec<std::path::PathBuf>> {
+        if prefix.is_empty() {
+            return Err(Error::InvalidArgument(
+                "the prefix to save under is empty".into(),
+            ));
+        }
+        let with = |suffix: &str| std::path::PathBuf::from(format!("{prefix}{suffix}"));
+        let l = self.write_layer(layer, &with("_crowd"))?;
+        let (c, _) = self.write_cost_map(&with("_cost"))?;
+        let mut files = vec![l.mean, l.variance, l.yaml, l.pgm, l.png];
+        files.extend(c);
+        Ok(files)
     }
 
     /// Writes the fused cost map as `amg cost` does: `PREFIX.yaml` + `PREFIX.pgm` (a

@@ -1196,6 +1196,25 @@ impl GpModel {
                 }
             }
         }
+        self.tile_moments(&kt, s);
+        for rr in 0..nr {
+            let t = rr * nc;
+            mband[band_cell(rr, 0)..band_cell(rr, 0) + nc].copy_from_slice(&s.mu[t..t + nc]);
+            for (d, q) in vband[band_cell(rr, 0)..band_cell(rr, 0) + nc]
+                .iter_mut()
+                .zip(&s.quad[t..t + nc])
+            {
+                *d = (hyper.signal_var - q).max(0.0);
+            }
+        }
+        ns
+    }
+
+    /// The tile's moments from its k* (`kt`, one row per place, one column per answer of
+    /// `s.near`): the mean into `s.mu` and the quadratic form k*ᵀB_SS k* into `s.quad`.
+    fn tile_moments(&self, kt: &Mat<f64>, s: &mut TileScratch) {
+        let hyper = &self.hyper;
+        let (nt, ns) = (kt.nrows(), kt.ncols());
         // B_SS, the block of (K + diag)⁻¹ over the tile's observations, and its Cholesky
         // factor; neighbouring tiles often see the same observations, so it is kept.
         if s.block_for != s.near {
@@ -1259,19 +1278,150 @@ impl GpModel {
                 }
             }
         }
-        for rr in 0..nr {
-            let t = rr * nc;
-            mband[band_cell(rr, 0)..band_cell(rr, 0) + nc].copy_from_slice(&s.mu[t..t + nc]);
-            for (d, q) in vband[band_cell(rr, 0)..band_cell(rr, 0) + nc]
-                .iter_mut()
-                .zip(&s.quad[t..t + nc])
-            {
-                *d = (hyper.signal_var - q).max(0.0);
+    }
+
+    /// k* for the points `run` (rows) and the answers `near` (columns). Where the points
+    /// share few distinct x and y values (a grid's cells, a row of samples) the kernel is
+    /// the product of its x and y factors, one exponential per distinct value and answer;
+    /// scattered points take one exponential per pair.
+    fn points_kt(&self, k: &Rbf, points: &[[f64; 2]], run: &[u32], near: &[usize]) -> Mat<f64> {
+        let distinct = |axis: usize| {
+            let mut v: Vec<f64> = run.iter().map(|&i| points[i as usize][axis]).collect();
+            v.sort_unstable_by(f64::total_cmp);
+            v.dedup();
+            v
+        };
+        let (ux, uy) = (distinct(0), distinct(1));
+        let sw: Vec<f64> = near
+            .iter()
+            .map(|&i| self.hyper.signal_var * self.time_weights[i])
+            .collect();
+        if ux.len() + uy.len() >= run.len() {
+            return Mat::from_fn(run.len(), near.len(), |a, j| {
+                let i = near[j];
+                k.eval(points[run[a] as usize], self.data.points[i]) * self.time_weights[i]
+            });
+        }
+        let factors = |u: &[f64], axis: usize| {
+            Mat::from_fn(u.len(), near.len(), |a, j| {
+                k.axis_factor(u[a] - self.data.points[near[j]][axis])
+            })
+        };
+        let (fx, fy) = (factors(&ux, 0), factors(&uy, 1));
+        let index = |u: &[f64], v: f64| u.partition_point(|w| w.total_cmp(&v).is_lt());
+        let at: Vec<(usize, usize)> = run
+            .iter()
+            .map(|&i| {
+                let p = points[i as usize];
+                (index(&ux, p[0]), index(&uy, p[1]))
+            })
+            .collect();
+        let mut kt = Mat::<f64>::zeros(run.len(), near.len());
+        for (j, w) in sw.iter().enumerate() {
+            let (cx, cy) = (fx.col_as_slice(j), fy.col_as_slice(j));
+            for (d, &(a, b)) in kt.col_as_slice_mut(j).iter_mut().zip(&at) {
+                *d = w * cy[b] * cx[a];
             }
         }
-        ns
+        kt
+    }
+
+    /// Mean and variance at each of `points` (metres), at the prediction time, within the
+    /// mode's τ of the exact posterior as [`GpModel::predict_grid`] (the same compact rule
+    /// and the same product, on runs of nearby points instead of tiles): the results in
+    /// the points' order. A local model has no dense inverse for the variance: an error,
+    /// as [`GpModel::predict_point`].
+    pub fn predict_points(
+        &self,
+        points: &[[f64; 2]],
+        mode: PredictMode,
+    ) -> Result<(Vec<f64>, Vec<f64>)> {
+        if self.inverse.nrows() != self.data.len() {
+            return Err(Error::InvalidArgument(format!(
+                "points' variances need the dense model's inverse; this model of {} answers is local: predict it on a grid",
+                self.data.len()
+            )));
+        }
+        if let Some((i, p)) = points
+            .iter()
+            .enumerate()
+            .find(|(_, p)| !(p[0].is_finite() && p[1].is_finite()))
+        {
+            return Err(Error::InvalidArgument(format!(
+                "point {i} is ({}, {}): every point needs finite coordinates",
+                p[0], p[1]
+            )));
+        }
+        memory::check(
+            format!("the mean and variance of {} points (f64)", points.len()),
+            points.len() as u128 * 24,
+        )?;
+        let (radii, _) = self.mode_radii(mode)?;
+        // Buckets a length scale wide, row by row, cut into runs of at most POINTS_PER_RUN
+        // points: a run's answers are those within their radius of its points' box.
+        let side = self.hyper.length_scale;
+        let keys: Vec<(i64, i64)> = points
+            .iter()
+            .map(|p| ((p[1] / side).floor() as i64, (p[0] / side).floor() as i64))
+            .collect();
+        let mut order: Vec<u32> = (0..points.len() as u32).collect();
+        order.sort_unstable_by_key(|&i| (keys[i as usize], i));
+        let mut runs: Vec<&[u32]> = Vec::new();
+        for bucket in order.chunk_by(|a, b| keys[*a as usize] == keys[*b as usize]) {
+            runs.extend(bucket.chunks(POINTS_PER_RUN));
+        }
+        let k = self.hyper.kernel();
+        let done: Vec<(Vec<f64>, Vec<f64>)> = runs
+            .par_iter()
+            .map_init(TileScratch::new, |s, run| {
+                let mut bbox = TileBox {
+                    x: [f64::INFINITY, f64::NEG_INFINITY],
+                    y: [f64::INFINITY, f64::NEG_INFINITY],
+                };
+                for &i in run.iter() {
+                    let p = points[i as usize];
+                    bbox.x = [bbox.x[0].min(p[0]), bbox.x[1].max(p[0])];
+                    bbox.y = [bbox.y[0].min(p[1]), bbox.y[1].max(p[1])];
+                }
+                s.near.clear();
+                s.near.extend(
+                    self.data
+                        .points
+                        .iter()
+                        .enumerate()
+                        .filter_map(|(i, p)| bbox.within(*p, radii[i]).then_some(i)),
+                );
+                if s.near.is_empty() {
+                    let n = run.len();
+                    return (
+                        vec![self.hyper.prior_mean; n],
+                        vec![self.hyper.signal_var; n],
+                    );
+                }
+                let kt = self.points_kt(&k, points, run, &s.near);
+                self.tile_moments(&kt, s);
+                let var = s
+                    .quad
+                    .iter()
+                    .map(|q| (self.hyper.signal_var - q).max(0.0))
+                    .collect();
+                (s.mu.clone(), var)
+            })
+            .collect();
+        let mut mean = vec![0.0; points.len()];
+        let mut variance = vec![0.0; points.len()];
+        for (run, (m, v)) in runs.iter().zip(done) {
+            for (a, &i) in run.iter().enumerate() {
+                mean[i as usize] = m[a];
+                variance[i as usize] = v[a];
+            }
+        }
+        Ok((mean, variance))
     }
 }
+
+/// The most points [`GpModel::predict_points`] predicts in one product (a tile's cells).
+const POINTS_PER_RUN: usize = TILE * TILE;
 
 /// Fails unless `tolerance` is a positive number.
 fn check_tolerance(tolerance: f64) -> Result<()> {
