@@ -59,4 +59,5 @@ cargo run --release --all-features --locked --example crowd_replay -- \
 # own, as pip's build backend), then its tests: scikit-learn, the CLI, threads, Dask.
 PATH="$PWD/$venv/bin:$PATH" "$venv/bin/pip" install --quiet --disable-pip-version-check \
   --no-build-isolation ./python
-AMG_BIN="$PWD/target/release/amg" "$venv/bin/python" -m pytest -q -p no:cacheprovider python/tests
+AMG_BIN="$(cd "${CARGO_TARGET_DIR:-target}" && pwd)/release/amg" \
+  "$venv/bin/python" -m pytest -q -p no:cacheprovider python/tests
