@@ -1,5 +1,17 @@
-//! amg's engine: the grid and its file formats, the Gaussian-process crowd layer and
-//! (in later stages) fusion, planning and the GPU backends.
+//! amg's engine: the grid and its file formats, the Gaussian-process crowd layer, the
+//! fusion into a cost map, planning, and the live [`session::Session`] that owns them on
+//! one [`backend::Backend`] (the CPU, or the GPU through wgpu).
+//!
+//! # Features
+//!
+//! - `gpu` (default): the GPU backend (the WGSL kernels in `shaders/`, through wgpu).
+//!   Without it (`default-features = false`) the engine is its CPU paths alone, with no
+//!   wgpu in the build, and [`backend::open`] answers `gpu` with an error.
+//! - `test-hooks`: hooks for amg's own tests; not for users.
+//!
+//! The engine has no HTTP client, no DDS and no replay harness: the labeller (amg-label),
+//! the ROS 2 messages (amg-ros), the crowd replay (amg-replay) and the Python package
+//! (amg-py) are crates of their own on top of it.
 //!
 //! The data model follows the project's design notes: a [`GridSpec`] with row 0 at the
 //! *top* of the image, observations in metres, float layers as `.npy` beside a

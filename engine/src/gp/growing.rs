@@ -19,7 +19,7 @@
 //! path's `α̃' = α̃₂ − (α̃₁/ẑ₁)·ẑ₂` with `ẑ ≈ Ã⁻¹e₁` solved the same way, and
 //! `r' = r₂ − (α̃₁/ẑ₁)·r_z,₂`.
 //!
-//! The layer follows by the dense path's own update ([`super::HostLayer`]): the mean by
+//! The layer follows by the dense path's own update (`HostLayer`): the mean by
 //! `c·k̂_post`, the variance by `−k̂_post²/ŝ`, `k̂_post(q) = k*(q, new) − k*(q)ᵀb̂`, over the
 //! tiles that matter, within its budget τ a tile.
 //!

@@ -57,7 +57,8 @@ mod window;
 
 pub use hyperfit::{FitReport, HyperBounds, fit_hyper, lml_and_gradient};
 pub use incremental::Extension;
-pub use window::{DRIFT_ETA, HostLayer, mode_tolerance};
+pub(crate) use window::HostLayer;
+pub use window::{DRIFT_ETA, mode_tolerance};
 #[cfg(feature = "gpu")]
 pub(crate) use window::{MeanDrift, PredictionError, VarDrift, plan_extension, tile_windows};
 

@@ -37,13 +37,13 @@ pub(crate) enum Action {
 
 /// A layer on the host with each tile's spent budget, and the time it was predicted at.
 #[derive(Debug, Clone)]
-pub struct HostLayer {
+pub(crate) struct HostLayer {
     /// The mean and variance.
-    pub layer: GpLayer,
+    pub(crate) layer: GpLayer,
     /// The prediction time.
-    pub at: f64,
+    pub(crate) at: f64,
     /// τ, the bound the layer is kept within (0: exact).
-    pub tolerance: f64,
+    pub(crate) tolerance: f64,
     /// Per tile (row-major over ⌈h/32⌉ × ⌈w/32⌉): the μ and σ² bounds spent so far.
     spent: Vec<[f64; 2]>,
     /// Whether `layer.variance` is behind `layer.mean` (after [`HostLayer::advance_mean`]).
@@ -497,7 +497,7 @@ pub fn mode_tolerance(mode: PredictMode) -> f64 {
 impl HostLayer {
     /// Predicts `model` on `grid` at its prediction time, within `tolerance` of the exact
     /// posterior (0: exactly).
-    pub fn predict(
+    pub(crate) fn predict(
         model: &GpModel,
         grid: &GridSpec,
         tolerance: f64,
@@ -521,7 +521,7 @@ impl HostLayer {
     }
 
     /// A layer given as it is (a layer file), kept exactly.
-    pub fn given(grid: &GridSpec, layer: GpLayer) -> Self {
+    pub(crate) fn given(grid: &GridSpec, layer: GpLayer) -> Self {
         let tiles = grid.height().div_ceil(TILE) * grid.width().div_ceil(TILE);
         HostLayer {
             layer,
@@ -538,22 +538,9 @@ impl HostLayer {
 
     /// Applies the extension `ext` that `model` (already extended, at this layer's time)
     /// has just made. Returns the windows of cells changed, `[row0, row1, col0, col1]`
-    /// (end exclusive; one a run of 32×32 tiles), none when no cell changed.
-    pub fn extend(
-        &mut self,
-        model: &GpModel,
-        ext: &Extension,
-        grid: &GridSpec,
-    ) -> Result<Vec<[usize; 4]>> {
-        self.try_extend(model, ext, grid)?.ok_or_else(|| {
-            crate::Error::InvalidArgument(
-                "a tile of a local model's layer is to be predicted again: fit it again".into(),
-            )
-        })
-    }
-
-    /// [`HostLayer::extend`], or `None` (the layer left to be made again) where a tile of
-    /// a local model's layer would have to be predicted again: the selected inverse its
+    /// (end exclusive; one a run of 32×32 tiles), none when no cell changed; or `None`
+    /// (the layer left to be made again) where a tile of a local model's layer would
+    /// have to be predicted again: the selected inverse its
     /// variance needs is the batch fit's. For a local model the layer's bounds then grow
     /// by the model's (see `gp::growing`) and the tiles' budget τ.
     pub(crate) fn try_extend(
@@ -670,7 +657,7 @@ impl HostLayer {
 
     /// Whether the variance is behind the mean (then the layer needs a prediction before
     /// its variance is read or updated).
-    pub fn variance_stale(&self) -> bool {
+    pub(crate) fn variance_stale(&self) -> bool {
         self.variance_stale
     }
 
@@ -701,7 +688,7 @@ impl HostLayer {
     /// the allowance; elsewhere its mean is left as it is (stale by at most the drift), its
     /// fused cost provably what a batch computation gives. Without one, every tile that
     /// any answer reaches, then or now, is predicted again.
-    pub fn advance_mean(
+    pub(crate) fn advance_mean(
         &mut self,
         model: &GpModel,
         grid: &GridSpec,
@@ -837,7 +824,12 @@ impl HostLayer {
     /// `model` (`at ≥` the layer's time `≥` every answer's): `μ − m` scales by
     /// `f = exp(−(at − t)/ℓt)` and `σf² − σ²` by f², exactly (the kernel is Markov in
     /// time); the budgets scale with them.
-    pub fn advance_markov(&mut self, model: &GpModel, at: f64, grid: &GridSpec) -> Vec<[usize; 4]> {
+    pub(crate) fn advance_markov(
+        &mut self,
+        model: &GpModel,
+        at: f64,
+        grid: &GridSpec,
+    ) -> Vec<[usize; 4]> {
         let h = model.hyper();
         let f = (-(at - self.at) / h.time_scale).exp();
         let (m, sf2) = (h.prior_mean, h.signal_var);

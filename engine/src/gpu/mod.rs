@@ -384,7 +384,9 @@ impl Gpu {
     }
 
     /// Fills every output buffer with [`POISON`] before a kernel writes it, so that a cell
-    /// the kernel misses shows as NaN (or a wrong cost) instead of a stale value.
+    /// the kernel misses shows as NaN (or a wrong cost) instead of a stale value. A test
+    /// hook: only with the `test-hooks` feature (the workspace's tests turn it on).
+    #[cfg(feature = "test-hooks")]
     pub fn set_poison(&mut self, on: bool) {
         self.poison = on;
     }
