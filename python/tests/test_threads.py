@@ -4,6 +4,7 @@ lock, taken with the GIL released), so every route is whole and the end state eq
 session given the same answers in one thread."""
 
 import threading
+import time
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -67,3 +68,36 @@ def test_planning_while_another_thread_observes_stays_consistent(campus):
     assert np.abs(m1 - m2).max() <= 2 * tol
     a, b = s.plan(START, GOAL), alone.plan(START, GOAL)
     assert abs(a.cost - b.cost) <= 1e-3 * b.cost and np.array_equal(a.cells[-1], b.cells[-1])
+
+
+def test_the_gil_is_released_while_the_engine_works():
+    # A pure-Python counter keeps running while another thread predicts. Held, the GIL
+    # would let it run only between switch intervals (5 ms each, a few of them around the
+    # call: a few percent of a prediction of a second); released, it runs as it does
+    # while the main thread sleeps, slowed only by sharing the cores with the engine.
+    rng = np.random.default_rng(3)
+    x, y = rng.uniform(0, 150, 900), rng.uniform(0, 150, 900)
+    lab = (x < 75).astype(float)
+    count = [0]
+    stop = threading.Event()
+
+    def spin():
+        while not stop.is_set():
+            count[0] += 1
+
+    t = threading.Thread(target=spin)
+    t.start()
+    try:
+        c0, t0 = count[0], time.perf_counter()
+        time.sleep(0.2)
+        rate = (count[0] - c0) / (time.perf_counter() - t0)
+        c0, t0 = count[0], time.perf_counter()
+        amg.gp.predict_grid(x, y, lab, shape=(1500, 1500), resolution=0.1, length_scale=3.0,
+                            signal_var=0.25, noise_var=0.05)
+        took = time.perf_counter() - t0
+        share = (count[0] - c0) / (rate * took)
+    finally:
+        stop.set()
+        t.join()
+    print(f"during a prediction of {took * 1e3:.0f} ms the counter ran at {share:.2f} of its idle rate")
+    assert share > 0.1
