@@ -45,7 +45,8 @@ def as_point(value, name: str) -> Tuple[float, float]:
 
 
 def as_labels(value, n: int):
-    """Labels as strings (a list of str) or values (float64 array), ``n`` of them."""
+    """Labels as strings (a list of str) or values (float64 array), ``n`` of them; the
+    engine reads the strings (crowd, free, unknown) and judges the values."""
     arr = np.asarray(value)
     if arr.ndim == 0:
         arr = arr.reshape(1)
@@ -62,9 +63,6 @@ def as_labels(value, n: int):
         return out
     if arr.dtype == np.bool_:
         return np.ascontiguousarray(arr, dtype=np.float64)
-    vals = as_float_array(arr, "label", ndim=1)
-    bad = ~np.isin(vals, (0.0, 1.0))
-    if bad.any():
-        i = int(np.argwhere(bad)[0][0])
-        raise ValueError(f"label[{i}] is {vals[i]}: a label value is 1 (crowd) or 0 (free)")
-    return vals
+    # Values: which ones a label may take is the engine's to say (1 and 0 for a layer's
+    # answers, any number for amg.gp's targets).
+    return as_float_array(arr, "label", ndim=1)

@@ -33,27 +33,25 @@ __all__ = ["predict", "predict_grid"]
 _D = dict(_amg.defaults())
 
 
-def _answers(x, y, labels, t, time_kernel, time_scale):
+def _fit_args(x, y, labels, t, length_scale, signal_var, noise_var, prior_mean, time_kernel,
+              time_scale, at, tolerance):
+    """The native functions' leading arguments: the answers, checked, and the GP's."""
     xs = as_float_array(x, "x", ndim=1)
     ys = as_float_array(y, "y", ndim=1, like=xs)
-    lab = np.asarray(labels)
-    if lab.dtype.kind in "USO":
-        vals = as_labels(lab, len(xs))
-        mapping = {"crowd": 1.0, "free": 0.0}
-        out = []
-        for i, v in enumerate(vals):
-            key = v.strip().lower()
-            if key not in mapping:
-                raise ValueError(f"labels[{i}] is {v!r}: amg.gp fits \"crowd\" (1) and \"free\" (0), or numbers")
-            out.append(mapping[key])
-        targets = np.asarray(out, dtype=np.float64)
+    if np.asarray(labels).dtype.kind in "USO":
+        targets = as_labels(labels, len(xs))  # words, read by the engine
     else:
         targets = as_float_array(labels, "labels", ndim=1, like=xs)
     ts = None if t is None else as_float_array(t, "t", ndim=1, like=xs)
     if time_kernel != "static" and ts is None:
         raise ValueError(f"t is needed: the {time_kernel} time kernel weighs answers by their times")
-    scale = _D["time_scale"] if time_scale is None else float(time_scale)
-    return xs, ys, targets, ts, scale
+    return (
+        xs, ys, targets, ts,
+        float(length_scale), float(signal_var), float(noise_var), float(prior_mean), str(time_kernel),
+        _D["time_scale"] if time_scale is None else float(time_scale),
+        None if at is None else float(at),
+        None if tolerance is None else float(tolerance),
+    )
 
 
 def predict(
@@ -79,17 +77,12 @@ def predict(
     ``noise_var`` and the prior mean ``prior_mean``; under a time kernel every answer
     needs ``t`` (seconds). Returns two float64 arrays of length m (owning their memory).
     """
-    xs, ys, targets, ts, scale = _answers(x, y, labels, t, time_kernel, time_scale)
+    args = _fit_args(x, y, labels, t, length_scale, signal_var, noise_var, prior_mean, time_kernel,
+                     time_scale, at, tolerance)
     pts = as_float_array(points, "points")
     if pts.ndim != 2 or pts.shape[1] != 2:
         raise ValueError(f"points must be an (m, 2) array of (x, y), got shape {pts.shape}")
-    return _amg.gp_predict(
-        xs, ys, targets, pts,
-        float(length_scale), float(signal_var), float(noise_var), float(prior_mean),
-        str(time_kernel), ts, scale,
-        None if at is None else float(at),
-        None if tolerance is None else float(tolerance),
-    )
+    return _amg.gp_predict(*args, pts)
 
 
 def predict_grid(
@@ -114,13 +107,9 @@ def predict_grid(
     metres a cell, lower-left corner ``origin``; row 0 at the top, as amg's layers (cell
     (r, c) is at x = ox + (c + ½)·res, y = oy + (h − r − ½)·res). Returns (mean, variance),
     float64 (h, w) each."""
-    xs, ys, targets, ts, scale = _answers(x, y, labels, t, time_kernel, time_scale)
+    args = _fit_args(x, y, labels, t, length_scale, signal_var, noise_var, prior_mean, time_kernel,
+                     time_scale, at, tolerance)
     if len(shape) != 2 or any(int(v) != v or v <= 0 for v in shape):
         raise ValueError(f"shape must be (h, w), two positive integers, got {shape!r}")
-    return _amg.gp_predict_grid(
-        xs, ys, targets, (int(shape[0]), int(shape[1])), float(resolution), as_point(origin, "origin"),
-        float(length_scale), float(signal_var), float(noise_var), float(prior_mean),
-        str(time_kernel), ts, scale,
-        None if at is None else float(at),
-        None if tolerance is None else float(tolerance),
-    )
+    return _amg.gp_predict_grid(*args, (int(shape[0]), int(shape[1])), float(resolution),
+                                as_point(origin, "origin"))

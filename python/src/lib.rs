@@ -220,48 +220,102 @@ fn mode(tolerance: Option<f64>) -> PredictMode {
     }
 }
 
-/// Fits the dense model to the answers (targets as given) at time `at`.
+/// Labels as given: strings read as the engine reads them (`Label::parse`: crowd, free,
+/// unknown, 1, 0), or numbers.
+enum Labels {
+    Words(Vec<Label>),
+    Values(Vec<f64>),
+}
+
+fn labels_of(labels: &Bound<'_, PyAny>) -> PyResult<Labels> {
+    if let Ok(words) = labels.extract::<Vec<String>>() {
+        let parsed = words
+            .iter()
+            .enumerate()
+            .map(|(i, s)| {
+                Label::parse(s).ok_or_else(|| {
+                    PyValueError::new_err(format!(
+                        "labels[{i}] is {s:?}: use \"crowd\", \"free\" or \"unknown\" (or 1 and 0)"
+                    ))
+                })
+            })
+            .collect::<PyResult<_>>()?;
+        return Ok(Labels::Words(parsed));
+    }
+    let values: PyReadonlyArray1<'_, f64> = labels.extract()?;
+    Ok(Labels::Values(slice(&values, "labels")?.to_vec()))
+}
+
+/// The GP's targets: numbers as given (scikit-learn's `y`), crowd 1 and free 0.
+fn targets_of(labels: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
+    match labels_of(labels)? {
+        Labels::Values(values) => Ok(values),
+        Labels::Words(words) => words
+            .iter()
+            .enumerate()
+            .map(|(i, l)| {
+                l.value().ok_or_else(|| {
+                    PyValueError::new_err(format!(
+                        "labels[{i}] is {:?}: amg.gp fits \"crowd\" (1) and \"free\" (0), or numbers",
+                        l.as_str()
+                    ))
+                })
+            })
+            .collect(),
+    }
+}
+
+/// Fits the dense model to the answers at (`x`, `y`) with `labels` (times `t`) at time
+/// `at`, then runs `predict` on it, with the GIL released.
 #[allow(clippy::too_many_arguments)]
-fn fit(
-    x: &[f64],
-    y: &[f64],
-    targets: &[f64],
-    t: Option<&[f64]>,
+fn fit_then<T: Send>(
+    py: Python<'_>,
+    x: &PyReadonlyArray1<'_, f64>,
+    y: &PyReadonlyArray1<'_, f64>,
+    labels: &Bound<'_, PyAny>,
+    t: Option<&PyReadonlyArray1<'_, f64>>,
     h: GpHyper,
     at: Option<f64>,
-) -> amg_engine::Result<GpModel> {
-    let points: Vec<[f64; 2]> = x.iter().zip(y).map(|(a, b)| [*a, *b]).collect();
-    let weights = vec![1.0; points.len()];
-    let data = match t {
-        Some(t) => TrainingSet::with_times(points, targets.to_vec(), weights, t.to_vec())?,
-        None => TrainingSet::with_weights(points, targets.to_vec(), weights)?,
-    };
-    let mut model = GpModel::fit(&data, h)?;
-    if let Some(at) = at {
-        model.set_at(at)?;
-    }
-    Ok(model)
+    predict: impl FnOnce(&GpModel) -> amg_engine::Result<T> + Send,
+) -> PyResult<T> {
+    let (x, y) = (slice(x, "x")?, slice(y, "y")?);
+    let targets = targets_of(labels)?;
+    let t = t.map(|t| slice(t, "t")).transpose()?;
+    let result = py.detach(|| {
+        let points: Vec<[f64; 2]> = x.iter().zip(y).map(|(a, b)| [*a, *b]).collect();
+        let weights = vec![1.0; points.len()];
+        let data = match t {
+            Some(t) => TrainingSet::with_times(points, targets, weights, t.to_vec())?,
+            None => TrainingSet::with_weights(points, targets, weights)?,
+        };
+        let mut model = GpModel::fit(&data, h)?;
+        if let Some(at) = at {
+            model.set_at(at)?;
+        }
+        predict(&model)
+    });
+    check(py, result)
 }
 
 /// `amg.gp.predict`'s native half: mean and variance at `points` ((m, 2) float64).
 #[pyfunction]
-#[pyo3(signature = (x, y, targets, points, length_scale, signal_var, noise_var, prior_mean, time_kernel, t, time_scale, at, tolerance))]
+#[pyo3(signature = (x, y, labels, t, length_scale, signal_var, noise_var, prior_mean, time_kernel, time_scale, at, tolerance, points))]
 #[allow(clippy::too_many_arguments)]
 fn gp_predict<'py>(
     py: Python<'py>,
     x: PyReadonlyArray1<'py, f64>,
     y: PyReadonlyArray1<'py, f64>,
-    targets: PyReadonlyArray1<'py, f64>,
-    points: PyReadonlyArray2<'py, f64>,
+    labels: Bound<'py, PyAny>,
+    t: Option<PyReadonlyArray1<'py, f64>>,
     length_scale: f64,
     signal_var: f64,
     noise_var: f64,
     prior_mean: f64,
     time_kernel: &str,
-    t: Option<PyReadonlyArray1<'py, f64>>,
     time_scale: f64,
     at: Option<f64>,
     tolerance: Option<f64>,
+    points: PyReadonlyArray2<'py, f64>,
 ) -> PyResult<Moments1<'py>> {
     let h = hyper(
         length_scale,
@@ -271,42 +325,38 @@ fn gp_predict<'py>(
         time_kernel,
         time_scale,
     )?;
-    let (x, y, targets) = (slice(&x, "x")?, slice(&y, "y")?, slice(&targets, "labels")?);
-    let t = t.as_ref().map(|t| slice(t, "t")).transpose()?;
     let pts = points
         .as_slice()
         .map_err(|_| PyValueError::new_err("points must be a contiguous (m, 2) float64 array"))?;
-    let result = py.detach(|| {
-        let model = fit(x, y, targets, t, h, at)?;
+    let (mean, var) = fit_then(py, &x, &y, &labels, t.as_ref(), h, at, |model| {
         let q: Vec<[f64; 2]> = pts.chunks_exact(2).map(|p| [p[0], p[1]]).collect();
         model.predict_points(&q, mode(tolerance))
-    });
-    let (mean, var) = check(py, result)?;
+    })?;
     Ok((mean.into_pyarray(py), var.into_pyarray(py)))
 }
 
 /// `amg.gp.predict_grid`'s native half: mean and variance at every cell of a grid, row 0
 /// at the top.
 #[pyfunction]
-#[pyo3(signature = (x, y, targets, shape, resolution, origin, length_scale, signal_var, noise_var, prior_mean, time_kernel, t, time_scale, at, tolerance))]
+#[pyo3(signature = (x, y, labels, t, length_scale, signal_var, noise_var, prior_mean, time_kernel, time_scale, at, tolerance, shape, resolution, origin))]
 #[allow(clippy::too_many_arguments)]
 fn gp_predict_grid<'py>(
     py: Python<'py>,
     x: PyReadonlyArray1<'py, f64>,
     y: PyReadonlyArray1<'py, f64>,
-    targets: PyReadonlyArray1<'py, f64>,
-    shape: (usize, usize),
-    resolution: f64,
-    origin: (f64, f64),
+    labels: Bound<'py, PyAny>,
+    t: Option<PyReadonlyArray1<'py, f64>>,
     length_scale: f64,
     signal_var: f64,
     noise_var: f64,
     prior_mean: f64,
     time_kernel: &str,
-    t: Option<PyReadonlyArray1<'py, f64>>,
     time_scale: f64,
     at: Option<f64>,
     tolerance: Option<f64>,
+    shape: (usize, usize),
+    resolution: f64,
+    origin: (f64, f64),
 ) -> PyResult<Moments2<'py>> {
     let h = hyper(
         length_scale,
@@ -316,19 +366,26 @@ fn gp_predict_grid<'py>(
         time_kernel,
         time_scale,
     )?;
-    let (x, y, targets) = (slice(&x, "x")?, slice(&y, "y")?, slice(&targets, "labels")?);
-    let t = t.as_ref().map(|t| slice(t, "t")).transpose()?;
     let grid = GridSpec::new(shape.1, shape.0, resolution, [origin.0, origin.1])
         .map_err(|e| PyValueError::new_err(format!("shape, resolution, origin: {e}")))?;
-    let result = py.detach(|| {
-        let model = fit(x, y, targets, t, h, at)?;
+    let layer = fit_then(py, &x, &y, &labels, t.as_ref(), h, at, |model| {
         model.predict_grid(&grid, mode(tolerance), None)
-    });
-    let layer = check(py, result)?;
+    })?;
     Ok((
         grid_array(py, &grid, layer.mean)?,
         grid_array(py, &grid, layer.variance)?,
     ))
+}
+
+/// Row-major `values` as a (rows, cols) array that owns them (moved, not copied).
+fn array2<'py, T: numpy::Element>(
+    py: Python<'py>,
+    shape: (usize, usize),
+    values: Vec<T>,
+) -> PyResult<Bound<'py, PyArray2<T>>> {
+    Array2::from_shape_vec(shape, values)
+        .map(|a| a.into_pyarray(py))
+        .map_err(|e| AmgError::new_err(format!("values do not fill a {shape:?} array: {e}")))
 }
 
 /// A row-major grid of values as an (h, w) array that owns them.
@@ -337,9 +394,7 @@ fn grid_array<'py, T: numpy::Element>(
     grid: &GridSpec,
     values: Vec<T>,
 ) -> PyResult<Bound<'py, PyArray2<T>>> {
-    Array2::from_shape_vec((grid.height(), grid.width()), values)
-        .map(|a| a.into_pyarray(py))
-        .map_err(|e| AmgError::new_err(format!("a layer does not fill its grid: {e}")))
+    array2(py, (grid.height(), grid.width()), values)
 }
 
 /// An occupancy grid: `occupied` row-major (row 0 at the top), True for occupied.
@@ -514,30 +569,19 @@ impl NativeSession {
     ) -> PyResult<usize> {
         let (xs, ys) = (slice(&x, "x")?, slice(&y, "y")?);
         let ts = t.as_ref().map(|t| slice(t, "t")).transpose()?;
-        let label_of: Vec<Label> = if let Ok(v) = labels.extract::<Vec<String>>() {
-            v.iter()
-                .enumerate()
-                .map(|(i, s)| {
-                    Label::parse(s).ok_or_else(|| {
-                        PyValueError::new_err(format!(
-                            "labels[{i}] is {s:?}: use \"crowd\", \"free\" or \"unknown\" (or 1 and 0)"
-                        ))
-                    })
-                })
-                .collect::<PyResult<_>>()?
-        } else {
-            let v: PyReadonlyArray1<'_, f64> = labels.extract()?;
-            slice(&v, "labels")?
+        let label_of: Vec<Label> = match labels_of(&labels)? {
+            Labels::Words(words) => words,
+            Labels::Values(values) => values
                 .iter()
                 .enumerate()
                 .map(|(i, v)| match *v {
                     1.0 => Ok(Label::Crowd),
                     0.0 => Ok(Label::Free),
                     other => Err(PyValueError::new_err(format!(
-                        "labels[{i}] is {other}: a label value is 1 (crowd) or 0 (free)"
+                        "label[{i}] is {other}: a label value is 1 (crowd) or 0 (free)"
                     ))),
                 })
-                .collect::<PyResult<_>>()?
+                .collect::<PyResult<_>>()?,
         };
         let answers: Vec<Observation> = (0..xs.len())
             .map(|i| {
@@ -593,16 +637,14 @@ impl NativeSession {
         let points: Vec<f64> = route
             .cells
             .iter()
-            .flat_map(|c| [spec.col_x(c.1), spec.row_y(c.0)])
+            .flat_map(|c| spec.cell_center(c.0, c.1))
             .collect();
-        let shaped = |v| Array2::from_shape_vec((n, 2), v);
-        let cells = shaped(cells)
-            .map_err(|e| AmgError::new_err(e.to_string()))?
-            .into_pyarray(py);
-        let points = Array2::from_shape_vec((n, 2), points)
-            .map_err(|e| AmgError::new_err(e.to_string()))?
-            .into_pyarray(py);
-        Ok((cells, points, route.cost, route.length))
+        Ok((
+            array2(py, (n, 2), cells)?,
+            array2(py, (n, 2), points)?,
+            route.cost,
+            route.length,
+        ))
     }
 
     /// Layer `i`'s mean and variance, (h, w) float64 each, row 0 at the top.

@@ -1158,14 +1158,7 @@ impl GpModel {
         let hyper = &self.hyper;
         let k = hyper.kernel();
         let tile = TileBox::new(grid, rows.clone(), cols.clone());
-        s.near.clear();
-        s.near.extend(
-            self.data
-                .points
-                .iter()
-                .enumerate()
-                .filter_map(|(i, p)| tile.within(*p, radii[i]).then_some(i)),
-        );
+        s.gather_near(&self.data.points, radii, &tile);
         let ns = s.near.len();
         let (nr, nc) = (rows.len(), cols.len());
         let band_cell = |rr: usize, cc: usize| rr * w + cols.start + cc;
@@ -1201,18 +1194,14 @@ impl GpModel {
         for rr in 0..nr {
             let t = rr * nc;
             mband[band_cell(rr, 0)..band_cell(rr, 0) + nc].copy_from_slice(&s.mu[t..t + nc]);
-            for (d, q) in vband[band_cell(rr, 0)..band_cell(rr, 0) + nc]
-                .iter_mut()
-                .zip(&s.quad[t..t + nc])
-            {
-                *d = (hyper.signal_var - q).max(0.0);
-            }
+            vband[band_cell(rr, 0)..band_cell(rr, 0) + nc].copy_from_slice(&s.var[t..t + nc]);
         }
         ns
     }
 
     /// The tile's moments from its k* (`kt`, one row per place, one column per answer of
-    /// `s.near`): the mean into `s.mu` and the quadratic form k*ᵀB_SS k* into `s.quad`.
+    /// `s.near`): the mean into `s.mu` and the variance σf² − k*ᵀB_SS k* (clamped at 0)
+    /// into `s.var`.
     fn tile_moments(&self, kt: &Mat<f64>, s: &mut TileScratch) {
         let hyper = &self.hyper;
         let (nt, ns) = (kt.nrows(), kt.ncols());
@@ -1261,8 +1250,8 @@ impl GpModel {
         crate::simd::clear_upper_vector_state();
         s.mu.clear();
         s.mu.resize(nt, hyper.prior_mean);
-        s.quad.clear();
-        s.quad.resize(nt, 0.0);
+        s.var.clear();
+        s.var.resize(nt, 0.0);
         for (j, &i) in s.near.iter().enumerate() {
             let a = self.alpha[i];
             let (kc, vc) = (kt.col_as_slice(j), v.col_as_slice(j));
@@ -1270,14 +1259,17 @@ impl GpModel {
                 *m += a * kv;
             }
             if factored {
-                for (q, vv) in s.quad.iter_mut().zip(vc) {
+                for (q, vv) in s.var.iter_mut().zip(vc) {
                     *q += vv * vv;
                 }
             } else {
-                for ((q, vv), kv) in s.quad.iter_mut().zip(vc).zip(kc) {
+                for ((q, vv), kv) in s.var.iter_mut().zip(vc).zip(kc) {
                     *q += vv * kv;
                 }
             }
+        }
+        for q in &mut s.var {
+            *q = (hyper.signal_var - *q).max(0.0);
         }
     }
 
@@ -1293,10 +1285,6 @@ impl GpModel {
             v
         };
         let (ux, uy) = (distinct(0), distinct(1));
-        let sw: Vec<f64> = near
-            .iter()
-            .map(|&i| self.hyper.signal_var * self.time_weights[i])
-            .collect();
         if ux.len() + uy.len() >= run.len() {
             return Mat::from_fn(run.len(), near.len(), |a, j| {
                 let i = near[j];
@@ -1317,8 +1305,11 @@ impl GpModel {
                 (index(&ux, p[0]), index(&uy, p[1]))
             })
             .collect();
+        let sw = near
+            .iter()
+            .map(|&i| self.hyper.signal_var * self.time_weights[i]);
         let mut kt = Mat::<f64>::zeros(run.len(), near.len());
-        for (j, w) in sw.iter().enumerate() {
+        for (j, w) in sw.enumerate() {
             let (cx, cy) = (fx.col_as_slice(j), fy.col_as_slice(j));
             for (d, &(a, b)) in kt.col_as_slice_mut(j).iter_mut().zip(&at) {
                 *d = w * cy[b] * cx[a];
@@ -1384,14 +1375,7 @@ impl GpModel {
                     bbox.x = [bbox.x[0].min(p[0]), bbox.x[1].max(p[0])];
                     bbox.y = [bbox.y[0].min(p[1]), bbox.y[1].max(p[1])];
                 }
-                s.near.clear();
-                s.near.extend(
-                    self.data
-                        .points
-                        .iter()
-                        .enumerate()
-                        .filter_map(|(i, p)| bbox.within(*p, radii[i]).then_some(i)),
-                );
+                s.gather_near(&self.data.points, &radii, &bbox);
                 if s.near.is_empty() {
                     let n = run.len();
                     return (
@@ -1401,12 +1385,7 @@ impl GpModel {
                 }
                 let kt = self.points_kt(&k, points, run, &s.near);
                 self.tile_moments(&kt, s);
-                let var = s
-                    .quad
-                    .iter()
-                    .map(|q| (self.hyper.signal_var - q).max(0.0))
-                    .collect();
-                (s.mu.clone(), var)
+                (s.mu.clone(), s.var.clone())
             })
             .collect();
         let mut mean = vec![0.0; points.len()];
@@ -1584,10 +1563,22 @@ struct TileScratch {
     gx: Vec<f64>,
     gy: Vec<f64>,
     mu: Vec<f64>,
-    quad: Vec<f64>,
+    /// The variance a place (the quadratic form k*ᵀB_SS k* while it is summed).
+    var: Vec<f64>,
 }
 
 impl TileScratch {
+    /// `near` := the answers (indices, ascending) within their own radius of `place`.
+    fn gather_near(&mut self, answers: &[[f64; 2]], radii: &[f64], place: &TileBox) {
+        self.near.clear();
+        self.near.extend(
+            answers
+                .iter()
+                .enumerate()
+                .filter_map(|(i, p)| place.within(*p, radii[i]).then_some(i)),
+        );
+    }
+
     fn new() -> Self {
         TileScratch {
             near: Vec::new(),
@@ -1597,7 +1588,7 @@ impl TileScratch {
             gx: Vec::new(),
             gy: Vec::new(),
             mu: Vec::new(),
-            quad: Vec::new(),
+            var: Vec::new(),
         }
     }
 }
