@@ -102,8 +102,8 @@ def main():
     t0 = time.perf_counter()
     mean1, var1 = one_process(a.side, x, y, lab, tol)
     t_one = time.perf_counter() - t0
-    cluster = None if a.scheduler else LocalCluster(n_workers=a.workers, threads_per_worker=1,
-                                                     processes=True, dashboard_address=None)
+    cluster = None if a.scheduler else LocalCluster(n_workers=a.workers, threads_per_worker=1, processes=True,
+                                                     host="127.0.0.1", dashboard_address=None)
     with Client(a.scheduler or cluster) as client:
         on_cluster(client, min(a.side, a.tile), a.tile, x[:10], y[:10], lab[:10], tol)  # warm the workers
         t0 = time.perf_counter()

@@ -17,7 +17,8 @@ def test_tiles_on_two_workers_equal_one_process():
     side, tile, tol = 768, 256, 1e-6
     x, y, lab = dask_tiles.campus_answers(side, 400, seed=4)
     mean1, var1 = dask_tiles.one_process(side, x, y, lab, tol)
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address=None) as cluster:
         with Client(cluster) as client:
             assert len(client.scheduler_info()["workers"]) == 2
             mean2, var2 = dask_tiles.on_cluster(client, side, tile, x, y, lab, tol)
