@@ -32,9 +32,15 @@
 //! again on the device, its rows fused again in place, the kept field repaired; the bench
 //! prints its stages and its ratio to a full recompute (a new session's first plan).
 //!
+//! **The stream case** (`stream/…`): the same start, goal, campus and defaults, with the
+//! answers a fleet sends instead of the loop's: at random places along both avenues,
+//! jittered ±1.5 m across them, 5% of the labels wrong, seeded (`stream_answers`). The
+//! loop's answers land, after a few passes, on points already answered and are never
+//! wrong, so a new one changes few cells; these change many.
+//!
 //! Run: `cargo bench --bench live` (`AMG_LIVE_SIZES=1024` for the smallest case only;
-//! `AMG_LIVE_WORST=1024,4096,8192` for the worst case's sizes, `AMG_LIVE_CASES=worst` or
-//! `=loop` for one case alone; `AMG_LIVE_GPU=1` to add the GPU rows, which on a software
+//! `AMG_LIVE_WORST=1024,4096,8192` for the worst and stream cases' sizes,
+//! `AMG_LIVE_CASES=worst`, `=stream` or `=loop` for one case alone; `AMG_LIVE_GPU=1` to add the GPU rows, which on a software
 //! adapter take minutes; `AMG_LIVE_CPU=0` for the GPU rows alone; `AMG_LIVE_RISK=κ` for
 //! the worst case's rows at risk κ instead of 0).
 
@@ -113,6 +119,79 @@ fn worst_answers(n: usize, count: usize) -> (amg_engine::formats::OccupancyGrid,
         })
         .collect();
     (occ, answers)
+}
+
+/// The answers a fleet sends (the stream case): at random places along both avenues (the
+/// loop's lanes, uniform along them), jittered ±1.5 m across, every 3 s, labelled by the
+/// loop's crowd disk with 5% of the labels wrong; seeded, so every run sends the same.
+fn stream_answers(
+    n: usize,
+    count: usize,
+) -> (amg_engine::formats::OccupancyGrid, Vec<Observation>) {
+    let (occ, _) = common::campus(n, RES);
+    let side = n as f64 * RES;
+    let (a, z) = (0.05 * side, 0.95 * side);
+    let mut state = 0x9E37_79B9_7F4A_7C15u64;
+    let mut uniform = move || {
+        // xorshift64*: fast and good enough to place answers.
+        state ^= state >> 12;
+        state ^= state << 25;
+        state ^= state >> 27;
+        (state.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let answers = (0..count)
+        .map(|i| {
+            let along = a + uniform() * (z - a);
+            // The two lanes of the loop on each avenue, 2 m apart, and the jitter.
+            let lane = if uniform() < 0.5 {
+                0.5 * side
+            } else {
+                0.5 * side - 2.0
+            };
+            let across = lane + (2.0 * uniform() - 1.0) * 1.5;
+            let p = if uniform() < 0.5 {
+                [along, across]
+            } else {
+                [across, along]
+            };
+            let crowd =
+                ((p[0] - 0.3 * side).powi(2) + (p[1] - 0.5 * side).powi(2)).sqrt() < 0.08 * side;
+            let wrong = uniform() < 0.05;
+            let mut o = Observation::new(p[0], p[1], f64::from(crowd != wrong));
+            o.t = Some(3.0 * i as f64);
+            o
+        })
+        .collect();
+    (occ, answers)
+}
+
+/// The two cases of a fixed start: the loop (`worst`: the bench's deterministic loop, whose
+/// answers after a few passes land on points already answered and are never wrong) and the
+/// stream a fleet sends (`stream`: [`stream_answers`]).
+#[derive(Clone, Copy, PartialEq)]
+enum Case {
+    Worst,
+    Stream,
+}
+
+impl Case {
+    fn name(self) -> &'static str {
+        match self {
+            Case::Worst => "worst",
+            Case::Stream => "stream",
+        }
+    }
+
+    fn answers(
+        self,
+        n: usize,
+        count: usize,
+    ) -> (amg_engine::formats::OccupancyGrid, Vec<Observation>) {
+        match self {
+            Case::Worst => worst_answers(n, count),
+            Case::Stream => stream_answers(n, count),
+        }
+    }
 }
 
 /// The fixed start (west end of the east–west avenue) and goal (its east end).
@@ -211,7 +290,9 @@ impl Stages {
 fn worst_case(
     g: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>,
     gpu: Option<(Arc<dyn Backend>, bool)>,
+    case: Case,
 ) {
+    let name = case.name();
     for n in sizes("AMG_LIVE_WORST", &[1024, 4096, 8192]) {
         // A software adapter emulates the GPU on the CPU: its rows at 1024² alone.
         if let Some((gpu, software)) = &gpu
@@ -223,7 +304,7 @@ fn worst_case(
             continue;
         }
         let count = if n <= 1024 { 300 } else { 1000 };
-        let (occ, answers) = worst_answers(n, count + 2000);
+        let (occ, answers) = case.answers(n, count + 2000);
         let (start, goal) = worst_endpoints(n);
         let label = format!("{n}x{n}/{count}answers");
         g.throughput(Throughput::Elements((n * n) as u64));
@@ -237,12 +318,12 @@ fn worst_case(
         let t = Instant::now();
         let first = session.plan(start, goal).expect("first route");
         println!(
-            "worst/session {label}: first plan (batch fit, predict, fuse, plan) {:.0} ms, {}",
+            "{name}/session {label}: first plan (batch fit, predict, fuse, plan) {:.0} ms, {}",
             t.elapsed().as_secs_f64() * 1e3,
             first.work
         );
         let mut from = count;
-        let row = BenchmarkId::new("worst/session", &label);
+        let row = BenchmarkId::new(format!("{name}/session"), &label);
         let work = |w: &PlanWork| w.expanded.unwrap_or(0);
         let stages = session_row(
             g,
@@ -254,7 +335,7 @@ fn worst_case(
             (start, goal),
             work,
         );
-        stages.print(&format!("worst/session {label}"));
+        stages.print(&format!("{name}/session {label}"));
         // The planner alone, on the cost maps of the next answers, interleaved in one run:
         // the kept planner's repair, against A* from scratch (`Planner::route`, what
         // `Session::plan` ran before) and a new D* Lite search on a new planner. In a block
@@ -290,8 +371,8 @@ fn worst_case(
                 let t = Instant::now();
                 let dstar = fresh.replan(sc, gc).expect("route");
                 let dstar_ms = t.elapsed().as_secs_f64() * 1e3;
-                assert_eq!(repaired.cost, dstar.cost);
-                assert!((repaired.cost - astar.cost).abs() <= 1e-9 * astar.cost);
+                assert_eq!(repaired.units, dstar.units);
+                assert_eq!(repaired.units, astar.units);
                 prev = costs;
                 rows.push([
                     repair,
@@ -307,7 +388,7 @@ fn worst_case(
                 v[v.len() / 2]
             };
             println!(
-                "worst/planner {label}: median kept planner {:.2} ms ({:.0} cells changed, {:.0} expanded), A* from scratch (warm) {:.2} ms, a new planner's first D* Lite search {:.2} ms",
+                "{name}/planner {label}: median kept planner {:.2} ms ({:.0} cells changed, {:.0} expanded), A* from scratch (warm) {:.2} ms, a new planner's first D* Lite search {:.2} ms",
                 median(0),
                 median(3),
                 median(4),
@@ -358,7 +439,7 @@ fn worst_case(
         let call = RefCell::new(call);
         let next = RefCell::new(count);
         let stages = RefCell::new(Stages::default());
-        g.bench_function(BenchmarkId::new("worst/amg_live", &label), |b| {
+        g.bench_function(BenchmarkId::new(format!("{name}/amg_live"), &label), |b| {
             b.iter_custom(|iters| {
                 let mut call = call.borrow_mut();
                 let mut total = Duration::ZERO;
@@ -393,7 +474,7 @@ fn worst_case(
                 total
             })
         });
-        stages.borrow().print(&format!("worst/amg_live {label}"));
+        stages.borrow().print(&format!("{name}/amg_live {label}"));
         let _ = child.kill();
         let _ = child.wait();
         let _ = std::fs::remove_dir_all(&dir);
@@ -532,7 +613,10 @@ fn bench(c: &mut Criterion) {
             .iter()
             .find(|b| b.0 == "gpu")
             .map(|b| (b.1.clone(), software));
-        worst_case(&mut g, gpu);
+        worst_case(&mut g, gpu, Case::Worst);
+    }
+    if case_on("stream") {
+        worst_case(&mut g, None, Case::Stream);
     }
     let sizes = if case_on("loop") { sizes } else { Vec::new() };
     for n in sizes {

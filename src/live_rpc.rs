@@ -477,6 +477,7 @@ impl Live {
         Ok(json!({
             "route": route.cells.iter().map(|&(r, c)| micrometres(spec.cell_center(r, c))).collect::<Vec<_>>(),
             "cost": route.cost,
+            "units": route.units,
             "length": route.length,
             "t": self.session.at(),
             "work": route.work,

@@ -16,9 +16,11 @@ use std::time::Instant;
 ///
 /// An 8-connected grid; a cell of cost c ≤ 252 weighs neutral + factor·c, 253 and 254 are
 /// blocked, 255 is blocked unless --allow-unknown; a step costs its length times the mean
-/// weight of its two cells. Point to point is A* run backwards from the goal (octile
-/// heuristic, exact; ties go to the first neighbour in a fixed move order), kept between
-/// the queries of a batch that share a goal; --field-out is Dijkstra to every cell.
+/// weight of its two cells, in integer units (each cell's half rounded to the unit; `cost`
+/// is units × unit, --json prints both). Point to point is A* run backwards from the goal
+/// (octile heuristic, exact; ties go to the first neighbour in a fixed move order, so the
+/// CPU and the GPU give the same route), kept between the queries of a batch that share a
+/// goal; --field-out is Dijkstra to every cell.
 #[derive(Args, Debug)]
 #[command(group(ArgGroup::new("source").required(true).args(["map", "cost"])))]
 #[command(group(ArgGroup::new("queries").required(true).args(["start", "batch"])))]
@@ -269,6 +271,7 @@ pub(crate) fn run(args: &PlanArgs) -> Result<()> {
             "{}",
             serde_json::to_string_pretty(&serde_json::json!({
                 "cost": route.cost,
+                "units": route.units,
                 "length_m": route.length,
                 "cells": route.cells.len(),
                 "work": route.work,

@@ -347,11 +347,19 @@ fn check_field(
 ) {
     let (w, h) = (map.spec().width(), map.spec().height());
     let dev = gpu.read_field(field).unwrap();
+    // The CPU planner's integer costs: the device's field equals its Dijkstra to the unit.
+    let planner = Planner::new(map, params).unwrap();
+    let cpu = planner.field(start).unwrap().cost;
     for i in 0..w * h {
         let (a, b) = (dev[i], dj[i]);
         let ok = (a.is_infinite() && b.is_infinite())
             || (a - b).abs() <= GPU_FIELD_TOL * b.abs().max(1e-30);
         assert!(ok, "{what}: cell {i} device {a} vs Dijkstra {b}");
+        assert_eq!(
+            a.to_bits(),
+            cpu[i].to_bits(),
+            "{what}: cell {i} device vs CPU field"
+        );
     }
     for &goal in goals {
         let gi = goal.0 * w + goal.1;
@@ -361,6 +369,21 @@ fn check_field(
                 assert_eq!(route.cells.first(), Some(&goal));
                 assert_eq!(route.cells.last(), Some(&start));
                 common::check_route(&route.cells, map.data(), w, &params, what);
+                // The canonical route of a search from scratch, the CPU's cell for cell.
+                let ours = planner.route_from_goal(goal, start).unwrap();
+                assert_eq!(
+                    (&route.cells, route.units),
+                    (&ours.cells, ours.units),
+                    "{what}: device vs CPU route to {goal:?}"
+                );
+                let summed = common::route_units(
+                    &route.cells,
+                    map.data(),
+                    w,
+                    &params,
+                    map.spec().resolution(),
+                );
+                assert_eq!(summed, route.units, "{what}: the route's steps vs its cost");
                 let rel = (route.cost - dj[gi]).abs() / dj[gi].max(1e-30);
                 assert!(
                     rel <= GPU_FIELD_TOL,
@@ -724,15 +747,15 @@ fn a_replan_repairs_the_kept_field() {
                 off, 0,
                 "{what}: {off} cells of the kept field differ from a new field"
             );
-            let dj = Planner::new(&map, params)
-                .unwrap()
-                .field(goal)
-                .unwrap()
-                .cost;
+            let cpu = Planner::new(&map, params).unwrap();
+            let dj = cpu.field(goal).unwrap().cost;
             let best = dj[start.0 * w + start.1];
             match (kept, gpu.route_on_device(&dev, &fresh_field, params, start)) {
                 (Ok(a), Ok(b)) => {
                     assert_eq!((&a.cells, a.cost), (&b.cells, b.cost), "{what}");
+                    // The device's route is always the canonical one: the CPU's from scratch.
+                    let ours = cpu.route_from_goal(start, goal).unwrap();
+                    assert_eq!((&a.cells, a.units), (&ours.cells, ours.units), "{what}");
                     assert!(
                         (a.cost - best).abs() <= GPU_FIELD_TOL * best,
                         "{what}: {} vs Dijkstra {best}",

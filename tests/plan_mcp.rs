@@ -1,6 +1,8 @@
 //! With corner cutting allowed, the engine's cost-to-go field equals scikit-image's
 //! `MCP_Geometric(costs, fully_connected=True).find_costs` (fixtures made by
-//! `tests/fixtures/gen_mcp.py`) to [`REL_TOL`], blocked and unreachable cells infinite.
+//! `tests/fixtures/gen_mcp.py`) to the planner's rounding ([`Planner::rounding`]: its costs
+//! are integer units, each step within one unit of the exact f64), blocked and unreachable
+//! cells infinite.
 
 #![allow(clippy::unwrap_used)] // a test that cannot unwrap has failed
 
@@ -9,9 +11,6 @@ mod common;
 use amg_engine::GridSpec;
 use amg_engine::plan::Planner;
 use serde::Deserialize;
-
-/// Both sum the same step costs in f64, in different orders.
-const REL_TOL: f64 = 1e-9;
 
 #[derive(Deserialize)]
 struct Case {
@@ -41,6 +40,7 @@ fn field_equals_scikit_image_mcp_geometric() {
         let spec = GridSpec::new(c.width, c.height, 1.0, [0.0, 0.0]).unwrap();
         let planner = Planner::from_weights(spec, &weights, true).unwrap();
         let field = planner.field((c.start[0], c.start[1])).unwrap();
+        let tol = planner.rounding();
         let mut worst = 0.0f64;
         for (i, (got, want)) in field.cost.iter().zip(&c.expected).enumerate() {
             match want {
@@ -53,7 +53,7 @@ fn field_equals_scikit_image_mcp_geometric() {
                     let rel = (got - e).abs() / e.abs().max(1.0);
                     worst = worst.max(rel);
                     assert!(
-                        rel <= REL_TOL,
+                        rel <= tol,
                         "seed {}: cell {i}: {got}, scikit-image {e}",
                         c.seed
                     );

@@ -1,6 +1,8 @@
 //! On random small grids of random costs (some blocked), the engine's A* to every cell,
 //! the engine's Dijkstra field, the reference Dijkstra and a brute-force Bellman–Ford agree
-//! on every cell, with and without corner cutting; and every route is valid.
+//! on every cell, with and without corner cutting (the engine's integer costs within the
+//! planner's rounding, [`Planner::rounding`], of the references' f64 sums; A* and the
+//! field to the unit); and every route is valid.
 
 #![allow(clippy::unwrap_used)] // a test that cannot unwrap has failed
 
@@ -11,7 +13,7 @@ use amg_engine::GridSpec;
 use amg_engine::costmap::{CostMap, LETHAL};
 use amg_engine::plan::{PlanParams, Planner};
 
-/// Different summation orders of the same path costs differ by rounding only.
+/// The two f64 references sum the same path costs in different orders: rounding only.
 const REL_TOL: f64 = 1e-12;
 
 use common::xorshift as rng;
@@ -40,8 +42,12 @@ fn bellman_ford(g: &Grid, start: usize) -> Vec<f64> {
     }
 }
 
+fn close_to(tol: f64, a: f64, b: f64) -> bool {
+    (a.is_infinite() && b.is_infinite()) || (a - b).abs() <= tol * a.abs().max(b.abs()).max(1.0)
+}
+
 fn close(a: f64, b: f64) -> bool {
-    (a.is_infinite() && b.is_infinite()) || (a - b).abs() <= REL_TOL * a.abs().max(b.abs()).max(1.0)
+    close_to(REL_TOL, a, b)
 }
 
 #[test]
@@ -68,6 +74,7 @@ fn astar_dijkstra_and_bellman_ford_agree_on_every_cell() {
             let bf = bellman_ford(&g, start);
             let (dj, _) = g.dijkstra(start);
             let field = planner.field((start / w, start % w)).unwrap();
+            let tol = planner.rounding();
             for i in 0..w * h {
                 let what = format!("seed {seed} ({w}×{h}, cutting {corner_cutting}) cell {i}");
                 assert!(
@@ -77,7 +84,7 @@ fn astar_dijkstra_and_bellman_ford_agree_on_every_cell() {
                     bf[i]
                 );
                 assert!(
-                    close(field.cost[i], bf[i]),
+                    close_to(tol, field.cost[i], bf[i]),
                     "{what}: field {} vs Bellman–Ford {}",
                     field.cost[i],
                     bf[i]
@@ -93,14 +100,21 @@ fn astar_dijkstra_and_bellman_ford_agree_on_every_cell() {
                 match planner.route((start / w, start % w), (i / w, i % w)) {
                     Ok(route) => {
                         assert!(
-                            close(route.cost, bf[i]),
+                            close_to(tol, route.cost, bf[i]),
                             "{what}: A* {} vs Bellman–Ford {}",
                             route.cost,
                             bf[i]
                         );
+                        // The same integer as Dijkstra's, and the steps' own sum.
+                        assert_eq!(route.cost, field.cost[i], "{what}: A* vs the field");
+                        assert_eq!(
+                            common::route_units(&route.cells, &costs, w, &params, res),
+                            route.units,
+                            "{what}: the route's steps vs its cost"
+                        );
                         common::check_route(&route.cells, &costs, w, &params, &what);
                         let via_field = planner.route_from_field(&field, (i / w, i % w)).unwrap();
-                        assert!(close(via_field.cost, bf[i]));
+                        assert_eq!(via_field.units, route.units, "{what}");
                         common::check_route(&via_field.cells, &costs, w, &params, &what);
                     }
                     Err(e) => {

@@ -1,9 +1,13 @@
 //! The incremental planner (`Planner::replan`, D* Lite from the goal) against the planner
 //! from scratch, plan after plan: random sequences of cost changes in windows (raised and
 //! lowered, to lethal and back), start moves and goal changes, on random grids and on
-//! Moving AI maps. Every plan must equal Dijkstra from the goal on the same cost map bit
-//! for bit (cost and cells: `Planner::route_from_goal`, a new planner each time), and
-//! Dijkstra from the start to [`REL_TOL`] (the same steps summed in the other order).
+//! Moving AI maps. The contract (the module docs of `plan::replan`): every plan's cost, an
+//! integer of units, equals Dijkstra's from the goal and from the start on the same cost
+//! map exactly (a new planner each time); every route is valid (8-connected, no corner
+//! cut, every cell passable) and its own steps sum to the cost it reports; a search from
+//! scratch, and every query after it that only moves the start, returns the canonical
+//! route, `Planner::route_from_goal`'s, cell for cell, while a repair may return any route
+//! of that cost.
 
 #![allow(clippy::unwrap_used)] // a test that cannot unwrap has failed
 
@@ -14,9 +18,6 @@ use amg_engine::formats::movingai;
 use amg_engine::plan::{Cell, PlanParams, Planner};
 use amg_engine::{Error, GridSpec};
 use common::xorshift as rng;
-
-/// Dijkstra from the start sums the same steps in the other order: rounding only.
-const REL_TOL: f64 = 1e-12;
 
 /// How a sequence feeds changes to the planner.
 #[derive(Clone, Copy, Debug)]
@@ -35,6 +36,8 @@ struct Tally {
     unreachable: usize,
     repair_expanded: usize,
     scratch_expanded: usize,
+    /// Repairs whose route is not the canonical one (of the same cost).
+    other_routes: usize,
 }
 
 /// Runs `ops` random operations on `costs` (row-major over `spec`), planning after each
@@ -69,6 +72,9 @@ fn run_sequence(
         return;
     };
     let mut kept = Planner::new(&CostMap::new(spec, costs.clone()).unwrap(), params).unwrap();
+    // Whether the kept planner's next route must be the canonical one: after a search
+    // from scratch, as long as no cost changed (only the start moved).
+    let mut canonical = false;
     for op in 0..ops {
         // Apply one operation.
         match r() % 10 {
@@ -146,33 +152,34 @@ fn run_sequence(
         match (ours, reference) {
             (Ok(a), Ok(b)) => {
                 assert_eq!(
-                    a.cost.to_bits(),
-                    b.cost.to_bits(),
-                    "{at}: repaired cost {} vs Dijkstra from the goal {} (Δ {:e})",
-                    a.cost,
-                    b.cost,
-                    a.cost - b.cost
+                    a.units, b.units,
+                    "{at}: repaired cost {} vs Dijkstra from the goal {} units",
+                    a.units, b.units
                 );
-                assert_eq!(a.cells, b.cells, "{at}: the routes differ");
-                assert_eq!(a.length, b.length, "{at}: the lengths differ");
+                assert_eq!(a.cost, b.cost, "{at}: the same units, the same cost");
                 common::check_route(&a.cells, &costs, w, &params, &at);
                 assert_eq!(a.cells.first(), Some(&start), "{at}");
                 assert_eq!(a.cells.last(), Some(&goal), "{at}");
+                let summed = common::route_units(&a.cells, &costs, w, &params, spec.resolution());
+                assert_eq!(summed, a.units, "{at}: the route's steps vs its cost");
                 let forward = fresh.field(start).unwrap().cost[goal.0 * w + goal.1];
-                assert!(
-                    (a.cost - forward).abs() <= REL_TOL * forward.max(1.0),
-                    "{at}: repaired cost {} vs Dijkstra from the start {forward}",
-                    a.cost
-                );
+                assert_eq!(a.cost, forward, "{at}: vs Dijkstra from the start");
+                canonical = a.work.changed.is_none() || (canonical && a.work.changed == Some(0));
+                if canonical {
+                    assert_eq!(a.cells, b.cells, "{at}: not the canonical route");
+                    assert_eq!(a.length, b.length, "{at}: the lengths differ");
+                }
                 if a.work.changed.is_some() {
                     tally.repairs += 1;
                     tally.repair_expanded += a.work.expanded.unwrap_or(0);
+                    tally.other_routes += usize::from(a.cells != b.cells);
                 } else {
                     tally.scratch_expanded += a.work.expanded.unwrap_or(0);
                 }
             }
             (Err(Error::Plan(a)), Err(Error::Plan(b))) => {
                 assert_eq!(a, b, "{at}: the failures differ");
+                canonical = false;
                 tally.unreachable += 1;
             }
             (a, b) => panic!("{at}: repaired {a:?} vs from scratch {b:?}"),
@@ -275,8 +282,8 @@ fn repaired_plans_equal_plans_from_scratch_on_moving_ai_maps() {
 /// and is repaired, not searched anew: on a grid of costs 100–180, windows set to costs
 /// 0–40 one after another; the first plan after the first such window, and most of the
 /// rest, a repair (`work.changed` given; the pause rule may make one a new search where a
-/// repair cost more than the first search did), every plan equal to Dijkstra from the
-/// goal on the same map, cost and cells.
+/// repair cost more than the first search did), every plan's cost Dijkstra's from the goal
+/// on the same map, to the unit, and every route valid with that cost.
 #[test]
 fn a_cost_below_the_least_is_repaired() {
     let (w, h) = (60, 40);
@@ -309,9 +316,17 @@ fn a_cost_below_the_least_is_repaired() {
             .unwrap()
             .route_from_goal(start, goal)
             .unwrap();
+        assert_eq!(repaired.units, fresh.units, "step {step}");
+        common::check_route(
+            &repaired.cells,
+            &costs,
+            w,
+            &params,
+            "a cost below the least",
+        );
         assert_eq!(
-            (repaired.cost.to_bits(), &repaired.cells),
-            (fresh.cost.to_bits(), &fresh.cells),
+            common::route_units(&repaired.cells, &costs, w, &params, 0.1),
+            repaired.units,
             "step {step}"
         );
     }

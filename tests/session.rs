@@ -817,6 +817,22 @@ fn a_time_jump_beyond_the_limit_is_refused_whole() {
     )
     .unwrap();
     assert_eq!(s.answers(l).unwrap().len(), 5);
+    // The newest held is kept as answers come (and found again as they go).
+    assert_eq!(s.newest(), Some(newest + 86_400.0));
+    s.withdraw_newest(l, 2).unwrap();
+    assert_eq!(s.newest(), Some(newest));
+    // A plan's time is held to the same limit: refused beyond it, naming it, the clock
+    // left as it was; within it, taken.
+    let far = newest + DEFAULT_TIME_JUMP_S + 1.0;
+    let e = s.set_time(Some(far)).unwrap_err().to_string();
+    assert!(
+        e.contains(&format!("the {DEFAULT_TIME_JUMP_S} s a stamp may jump")),
+        "{e}"
+    );
+    assert_eq!(s.at(), newest);
+    s.set_time(Some(newest + 3600.0)).unwrap();
+    assert_eq!(s.at(), newest + 3600.0);
+    s.plan([2.0, 2.0], [15.0, 15.0]).unwrap();
 }
 
 /// An answer astronomically far outside the map is refused naming a cell beyond the grid

@@ -26,10 +26,12 @@
 // three bands (`field_load`, `field_store`).
 //
 // Weights: κ(c) = neutral + factor·c for c ≤ 252, blocked for 253 and 254, and for 255
-// unless unknown is allowed (then κ(252)). A step a→b costs d·res·(κa + κb)/2, d = 1 or √2;
-// without corner cutting a diagonal step needs both orthogonal neighbours passable.
+// unless unknown is allowed (then κ(252)). A step a→b costs half(a) + half(b) units, each
+// half d·res·κ/2 rounded to the unit on the host (`plan::StepUnits`, the table in Params),
+// d = 1 or √2; without corner cutting a diagonal step needs both orthogonal neighbours
+// passable.
 
-// Params, p, costs, cost_of, weight and the fixed-point helpers: shared/field_common.wgsl.
+// Params, p, costs, cost_of, the step costs and the fixed-point helpers: shared/field_common.wgsl.
 
 @group(0) @binding(2) var<storage, read_write> dist: array<vec2<u32>>;
 // Keep in sync with engine/src/gpu/path_field.rs `FieldHeader`.
@@ -106,7 +108,7 @@ const H: u32 = 18u; // T + 2
 // Inside a visit, unreached cells hold FAR, not (0, 0), so the sweep needs no branch.
 // Two copies: a sweep reads one and writes the other, so one barrier separates sweeps.
 var<workgroup> sd: array<array<vec2<u32>, 324>, 2>;
-var<workgroup> sw: array<f32, 324>;
+var<workgroup> sw: array<u32, 324>;
 var<workgroup> sh_count: u32;
 var<workgroup> sh_tile: u32;
 var<workgroup> sh_par: u32;
@@ -161,14 +163,15 @@ fn load_tile(tx: u32, ty: u32, li: u32) {
         let r = i32(ty * T + e / H) - 1;
         let c = i32(tx * T + e % H) - 1;
         var d = FAR;
-        var w = -1.0;
+        // Off the grid: a cost byte no step may enter (253, inscribed).
+        var w = 253u;
         if r >= 0 && c >= 0 && u32(r) < p.height && u32(c) < p.width {
             let cell = u32(r) * p.width + u32(c);
             let stored = field_load(cell);
             if reached(stored) {
                 d = stored;
             }
-            w = weight(cell);
+            w = cost_of(cell);
         }
         sd[0][e] = d;
         sd[1][e] = d;
@@ -190,23 +193,22 @@ fn steps_of(me: u32) -> Steps {
     let wse = sw[me + H + 1u];
     let cut = p.corner_cutting == 1u;
     var st: Steps;
-    set_step(&st, 0u, me, me - H - 1u, true, wme, wnw, cut || (wn >= 0.0 && ww >= 0.0));
+    set_step(&st, 0u, me, me - H - 1u, true, wme, wnw, cut || (passable_code(wn) && passable_code(ww)));
     set_step(&st, 1u, me, me - H, false, wme, wn, true);
-    set_step(&st, 2u, me, me - H + 1u, true, wme, wne, cut || (wn >= 0.0 && we >= 0.0));
+    set_step(&st, 2u, me, me - H + 1u, true, wme, wne, cut || (passable_code(wn) && passable_code(we)));
     set_step(&st, 3u, me, me - 1u, false, wme, ww, true);
     set_step(&st, 4u, me, me + 1u, false, wme, we, true);
-    set_step(&st, 5u, me, me + H - 1u, true, wme, wsw, cut || (ws >= 0.0 && ww >= 0.0));
+    set_step(&st, 5u, me, me + H - 1u, true, wme, wsw, cut || (passable_code(ws) && passable_code(ww)));
     set_step(&st, 6u, me, me + H, false, wme, ws, true);
-    set_step(&st, 7u, me, me + H + 1u, true, wme, wse, cut || (ws >= 0.0 && we >= 0.0));
+    set_step(&st, 7u, me, me + H + 1u, true, wme, wse, cut || (passable_code(ws) && passable_code(we)));
     return st;
 }
 
 // Step j from `me` to `n` (diagonal or not); `corner_ok`: a diagonal's corner rule holds.
-fn set_step(st: ptr<function, Steps>, j: u32, me: u32, n: u32, diagonal: bool, wme: f32, wn: f32, corner_ok: bool) {
-    let ok = wme >= 0.0 && wn >= 0.0 && corner_ok;
-    let d = select(1.0, 1.41421356237309505, diagonal);
+fn set_step(st: ptr<function, Steps>, j: u32, me: u32, n: u32, diagonal: bool, wme: u32, wn: u32, corner_ok: bool) {
+    let ok = passable_code(wme) && passable_code(wn) && corner_ok;
     (*st).nb[j] = select(me, n, ok);
-    (*st).ec[j] = select(0u, step_units(d, wme, wn), ok);
+    (*st).ec[j] = select(0u, step_units(diagonal, wme, wn), ok);
 }
 
 // The best of a cell's value and its neighbours' (as held in copy `src`) plus the step.

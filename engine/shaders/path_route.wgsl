@@ -5,9 +5,9 @@
 // (corner rule as in path_field) with a strictly smaller field: the CPU planner's rule
 // (`Planner::replan`), so both backends pick the same route among routes of equal cost.
 // Such a neighbour exists at every reached cell but the source, so the walk ends. Every
-// route cell is written with its cost byte, so the host sums the route's cost in f64.
+// route cell is written with its cost byte, so the host sums the route's cost in units.
 
-// Params, p, costs, cost_of, weight and the fixed-point helpers: shared/field_common.wgsl.
+// Params, p, costs, cost_of, the step costs and the fixed-point helpers: shared/field_common.wgsl.
 
 @group(0) @binding(2) var<storage, read> dist: array<vec2<u32>>;
 // The field's second and third bands, as in path_field.wgsl.
@@ -45,27 +45,24 @@ struct Best {
     v: vec2<u32>,
 }
 
-// Considers the step (dr, dc) from `cur` (row r, column c, weight wc).
-fn consider(b: ptr<function, Best>, cur: u32, r: i32, c: i32, wc: f32, dr: i32, dc: i32) {
+// Considers the step (dr, dc) from `cur` (row r, column c, cost byte cc).
+fn consider(b: ptr<function, Best>, cur: u32, r: i32, c: i32, cc: u32, dr: i32, dc: i32) {
     let nr = r + dr;
     let nc = c + dc;
     if nr < 0 || nc < 0 || u32(nr) >= p.height || u32(nc) >= p.width {
         return;
     }
     let nb = u32(nr) * p.width + u32(nc);
-    let wn = weight(nb);
-    if wn < 0.0 || !fx_less(field_at(nb), field_at(cur)) {
+    let cn = cost_of(nb);
+    if !passable_code(cn) || !fx_less(field_at(nb), field_at(cur)) {
         return;
     }
-    var d = 1.0;
-    if dr != 0 && dc != 0 {
-        if p.corner_cutting == 0u
-            && (weight(u32(nr) * p.width + u32(c)) < 0.0 || weight(u32(r) * p.width + u32(nc)) < 0.0) {
-            return;
-        }
-        d = 1.41421356237309505;
+    let diagonal = dr != 0 && dc != 0;
+    if diagonal && p.corner_cutting == 0u
+        && (!passable(u32(nr) * p.width + u32(c)) || !passable(u32(r) * p.width + u32(nc))) {
+        return;
     }
-    let v = fx_add(field_at(nb), step_units(d, wc, wn));
+    let v = fx_add(field_at(nb), step_units(diagonal, cc, cn));
     if fx_less(v, (*b).v) {
         (*b).v = v;
         (*b).next = nb;
@@ -98,18 +95,18 @@ fn main() {
         }
         let r = i32(cur / p.width);
         let c = i32(cur % p.width);
-        let wc = weight(cur);
+        let cc = cost_of(cur);
         var b = Best(cur, vec2<u32>(0u, 0u));
         // The CPU planner's move order (`plan::MOVES`); a later neighbour must be strictly
         // better to be taken.
-        consider(&b, cur, r, c, wc, -1, 0);
-        consider(&b, cur, r, c, wc, 1, 0);
-        consider(&b, cur, r, c, wc, 0, -1);
-        consider(&b, cur, r, c, wc, 0, 1);
-        consider(&b, cur, r, c, wc, -1, -1);
-        consider(&b, cur, r, c, wc, -1, 1);
-        consider(&b, cur, r, c, wc, 1, -1);
-        consider(&b, cur, r, c, wc, 1, 1);
+        consider(&b, cur, r, c, cc, -1, 0);
+        consider(&b, cur, r, c, cc, 1, 0);
+        consider(&b, cur, r, c, cc, 0, -1);
+        consider(&b, cur, r, c, cc, 0, 1);
+        consider(&b, cur, r, c, cc, -1, -1);
+        consider(&b, cur, r, c, cc, -1, 1);
+        consider(&b, cur, r, c, cc, 1, -1);
+        consider(&b, cur, r, c, cc, 1, 1);
         if b.next == cur {
             route.head.status = 2u;
             break;

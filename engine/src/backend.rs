@@ -1076,7 +1076,8 @@ impl Backend for Gpu {
         let dc = self.device_costs(costs)?;
         if !self.fits_field(dc.spec()) {
             let map = Gpu::read_costs(self, dc)?;
-            return Planner::new(&map, params)?.route(start, goal);
+            // A search from scratch: the canonical route, as the device's field gives.
+            return Planner::new(&map, params)?.replan(start, goal);
         }
         self.plan(dc, params, start, goal)
     }

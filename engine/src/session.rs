@@ -361,6 +361,9 @@ pub struct Session {
     at: Option<f64>,
     /// How far an answer's time may lie from the newest answer's (`None`: any).
     time_jump_limit: Option<f64>,
+    /// The newest answer's time over every layer (kept as answers come and go, so that no
+    /// observe or plan walks the answers held to find it).
+    newest: Option<f64>,
     layers: Vec<Layer>,
     /// `None` with layers: to be fused whole (no layer: the geometric map is planned on).
     fused: Option<CostsData>,
@@ -411,6 +414,7 @@ impl Session {
             params,
             at: None,
             time_jump_limit: None,
+            newest: None,
             layers: Vec::new(),
             fused: None,
             refuse: Refuse::Nothing,
@@ -582,6 +586,9 @@ impl Session {
             }
         }
         let accepted = answers.len();
+        if let Some(t) = answers.iter().filter_map(|a| a.t).reduce(f64::max) {
+            self.newest = Some(self.newest.map_or(t, |n| n.max(t)));
+        }
         let held = match &mut self.layers[layer].source {
             Source::Gp { answers: held, .. } => {
                 held.extend(answers);
@@ -683,6 +690,8 @@ impl Session {
         if taken_in {
             self.reset_layer(layer);
         }
+        // Rare (a failed update or journal): the newest time found again.
+        self.newest = self.scan_newest();
         Ok(())
     }
 
@@ -696,6 +705,10 @@ impl Session {
 
     /// The newest answer's time over every layer, if any answer has one.
     pub fn newest(&self) -> Option<f64> {
+        self.newest
+    }
+
+    fn scan_newest(&self) -> Option<f64> {
         self.layers
             .iter()
             .filter_map(|l| match &l.source {
@@ -711,12 +724,25 @@ impl Session {
     }
 
     /// Predicts at time `t` (seconds) from now on; `None`: at the newest answer's time.
+    /// Under a time-jump limit ([`Session::set_time_jump_limit`]) a time farther than it
+    /// from the newest answer's is refused as an answer's would be: a plan at a stamp in
+    /// nanoseconds would otherwise retire every answer.
     pub fn set_time(&mut self, t: Option<f64>) -> Result<()> {
         if let Some(t) = t
             && !t.is_finite()
         {
             return Err(Error::InvalidArgument(format!(
                 "the prediction time must be finite, got {t}"
+            )));
+        }
+        if let (Some(t), Some(limit), Some(newest)) = (t, self.time_jump_limit, self.newest)
+            && (t - newest).abs() > limit
+        {
+            return Err(Error::InvalidArgument(format!(
+                "the time t = {t} s is {} s {} the newest answer's ({newest} s): more than the \
+                 {limit} s a stamp may jump (nanoseconds read as seconds, or another clock?)",
+                (t - newest).abs(),
+                if t > newest { "ahead of" } else { "behind" }
             )));
         }
         if t == self.at {

@@ -123,14 +123,19 @@ class Map:
 
 class Route:
     """A route: ``points`` (n, 2) float64 metres (cell centres, start first), ``cells``
-    (n, 2) int64 (row, col), ``cost`` (the sum of step costs) and ``length`` (metres)."""
+    (n, 2) int64 (row, col), ``cost`` (the sum of step costs), ``units`` (that sum as the
+    planner's exact integer: equal routes have equal units on either backend) and
+    ``length`` (metres)."""
 
-    __slots__ = ("cells", "points", "cost", "length")
+    __slots__ = ("cells", "points", "cost", "units", "length")
 
-    def __init__(self, cells: np.ndarray, points: np.ndarray, cost: float, length: float):
+    def __init__(
+        self, cells: np.ndarray, points: np.ndarray, cost: float, units: int, length: float
+    ):
         self.cells = cells
         self.points = points
         self.cost = cost
+        self.units = units
         self.length = length
 
     def __len__(self) -> int:
@@ -237,8 +242,10 @@ class Session:
         s, g = as_point(start, "start"), as_point(goal, "goal")
         if t is not None and not np.isfinite(t):
             raise ValueError(f"t must be a finite number of seconds, got {t}")
-        cells, points, cost, length = self._native.plan(s, g, None if t is None else float(t))
-        return Route(cells, points, cost, length)
+        cells, points, cost, units, length = self._native.plan(
+            s, g, None if t is None else float(t)
+        )
+        return Route(cells, points, cost, units, length)
 
     def layer(self, i: int = 0) -> Tuple[np.ndarray, np.ndarray]:
         """Crowd layer ``i``'s (mean, variance), float64 (h, w) each, row 0 at the top:

@@ -50,6 +50,7 @@ class Route:
     cells: npt.NDArray[np.int64]
     points: npt.NDArray[np.float64]
     cost: float
+    units: int
     length: float
     def __len__(self) -> int: ...
 

@@ -607,7 +607,7 @@ impl NativeSession {
     }
 
     /// The route from `start` to `goal` (metres) at time `t` (the newest answer's when
-    /// None): (cells (n, 2) int64 row/col, points (n, 2) metres, cost, length).
+    /// None): (cells (n, 2) int64 row/col, points (n, 2) metres, cost, units, length).
     #[pyo3(signature = (start, goal, t))]
     #[allow(clippy::type_complexity)]
     fn plan<'py>(
@@ -620,6 +620,7 @@ impl NativeSession {
         Bound<'py, PyArray2<i64>>,
         Bound<'py, PyArray2<f64>>,
         f64,
+        u64,
         f64,
     )> {
         let (route, spec): (Route, GridSpec) = self.with(py, move |s, _| {
@@ -643,6 +644,7 @@ impl NativeSession {
             array2(py, (n, 2), cells)?,
             array2(py, (n, 2), points)?,
             route.cost,
+            route.units,
             route.length,
         ))
     }

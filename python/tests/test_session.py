@@ -32,8 +32,11 @@ def test_a_route_equals_amg_map_then_cost_then_plan(amg_bin, campus, tmp_path):
     run("map", "--map", campus / "map.yaml", "--observations", campus / "observations.csv",
         "--out", tmp_path / "crowd", "--backend", "cpu")
     run("cost", "--map", campus / "map.yaml", "--layer", tmp_path / "crowd.yaml", "--out", tmp_path / "cost")
-    run("plan", "--cost", tmp_path / "cost.yaml", "--start", f"{START[0]},{START[1]}",
-        "--goal", f"{GOAL[0]},{GOAL[1]}", "--out", tmp_path / "route.csv")
+    planned = run("plan", "--cost", tmp_path / "cost.yaml", "--start", f"{START[0]},{START[1]}",
+                  "--goal", f"{GOAL[0]},{GOAL[1]}", "--out", tmp_path / "route.csv", "--json")
+    # The cost as the planner's integer, the same on both sides.
+    assert route.units == json.loads(planned.stdout)["units"]
+    assert isinstance(route.units, int) and route.units > 0
     with open(tmp_path / "route.csv") as f:
         cli = list(csv.DictReader(f))
     cli_cells = np.array([[int(r["row"]), int(r["col"])] for r in cli])

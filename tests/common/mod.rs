@@ -288,6 +288,32 @@ pub fn check_route(
     }
 }
 
+/// A route's cost summed from its own steps by the planners' integer rule
+/// (`StepUnits::step`, at the unit of the cost map's resolution and `params`): what its
+/// reported `units` must equal. Panics at a step into a blocked cell.
+pub fn route_units(
+    cells: &[(usize, usize)],
+    planner_costs: &[u8],
+    w: usize,
+    params: &amg_engine::plan::PlanParams,
+    resolution: f64,
+) -> u64 {
+    let rule = amg_engine::plan::StepUnits::new(resolution, *params).expect("plan parameters");
+    cells
+        .windows(2)
+        .map(|p| {
+            let ((r0, c0), (r1, c1)) = (p[0], p[1]);
+            let diagonal = r0 != r1 && c0 != c1;
+            rule.step(
+                planner_costs[r0 * w + c0],
+                planner_costs[r1 * w + c1],
+                diagonal,
+            )
+            .expect("a step into a blocked cell")
+        })
+        .sum()
+}
+
 /// A 40 m × 30 m yard of 0.5 m cells: a wall at x = 20 m from the bottom to y = 20 m, and
 /// a closed 4 m box in the top-right corner (its inside cannot be reached).
 pub fn write_yard(dir: &std::path::Path) -> PathBuf {

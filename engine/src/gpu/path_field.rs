@@ -18,7 +18,7 @@
 //! the start by the CPU planner's rule, so that both backends pick the same route among
 //! routes of equal cost): a descent is one short sequential walk, so one invocation does it
 //! where the field already is, and only the route's cells come back, never the field. The host
-//! sums the route's cost in f64 from the cost bytes written beside each cell. On software
+//! sums the route's cost in units from the cost bytes written beside each cell. On software
 //! adapters a dispatch walks at most 60,000 cells (their loop limiter) and the host goes
 //! on from the last.
 //!
@@ -35,12 +35,14 @@
 //! Field values are 64-bit fixed-point integers (see `shaders/shared/field_common.wgsl`):
 //! in plain f32 the rounding of a running sum grows with the route, and on a 1024² maze
 //! (routes of ~500,000 steps) it reached 2e-4 relative; a double-float's two-sum was
-//! simplified away by the shader compiler (same error). Integer sums are exact; each step is
-//! rounded to the unit once, ≤ 2⁻²⁵ of the smallest step.
+//! simplified away by the shader compiler (same error). Integer sums are exact, and the step
+//! costs are the CPU planner's ([`crate::plan::StepUnits`]: the host's table of half steps by
+//! cost byte, in the uniform), so a field value is the CPU's cost to the source, unit for
+//! unit.
 
 use super::Gpu;
 use super::fuse::DeviceCosts;
-use crate::plan::{Cell, PlanParams, Route};
+use crate::plan::{Cell, PlanParams, Route, StepUnits};
 use crate::{Error, Result};
 
 /// The kernel's tile side, cells.
@@ -109,15 +111,13 @@ pub(crate) struct FieldParams {
     tiles_x: u32,
     tiles: u32,
     corner_cutting: u32,
-    allow_unknown: u32,
     source: u32,
     origin: u32,
-    neutral: f32,
-    factor: f32,
-    step_scale: f32,
     max_route: u32,
     band_cells: u32,
     pad: [u32; 3],
+    /// The half steps by cost byte, straight then diagonal ([`StepUnits`]).
+    half: [[u32; 4]; 128],
 }
 
 /// Keep in sync with `shaders/path_route.wgsl` `RouteStatus`: the head of the route buffer.
@@ -156,17 +156,6 @@ fn fx_check(v: [u32; 2]) -> u32 {
     v[0].wrapping_mul(0x9E37_79B1)
         .wrapping_add(v[1].wrapping_mul(0x85EB_CA77))
         .wrapping_add(0x27D4_EB2F)
-}
-
-/// The fixed-point unit, metres·weight: the smallest step gets ≥ 2²⁴ units (rounding ≤
-/// 3e-8 of it) unless the largest step would then pass 2³¹ units.
-fn fixed_point_unit(res: f64, params: PlanParams) -> Result<f64> {
-    params.validate()?;
-    let lightest = params.neutral;
-    let heaviest = params.neutral + params.factor * crate::costmap::MAX_NON_OBSTACLE as f64;
-    let smallest = res * lightest;
-    let largest = std::f64::consts::SQRT_2 * res * heaviest;
-    Ok((smallest / (1u64 << 24) as f64).max(largest / (1u64 << 31) as f64))
 }
 
 /// Cells of band `b` of a field of `cells` cells in bands of `band_cells` (0 past its end).
@@ -271,22 +260,30 @@ impl Gpu {
         crate::plan::check_on_grid(&spec, source, crate::Endpoint::Start)?;
         let tiles_x = w.div_ceil(TILE);
         let tiles = tiles_x * h.div_ceil(TILE);
-        let unit = fixed_point_unit(spec.resolution(), params)?;
+        let rule = StepUnits::new(spec.resolution(), params)?;
+        let largest = (0..=255u8)
+            .filter_map(|c| rule.step(c, c, true))
+            .max()
+            .unwrap_or(1);
+        crate::plan::check_route_units(&spec, largest)?;
+        let unit = rule.unit();
+        let table = rule.device_table();
+        let mut half = [[0u32; 4]; 128];
+        for (k, v) in table.iter().enumerate() {
+            half[k / 4][k % 4] = *v;
+        }
         let fp = FieldParams {
             width: w as u32,
             height: h as u32,
             tiles_x: tiles_x as u32,
             tiles: tiles as u32,
             corner_cutting: params.corner_cutting as u32,
-            allow_unknown: params.allow_unknown as u32,
             source: spec.index(source.0, source.1) as u32,
             origin: 0,
-            neutral: params.neutral as f32,
-            factor: params.factor as f32,
-            step_scale: (spec.resolution() / unit) as f32,
             max_route: 0,
             band_cells: self.field_band_cells() as u32,
             pad: [0; 3],
+            half,
         };
         if !self.fits_field(&spec) {
             return Err(Error::Gpu(format!(
@@ -534,8 +531,8 @@ impl Gpu {
 
     /// The route from `from` to the field's source, by descent on the device (the CPU
     /// planner's rule: see `path_route.wgsl`), its cells from `from` to the source. The cost
-    /// is summed in f64 with `params` (those the field was made with), from the source
-    /// outwards as the CPU planner sums its costs to the goal.
+    /// is summed in units with `params` (those the field was made with) by the CPU planner's
+    /// rule ([`StepUnits`]), so it is the field's value at `from`, exactly.
     pub fn route_on_device(
         &self,
         costs: &DeviceCosts,
@@ -621,28 +618,30 @@ impl Gpu {
             }
         }
         let cells: Vec<Cell> = pairs.iter().map(|p| at(p[0])).collect();
-        let mut cost = 0.0;
+        let rule = StepUnits::new(spec.resolution(), params)?;
+        let mut units = 0u64;
         let mut length = 0.0;
         let res = spec.resolution();
         for k in (1..pairs.len()).rev() {
             let ((a, ca), (b, cb)) = ((cells[k], pairs[k][1]), (cells[k - 1], pairs[k - 1][1]));
-            let d = if a.0 != b.0 && a.1 != b.1 {
-                std::f64::consts::SQRT_2
-            } else {
-                1.0
-            };
-            let (Some(wa), Some(wb)) = (params.weight(ca as u8), params.weight(cb as u8)) else {
+            let diagonal = a.0 != b.0 && a.1 != b.1;
+            let Some(step) = rule.step(cb as u8, ca as u8, diagonal) else {
                 return Err(Error::Numerical(format!(
                     "the device route crosses a blocked cell at (row {}, col {})",
                     b.0, b.1
                 )));
             };
-            cost += crate::plan::step_cost(d, res, wb, wa);
-            length += d * res;
+            units += step;
+            length += if diagonal {
+                std::f64::consts::SQRT_2
+            } else {
+                1.0
+            } * res;
         }
         Ok(Route {
             cells,
-            cost,
+            units,
+            cost: units as f64 * rule.unit(),
             length,
             work: crate::plan::PlanWork {
                 passes: Some(field.passes),
@@ -659,7 +658,7 @@ mod tests {
 
     #[test]
     fn params_match_the_shader_layout() {
-        assert_eq!(std::mem::size_of::<FieldParams>(), 64);
+        assert_eq!(std::mem::size_of::<FieldParams>(), 48 + 2048);
         assert_eq!(std::mem::size_of::<RouteStatus>(), 8);
         assert_eq!(std::mem::size_of::<FieldHeader>(), 32);
     }

@@ -1,5 +1,5 @@
 //! A radix heap: a monotone priority queue for Dijkstra, whose popped keys never decrease.
-//! Keys are non-negative f64 costs as their bit patterns (which order as the values do).
+//! Keys are non-negative integers: route costs in units (see `super::StepUnits`).
 //!
 //! Keys are read in hexadecimal digits (4 bits, sixteen levels of sixteen buckets): an item
 //! lives at the level of the highest digit in which its key differs from the last key
@@ -59,13 +59,6 @@ impl RadixHeap {
         debug_assert!(key >= self.last, "radix heap keys must not decrease");
         self.put(key, value);
         self.len += 1;
-    }
-
-    /// Adds an item, raising a key below the last one popped to it (for keys that are
-    /// monotone up to rounding, as A*'s f = g + h with a consistent heuristic).
-    #[inline]
-    pub(crate) fn push_clamped(&mut self, key: u64, value: u32) {
-        self.push(key.max(self.last), value);
     }
 
     /// Every item's value, in no order (what is left in a queue whose order no longer

@@ -28,23 +28,48 @@
 //! list, every expansion lowering a g, its keys monotone: the radix heap of
 //! [`Planner::route`], as fast per cell as a search from scratch.
 //!
-//! # Exactness
+//! # Exactness, and which route comes back
 //!
-//! g-values are costs to the goal, summed from the goal outwards with the step rule of
-//! [`super::step_cost`] (symmetric: a step costs the same both ways, bit for bit). Every
-//! rhs is always the one-step lookahead `min_j fl(step(i, j) + g(j))` of the g-values, and
-//! no g is below its rhs after a repair's first phase, so no g is below the true cost (a
-//! chain of cells each below its true cost would descend strictly to the goal, whose g is
-//! 0). The search then makes consistent every cell whose key is below the start's: each
-//! holds the fixed point of `g(i) = min_j fl(step(i, j) + g(j))`, `g(goal) = 0`, which is
-//! unique and is what Dijkstra from the goal computes ([`Planner::route_from_goal`]), so a
-//! route's cost equals Dijkstra's from scratch on the same cost map bit for bit, and
-//! against Dijkstra from the start to rounding (the same steps summed in the other order).
-//! The heuristic is the octile distance times the least traversal weight times
-//! `1 − HEURISTIC_SLACK`: consistent with room to spare for the rounding of the keys. The
-//! route is read by one rule for both: from the start, step to the first neighbour in the
-//! planner's move order minimising `step + g`, so where the optimum is unique the route is
-//! the same cell for cell.
+//! g-values are costs to the goal in integer units ([`super::StepUnits`]), summed from the
+//! goal outwards; a step costs the same both ways. Every rhs is always the one-step
+//! lookahead `min_j step(i, j) + g(j)` of the g-values, and no g is below its rhs after a
+//! repair's first phase, so no g is below the true cost (a chain of cells each below its
+//! true cost would descend strictly to the goal, whose g is 0). The heuristic is the octile
+//! distance in the least steps of the map, in units: consistent and exact across ground of
+//! the least cost, with no slack (integers do not round). A search stops once the start
+//! holds its optimum, so a route's cost ([`super::Route::units`]) equals Dijkstra's from
+//! scratch on the same cost map exactly, repaired or not.
+//!
+//! **The cost is the contract, not which of several routes of that cost comes back.**
+//! Across free ground the octile moves make many routes of one cost (every staircase of
+//! the same straight and diagonal steps), and a repair that had to return one fixed route
+//! among them would have to re-expand every cell of all of them whose cost to the goal a
+//! change moved — on the live worst case 57% of a repair's work, on ground where nothing
+//! changed. So:
+//!
+//! - A **search from scratch** (a planner's first query, a new goal, a restart) expands
+//!   every cell whose key is at most the optimum, ties included, and the route is read by
+//!   the canonical rule: from the start, step to the first neighbour in the planner's move
+//!   order minimising `step + g`. Every neighbour on an optimal route then holds its exact
+//!   cost, so the route is the one Dijkstra's whole field from the goal gives
+//!   ([`Planner::route_from_goal`]) and the one the GPU's field gives: a batch user gets
+//!   the same route on both backends, cell for cell.
+//! - A query that only **moves the start** (no cost changed since a search from scratch)
+//!   expands ties too and returns the canonical route: a batch of queries to one goal
+//!   (`amg plan --batch`) gets the routes the GPU gives. Where the new start lies on the
+//!   last route this costs no expansion (every cell whose key from the new start is at
+//!   most its cost had a key at most the old start's, and was expanded).
+//! - A **repair** breaks ties by the search's own order: keys equal to the start's pop
+//!   last in first out (a dive from where the change is towards the start), and it stops
+//!   as soon as the start is consistent and no key below it is left. The route is read by
+//!   the same rule, through the cells whose cost is exact (a neighbour whose g is not exact
+//!   is above its true cost, so never a minimiser). Its cost is the optimum, exactly; which
+//!   optimal route it is may depend on the session's history, so a live route may differ
+//!   from a batch route of the same cost.
+//!
+//! A robot that moves along its route costs no repair either way: every cell of the route
+//! holds its exact cost, and the frontier's keys from the new start are no lower than its
+//! cost.
 //!
 //! # What a repair costs
 //!
@@ -61,16 +86,11 @@ use super::radix::RadixHeap;
 use super::{Cell, MOVES, Planner, Route};
 use crate::{Endpoint, Error, Result};
 
-/// What the heuristic gives up so that rounding in the keys (`fl(g + h + k_m)`, relative
-/// error ~1e-16 of values below ~1e7) never makes it inconsistent: a step of the least
-/// weight keeps `1e-6` of its cost as slack, many orders above that rounding.
-const HEURISTIC_SLACK: f64 = 1e-6;
-
 /// Above this fraction of the grid's cells changed at once, a new search is cheaper than
 /// a repair (a repair visits each changed cell and its neighbours before searching).
 pub const RESTART_FRACTION: f64 = 0.125;
 
-const NO_VALUE: f64 = f64::INFINITY;
+const NO_VALUE: u64 = super::NO_UNITS;
 
 /// The state of the last search, kept for the next query (see the module docs).
 #[derive(Debug)]
@@ -79,14 +99,13 @@ pub(crate) struct DStar {
     goal: usize,
     /// Padded start of the last query.
     start: usize,
-    /// The start's (row, column) as floats, for the heuristic.
-    start_rc: (f64, f64),
+    /// The start's (row, column), for the heuristic.
+    start_rc: (u64, u64),
     /// `1 / padded width`, to find a cell's row without an integer division.
     inv_pw: f64,
-    /// The heuristic's cost per cell of octile distance.
-    hscale: f64,
-    /// The least weight the heuristic assumes; a lower one lowers the heuristic.
-    least: f64,
+    /// The least half steps (straight, diagonal) the heuristic assumes; lower ones lower
+    /// the heuristic.
+    least: [u32; 2],
     /// Per padded cell: (g, rhs), together so that a visit reads one cache line.
     state: Vec<CellState>,
     /// The cells given a value since the last search from scratch (each once, or more
@@ -97,14 +116,17 @@ pub(crate) struct DStar {
     /// The cells left inconsistent (`g > rhs`, never the other way) when the last search
     /// stopped, and those a repair made so: the next search's queue.
     open: Vec<u32>,
-    /// Cells whose weight changed since the last repair (padded), with the weight they
+    /// Cells whose cost changed since the last repair (padded), with the half steps they
     /// had when the search last saw them.
-    pending: Vec<(u32, f64)>,
+    pending: Vec<(u32, [u32; 2])>,
     /// Dedup marks for the cells a repair recomputes.
     mark_epoch: u32,
     mark: Vec<u32>,
     /// Whether the next query must search anew.
     restart: bool,
+    /// Whether no repair ran since the last search from scratch: queries that only move
+    /// the start then expand ties too and keep returning the canonical route.
+    canonical: bool,
     /// Work (expansions) of the last search from scratch, against which a repair is judged.
     fresh_expanded: usize,
     /// Queries left to answer by a new search before a repair is tried again, and the
@@ -113,13 +135,13 @@ pub(crate) struct DStar {
     backoff: u32,
 }
 
-/// A cell's search state, `[g, rhs]`, each as its bits XOR the bits of infinity
-/// ([`NO_VALUE`]): plain words, so that a new state vector is zeroed memory the allocator
-/// maps lazily, and zero reads as no value.
+/// A cell's search state, `[g, rhs]`, each in units XOR [`NO_VALUE`]: plain words, so
+/// that a new state vector is zeroed memory the allocator maps lazily, and zero reads as
+/// no value.
 type CellState = [u64; 2];
 
-/// What a value is stored XOR'd with: no value (infinity) is stored as zero.
-const NO_BITS: u64 = NO_VALUE.to_bits();
+/// What a value is stored XOR'd with: no value is stored as zero.
+const NO_BITS: u64 = NO_VALUE;
 
 /// How far the list of touched cells may grow past twice its distinct length before its
 /// repeats are removed.
@@ -139,10 +161,9 @@ impl DStar {
         DStar {
             goal: usize::MAX,
             start: usize::MAX,
-            start_rc: (0.0, 0.0),
+            start_rc: (0, 0),
             inv_pw: 1.0 / pw as f64,
-            hscale: 0.0,
-            least: 0.0,
+            least: [0; 2],
             state: vec![[0; 2]; n],
             touched: Vec::new(),
             touched_limit: TOUCHED_SLACK,
@@ -151,6 +172,7 @@ impl DStar {
             mark_epoch: 0,
             mark: vec![0; n],
             restart: true,
+            canonical: false,
             fresh_expanded: 0,
             skip: 0,
             backoff: 1,
@@ -158,22 +180,22 @@ impl DStar {
     }
 
     #[inline]
-    fn g(&self, i: usize) -> f64 {
-        f64::from_bits(self.state[i][0] ^ NO_BITS)
+    fn g(&self, i: usize) -> u64 {
+        self.state[i][0] ^ NO_BITS
     }
 
     #[inline]
-    fn rhs(&self, i: usize) -> f64 {
-        f64::from_bits(self.state[i][1] ^ NO_BITS)
+    fn rhs(&self, i: usize) -> u64 {
+        self.state[i][1] ^ NO_BITS
     }
 
     #[inline]
-    fn set(&mut self, i: usize, k: usize, v: f64) {
+    fn set(&mut self, i: usize, k: usize, v: u64) {
         let c = &mut self.state[i];
         if *c == [0, 0] {
             self.touched.push(i as u32);
         }
-        c[k] = v.to_bits() ^ NO_BITS;
+        c[k] = v ^ NO_BITS;
     }
 
     /// Rids the list of touched cells of repeats and of cells back to no value, once it
@@ -192,37 +214,40 @@ impl DStar {
     }
 
     #[inline]
-    fn set_g(&mut self, i: usize, v: f64) {
+    fn set_g(&mut self, i: usize, v: u64) {
         self.set(i, 0, v);
     }
 
     #[inline]
-    fn set_rhs(&mut self, i: usize, v: f64) {
+    fn set_rhs(&mut self, i: usize, v: u64) {
         self.set(i, 1, v);
     }
 
     /// A padded cell's (row, column), exactly: `(i + ½)/pw` is at least `½/pw` from an
     /// integer, far beyond the product's rounding for any grid that fits in memory.
     #[inline]
-    fn row_col(&self, pw: usize, i: usize) -> (f64, f64) {
-        let r = ((i as f64 + 0.5) * self.inv_pw).floor();
-        (r, i as f64 - r * pw as f64)
+    fn row_col(&self, pw: usize, i: usize) -> (u64, u64) {
+        let r = ((i as f64 + 0.5) * self.inv_pw) as usize;
+        (r as u64, (i - r * pw) as u64)
     }
 
     /// The search's key of padded cell `i`: its rhs (never above its g) plus the
-    /// heuristic from the start, as the bits of a non-negative f64.
+    /// heuristic from the start.
     #[inline]
     fn key(&self, pw: usize, i: usize) -> u64 {
         let (r, c) = self.row_col(pw, i);
-        (self.rhs(i) + self.h(r - self.start_rc.0, c - self.start_rc.1)).to_bits()
+        self.rhs(i) + self.h(r, c)
     }
 
-    /// The heuristic of a cell `dr` rows and `dc` columns from the start: the octile
-    /// distance times the heuristic's cost per cell.
+    /// The heuristic of the cell at row `r`, column `c` (padded): the octile distance to
+    /// the start in the least steps.
     #[inline]
-    fn h(&self, dr: f64, dc: f64) -> f64 {
-        let (a, b) = (dr.abs(), dc.abs());
-        (a.max(b) + (std::f64::consts::SQRT_2 - 1.0) * a.min(b)) * self.hscale
+    fn h(&self, r: u64, c: u64) -> u64 {
+        Planner::octile(
+            self.least,
+            r.abs_diff(self.start_rc.0),
+            c.abs_diff(self.start_rc.1),
+        )
     }
 
     /// Moves the start (the heuristic's origin) to padded `s`.
@@ -242,9 +267,9 @@ impl DStar {
         self.pending.clear();
         self.goal = goal;
         self.set_start(p.pw, start);
-        self.set_least(p, p.min_weight);
+        self.least = p.least;
         self.restart = false;
-        self.set_rhs(goal, 0.0);
+        self.set_rhs(goal, 0);
         self.open.push(goal as u32);
     }
 
@@ -254,26 +279,14 @@ impl DStar {
     /// yet consistent, so a smaller (still consistent) heuristic only lets the search
     /// expand cells it left for later, before it stops.
     fn lower_heuristic(&mut self, p: &Planner) {
-        if p.min_weight < self.least {
-            self.set_least(p, p.min_weight);
-        }
-    }
-
-    /// The heuristic for a least weight `least`: octile cells × `least` × the resolution,
-    /// less [`HEURISTIC_SLACK`] (none where that is not finite).
-    fn set_least(&mut self, p: &Planner, least: f64) {
-        self.least = least;
-        self.hscale = least * p.spec.resolution() * (1.0 - HEURISTIC_SLACK);
-        if !self.hscale.is_finite() {
-            self.hscale = 0.0;
-        }
+        self.least = [self.least[0].min(p.least[0]), self.least[1].min(p.least[1])];
     }
 
     /// `min_j step(i, j) + g(j)`.
-    fn best_rhs(&self, p: &Planner, i: usize) -> f64 {
+    fn best_rhs(&self, p: &Planner, i: usize) -> u64 {
         let mut best = NO_VALUE;
         p.for_each_step(i, |j, step, _| {
-            let v = step + self.g(j);
+            let v = step.saturating_add(self.g(j));
             if v < best {
                 best = v;
             }
@@ -325,12 +338,12 @@ impl DStar {
         let mut moved: Vec<usize> = Vec::with_capacity(pending.len());
         for &(x, old) in &pending {
             let x = x as usize;
-            let flip = old.is_finite() != p.weights[x].is_finite();
+            let flip = (old != super::BLOCKED_HALVES) != p.passable(x);
             // A cell whose rhs is infinite has no neighbour with a cost to the goal that
             // it may step to (every rhs is the one-step lookahead of the g-values), and a
             // change of its weight alone keeps it so; a change of passability changes which
             // steps are allowed, and recomputes the cells around it.
-            if (flip || self.rhs(x).is_finite()) && self.mark(x) {
+            if (flip || self.rhs(x) != NO_VALUE) && self.mark(x) {
                 whole.push(x);
             }
             if flip {
@@ -342,22 +355,22 @@ impl DStar {
                 }
             }
         }
-        let res = p.spec.resolution();
         for &(x, old) in &pending {
             let x = x as usize;
-            let (wx, gx) = (p.weights[x], self.g(x));
-            if !gx.is_finite() || !wx.is_finite() {
+            let gx = self.g(x);
+            if gx == NO_VALUE || !p.passable(x) {
                 // No step into x is anyone's best while x has no cost to the goal; a cell
                 // blocked now has its neighbours recomputed whole.
                 continue;
             }
-            // The step u → x costs what x → u does, bit for bit (passability, so the corner
-            // rule, is unchanged here).
-            p.for_each_move(x, |_, u, new_step, d| {
+            // The step u → x costs what x → u does (passability, so the corner rule, is
+            // unchanged here).
+            p.for_each_move(x, |k, u, new_step, _| {
                 if self.mark[u] == self.mark_epoch || u == self.goal {
                     return;
                 }
-                let old_step = super::step_cost(d, res, p.weights[u], old);
+                let half = usize::from(k >= 4);
+                let old_step = u64::from(p.halves[u][half]) + u64::from(old[half]);
                 let ru = self.rhs(u);
                 if new_step < old_step {
                     let v = new_step + gx;
@@ -398,14 +411,14 @@ impl DStar {
             withdrawn += 1;
             self.set_g(u, NO_VALUE);
             moved.push(u);
-            let mut via: [(usize, f64); 8] = [(0, 0.0); 8];
+            let mut via: [(usize, u64); 8] = [(0, 0); 8];
             let mut n = 0;
             p.for_each_step(u, |v, step, _| {
                 via[n] = (v, step);
                 n += 1;
             });
             for &(v, step) in &via[..n] {
-                if v != goal && self.rhs(v) == step + gu {
+                if v != goal && self.rhs(v) == step.saturating_add(gu) {
                     let r = self.best_rhs(p, v);
                     self.set_rhs(v, r);
                     moved.push(v);
@@ -429,12 +442,13 @@ impl DStar {
 
     /// The search: A* backwards from the goal, resumed from the open list. Every
     /// inconsistency left is `g > rhs` (the repair withdrew the rest), so every expansion
-    /// lowers g to rhs and the keys pop in order (the heuristic is consistent): the radix
-    /// heap that `Planner::route` uses. It stops once the least key reaches the start's
-    /// rhs: every cell on an optimal route, and every neighbour tying with one, has a key
-    /// strictly below it (the heuristic's slack), so it was expanded. What is left goes
-    /// back to the open list.
-    fn search(&mut self, p: &Planner) -> usize {
+    /// lowers g to rhs and the keys pop in order (the heuristic is consistent, the keys
+    /// integers): the radix heap that `Planner::route` uses. With `ties` (a search from
+    /// scratch) it stops once the least key passes the start's rhs, so every cell on an
+    /// optimal route was expanded and the canonical route can be read; without (a repair),
+    /// once the start is consistent and no key below its rhs is left, keys equal to it
+    /// popping last in first out. What is left goes back to the open list.
+    fn search(&mut self, p: &Planner, ties: bool) -> usize {
         let pw = p.pw;
         let (s, goal) = (self.start, self.goal);
         let mut heap = RadixHeap::new();
@@ -442,7 +456,7 @@ impl DStar {
         for &u in &open {
             let u = u as usize;
             if self.g(u) > self.rhs(u) {
-                heap.push_clamped(self.key(pw, u), u as u32);
+                heap.push(self.key(pw, u), u as u32);
             }
         }
         let mut expanded = 0;
@@ -453,15 +467,15 @@ impl DStar {
                 // Expanded already.
                 continue;
             }
-            if k1 >= self.rhs(s).to_bits() {
-                heap.push_clamped(k1, u as u32);
+            let rs = self.rhs(s);
+            if k1 > rs || (!ties && k1 == rs && self.g(s) == rs) {
+                heap.push(k1, u as u32);
                 break;
             }
             expanded += 1;
             self.set_g(u, ru);
             // The neighbours' heuristics from u's row and column (the key is rhs + h).
             let (r, c) = self.row_col(pw, u);
-            let (dr0, dc0) = (r - self.start_rc.0, c - self.start_rc.1);
             p.for_each_move(u, |k, v, step, _| {
                 if v == goal {
                     return;
@@ -470,8 +484,11 @@ impl DStar {
                 if nv < self.rhs(v) {
                     self.set_rhs(v, nv);
                     let (dr, dc) = MOVES[k];
-                    let h = self.h(dr0 + dr as f64, dc0 + dc as f64);
-                    heap.push_clamped((nv + h).to_bits(), v as u32);
+                    let h = self.h(
+                        r.wrapping_add_signed(dr as i64),
+                        c.wrapping_add_signed(dc as i64),
+                    );
+                    heap.push(nv + h, v as u32);
                 }
             });
         }
@@ -502,28 +519,30 @@ impl Planner {
         params: super::PlanParams,
         cells: &[u32],
     ) {
+        // The rule at the planner's own unit, so that old and new halves compare.
+        let rule = super::StepUnits::with_unit(self.spec.resolution(), params, self.unit);
         let w = self.spec.width();
-        let mut least = f64::INFINITY;
+        let mut least = self.least;
         let mut changed = Vec::with_capacity(cells.len());
         for &i in cells {
             let (r, c) = (i as usize / w, i as usize % w);
-            let k = params.weight(costs.get(r, c)).unwrap_or(f64::INFINITY);
+            let k = rule.halves[costs.get(r, c) as usize];
             let pi = (r + 1) * self.pw + c + 1;
-            let old = self.weights[pi];
+            let old = self.halves[pi];
             if old != k {
-                self.weights[pi] = k;
-                least = least.min(k);
+                self.halves[pi] = k;
+                least = [least[0].min(k[0]), least[1].min(k[1])];
                 changed.push((pi as u32, old));
             }
         }
-        self.min_weight = self.min_weight.min(least);
+        self.least = least;
         self.note_changes(&changed);
     }
 
-    /// Records padded cells whose weight changed, with their old weights, for the
+    /// Records padded cells whose cost changed, with their old half steps, for the
     /// incremental search.
-    fn note_changes(&mut self, changed: &[(u32, f64)]) {
-        let limit = (RESTART_FRACTION * self.weights.len() as f64) as usize;
+    fn note_changes(&mut self, changed: &[(u32, [u32; 2])]) {
+        let limit = (RESTART_FRACTION * self.halves.len() as f64) as usize;
         let Some(d) = self.dstar.as_mut() else {
             return;
         };
@@ -541,8 +560,9 @@ impl Planner {
     }
 
     /// The least-cost route from `start` to `goal`, repairing the last search where the
-    /// goal is the same (see the module docs): equal to [`Planner::route_from_goal`], cost
-    /// and cells, bit for bit.
+    /// goal is the same (see the module docs). Its cost equals [`Planner::route_from_goal`]'s
+    /// exactly (the same units); a search from scratch returns its route too, cell for
+    /// cell, and a repair any route of that cost.
     ///
     /// # Example
     ///
@@ -567,9 +587,9 @@ impl Planner {
     /// let repaired = planner.replan((0, 0), (0, 5)).unwrap();
     /// assert_eq!(repaired.work.changed, Some(3));
     /// assert!(repaired.cells.contains(&(3, 3)));
-    /// // The same as Dijkstra from the goal on the new map, from scratch.
+    /// // The same cost as Dijkstra from the goal on the new map, from scratch, to the unit.
     /// let fresh = Planner::new(&map, params).unwrap().route_from_goal((0, 0), (0, 5)).unwrap();
-    /// assert_eq!((repaired.cost, &repaired.cells), (fresh.cost, &fresh.cells));
+    /// assert_eq!(repaired.units, fresh.units);
     /// ```
     pub fn replan(&mut self, start: Cell, goal: Cell) -> Result<Route> {
         self.check_cell(start, Endpoint::Start)?;
@@ -579,7 +599,7 @@ impl Planner {
             Some(d) => d,
             None => {
                 // The search's state: g and rhs (16 bytes) and a mark (4) a cell.
-                let n = self.weights.len();
+                let n = self.halves.len();
                 crate::memory::check(
                     format!(
                         "the incremental planner's search on a {} grid",
@@ -599,8 +619,9 @@ impl Planner {
             d.skip = d.skip.saturating_sub(1);
             d.begin(self, s, g);
             work.fresh = true;
-            work.expanded = d.search(self);
+            work.expanded = d.search(self, true);
             d.fresh_expanded = work.expanded;
+            d.canonical = true;
         } else {
             if d.start != s {
                 d.set_start(self.pw, s);
@@ -608,7 +629,8 @@ impl Planner {
             d.lower_heuristic(self);
             let (changed, withdrawn) = d.apply_changes(self);
             work.changed = changed;
-            work.expanded = withdrawn + d.search(self);
+            d.canonical &= changed == 0;
+            work.expanded = withdrawn + d.search(self, d.canonical);
             // A withdrawn cell costs about what an expansion does, and is expanded again;
             // a changed cell, the recomputation of its rhs.
             if changed > 0 {
@@ -650,31 +672,31 @@ impl Planner {
         &self,
         s: usize,
         g: usize,
-        value: impl Fn(usize) -> f64,
+        value: impl Fn(usize) -> u64,
         work: RepairWork,
     ) -> Option<Result<Route>> {
         let best = |i: usize| {
             let mut best = (NO_VALUE, usize::MAX, 0.0);
             self.for_each_step(i, |j, step, d| {
-                let v = step + value(j);
+                let v = step.saturating_add(value(j));
                 if v < best.0 {
                     best = (v, j, d);
                 }
             });
             best
         };
-        let cost = if s == g { 0.0 } else { best(s).0 };
-        if !cost.is_finite() {
+        let units = if s == g { 0 } else { best(s).0 };
+        if units == NO_VALUE {
             return None;
         }
         let mut cells = vec![self.unpad(s)];
         let mut length = 0.0;
         let mut i = s;
-        let mut budget = self.weights.len();
+        let mut budget = self.halves.len();
         while i != g {
             let (v, j, d) = best(i);
             budget -= 1;
-            if !v.is_finite() || budget == 0 {
+            if v == NO_VALUE || budget == 0 {
                 return Some(Err(Error::Numerical(format!(
                     "the route from {:?} lost its way at cell {:?}",
                     self.unpad(s),
@@ -687,7 +709,8 @@ impl Planner {
         }
         Some(Ok(Route {
             cells,
-            cost,
+            units,
+            cost: self.to_cost(units),
             length: length * self.spec.resolution(),
             work: super::PlanWork {
                 expanded: Some(work.expanded),
@@ -711,8 +734,8 @@ mod tests {
         let rounds = TOUCHED_SLACK / 100 + 2;
         for round in 0..rounds {
             for i in 0..100 {
-                d.set_rhs(i, 1.0 + i as f64);
-                d.set_g(i, 2.0);
+                d.set_rhs(i, 1 + i as u64);
+                d.set_g(i, 2);
                 if round + 1 < rounds || i >= 50 {
                     d.set_rhs(i, NO_VALUE);
                     d.set_g(i, NO_VALUE);
@@ -725,12 +748,12 @@ mod tests {
         assert_eq!(d.touched_limit, 100 + TOUCHED_SLACK);
         assert_eq!(
             (d.g(7), d.rhs(7), d.g(70), d.rhs(70)),
-            (2.0, 8.0, NO_VALUE, NO_VALUE)
+            (2, 8, NO_VALUE, NO_VALUE)
         );
         // Below the limit nothing is done.
-        d.set_rhs(500, 3.0);
+        d.set_rhs(500, 3);
         d.set_rhs(500, NO_VALUE);
-        d.set_rhs(500, 4.0);
+        d.set_rhs(500, 4);
         d.compact();
         assert_eq!(d.touched.len(), 52);
         // A new search clears every listed cell: the state is all zeros again.
@@ -741,6 +764,6 @@ mod tests {
         assert_eq!(d.touched, vec![2 * pw as u32 + 2]);
         let nonzero: Vec<usize> = (0..n).filter(|&i| d.state[i] != [0, 0]).collect();
         assert_eq!(nonzero, vec![2 * pw + 2]);
-        assert_eq!(d.rhs(2 * pw + 2), 0.0);
+        assert_eq!(d.rhs(2 * pw + 2), 0);
     }
 }
