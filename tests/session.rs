@@ -248,7 +248,8 @@ fn incremental_within_the_bound_compact_1000_answers() {
 }
 
 /// The time kernels: Gaussian (re-predicted as the time moves), exponential (the Markov
-/// shortcut), each with answers retiring by age; equal to the batch at the same time.
+/// shortcut), each with answers retiring by age, and a time moved back that brings
+/// retired answers into the window again; equal to the batch at the same time.
 #[test]
 fn incremental_equals_batch_in_time_with_retirement() {
     let occ = yard(40, 0.5);
@@ -264,9 +265,11 @@ fn incremental_equals_batch_in_time_with_retirement() {
             ..LayerSpec::new("crowd", hyper)
         };
         let mut s = drive(&occ, Box::new(CpuBackend), spec, &obs, 7);
-        // Also a plan at a later time than the newest answer.
+        // Also a plan at a later time than the newest answer, and one five minutes back,
+        // where answers retired long ago are in the window again.
         let later = s.at() + 30.0;
-        for at in [s.at(), later] {
+        let earlier = s.at() - 300.0;
+        for at in [s.at(), later, earlier] {
             s.set_time(Some(at)).unwrap();
             let layer = s.layer(0).unwrap();
             let (bm, bv, bc, used) = batch(&occ, hyper, PredictMode::Exact, &obs, at);

@@ -47,6 +47,7 @@ use crate::kernel::TimeKernel;
 use crate::observation::Observation;
 use crate::plan::{self, Cell, PlanParams, Route};
 use crate::{Endpoint, Error, GridSpec, PlanFailure, Result, render};
+use std::collections::{BTreeMap, VecDeque};
 use std::path::Path;
 use std::time::Instant;
 
@@ -275,8 +276,10 @@ enum Source {
         answers: Vec<Observation>,
         model: Option<GpModel>,
         report: Option<LayerReport>,
-        /// The answers (indices into `answers`) the model is fitted to, in order.
-        fitted: Vec<usize>,
+        /// The answers the model is fitted to, against the time window.
+        fitted: Window,
+        /// The crowd/free answers among `answers` (the rest are `unknown`).
+        known: usize,
         /// How many of `answers` the model and the layer have taken in.
         incorporated: usize,
     },
@@ -455,7 +458,8 @@ impl Session {
                 answers: Vec::new(),
                 model: None,
                 report: None,
-                fitted: Vec::new(),
+                fitted: Window::default(),
+                known: 0,
                 incorporated: 0,
             },
             data: None,
@@ -586,12 +590,18 @@ impl Session {
             }
         }
         let accepted = answers.len();
+        let new_known = answers.iter().filter(|a| a.label.value().is_some()).count();
         if let Some(t) = answers.iter().filter_map(|a| a.t).reduce(f64::max) {
             self.newest = Some(self.newest.map_or(t, |n| n.max(t)));
         }
         let held = match &mut self.layers[layer].source {
-            Source::Gp { answers: held, .. } => {
+            Source::Gp {
+                answers: held,
+                known,
+                ..
+            } => {
                 held.extend(answers);
+                *known += new_known;
                 held.len()
             }
             Source::Fixed { .. } => unreachable!("check_answer refuses given layers"),
@@ -676,6 +686,7 @@ impl Session {
             answers,
             fitted,
             incorporated,
+            known,
             ..
         } = &mut l.source
         else {
@@ -685,7 +696,9 @@ impl Session {
         };
         let keep = answers.len().saturating_sub(count);
         answers.truncate(keep);
-        let taken_in = *incorporated > keep || fitted.iter().any(|&i| i >= keep);
+        *known = answers.iter().filter(|a| a.label.value().is_some()).count();
+        // The fitted indices rise: the last is the newest fitted.
+        let taken_in = *incorporated > keep || fitted.fitted.back().is_some_and(|&i| i >= keep);
         l.pending = true;
         if taken_in {
             self.reset_layer(layer);
@@ -834,6 +847,7 @@ impl Session {
                 report,
                 fitted,
                 incorporated,
+                known,
             } = &mut l.source
             else {
                 continue;
@@ -842,6 +856,7 @@ impl Session {
                 let mut state = GpState {
                     model,
                     fitted,
+                    known: *known,
                     incorporated,
                     data: &mut l.data,
                     data_at: &mut l.data_at,
@@ -1251,10 +1266,133 @@ enum Reads<'a> {
     Both(Option<&'a [f64]>, f64),
 }
 
+/// A GP layer's account of its answers against the time window, kept as answers come and
+/// retire so that an update costs what enters and leaves, not a walk of every answer held:
+/// the answers the model is fitted to (indices, in order: a queue, retired from the front,
+/// extended at the back), the least and greatest time among them (monotone deques), and the
+/// times of the crowd/free answers taken in but not fitted (retired, or outside the window
+/// when they came), to see whether a new time brings one back.
+#[derive(Debug, Default)]
+struct Window {
+    fitted: VecDeque<usize>,
+    /// (index, t) candidates for the least time of `fitted`, times rising front to back.
+    lows: VecDeque<(usize, f64)>,
+    /// (index, t) candidates for the greatest, times falling front to back.
+    highs: VecDeque<(usize, f64)>,
+    /// Times of the answers outside the model, as ordered keys ([`time_key`]), counted.
+    outside: BTreeMap<i64, usize>,
+}
+
+/// An f64 as an i64 that orders as the f64 does (finite values).
+fn time_key(t: f64) -> i64 {
+    let b = t.to_bits() as i64;
+    b ^ (((b >> 63) as u64) >> 1) as i64
+}
+
+/// [`time_key`] undone (the map is its own inverse).
+fn key_time(k: i64) -> f64 {
+    f64::from_bits((k ^ (((k >> 63) as u64) >> 1) as i64) as u64)
+}
+
+impl Window {
+    fn clear(&mut self) {
+        *self = Window::default();
+    }
+
+    fn len(&self) -> usize {
+        self.fitted.len()
+    }
+
+    /// Fits `i` (time `t`, `None` under the static kernel) after the others.
+    fn push(&mut self, i: usize, t: Option<f64>) {
+        self.fitted.push_back(i);
+        if let Some(t) = t {
+            while self.lows.back().is_some_and(|l| l.1 >= t) {
+                self.lows.pop_back();
+            }
+            self.lows.push_back((i, t));
+            while self.highs.back().is_some_and(|h| h.1 <= t) {
+                self.highs.pop_back();
+            }
+            self.highs.push_back((i, t));
+        }
+    }
+
+    /// Retires the oldest fitted answer (its time `t` then counted outside).
+    fn pop_front(&mut self, t: Option<f64>) -> Option<usize> {
+        let i = self.fitted.pop_front()?;
+        if self.lows.front().is_some_and(|l| l.0 == i) {
+            self.lows.pop_front();
+        }
+        if self.highs.front().is_some_and(|h| h.0 == i) {
+            self.highs.pop_front();
+        }
+        self.exclude(t);
+        Some(i)
+    }
+
+    /// Counts a crowd/free answer outside the model.
+    fn exclude(&mut self, t: Option<f64>) {
+        if let Some(t) = t {
+            *self.outside.entry(time_key(t)).or_default() += 1;
+        }
+    }
+
+    /// The least and greatest time of the fitted answers after the first `k` (whose
+    /// indices are below `fitted[k]`): `None` where none is timed.
+    fn span_after(&self, k: usize) -> Option<(f64, f64)> {
+        let first = *self.fitted.get(k)?;
+        let lo = self.lows.iter().find(|l| l.0 >= first)?.1;
+        let hi = self.highs.iter().find(|h| h.0 >= first)?.1;
+        Some((lo, hi))
+    }
+
+    /// The newest time of the fitted answers (−∞ for none).
+    fn newest(&self) -> f64 {
+        self.highs.front().map_or(f64::NEG_INFINITY, |h| h.1)
+    }
+
+    /// Whether an answer outside the model lies in the window at `at`.
+    fn outside_in_window(&self, hyper: &GpHyper, at: f64) -> bool {
+        if self.outside.is_empty() {
+            return false;
+        }
+        let r = hyper.window_radius();
+        if !r.is_finite() {
+            return true;
+        }
+        // A little wider than the window, then each candidate by the rule itself.
+        let slack = 1e-9 * (r + at.abs()) + 1e-9;
+        let (lo, hi) = (time_key(at - r - slack), time_key(at + r + slack));
+        self.outside
+            .range(lo..=hi)
+            .any(|(&k, _)| hyper.in_window(at, key_time(k)))
+    }
+
+    /// The window a batch fit takes: `idx` fitted, every other crowd/free answer outside.
+    fn reset(&mut self, idx: &[usize], answers: &[Observation], timed: bool) {
+        self.clear();
+        let mut next = idx.iter().peekable();
+        for (i, a) in answers.iter().enumerate() {
+            if a.label.value().is_none() {
+                continue;
+            }
+            let t = if timed { a.t } else { None };
+            if next.peek() == Some(&&i) {
+                next.next();
+                self.push(i, t);
+            } else {
+                self.exclude(t);
+            }
+        }
+    }
+}
+
 /// A GP layer's fit and prediction, borrowed from the session to bring up to date.
 struct GpState<'a> {
     model: &'a mut Option<GpModel>,
-    fitted: &'a mut Vec<usize>,
+    fitted: &'a mut Window,
+    known: usize,
     incorporated: &'a mut usize,
     data: &'a mut Option<LayerData>,
     data_at: &'a mut f64,
@@ -1299,8 +1437,13 @@ impl LayerReport {
     }
 }
 
-fn new_report(ls: &LayerSpec, answers: &[Observation], hyper: GpHyper, at: f64) -> LayerReport {
-    let known = answers.iter().filter(|a| a.label.value().is_some()).count();
+fn new_report(
+    ls: &LayerSpec,
+    answers: &[Observation],
+    known: usize,
+    hyper: GpHyper,
+    at: f64,
+) -> LayerReport {
     LayerReport {
         name: ls.name.clone(),
         answers: answers.len(),
@@ -1367,29 +1510,44 @@ impl GpState<'_> {
             return Ok(None);
         };
         let hyper = model.hyper();
-        let want = window_indices(&hyper, answers, at);
+        // The batch's answers must be ours less the k oldest, then new ones in order: the
+        // k oldest out of the window, the rest of ours in it (their least and greatest
+        // time are), none of those outside the model back in it, and the new answers in
+        // it. Each found from what enters and leaves, not from every answer held.
+        let timed = hyper.time_kernel.is_timed();
+        let t_of = |i: usize| answers[i].t.unwrap_or(f64::NAN);
+        let w = &*self.fitted;
+        let k = w
+            .fitted
+            .iter()
+            .take_while(|&&i| !hyper.in_window(at, t_of(i)))
+            .count();
+        let kept = w.len() - k;
+        if kept == 0 {
+            return Ok(None);
+        }
+        if timed
+            && let Some((lo, hi)) = w.span_after(k)
+            && !(hyper.in_window(at, lo) && hyper.in_window(at, hi))
+        {
+            return Ok(None);
+        }
+        if w.outside_in_window(&hyper, at) {
+            return Ok(None);
+        }
+        let (entering, left_out): (Vec<usize>, Vec<usize>) = (*self.incorporated..answers.len())
+            .filter(|&i| answers[i].label.value().is_some())
+            .partition(|&i| hyper.in_window(at, t_of(i)));
+        let window_len = kept + entering.len();
         if !model.is_local()
             && ls
                 .method
-                .is_local_above(want.len(), ls.mode, ls.fit_hyper, local_above(backend))
+                .is_local_above(window_len, ls.mode, ls.fit_hyper, local_above(backend))
         {
             // Past the dense model's reach: fitted again, local, and grown from there.
             return Ok(None);
         }
-        let old = self.fitted.len();
-        // The batch's answers must be ours less the k oldest, then new ones in order.
-        let k = match want.first() {
-            Some(first) => self.fitted.iter().position(|i| i == first).unwrap_or(old),
-            None => return Ok(None),
-        };
-        let kept = old - k;
-        if kept == 0
-            || want.len() < kept
-            || want[..kept] != self.fitted[k..]
-            || want[kept..].iter().any(|&i| i < *self.incorporated)
-        {
-            return Ok(None);
-        }
+        let time = |i: usize| if timed { answers[i].t } else { None };
         let t_fit = Instant::now();
         let mut t_predict = 0.0;
         let mut change = Refuse::Nothing;
@@ -1415,12 +1573,14 @@ impl GpState<'_> {
         if k > 0 {
             redo = redo.max(predict_again);
         }
-        self.fitted.drain(..k);
-        let newest_fitted = self
-            .fitted
-            .iter()
-            .filter_map(|&i| answers[i].t)
-            .fold(f64::NEG_INFINITY, f64::max);
+        for _ in 0..k {
+            let i = self.fitted.fitted.front().copied();
+            self.fitted.pop_front(i.and_then(time));
+        }
+        for &i in &left_out {
+            self.fitted.exclude(time(i));
+        }
+        let newest_fitted = self.fitted.newest();
         model.set_at(at)?;
         if hyper.time_kernel.is_timed() && *self.data_at != at && k == 0 {
             let markov = hyper.time_kernel == TimeKernel::Exponential
@@ -1434,7 +1594,7 @@ impl GpState<'_> {
             }
             t_predict += t.elapsed().as_secs_f64() * 1e3;
         }
-        for &i in &want[kept..] {
+        for &i in &entering {
             let a = &answers[i];
             let target = a.label.value().unwrap_or(0.0);
             let ext = match model.extend([a.x, a.y], a.t.unwrap_or(f64::NAN), target, a.weight) {
@@ -1442,7 +1602,7 @@ impl GpState<'_> {
                 Err(Error::Numerical(_)) => return Ok(None),
                 Err(e) => return Err(e),
             };
-            self.fitted.push(i);
+            self.fitted.push(i, time(i));
             if redo == Redo::Nothing && data.variance_stale() {
                 // An update in place needs the variance it updates.
                 redo = predict_again;
@@ -1497,9 +1657,9 @@ impl GpState<'_> {
         }
         *self.data_at = at;
         *self.incorporated = answers.len();
-        let mut report = new_report(ls, answers, hyper, at);
+        let mut report = new_report(ls, answers, self.known, hyper, at);
         report.used = self.fitted.len();
-        report.retired = answers.iter().filter(|a| a.label.value().is_some()).count() - want.len();
+        report.retired = self.known - self.fitted.len();
         report.retire_bound = retire_bound;
         report.describe(model, data, ls.mode)?;
         report.fit_ms = fit_ms;
@@ -1532,9 +1692,9 @@ impl GpState<'_> {
             let chosen: Vec<Observation> = idx.iter().map(|&i| answers[i].clone()).collect();
             Ok((idx, TrainingSet::from_observations(&chosen)?))
         };
-        let known = answers.iter().filter(|a| a.label.value().is_some()).count();
+        let known = self.known;
         let (idx, window) = pick(&ls.hyper)?;
-        let mut report = new_report(ls, answers, ls.hyper, at);
+        let mut report = new_report(ls, answers, known, ls.hyper, at);
         report.retired = known - idx.len();
         *self.data_at = at;
         *self.incorporated = answers.len();
@@ -1546,7 +1706,9 @@ impl GpState<'_> {
                 &vec![h.signal_var; grid.cells()],
             )?);
             *self.model = None;
-            self.fitted.clear();
+            // Every crowd/free answer is outside the (empty) model.
+            self.fitted
+                .reset(&[], answers, ls.hyper.time_kernel.is_timed());
             return Ok((Refuse::All, report));
         }
         let (hyper, evaluations) = if ls.fit_hyper {
@@ -1583,7 +1745,8 @@ impl GpState<'_> {
         report.describe(&model, &data, ls.mode)?;
         *self.data = Some(data);
         *self.model = Some(model);
-        *self.fitted = idx;
+        self.fitted
+            .reset(&idx, answers, hyper.time_kernel.is_timed());
         Ok((Refuse::All, report))
     }
 }
@@ -1594,3 +1757,71 @@ const _: () = {
     const fn send<T: Send>() {}
     send::<Session>();
 };
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The window's account against a walk of the answers: the span of the fitted times
+    /// after any prefix, the newest, and whether an answer outside the model is back in
+    /// the window, as the answers come and the oldest retire.
+    #[test]
+    fn the_window_account_agrees_with_a_walk_of_the_answers() {
+        for (a, b) in [
+            (-3.5, -1.0),
+            (-0.0, 0.0),
+            (0.0, 1e-300),
+            (2.0, 1e9),
+            (-1e9, 3.0),
+        ] {
+            assert!(time_key(a) <= time_key(b), "{a} {b}");
+            assert_eq!(key_time(time_key(a)), a);
+        }
+        let hyper = GpHyper {
+            time_kernel: TimeKernel::Gaussian,
+            time_scale: 10.0,
+            ..GpHyper::default()
+        };
+        let r = hyper.window_radius();
+        assert!(
+            hyper.in_window(0.0, r * (1.0 - 1e-12)) && !hyper.in_window(0.0, r * (1.0 + 1e-12))
+        );
+        // Times that wander (several robots' clocks), fitted in order, the oldest retired.
+        let times: Vec<f64> = (0..200)
+            .map(|i| 3.0 * i as f64 + 17.0 * ((i * 7) % 5) as f64)
+            .collect();
+        let mut w = Window::default();
+        let mut outside = Vec::new();
+        for (i, &t) in times.iter().enumerate() {
+            w.push(i, Some(t));
+            if w.len() > 30 {
+                let j = w.fitted[0];
+                w.pop_front(Some(times[j]));
+                outside.push(times[j]);
+            }
+            for k in [0, 3, 10] {
+                let rest: Vec<f64> = w.fitted.iter().skip(k).map(|&j| times[j]).collect();
+                let want = (!rest.is_empty()).then(|| {
+                    (
+                        rest.iter().copied().fold(f64::INFINITY, f64::min),
+                        rest.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+                    )
+                });
+                assert_eq!(w.span_after(k), want, "answer {i}, after {k}");
+            }
+            let fitted: Vec<f64> = w.fitted.iter().map(|&j| times[j]).collect();
+            assert_eq!(
+                w.newest(),
+                fitted.iter().copied().fold(f64::NEG_INFINITY, f64::max)
+            );
+            for at in [t, t - 100.0, t - 40.0, t + 50.0] {
+                let walked = outside.iter().any(|&u| hyper.in_window(at, u));
+                assert_eq!(
+                    w.outside_in_window(&hyper, at),
+                    walked,
+                    "answer {i} at {at}"
+                );
+            }
+        }
+    }
+}

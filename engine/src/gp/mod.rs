@@ -189,6 +189,17 @@ impl GpHyper {
         !self.time_kernel.is_timed() || self.time_factor(at - t) >= RETIRE_WEIGHT
     }
 
+    /// How far an answer's time may lie from the prediction time and stay in the window
+    /// ([`GpHyper::in_window`] holds within it, the factor falling with `|dt|`): infinite
+    /// for the static kernel.
+    pub fn window_radius(&self) -> f64 {
+        match self.time_kernel {
+            TimeKernel::Static => f64::INFINITY,
+            TimeKernel::Gaussian => self.time_scale * (-2.0 * RETIRE_WEIGHT.ln()).sqrt(),
+            TimeKernel::Exponential => -self.time_scale * RETIRE_WEIGHT.ln(),
+        }
+    }
+
     /// The time factor `kt(dt)` (1 for the static kernel).
     #[inline]
     pub fn time_factor(&self, dt: f64) -> f64 {
@@ -741,7 +752,10 @@ impl GpModel {
             )));
         }
         self.at = t;
-        self.time_weights = time_weights(&self.hyper, self.data.times(), t);
+        // The static kernel's weights are all 1 whatever the time: no walk of the answers.
+        if self.hyper.time_kernel.is_timed() || self.time_weights.len() != self.data.len() {
+            self.time_weights = time_weights(&self.hyper, self.data.times(), t);
+        }
         Ok(())
     }
 
