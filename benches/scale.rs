@@ -29,6 +29,14 @@
 //! the rows (a vector's doubling shows as a step; the slope amortises it).
 //! `AMG_SCALE_METHOD=local` (or `dense`) fixes the layer's method.
 //!
+//! **Feed** (`AMG_SCALE_FEED=CELLS:CHUNK:N/N/...`, none by default; issue 38's fixed-density
+//! rows are `16384:5000:1000/10000/100000`): one session on the free CELLS² street grid,
+//! static kernel, fed the answers in chunks of CHUNK (`observe` then `update_layers`, as
+//! `amg live` admits them) up to each N, and at each N the live answers one by one, each →
+//! route; a row per N (the feed's time since the last row, the answer → route and its split,
+//! the heap held), then the heap's slope per answer, and the same answers fitted and
+//! predicted in one batch (`amg map`'s work) for the feed's time beside it.
+//!
 //! Run: `cargo bench --bench scale` (the default cases, ~15 min on the 2-core machine);
 //! `AMG_SCALE=CELLS:ANSWERS:KERNEL,...` picks cases (KERNEL `static` or `gaussian`), e.g.
 //! `AMG_SCALE=4096:20000:static`; `AMG_SCALE=` (empty) runs the live cases alone.
@@ -222,10 +230,7 @@ fn live(spec: &str) {
         "| cells | answers | kernel | answer → route, median (p90) | fit | predict | fuse | plan | largest local solve | method | resident memory | heap held | heap gained a live answer |"
     );
     println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|");
-    let fed: usize = std::env::var("AMG_SCALE_LIVE_ANSWERS")
-        .ok()
-        .map(|v| v.parse().expect("AMG_SCALE_LIVE_ANSWERS: a count"))
-        .unwrap_or(30);
+    let fed = live_answers();
     for case in spec.split(',').filter(|c| !c.trim().is_empty()) {
         let f: Vec<&str> = case.trim().split(':').collect();
         let cells: usize = f[0].parse().expect("CELLS:N/N/...[:KERNEL]");
@@ -330,18 +335,124 @@ fn grow(spec: &str) {
         }
     }
     if rows.len() >= 2 {
-        let m = rows.len() as f64;
-        let (sx, sy) = rows.iter().fold((0.0, 0.0), |(a, b), r| (a + r.0, b + r.1));
-        let (mx, my) = (sx / m, sy / m);
-        let (sxy, sxx) = rows.iter().fold((0.0, 0.0), |(a, b), r| {
-            (a + (r.0 - mx) * (r.1 - my), b + (r.0 - mx) * (r.0 - mx))
-        });
         println!(
             "heap slope over the rows: {:.0} bytes an answer (least squares over {} rows)",
-            sxy / sxx,
+            slope(&rows),
             rows.len()
         );
     }
+}
+
+/// The fixed-density live rows (issue 38; `AMG_SCALE_FEED=CELLS:CHUNK:N/N/...`, none by
+/// default): one session on the free CELLS² street grid, static kernel, fed the answers in
+/// chunks of CHUNK (each `observe` then `update_layers`, as `amg live` takes them) up to
+/// each N, and at each N `AMG_SCALE_LIVE_ANSWERS` answers one by one, each → route (the
+/// same start and goal); then a new session given all the answers held in one `observe`
+/// (what `amg map` fits and predicts) for the feed's time beside it, and the heap's slope
+/// per answer over the rows.
+fn feed(spec: &str) {
+    let f: Vec<&str> = spec.split(':').collect();
+    let [cells, chunk, counts] = f[..] else {
+        panic!("AMG_SCALE_FEED: CELLS:CHUNK:N/N/...");
+    };
+    let cells: usize = cells.trim().parse().expect("AMG_SCALE_FEED: CELLS");
+    let chunk: usize = chunk.trim().parse().expect("AMG_SCALE_FEED: CHUNK");
+    let counts: Vec<usize> = counts
+        .split('/')
+        .map(|n| n.trim().parse().expect("AMG_SCALE_FEED: N"))
+        .collect();
+    let fed = live_answers();
+    let most = counts.iter().copied().max().unwrap_or(0) + fed * counts.len();
+    let (obs, occ, start, goal) = live_map(cells, most, false);
+    let mut s =
+        Session::new(&occ, SessionParams::default(), Box::new(CpuBackend)).expect("session");
+    let layer = s.add_gp_layer(LayerSpec::new("crowd", hyper_for(false)));
+    println!(
+        "| cells | answers held | fed since the last row (chunks of {chunk}) | answer → route, median (p90) | fit | predict | fuse | plan | method | heap held | resident memory |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|---|---|");
+    let (mut held, mut feeding) = (0usize, 0.0f64);
+    let mut rows: Vec<(f64, f64)> = Vec::new();
+    let mut planned = false;
+    for n in counts {
+        let t = Instant::now();
+        let mut chunks = 0;
+        while held < n {
+            let next = (held + chunk).min(n);
+            s.observe(layer, obs[held..next].to_vec()).expect("answers");
+            s.update_layers(None).expect("update");
+            held = next;
+            chunks += 1;
+        }
+        let fed_s = t.elapsed().as_secs_f64();
+        feeding += fed_s;
+        if !planned {
+            let t = Instant::now();
+            s.plan(start, goal).expect("first route");
+            println!(
+                "feed {cells}²: the first plan {:.1} s",
+                t.elapsed().as_secs_f64()
+            );
+            planned = true;
+        }
+        let mut samples = Samples::default();
+        for a in &obs[held..held + fed] {
+            samples.answer(&mut s, layer, a, start, goal);
+        }
+        held += fed;
+        let heap_held = heap() as f64;
+        rows.push((held as f64, heap_held));
+        println!(
+            "| {cells}² | {held} | {fed_s:.1} s ({chunks}) | {} | {} | {:.1} MiB | {:.2} GiB |",
+            samples.cells(),
+            s.last_report().layers[0].method,
+            heap_held / (1u64 << 20) as f64,
+            rss() as f64 / (1u64 << 30) as f64,
+        );
+    }
+    drop(s);
+    println!("feed {cells}²: {feeding:.1} s feeding, the measured answers' own time aside");
+    println!(
+        "heap slope: {:.0} bytes an answer over {} rows",
+        slope(&rows),
+        rows.len()
+    );
+    // The same answers in one batch, as `amg map` fits and predicts them.
+    let t = Instant::now();
+    let mut b =
+        Session::new(&occ, SessionParams::default(), Box::new(CpuBackend)).expect("session");
+    let layer = b.add_gp_layer(LayerSpec::new("crowd", hyper_for(false)));
+    b.observe(layer, obs[..held].to_vec()).expect("answers");
+    b.update_layers(None).expect("update");
+    let batch = t.elapsed().as_secs_f64();
+    println!(
+        "feed {cells}²: {held} answers in one batch {batch:.1} s (fit {:.1} s, predict {:.1} s); fed in chunks / batch {:.2}",
+        b.last_report().layers[0].fit_ms / 1e3,
+        b.last_report().layers[0].predict_ms / 1e3,
+        feeding / batch
+    );
+}
+
+/// The least-squares slope of `(x, y)` rows (0 with fewer than two).
+fn slope(rows: &[(f64, f64)]) -> f64 {
+    if rows.len() < 2 {
+        return 0.0;
+    }
+    let m = rows.len() as f64;
+    let (sx, sy) = rows.iter().fold((0.0, 0.0), |(a, b), r| (a + r.0, b + r.1));
+    let (mx, my) = (sx / m, sy / m);
+    let (sxy, sxx) = rows.iter().fold((0.0, 0.0), |(a, b), r| {
+        (a + (r.0 - mx) * (r.1 - my), b + (r.0 - mx) * (r.0 - mx))
+    });
+    sxy / sxx
+}
+
+/// Answers timed one by one at each row (`AMG_SCALE_LIVE_ANSWERS`, default 30).
+fn live_answers() -> usize {
+    std::env::var("AMG_SCALE_LIVE_ANSWERS")
+        .ok()
+        .map(|v| v.parse().expect("AMG_SCALE_LIVE_ANSWERS: a count"))
+        .unwrap_or(30)
 }
 
 fn reset_peak() {
@@ -434,5 +545,8 @@ fn main() {
     live(&std::env::var("AMG_SCALE_LIVE").unwrap_or_else(|_| "4096:1000/4000/10000".to_string()));
     if let Ok(g) = std::env::var("AMG_SCALE_GROW") {
         grow(&g);
+    }
+    if let Ok(f) = std::env::var("AMG_SCALE_FEED") {
+        feed(&f);
     }
 }
