@@ -468,7 +468,11 @@ impl Live {
         let start = point(param(params, "start")?, "start")?;
         let goal = point(param(params, "goal")?, "goal")?;
         let t = optional_time(params, "t")?;
-        self.session.set_time(t).map_err(engine_error)?;
+        // `t` is finite here: the session refuses it only beyond its time-jump limit.
+        self.session.set_time(t).map_err(|e| match e {
+            Error::InvalidArgument(m) => RpcError::new(code::TIME_JUMP, m),
+            e => engine_error(e),
+        })?;
         let report = self.session.update(None).map_err(engine_error)?.clone();
         let t1 = Instant::now();
         let route = self.session.plan(start, goal).map_err(engine_error)?;

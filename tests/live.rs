@@ -486,6 +486,18 @@ fn a_stamp_far_from_the_clock_is_refused_unless_meant() {
         live.ok("observe", json!({ "answers": [next_day] }))["answers"],
         11
     );
+    // A plan's time is held to the same limit, the clock left where it was; its route's
+    // cost comes with the planner's integer.
+    let (start, goal) = ([2.0, 2.0], [38.0, 2.0]);
+    live.fails(
+        "plan",
+        json!({ "start": start, "goal": goal, "t": t9 * 1e9 }),
+        1006,
+        &["ahead of", "604800 s a stamp may jump"],
+    );
+    let p = live.ok("plan", json!({ "start": start, "goal": goal }));
+    assert_eq!(p["t"], t9 + 86_400.0);
+    assert!(p["units"].as_u64().is_some_and(|u| u > 0), "{p}");
     // Meant: taken, and the clock moves there.
     let far = json!({ "x": 6.0, "y": 5.0, "label": "free", "t": 1e12 });
     live.fails(
