@@ -154,10 +154,8 @@ fn stream_answers(
             } else {
                 [across, along]
             };
-            let crowd =
-                ((p[0] - 0.3 * side).powi(2) + (p[1] - 0.5 * side).powi(2)).sqrt() < 0.08 * side;
             let wrong = uniform() < 0.05;
-            let mut o = Observation::new(p[0], p[1], f64::from(crowd != wrong));
+            let mut o = Observation::new(p[0], p[1], f64::from(common::in_crowd(p, side) != wrong));
             o.t = Some(3.0 * i as f64);
             o
         })

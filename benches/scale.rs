@@ -324,13 +324,7 @@ fn grow(spec: &str) {
                 // The first row holds what the batch fit let go of at the first answer.
                 rows.push((n as f64, held));
             }
-            println!(
-                "| {cells}² | {n} | {} | {} | {:.1} MiB | {:.2} GiB |",
-                samples.cells(),
-                s.last_report().layers[0].method,
-                held / (1u64 << 20) as f64,
-                rss() as f64 / (1u64 << 30) as f64,
-            );
+            println!("| {cells}² | {n} | {} |", row_tail(&mut samples, &s, held));
             samples = Samples::default();
         }
     }
@@ -403,11 +397,8 @@ fn feed(spec: &str) {
         let heap_held = heap() as f64;
         rows.push((held as f64, heap_held));
         println!(
-            "| {cells}² | {held} | {fed_s:.1} s ({chunks}) | {} | {} | {:.1} MiB | {:.2} GiB |",
-            samples.cells(),
-            s.last_report().layers[0].method,
-            heap_held / (1u64 << 20) as f64,
-            rss() as f64 / (1u64 << 30) as f64,
+            "| {cells}² | {held} | {fed_s:.1} s ({chunks}) | {} |",
+            row_tail(&mut samples, &s, heap_held)
         );
     }
     drop(s);
@@ -431,6 +422,18 @@ fn feed(spec: &str) {
         b.last_report().layers[0].predict_ms / 1e3,
         feeding / batch
     );
+}
+
+/// A grow or feed row's last cells: the answers' times (see [`Samples::cells`]), the layer's
+/// method, the heap held (`held` bytes) and the resident memory.
+fn row_tail(samples: &mut Samples, s: &Session, held: f64) -> String {
+    format!(
+        "{} | {} | {:.1} MiB | {:.2} GiB",
+        samples.cells(),
+        s.last_report().layers[0].method,
+        held / (1u64 << 20) as f64,
+        rss() as f64 / (1u64 << 30) as f64,
+    )
 }
 
 /// The least-squares slope of `(x, y)` rows (0 with fewer than two).

@@ -30,12 +30,17 @@ pub(crate) fn campus(n: usize, res: f64) -> (OccupancyGrid, Vec<([f64; 2], bool)
             2 => [z - t, 0.5 * side - 2.0],
             _ => [0.5 * side - 2.0, z - t],
         };
-        let crowd =
-            ((p[0] - 0.3 * side).powi(2) + (p[1] - 0.5 * side).powi(2)).sqrt() < 0.08 * side;
-        points.push((p, crowd));
+        points.push((p, in_crowd(p, side)));
         d += 3.0;
     }
     (occ, points)
+}
+
+/// Whether point `p` of the campus of side `side` metres lies in its crowd: a disc of radius
+/// 0.08 of the side, 0.3 of the way along the east–west avenue.
+#[allow(dead_code, reason = "each bench uses what it needs")]
+pub(crate) fn in_crowd(p: [f64; 2], side: f64) -> bool {
+    ((p[0] - 0.3 * side).powi(2) + (p[1] - 0.5 * side).powi(2)).sqrt() < 0.08 * side
 }
 
 /// Opens any adapter (software ones included) for a bench group's GPU rows, printing which,

@@ -569,16 +569,10 @@ impl Session {
         let mut newest = self.time_jump_limit.and_then(|_| self.newest());
         for (index, a) in answers.iter().enumerate() {
             let mut rejection = self.check_answer(layer, a)?;
-            if let (None, Some(limit), Some(t)) = (rejection, self.time_jump_limit, a.t) {
-                match newest {
-                    Some(n) if (t - n).abs() > limit => {
-                        rejection = Some(Rejection::TimeJump {
-                            t,
-                            newest: n,
-                            limit,
-                        });
-                    }
-                    _ => newest = Some(newest.map_or(t, |n| n.max(t))),
+            if let (None, Some(_), Some(t)) = (rejection, self.time_jump_limit, a.t) {
+                rejection = time_jump(t, newest, self.time_jump_limit);
+                if rejection.is_none() {
+                    newest = Some(newest.map_or(t, |n| n.max(t)));
                 }
             }
             if let Some(rejection) = rejection {
@@ -590,7 +584,7 @@ impl Session {
             }
         }
         let accepted = answers.len();
-        let new_known = answers.iter().filter(|a| a.label.value().is_some()).count();
+        let new_known = known_count(&answers);
         if let Some(t) = answers.iter().filter_map(|a| a.t).reduce(f64::max) {
             self.newest = Some(self.newest.map_or(t, |n| n.max(t)));
         }
@@ -696,7 +690,7 @@ impl Session {
         };
         let keep = answers.len().saturating_sub(count);
         answers.truncate(keep);
-        *known = answers.iter().filter(|a| a.label.value().is_some()).count();
+        *known = known_count(answers);
         // The fitted indices rise: the last is the newest fitted.
         let taken_in = *incorporated > keep || fitted.fitted.back().is_some_and(|&i| i >= keep);
         l.pending = true;
@@ -748,14 +742,11 @@ impl Session {
                 "the prediction time must be finite, got {t}"
             )));
         }
-        if let (Some(t), Some(limit), Some(newest)) = (t, self.time_jump_limit, self.newest)
-            && (t - newest).abs() > limit
+        if let Some(t) = t
+            && let Some(jump) = time_jump(t, self.newest, self.time_jump_limit)
         {
             return Err(Error::InvalidArgument(format!(
-                "the time t = {t} s is {} s {} the newest answer's ({newest} s): more than the \
-                 {limit} s a stamp may jump (nanoseconds read as seconds, or another clock?)",
-                (t - newest).abs(),
-                if t > newest { "ahead of" } else { "behind" }
+                "the prediction time asked for {jump}"
             )));
         }
         if t == self.at {
@@ -1266,6 +1257,17 @@ enum Reads<'a> {
     Both(Option<&'a [f64]>, f64),
 }
 
+/// The crowd/free answers among `answers` (the rest are `unknown`).
+fn known_count(answers: &[Observation]) -> usize {
+    answers.iter().filter(|a| a.label.value().is_some()).count()
+}
+
+/// Time `t`'s jump from the `newest` answer's beyond `limit`, where both are set.
+fn time_jump(t: f64, newest: Option<f64>, limit: Option<f64>) -> Option<Rejection> {
+    let (newest, limit) = (newest?, limit?);
+    ((t - newest).abs() > limit).then_some(Rejection::TimeJump { t, newest, limit })
+}
+
 /// A GP layer's account of its answers against the time window, kept as answers come and
 /// retire so that an update costs what enters and leaves, not a walk of every answer held:
 /// the answers the model is fitted to (indices, in order: a queue, retired from the front,
@@ -1283,15 +1285,20 @@ struct Window {
     outside: BTreeMap<i64, usize>,
 }
 
-/// An f64 as an i64 that orders as the f64 does (finite values).
-fn time_key(t: f64) -> i64 {
-    let b = t.to_bits() as i64;
+/// An f64's bits as an i64 that orders as the f64 does (finite values): the bits of a
+/// negative value but its sign flipped. Its own inverse.
+fn order_bits(b: i64) -> i64 {
     b ^ (((b >> 63) as u64) >> 1) as i64
 }
 
-/// [`time_key`] undone (the map is its own inverse).
+/// An f64 as an i64 that orders as the f64 does.
+fn time_key(t: f64) -> i64 {
+    order_bits(t.to_bits() as i64)
+}
+
+/// [`time_key`] undone.
 fn key_time(k: i64) -> f64 {
-    f64::from_bits((k ^ (((k >> 63) as u64) >> 1) as i64) as u64)
+    f64::from_bits(order_bits(k) as u64)
 }
 
 impl Window {
@@ -1318,8 +1325,9 @@ impl Window {
         }
     }
 
-    /// Retires the oldest fitted answer (its time `t` then counted outside).
-    fn pop_front(&mut self, t: Option<f64>) -> Option<usize> {
+    /// Retires the oldest fitted answer, its time (`time` of its index) then counted
+    /// outside.
+    fn pop_front(&mut self, time: impl Fn(usize) -> Option<f64>) -> Option<usize> {
         let i = self.fitted.pop_front()?;
         if self.lows.front().is_some_and(|l| l.0 == i) {
             self.lows.pop_front();
@@ -1327,7 +1335,7 @@ impl Window {
         if self.highs.front().is_some_and(|h| h.0 == i) {
             self.highs.pop_front();
         }
-        self.exclude(t);
+        self.exclude(time(i));
         Some(i)
     }
 
@@ -1574,8 +1582,7 @@ impl GpState<'_> {
             redo = redo.max(predict_again);
         }
         for _ in 0..k {
-            let i = self.fitted.fitted.front().copied();
-            self.fitted.pop_front(i.and_then(time));
+            self.fitted.pop_front(time);
         }
         for &i in &left_out {
             self.fitted.exclude(time(i));
@@ -1796,7 +1803,7 @@ mod tests {
             w.push(i, Some(t));
             if w.len() > 30 {
                 let j = w.fitted[0];
-                w.pop_front(Some(times[j]));
+                w.pop_front(|i| Some(times[i]));
                 outside.push(times[j]);
             }
             for k in [0, 3, 10] {

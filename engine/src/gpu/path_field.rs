@@ -261,17 +261,8 @@ impl Gpu {
         let tiles_x = w.div_ceil(TILE);
         let tiles = tiles_x * h.div_ceil(TILE);
         let rule = StepUnits::new(spec.resolution(), params)?;
-        let largest = (0..=255u8)
-            .filter_map(|c| rule.step(c, c, true))
-            .max()
-            .unwrap_or(1);
-        crate::plan::check_route_units(&spec, largest)?;
+        crate::plan::check_route_units(&spec, rule.largest_step())?;
         let unit = rule.unit();
-        let table = rule.device_table();
-        let mut half = [[0u32; 4]; 128];
-        for (k, v) in table.iter().enumerate() {
-            half[k / 4][k % 4] = *v;
-        }
         let fp = FieldParams {
             width: w as u32,
             height: h as u32,
@@ -283,7 +274,7 @@ impl Gpu {
             max_route: 0,
             band_cells: self.field_band_cells() as u32,
             pad: [0; 3],
-            half,
+            half: rule.device_table(),
         };
         if !self.fits_field(&spec) {
             return Err(Error::Gpu(format!(

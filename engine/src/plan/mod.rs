@@ -107,6 +107,19 @@ fn half_units(resolution: f64, w: f64, diagonal: bool, unit: f64) -> u32 {
     ((d * resolution * w * 0.5 / unit).round() as u32).max(1)
 }
 
+/// The halves (straight, diagonal) of a cell of traversal weight `w`.
+fn halves_of(resolution: f64, w: f64, unit: f64) -> [u32; 2] {
+    [
+        half_units(resolution, w, false, unit),
+        half_units(resolution, w, true, unit),
+    ]
+}
+
+/// The lesser of two cells' halves, each of its own.
+fn least_of(a: [u32; 2], b: [u32; 2]) -> [u32; 2] {
+    [a[0].min(b[0]), a[1].min(b[1])]
+}
+
 /// The half steps of a blocked cell.
 pub(crate) const BLOCKED_HALVES: [u32; 2] = [u32::MAX; 2];
 
@@ -138,10 +151,7 @@ impl StepUnits {
         let mut halves = [BLOCKED_HALVES; 256];
         for (c, h) in halves.iter_mut().enumerate() {
             if let Some(w) = params.weight(c as u8) {
-                *h = [
-                    half_units(resolution, w, false, unit),
-                    half_units(resolution, w, true, unit),
-                ];
+                *h = halves_of(resolution, w, unit);
             }
         }
         StepUnits { unit, halves }
@@ -166,13 +176,25 @@ impl StepUnits {
         Some(u64::from(ha[k]) + u64::from(hb[k]))
     }
 
-    /// The table as the device reads it: 256 straight halves, then 256 diagonal ones.
+    /// The dearest step the rule makes: a diagonal between two cells of the heaviest
+    /// passable cost (1 where nothing is passable).
+    pub fn largest_step(&self) -> u64 {
+        self.halves
+            .iter()
+            .filter(|h| **h != BLOCKED_HALVES)
+            .map(|h| 2 * u64::from(h[1]))
+            .max()
+            .unwrap_or(1)
+    }
+
+    /// The table as the device's uniform holds it: 256 straight halves, then 256 diagonal
+    /// ones, four to a 16-byte row.
     #[cfg(feature = "gpu")]
-    pub(crate) fn device_table(&self) -> [u32; 512] {
-        let mut t = [0u32; 512];
+    pub(crate) fn device_table(&self) -> [[u32; 4]; 128] {
+        let mut t = [[0u32; 4]; 128];
         for (c, h) in self.halves.iter().enumerate() {
-            t[c] = h[0];
-            t[256 + c] = h[1];
+            t[c / 4][c % 4] = h[0];
+            t[(256 + c) / 4][c % 4] = h[1];
         }
         t
     }
@@ -345,18 +367,11 @@ impl Planner {
             .iter()
             .map(|c| rule.halves[*c as usize])
             .collect();
-        let largest = rule
-            .halves
-            .iter()
-            .filter(|h| **h != BLOCKED_HALVES)
-            .map(|h| h[1])
-            .max()
-            .unwrap_or(1);
         Self::from_halves(
             *costs.spec(),
             halves,
             rule.unit,
-            largest,
+            rule.largest_step(),
             params.corner_cutting,
         )
     }
@@ -392,17 +407,14 @@ impl Planner {
             .iter()
             .map(|&k| {
                 if k.is_finite() {
-                    [
-                        half_units(res, k, false, unit),
-                        half_units(res, k, true, unit),
-                    ]
+                    halves_of(res, k, unit)
                 } else {
                     BLOCKED_HALVES
                 }
             })
             .collect();
         let largest = if heaviest > 0.0 {
-            half_units(res, heaviest, true, unit)
+            2 * u64::from(half_units(res, heaviest, true, unit))
         } else {
             1
         };
@@ -413,7 +425,7 @@ impl Planner {
         spec: GridSpec,
         halves: Vec<[u32; 2]>,
         unit: f64,
-        largest: u32,
+        largest_step: u64,
         corner_cutting: bool,
     ) -> Result<Self> {
         let (w, h) = (spec.width(), spec.height());
@@ -422,7 +434,7 @@ impl Planner {
                 "a {w}×{h} grid is too large to plan on"
             )));
         }
-        check_route_units(&spec, 2 * u64::from(largest))?;
+        check_route_units(&spec, largest_step)?;
         // The padded half steps; each kind of search checks its own buffers.
         crate::memory::check(
             format!("planning on a {w}×{h} grid"),
@@ -435,7 +447,7 @@ impl Planner {
             for c in 0..w {
                 let k = halves[r * w + c];
                 padded[(r + 1) * pw + c + 1] = k;
-                least = [least[0].min(k[0]), least[1].min(k[1])];
+                least = least_of(least, k);
             }
         }
         Ok(Planner {
@@ -850,6 +862,7 @@ mod tests {
         let params = PlanParams::default();
         let rule = StepUnits::new(0.1, params).unwrap();
         let dearest = rule.step(MAX_NON_OBSTACLE, MAX_NON_OBSTACLE, true).unwrap();
+        assert_eq!(rule.largest_step(), dearest);
         let lightest = rule.step(0, 0, false).unwrap();
         assert!(lightest >= 1 << 24, "{lightest}");
         assert!(dearest < 1 << 31, "{dearest}");

@@ -279,7 +279,7 @@ impl DStar {
     /// yet consistent, so a smaller (still consistent) heuristic only lets the search
     /// expand cells it left for later, before it stops.
     fn lower_heuristic(&mut self, p: &Planner) {
-        self.least = [self.least[0].min(p.least[0]), self.least[1].min(p.least[1])];
+        self.least = super::least_of(self.least, p.least);
     }
 
     /// `min_j step(i, j) + g(j)`.
@@ -531,7 +531,7 @@ impl Planner {
             let old = self.halves[pi];
             if old != k {
                 self.halves[pi] = k;
-                least = [least[0].min(k[0]), least[1].min(k[1])];
+                least = super::least_of(least, k);
                 changed.push((pi as u32, old));
             }
         }
