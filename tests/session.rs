@@ -247,6 +247,100 @@ fn incremental_within_the_bound_compact_1000_answers() {
     check_costs(&mut s, &bc, &bm, 3.0 * tau, "compact");
 }
 
+/// How far a chunk fitted as a batch may be from a batch fit of the same answers: the same
+/// fit and prediction, so rounding of the sums' order at most.
+const CHUNK_BATCH_TOL: f64 = 1e-12;
+
+/// A chunk of answers into a session's local layer (issue 38, item 5): one at least
+/// `gp::CHUNK_REFIT_MIN` strong and a `CHUNK_REFIT_SHARE`-th of the model enters as a
+/// block where the cost map reads the mean alone (risk 0: one local solve, the mean
+/// brought up where it moved; the cost map then as the batch's within the bound, and the
+/// layer, once read, the batch fit's), and as a batch fit where it reads the variance too
+/// (the layer then the batch's exactly); a small chunk grows the model answer by answer.
+#[test]
+fn a_large_chunk_enters_a_local_layer_as_a_block_or_a_batch_fit_and_a_small_one_grows_it() {
+    use amg_engine::gp::{CHUNK_REFIT_MIN, FitMethod, chunk_is_batch};
+    let occ = yard(256, 0.4);
+    let obs = answers(1201 + CHUNK_REFIT_MIN + 20, 102.4, 11);
+    let tau = 1e-6;
+    let hyper = GpHyper::default();
+    let mode = PredictMode::Compact { tolerance: tau };
+    let spec = LayerSpec {
+        mode,
+        method: FitMethod::Local,
+        ..LayerSpec::new("crowd", hyper)
+    };
+    let params = |risk: f64| SessionParams {
+        risk,
+        ..SessionParams::default()
+    };
+    let fresh = |n: usize, risk: f64| {
+        let mut b = Session::new(&occ, params(risk), Box::new(CpuBackend)).unwrap();
+        let l = b.add_gp_layer(spec.clone());
+        b.observe(l, obs[..n].to_vec()).unwrap();
+        b.update(None).unwrap();
+        b.layer(l).unwrap()
+    };
+    let (big, all) = (1201 + CHUNK_REFIT_MIN, 1201 + CHUNK_REFIT_MIN + 20);
+    assert!(chunk_is_batch(CHUNK_REFIT_MIN, big));
+    assert!(!chunk_is_batch(20, all));
+    for risk in [0.0, 0.5] {
+        let mut s = Session::new(&occ, params(risk), Box::new(CpuBackend)).unwrap();
+        let layer = s.add_gp_layer(spec.clone());
+        s.observe(layer, obs[..1200].to_vec()).unwrap();
+        s.update(None).unwrap();
+        // One answer grows the model in place, so that the chunk meets a grown model.
+        s.observe(layer, obs[1200..1201].to_vec()).unwrap();
+        s.update(None).unwrap();
+        // A grown model reports its last local solve; a batch fit has none.
+        let grown = |s: &Session| s.model(layer).unwrap().last_local_solve().is_some();
+        assert!(grown(&s));
+        s.observe(layer, obs[1201..big].to_vec()).unwrap();
+        let r = s.update(None).unwrap().layers[0].clone();
+        assert_eq!(r.method, FitMethod::Local);
+        if risk == 0.0 {
+            assert!(grown(&s), "risk 0: the chunk is a block of the grown model");
+            let (bm, _, bc, _) = batch(&occ, hyper, mode, &obs[..big], s.at());
+            check_costs(&mut s, &bc, &bm, 3.0 * tau, "a block of 512");
+        } else {
+            assert!(!grown(&s), "risk {risk}: the chunk is a batch fit");
+            assert_eq!(r.predicted_cells, occ.spec().cells() as u64);
+            let (live, b) = (s.layer(layer).unwrap(), fresh(big, risk));
+            let dm = max_abs_diff(&live.mean, &b.mean);
+            let dv = max_abs_diff(&live.variance, &b.variance);
+            println!("risk {risk}: a chunk of 512 vs its batch |Δμ| {dm:e} |Δσ²| {dv:e}");
+            assert!(
+                dm <= CHUNK_BATCH_TOL && dv <= CHUNK_BATCH_TOL,
+                "{dm:e} {dv:e}"
+            );
+        }
+        // Twenty more: grown in place, within the compact bound of the batch.
+        s.observe(layer, obs[big..all].to_vec()).unwrap();
+        s.update(None).unwrap();
+        assert!(grown(&s), "risk {risk}: twenty answers grow the model");
+        let (bm, _, bc, _) = batch_at_risk(&occ, hyper, mode, &obs[..all], s.at(), risk);
+        if risk == 0.0 {
+            // The variance left stale by the block, the twenty bring the mean alone.
+            check_costs(&mut s, &bc, &bm, 3.0 * tau, "twenty after the block");
+            // Read, the layer is predicted again: the batch local fit of every answer.
+            let (live, b) = (s.layer(layer).unwrap(), fresh(all, risk));
+            let dm = max_abs_diff(&live.mean, &b.mean);
+            let dv = max_abs_diff(&live.variance, &b.variance);
+            println!(
+                "risk 0: read after the block and twenty, vs their batch |Δμ| {dm:e} |Δσ²| {dv:e}"
+            );
+            assert!(
+                dm <= CHUNK_BATCH_TOL && dv <= CHUNK_BATCH_TOL,
+                "{dm:e} {dv:e}"
+            );
+        } else {
+            let dm = max_abs_diff(&s.layer(layer).unwrap().mean, &bm);
+            println!("risk {risk}: twenty grown, vs the batch |Δμ| {dm:e}");
+            assert!(dm <= 3.0 * tau, "risk {risk}: {dm:e}");
+        }
+    }
+}
+
 /// The time kernels: Gaussian (re-predicted as the time moves), exponential (the Markov
 /// shortcut), each with answers retiring by age, and a time moved back that brings
 /// retired answers into the window again; equal to the batch at the same time.

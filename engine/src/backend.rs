@@ -57,6 +57,13 @@ impl LayerData {
         }
     }
 
+    /// Whether an extension in place updates this layer's mean while its variance is
+    /// stale (a layer on the host: `HostLayer::try_extend`); elsewhere a stale layer is
+    /// predicted again first.
+    pub(crate) fn extends_stale_mean(&self) -> bool {
+        matches!(self.0, LayerRepr::Host(_))
+    }
+
     /// A local model's computed bounds `[|Δμ|, |Δσ²|]` against the exact GP.
     pub fn bounds(&self) -> Option<[f64; 2]> {
         match &self.0 {

@@ -1555,6 +1555,14 @@ impl GpState<'_> {
             // Past the dense model's reach: fitted again, local, and grown from there.
             return Ok(None);
         }
+        // A chunk as large as this enters as a block where the cost map reads the mean
+        // alone (one local solve, the mean brought up where it moved, the variance left
+        // stale), and is fitted with the rest otherwise: either costs less than answer by
+        // answer.
+        let block = model.is_local() && gp::chunk_is_batch(entering.len(), window_len);
+        if block && !matches!(reads, Reads::Mean(_)) {
+            return Ok(None);
+        }
         let time = |i: usize| if timed { answers[i].t } else { None };
         let t_fit = Instant::now();
         let mut t_predict = 0.0;
@@ -1601,7 +1609,26 @@ impl GpState<'_> {
             }
             t_predict += t.elapsed().as_secs_f64() * 1e3;
         }
-        for &i in &entering {
+        if block {
+            let chunk: Vec<([f64; 2], f64, f64, f64)> = entering
+                .iter()
+                .map(|&i| {
+                    let a = &answers[i];
+                    let target = a.label.value().unwrap_or(0.0);
+                    ([a.x, a.y], a.t.unwrap_or(f64::NAN), target, a.weight)
+                })
+                .collect();
+            match model.extend_block(&chunk) {
+                Ok(()) => {}
+                Err(Error::Numerical(_)) => return Ok(None),
+                Err(e) => return Err(e),
+            }
+            for &i in &entering {
+                self.fitted.push(i, time(i));
+            }
+            redo = redo.max(Redo::Mean);
+        }
+        for &i in entering.iter().filter(|_| !block) {
             let a = &answers[i];
             let target = a.label.value().unwrap_or(0.0);
             let ext = match model.extend([a.x, a.y], a.t.unwrap_or(f64::NAN), target, a.weight) {
@@ -1610,8 +1637,12 @@ impl GpState<'_> {
                 Err(e) => return Err(e),
             };
             self.fitted.push(i, time(i));
-            if redo == Redo::Nothing && data.variance_stale() {
-                // An update in place needs the variance it updates.
+            if redo == Redo::Nothing
+                && data.variance_stale()
+                && !(matches!(reads, Reads::Mean(_)) && data.extends_stale_mean())
+            {
+                // An update in place needs the variance it updates, unless the cost map
+                // reads the mean alone and the layer's mean can be updated by itself.
                 redo = predict_again;
             }
             if redo == Redo::Nothing {

@@ -19,6 +19,13 @@
 //! path's `α̃' = α̃₂ − (α̃₁/ẑ₁)·ẑ₂` with `ẑ ≈ Ã⁻¹e₁` solved the same way, and
 //! `r' = r₂ − (α̃₁/ẑ₁)·r_z,₂`.
 //!
+//! A **block** of answers (a chunk handed to a live session) borders `Ã` at once: each
+//! enters with α̃ 0 and its residual, then one solve `Ã δ = r_block` on the answers within a
+//! reach of the block's cells (grown until the ring's residual is below the target, as
+//! above) moves α̃ by δ, and `r' = r − Ãδ` exactly. The mean's bound is the same carried
+//! residual's; the variance is not followed (the layer's is left stale, and the mean
+//! brought up by the drift bound, `HostLayer::advance_mean`).
+//!
 //! The layer follows by the dense path's own update (`HostLayer`): the mean by
 //! `c·k̂_post`, the variance by `−k̂_post²/ŝ`, `k̂_post(q) = k*(q, new) − k*(q)ᵀb̂`, over the
 //! tiles that matter, within its budget τ a tile.
@@ -69,7 +76,7 @@ pub(crate) struct Growing {
     /// The id of data index 0 (answers retired so far).
     first: u64,
     /// `(y − m) − Ãα̃`, per answer.
-    residual: Vec<f64>,
+    residual: super::FrontVec<f64>,
     /// Σ over the lattice of ℓ cells of the dropped pairs' kernel, and of `e^{−gap²/ℓ²}`.
     lattice_e: f64,
     lattice_k: f64,
@@ -99,6 +106,14 @@ struct Local {
 /// A sparse vector over the data indices.
 type Sparse = Vec<(usize, f64)>;
 
+/// Where a local solve is centred: one answer's point, or the cells (of side the radius)
+/// of a block of answers.
+#[derive(Clone, Copy)]
+enum Around<'a> {
+    Point([f64; 2]),
+    Cells(&'a [(i64, i64)]),
+}
+
 fn cell_of(p: [f64; 2], side: f64) -> (i64, i64) {
     ((p[0] / side).floor() as i64, (p[1] / side).floor() as i64)
 }
@@ -120,7 +135,7 @@ impl Growing {
             fine: HashMap::new(),
             fine_max: 0,
             first: 0,
-            residual: Vec::with_capacity(n),
+            residual: super::FrontVec::with_capacity(n),
             lattice_e: 0.0,
             lattice_k: 0.0,
             variance_error: 0.0,
@@ -210,12 +225,55 @@ impl Growing {
         (r + e * a) / min_noise
     }
 
-    /// Builds `Ã_SS` over the answers within `reach` of `centre`.
+    /// The answers within `reach` of `around`: of a point, by distance; of a set of cells
+    /// (of side `radius`), every answer in a cell within `reach` of one of them (by cells).
+    fn ids_within(&self, data: &TrainingSet, around: Around<'_>, reach: f64) -> Vec<usize> {
+        let span = (reach / self.radius).ceil() as i64;
+        let mut ids = Vec::new();
+        match around {
+            Around::Point(centre) => {
+                let (cx, cy) = cell_of(centre, self.radius);
+                for dx in -span..=span {
+                    for dy in -span..=span {
+                        if let Some(v) = self.cells.get(&(cx + dx, cy + dy)) {
+                            for &id in v {
+                                let j = (id - self.first) as usize;
+                                let q = data.points()[j];
+                                if (q[0] - centre[0]).hypot(q[1] - centre[1]) <= reach {
+                                    ids.push(j);
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+            Around::Cells(cells) => {
+                let mut seen = std::collections::HashSet::new();
+                for &(cx, cy) in cells {
+                    for dx in -span..=span {
+                        for dy in -span..=span {
+                            let c = (cx + dx, cy + dy);
+                            if !seen.insert(c) {
+                                continue;
+                            }
+                            if let Some(v) = self.cells.get(&c) {
+                                ids.extend(v.iter().map(|&id| (id - self.first) as usize));
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        ids.sort_unstable();
+        ids
+    }
+
+    /// Builds `Ã_SS` over the answers within `reach` of `around`.
     fn local(
         &mut self,
         data: &TrainingSet,
         hyper: &GpHyper,
-        centre: [f64; 2],
+        around: Around<'_>,
         reach: f64,
     ) -> Local {
         let n = data.len();
@@ -223,23 +281,7 @@ impl Growing {
             self.slot.resize(n, u32::MAX);
         }
         let k = hyper.kernel();
-        let span = (reach / self.radius).ceil() as i64;
-        let (cx, cy) = cell_of(centre, self.radius);
-        let mut ids = Vec::new();
-        for dx in -span..=span {
-            for dy in -span..=span {
-                if let Some(v) = self.cells.get(&(cx + dx, cy + dy)) {
-                    for &id in v {
-                        let j = (id - self.first) as usize;
-                        let q = data.points()[j];
-                        if (q[0] - centre[0]).hypot(q[1] - centre[1]) <= reach {
-                            ids.push(j);
-                        }
-                    }
-                }
-            }
-        }
-        ids.sort_unstable();
+        let ids = self.ids_within(data, around, reach);
         for (s, &i) in ids.iter().enumerate() {
             self.slot[i] = s as u32;
         }
@@ -282,7 +324,7 @@ impl Growing {
         &mut self,
         data: &TrainingSet,
         hyper: &GpHyper,
-        centre: [f64; 2],
+        around: Around<'_>,
         rhs: &[(usize, f64)],
     ) -> (Sparse, Sparse) {
         let norm = rhs.iter().map(|(_, v)| v * v).sum::<f64>().sqrt();
@@ -300,7 +342,7 @@ impl Growing {
         let mut warm: HashMap<usize, f64> = HashMap::new();
         let mut iterations = 0;
         loop {
-            let sys = self.local(data, hyper, centre, reach);
+            let sys = self.local(data, hyper, around, reach);
             let m = sys.ids.len();
             let mut b_loc = vec![0.0; m];
             let mut x: Vec<f64> = sys
@@ -355,7 +397,7 @@ impl Growing {
     pub(crate) fn extend(
         &mut self,
         data: &mut TrainingSet,
-        alpha: &mut Vec<f64>,
+        alpha: &mut super::FrontVec<f64>,
         hyper: &GpHyper,
         point: [f64; 2],
         t: f64,
@@ -377,7 +419,7 @@ impl Growing {
             .collect();
         let noise = noise_term(hyper, weight);
         let a = hyper.signal_var + noise;
-        let (b, rb) = self.solve(data, hyper, point, &kv);
+        let (b, rb) = self.solve(data, hyper, Around::Point(point), &kv);
         // b over every answer (zero beyond the solve's): the layer's update takes it so.
         let mut dense_b = vec![0.0; n];
         for &(j, v) in &b {
@@ -415,12 +457,62 @@ impl Growing {
         Ok(Extension { b: dense_b, c, s })
     }
 
+    /// Borders the system with a block of answers at once (a chunk handed to a live
+    /// session), each `(point, time, target, weight)`: every one enters with α̃ 0 and its
+    /// residual `(y − m) − Σⱼ Ã_ij α̃ⱼ`; then one local solve `Ã δ = r_block` on the
+    /// answers within a reach of the block's cells (grown as one answer's solve is, until
+    /// the ring's residual is below the target) moves α̃ by δ, and the residual becomes
+    /// exactly `r − Ãδ`: the other answers' carried, plus what the solve left. The mean's
+    /// bound is the carried residual's, as for one answer; the variance is not followed
+    /// (the caller leaves the layer's variance stale, and a full prediction fits again).
+    pub(crate) fn extend_block(
+        &mut self,
+        data: &mut TrainingSet,
+        alpha: &mut super::FrontVec<f64>,
+        hyper: &GpHyper,
+        block: &[([f64; 2], f64, f64, f64)],
+    ) {
+        let n0 = data.len();
+        let k = hyper.kernel();
+        for (j, &(p, t, y, w)) in block.iter().enumerate() {
+            data.push(p, y, w, t);
+            alpha.push(0.0);
+            self.insert(p, self.first + (n0 + j) as u64, hyper.length_scale);
+        }
+        let mut near = Vec::new();
+        let mut rhs: Sparse = Vec::with_capacity(block.len());
+        let mut cells: Vec<(i64, i64)> = Vec::with_capacity(block.len());
+        for i in n0..data.len() {
+            let p = data.points()[i];
+            self.neighbours(data, p, i, &mut near);
+            let v = data.targets()[i]
+                - hyper.prior_mean
+                - near
+                    .iter()
+                    .map(|&j| data.kernel_between(&k, hyper, i, j) * alpha[j])
+                    .sum::<f64>();
+            self.residual.push(0.0);
+            rhs.push((i, v));
+            cells.push(cell_of(p, self.radius));
+        }
+        cells.sort_unstable();
+        cells.dedup();
+        let (delta, left) = self.solve(data, hyper, Around::Cells(&cells), &rhs);
+        for &(i, v) in &delta {
+            alpha[i] += v;
+        }
+        // r' = (r − r_block) + (r_block − Ãδ): the block's rows were r_block (zero above).
+        for &(i, v) in &left {
+            self.residual[i] += v;
+        }
+    }
+
     /// Retires the oldest answer (data index 0): returns `ẑ ≈ Ã⁻¹e₁` on its answers (for
     /// the caller's bound) after updating `alpha`, the residual and `data`.
     pub(crate) fn retire_oldest(
         &mut self,
         data: &mut TrainingSet,
-        alpha: &mut Vec<f64>,
+        alpha: &mut super::FrontVec<f64>,
         hyper: &GpHyper,
     ) -> Result<Vec<(usize, f64)>> {
         if data.len() < 2 {
@@ -429,7 +521,7 @@ impl Growing {
             ));
         }
         let p = data.points()[0];
-        let (z, rz) = self.solve(data, hyper, p, &[(0, 1.0)]);
+        let (z, rz) = self.solve(data, hyper, Around::Point(p), &[(0, 1.0)]);
         let z0 = z
             .iter()
             .find(|(i, _)| *i == 0)
@@ -449,8 +541,8 @@ impl Growing {
                 self.residual[i] -= f * v;
             }
         }
-        alpha.remove(0);
-        self.residual.remove(0);
+        alpha.remove_first();
+        self.residual.remove_first();
         if let Some(v) = self.cells.get_mut(&cell_of(p, self.radius)) {
             v.retain(|&id| id != self.first);
         }
@@ -611,6 +703,21 @@ mod tests {
         .unwrap()
     }
 
+    /// The local model of `data` less its last `grow` answers (default hyperparameters, τ
+    /// `tol`) and its layer on a 200×180 grid of 0.1 m cells at `window`.
+    fn fitted_but(
+        data: &TrainingSet,
+        grow: usize,
+        window: [f64; 2],
+        tol: f64,
+    ) -> (GridSpec, GpModel, HostLayer) {
+        let grid = GridSpec::new(200, 180, 0.1, window).unwrap();
+        let part = part(data, 0..data.len() - grow);
+        let model = GpModel::fit_local(&part, GpHyper::default(), tol).unwrap();
+        let layer = HostLayer::predict(&model, &grid, tol, None).unwrap();
+        (grid, model, layer)
+    }
+
     /// The product `Ã_SS x` split into runs (a system past [`super::PARALLEL_VALUES`])
     /// equals the truncated covariance written out pair by pair, to rounding.
     #[test]
@@ -618,7 +725,7 @@ mod tests {
         let data = streets(90.0, 11, 20, 18);
         let hyper = GpHyper::default();
         let mut g = super::Growing::new(&data, &hyper, &vec![0.0; data.len()]).unwrap();
-        let sys = g.local(&data, &hyper, [45.0, 45.0], 200.0);
+        let sys = g.local(&data, &hyper, super::Around::Point([45.0, 45.0]), 200.0);
         let m = sys.ids.len();
         assert!(
             sys.vals.len() >= super::PARALLEL_VALUES,
@@ -672,11 +779,8 @@ mod tests {
             let data = streets(side, passes, isolated, 7 + passes as u64);
             let n = data.len();
             let n0 = n - grow;
-            let hyper = GpHyper::default();
-            let tol = 1e-6;
-            let grid = GridSpec::new(200, 180, 0.1, window).unwrap();
-            let mut model = GpModel::fit_local(&part(&data, 0..n0), hyper, tol).unwrap();
-            let mut layer = HostLayer::predict(&model, &grid, tol, None).unwrap();
+            let (hyper, tol) = (GpHyper::default(), 1e-6);
+            let (grid, mut model, mut layer) = fitted_but(&data, grow, window, tol);
             let t = std::time::Instant::now();
             let (mut most, mut reach, mut iters) = (0usize, 0.0f64, 0usize);
             let mut fit_s = 0.0;
@@ -735,6 +839,53 @@ mod tests {
     /// Under the Gaussian time kernel (answers 3 s apart, ℓt 120 s): grown by 400 answers,
     /// the oldest retired as they leave the window, α̃ within its bound of the dense fit's
     /// α on the same answers.
+    /// A block of answers (a chunk) entering a grown local model at once: its mean, brought
+    /// up where it moved (`HostLayer::advance_mean`, no allowance: every tile an answer
+    /// reaches), is within the layer's bound of the exact GP's, the bound within 3τ, and
+    /// the block's local solve stays near it (its reach, metres, not the map's).
+    #[test]
+    fn a_block_of_answers_keeps_the_mean_within_its_bound_of_the_exact_gp() {
+        let (side, passes, isolated, window) = (300.0, 1, 200, [272.0, 272.0]);
+        let data = streets(side, passes, isolated, 8);
+        let n = data.len();
+        let grow = 600;
+        let n0 = n - grow;
+        let (hyper, tol) = (GpHyper::default(), 1e-6);
+        let (grid, mut model, mut layer) = fitted_but(&data, grow, window, tol);
+        // One answer first (a grown model), then the rest as one block.
+        let ext = model
+            .extend(data.points()[n0], f64::NAN, data.targets()[n0], 1.0)
+            .unwrap();
+        layer.try_extend(&model, &ext, &grid).unwrap().unwrap();
+        let block: Vec<([f64; 2], f64, f64, f64)> = (n0 + 1..n)
+            .map(|i| (data.points()[i], f64::NAN, data.targets()[i], 1.0))
+            .collect();
+        model.extend_block(&block).unwrap();
+        let (m, reach, iterations, rel) = model.last_local_solve().unwrap();
+        layer.advance_mean(&model, &grid, 0, None).unwrap();
+        assert!(layer.variance_stale());
+        let exact = GpModel::fit(&data, hyper).unwrap();
+        let e = exact
+            .predict_grid(&grid, PredictMode::Compact { tolerance: 1e-11 }, None)
+            .unwrap();
+        let l = &layer.layer;
+        let dm = worst(&l.mean, &e.mean);
+        let b = l.bounds.unwrap();
+        let da = worst(model.alpha(), exact.alpha());
+        println!(
+            "{n} answers, the last {} as a block: S {m} answers, reach {reach:.0} m, {iterations} iterations, relative residual {rel:.1e}; max |Δα| {da:.2e}; |Δμ| {dm:.2e} (bound {:.2e})",
+            grow - 1,
+            b[0]
+        );
+        assert!(b[0] <= 3.0 * tol, "mean bound {:e} above 3τ", b[0]);
+        assert!(dm <= b[0] + 1e-11, "|Δμ| {dm:e} above its bound {:e}", b[0]);
+        // The window holds answers: not a bound met by the prior.
+        assert!(e.mean.iter().any(|v| (v - hyper.prior_mean).abs() > 0.05));
+        // A dense model refuses a block.
+        let mut dense = GpModel::fit(&part(&data, 0..50), hyper).unwrap();
+        assert!(dense.extend_block(&block[..3]).is_err());
+    }
+
     #[test]
     fn a_grown_and_retired_local_model_keeps_its_bound() {
         let base = streets(150.0, 2, 0, 11);

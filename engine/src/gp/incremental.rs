@@ -170,6 +170,35 @@ impl GpModel {
         Ok(ext)
     }
 
+    /// Adds a block of answers to a local model at once (a chunk handed to a live session),
+    /// each `(point, time, target, weight)`: α̃ by one local solve over the answers near
+    /// the block ([`super::growing`]), its mean within the grown model's bound. The
+    /// variance is not followed: a layer updated from this model must leave its variance
+    /// stale (`Backend::predict_mean`). Fails on a dense model (extend it answer by answer)
+    /// and, under a time kernel, on an answer without a time.
+    pub fn extend_block(&mut self, block: &[([f64; 2], f64, f64, f64)]) -> Result<()> {
+        let h = self.hyper;
+        if self.local.is_none() {
+            return Err(Error::InvalidArgument(
+                "a block of answers extends a local model only".into(),
+            ));
+        }
+        if h.time_kernel.is_timed() && block.iter().any(|a| !a.1.is_finite()) {
+            return Err(Error::InvalidArgument(format!(
+                "an answer without time under the {} time kernel",
+                h.time_kernel
+            )));
+        }
+        self.start_growing()?;
+        let g = self.growing.as_mut().expect("made above");
+        g.extend_block(&mut self.data, &mut self.alpha, &h, block);
+        for &(_, t, _, w) in block {
+            self.min_noise = self.min_noise.min(noise_term(&h, w));
+            self.time_weights.push(h.time_factor(self.at - t));
+        }
+        Ok(())
+    }
+
     /// Removes the oldest answer (the first of the training set): from the dense model by
     /// a rank-one update of the factor, from a local one by [`super::growing`]. Returns the
     /// bound of [`GpModel::retire_bound`] on how far that moves the posterior (for a local
@@ -196,7 +225,7 @@ impl GpModel {
                 * z.iter()
                     .map(|(i, v)| v.abs() * self.time_weights[*i])
                     .sum::<f64>();
-            self.time_weights.remove(0);
+            self.time_weights.remove_first();
             return Ok([b * a0.abs() / z0, b * b / z0]);
         }
         let (bm, bv) = self.retire_bound(0);
@@ -239,7 +268,7 @@ impl GpModel {
         self.inverse.truncate(m, m);
         let a1 = self.alpha[0] / b11;
         let alpha: Vec<f64> = (1..n).map(|i| self.alpha[i] - a1 * b21[i - 1]).collect();
-        self.alpha = alpha;
+        self.alpha = alpha.into();
         self.log_det_half = (0..n - 1).map(|i| self.chol[(i, i)].ln()).sum();
         self.data.remove_first();
         self.min_noise = self

@@ -49,6 +49,7 @@
 //! is what makes it small. Batch and live sessions apply the same window, so they agree
 //! to rounding whatever the bound.
 
+mod front;
 pub mod growing;
 mod hyperfit;
 mod incremental;
@@ -70,6 +71,7 @@ use faer::linalg::cholesky::llt::factor as llt_factor;
 use faer::linalg::matmul::triangular::{self, BlockStructure};
 use faer::linalg::solvers::{DenseSolveCore, Llt, Solve};
 use faer::{Accum, Mat, Par, Side};
+use front::FrontVec;
 use rayon::prelude::*;
 
 /// The smallest diagonal noise term, relative to σf² (see the jitter policy above).
@@ -221,13 +223,13 @@ fn finite_or_nan(t: Option<f64>) -> f64 {
 /// Points, targets, weights and times to fit.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct TrainingSet {
-    points: Vec<[f64; 2]>,
-    targets: Vec<f64>,
-    weights: Vec<f64>,
+    points: FrontVec<[f64; 2]>,
+    targets: FrontVec<f64>,
+    weights: FrontVec<f64>,
     /// Seconds; NaN where an answer has no time (allowed under the static kernel only).
-    times: Vec<f64>,
+    times: FrontVec<f64>,
     /// The 1-based line each point was read from (0 when made in code), for errors.
-    lines: Vec<usize>,
+    lines: FrontVec<usize>,
 }
 
 impl TrainingSet {
@@ -266,11 +268,11 @@ impl TrainingSet {
         }
         let n = points.len();
         Ok(TrainingSet {
-            points,
-            targets,
-            weights,
-            times: vec![f64::NAN; n],
-            lines: vec![0; n],
+            points: points.into(),
+            targets: targets.into(),
+            weights: weights.into(),
+            times: vec![f64::NAN; n].into(),
+            lines: vec![0; n].into(),
         })
     }
 
@@ -295,7 +297,7 @@ impl TrainingSet {
                 times[i]
             )));
         }
-        set.times = times;
+        set.times = times.into();
         Ok(set)
     }
 
@@ -321,13 +323,13 @@ impl TrainingSet {
         self.lines.push(0);
     }
 
-    /// Removes the first point.
+    /// Removes the first point, in amortised O(1) ([`FrontVec`]).
     pub(crate) fn remove_first(&mut self) {
-        self.points.remove(0);
-        self.targets.remove(0);
-        self.weights.remove(0);
-        self.times.remove(0);
-        self.lines.remove(0);
+        self.points.remove_first();
+        self.targets.remove_first();
+        self.weights.remove_first();
+        self.times.remove_first();
+        self.lines.remove_first();
     }
 
     /// The times, seconds (NaN where an answer has none).
@@ -371,7 +373,7 @@ impl TrainingSet {
         let keep: Vec<usize> = (0..self.len())
             .filter(|&i| hyper.in_window(at, self.times[i]))
             .collect();
-        let pick = |v: &[f64]| keep.iter().map(|&i| v[i]).collect::<Vec<f64>>();
+        let pick = |v: &[f64]| keep.iter().map(|&i| v[i]).collect::<FrontVec<f64>>();
         let set = TrainingSet {
             points: keep.iter().map(|&i| self.points[i]).collect(),
             targets: pick(&self.targets),
@@ -468,7 +470,7 @@ fn factor(data: &TrainingSet, hyper: &GpHyper) -> Result<(Llt<f64>, f64)> {
 pub struct GpModel {
     hyper: GpHyper,
     data: TrainingSet,
-    alpha: Vec<f64>,
+    alpha: FrontVec<f64>,
     /// `(K + diag)⁻¹`, symmetric; the variance needs its blocks.
     inverse: Mat<f64>,
     /// L, the lower Cholesky factor of `K + diag`, for extending by one answer.
@@ -479,7 +481,7 @@ pub struct GpModel {
     /// T, the prediction time.
     at: f64,
     /// `wᵢ = kt(T − tᵢ)` for every point.
-    time_weights: Vec<f64>,
+    time_weights: FrontVec<f64>,
     /// The sparse solve of a local model ([`GpModel::fit_local`]); `None` for the exact
     /// dense model (then `inverse` and `chol` hold it).
     local: Option<std::sync::Arc<local::LocalFit>>,
@@ -542,6 +544,36 @@ pub const LOCAL_ABOVE: usize = 4096;
 /// `scale` bench's live rows on 4096²: at 1,000 answers 7.3 ms against 0.6 ms, at 4,000
 /// 78 ms against 4.5 ms).
 pub const SESSION_LOCAL_ABOVE: usize = 1024;
+
+/// A chunk of at least this many answers, and at least [`CHUNK_REFIT_SHARE`]⁻¹ of the
+/// model's answers after it, enters a session's grown local model at once rather than
+/// answer by answer (a local solve and a layer update each, 25–100 times an answer's share
+/// of a batch fit and prediction: 38 ms an answer at 10⁵ answers on 16384² against the
+/// batch's 0.39 ms). Where the cost map reads the mean alone (risk 0) it is a block
+/// ([`GpModel::extend_block`]: one local solve over the answers near the chunk, the mean
+/// brought up in the tiles where it moved, the variance left stale until it is read);
+/// where it reads the variance too, the layer is fitted again with every answer. Either
+/// way a survey handed to a live session in chunks costs about what fitting it does
+/// (the `scale` bench's feed rows); fewer answers stay answer by answer (a live answer, an
+/// `amg live` batch of held ones).
+pub const CHUNK_REFIT_MIN: usize = 512;
+
+/// See [`CHUNK_REFIT_MIN`]: a chunk of `m` answers into a model of `n` after it is fitted
+/// as a batch where `m · CHUNK_REFIT_SHARE ≥ n`.
+pub const CHUNK_REFIT_SHARE: usize = 32;
+
+/// Whether a chunk of `m` answers, leaving a grown local model `n` answers, enters it as a
+/// batch fit (see [`CHUNK_REFIT_MIN`]).
+///
+/// ```
+/// use amg_engine::gp::chunk_is_batch;
+/// assert!(chunk_is_batch(5_000, 100_000));
+/// assert!(!chunk_is_batch(1, 2_000));
+/// assert!(!chunk_is_batch(600, 40_000));
+/// ```
+pub fn chunk_is_batch(m: usize, n: usize) -> bool {
+    m >= CHUNK_REFIT_MIN && m.saturating_mul(CHUNK_REFIT_SHARE) >= n
+}
 
 impl FitMethod {
     /// Whether a fit of `n` answers with this method is local (the exact mode needs the
@@ -663,7 +695,7 @@ impl GpModel {
         Ok(GpModel {
             hyper,
             data: data.clone(),
-            alpha,
+            alpha: alpha.into(),
             inverse,
             chol,
             log_det_half,
@@ -694,7 +726,7 @@ impl GpModel {
         let mut model = GpModel {
             hyper,
             data: data.clone(),
-            alpha: vec![0.0; data.len()],
+            alpha: vec![0.0; data.len()].into(),
             inverse: Mat::new(),
             chol: Mat::new(),
             log_det_half: f64::NAN,
@@ -706,7 +738,7 @@ impl GpModel {
             growing: None,
         };
         let (alpha, fit) = local::fit(data, &hyper, &noise, min_noise, tolerance)?;
-        model.alpha = alpha;
+        model.alpha = alpha.into();
         model.local = Some(std::sync::Arc::new(fit));
         Ok(model)
     }
@@ -1514,7 +1546,7 @@ impl AxisTable {
 }
 
 /// `kt(at − tᵢ)` for every time.
-fn time_weights(hyper: &GpHyper, times: &[f64], at: f64) -> Vec<f64> {
+fn time_weights(hyper: &GpHyper, times: &[f64], at: f64) -> FrontVec<f64> {
     times.iter().map(|t| hyper.time_factor(at - t)).collect()
 }
 

@@ -537,7 +537,8 @@ impl HostLayer {
     }
 
     /// Applies the extension `ext` that `model` (already extended, at this layer's time)
-    /// has just made. Returns the windows of cells changed, `[row0, row1, col0, col1]`
+    /// has just made; to the mean alone where the variance is stale (a block's update,
+    /// [`HostLayer::advance_mean`], left it behind: what a cost map of risk 0 reads). Returns the windows of cells changed, `[row0, row1, col0, col1]`
     /// (end exclusive; one a run of 32×32 tiles), none when no cell changed; or `None`
     /// (the layer left to be made again) where a tile of a local model's layer would
     /// have to be predicted again: the selected inverse its
@@ -549,11 +550,7 @@ impl HostLayer {
         ext: &Extension,
         grid: &GridSpec,
     ) -> Result<Option<Vec<[usize; 4]>>> {
-        if self.variance_stale {
-            return Err(crate::Error::InvalidArgument(
-                "a layer whose variance is stale cannot be extended in place".into(),
-            ));
-        }
+        let follow_variance = !self.variance_stale;
         let h = model.hyper();
         let sf2 = h.signal_var;
         let k = h.kernel();
@@ -574,7 +571,7 @@ impl HostLayer {
             return Ok(None);
         }
         // The mean now follows the extended model (within the budgets charged above); the
-        // variance too, but not the variance's account.
+        // variance too where it is not stale, but not the variance's account.
         self.mean_drift.follow(model);
         self.var.forget();
         if let Some(g) = model.grown_bounds() {
@@ -645,7 +642,9 @@ impl HostLayer {
                                     let kp = kps[(rr, cc)];
                                     let cell = rr * gw + cols.start + cc;
                                     mband[cell] += c * kp;
-                                    vband[cell] = (vband[cell] - kp * kp / s).max(0.0);
+                                    if follow_variance {
+                                        vband[cell] = (vband[cell] - kp * kp / s).max(0.0);
+                                    }
                                 }
                             }
                         }
@@ -725,6 +724,13 @@ impl HostLayer {
         self.at = model.at();
         self.variance_stale = true;
         self.var.forget();
+        if let Some(g) = model.grown_bounds() {
+            // A grown model's mean is within its carried residual's bound of the exact
+            // posterior (the variance, stale, is not bounded until it is predicted again).
+            let t = self.tolerance;
+            let base = self.base_bounds.map_or(0.0, |b| b[1]);
+            self.layer.bounds = Some([1.5 * t + g[0], base + g[1] + t]);
+        }
         Ok(tile_windows(&changed, grid))
     }
 
