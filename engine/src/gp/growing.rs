@@ -420,12 +420,9 @@ impl Growing {
         let noise = noise_term(hyper, weight);
         let a = hyper.signal_var + noise;
         let (b, rb) = self.solve(data, hyper, Around::Point(point), &kv);
-        // b over every answer (zero beyond the solve's): the layer's update takes it so.
-        let mut dense_b = vec![0.0; n];
-        for &(j, v) in &b {
-            dense_b[j] = v;
-        }
-        let s = a - kv.iter().map(|(j, v)| v * dense_b[*j]).sum::<f64>();
+        // b on the solve's answers (in increasing order), zero beyond.
+        let b_at = |j: usize| b.binary_search_by_key(&j, |e| e.0).map_or(0.0, |p| b[p].1);
+        let s = a - kv.iter().map(|(j, v)| v * b_at(*j)).sum::<f64>();
         if !(s.is_finite() && s > 0.0) {
             return Err(Error::Numerical(format!(
                 "the answer's variance given the others is {s:e}; refit"
@@ -454,7 +451,13 @@ impl Growing {
         self.residual.push(rn);
         data.push(point, target, weight, t);
         self.insert(point, self.first + n as u64, hyper.length_scale);
-        Ok(Extension { b: dense_b, c, s })
+        let (support, b) = b.into_iter().unzip();
+        Ok(Extension {
+            b,
+            support: Some(support),
+            c,
+            s,
+        })
     }
 
     /// Borders the system with a block of answers at once (a chunk handed to a live

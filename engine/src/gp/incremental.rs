@@ -26,8 +26,12 @@ use rayon::prelude::*;
 /// without re-predicting it (see the module documentation).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Extension {
-    /// `b = A⁻¹k`, over the answers before the new one.
+    /// `b = A⁻¹k`: over every answer before the new one, or (a local model's) over
+    /// `support` alone, zero elsewhere.
     pub b: Vec<f64>,
+    /// A local model's: the answers (indices, increasing) `b` is given over; `None`: every
+    /// answer before the new one.
+    pub support: Option<Vec<usize>>,
     /// `c = (r − kᵀα)/s`: the mean moves by `c·k_post`.
     pub c: f64,
     /// `s`, the new answer's variance given the others (plus its noise).
@@ -128,7 +132,12 @@ impl GpModel {
         self.min_noise = self.min_noise.min(noise);
         self.data.push(point, target, weight, t);
         self.time_weights.push(h.time_factor(self.at - t));
-        Ok(Extension { b, c, s })
+        Ok(Extension {
+            b,
+            support: None,
+            c,
+            s,
+        })
     }
 
     /// Makes a local model's growing system, once, and lets go of its fit's factor and

@@ -29,7 +29,8 @@ use rayon::prelude::*;
 pub(crate) enum Action {
     /// Nothing: what the update would change is charged to the tile's budget.
     Skip,
-    /// The change, from the answers (indices) whose terms reach the tile.
+    /// The change, from the answers whose terms reach the tile (places in
+    /// [`ExtensionPlan::answers`]).
     Update(Vec<usize>),
     /// A new prediction from the model.
     Repredict,
@@ -345,6 +346,23 @@ impl MeanDrift {
         self.account = account_of(model);
     }
 
+    /// The mean follows `model` after an extension in place whose terms are `answers`
+    /// (b's support, then the new answer): only their entries move (α elsewhere and the
+    /// time weights are as they were), so this costs the answers near, not every answer;
+    /// where the account is not the model's less the new answer, it is taken whole.
+    pub(crate) fn follow_extension(&mut self, model: &GpModel, answers: &[usize]) {
+        let n = model.data().len();
+        if self.account.len() + 1 != n || answers.last() != Some(&(n - 1)) {
+            return self.follow(model);
+        }
+        let sf2 = model.hyper().signal_var;
+        let (pts, alpha, w) = (model.data().points(), model.alpha(), model.time_weights());
+        self.account.push((pts[n - 1], 0.0));
+        for &i in answers {
+            self.account[i] = (pts[i], sf2 * alpha[i] * w[i]);
+        }
+    }
+
     /// Where the model (whose account is `now`) keeps this account's answers after
     /// `retired` of the oldest went, in order: how many it keeps; `None` otherwise.
     fn kept_of(&self, now: &[([f64; 2], f64)], retired: usize) -> Option<usize> {
@@ -566,13 +584,14 @@ impl HostLayer {
             &mut self.support,
             true,
         );
-        let (actions, windows, gamma) = (plan.actions, plan.windows, plan.gamma);
+        let (actions, windows, answers, gamma) =
+            (plan.actions, plan.windows, plan.answers, plan.gamma);
         if model.is_local() && actions.iter().any(|a| matches!(a, Action::Repredict)) {
             return Ok(None);
         }
         // The mean now follows the extended model (within the budgets charged above); the
         // variance too where it is not stale, but not the variance's account.
-        self.mean_drift.follow(model);
+        self.mean_drift.follow_extension(model, &answers);
         self.var.forget();
         if let Some(g) = model.grown_bounds() {
             let t = self.tolerance;
@@ -620,12 +639,12 @@ impl HostLayer {
                             let (nr, nc) = (rows.len(), cols.len());
                             gx.clear();
                             gy.clear();
-                            for &i in near {
-                                let p = pts[i];
+                            for &j in near {
+                                let p = pts[answers[j]];
                                 gx.extend(
                                     cols.clone().map(|cc| k.axis_factor(grid.col_x(cc) - p[0])),
                                 );
-                                let g = sf2 * gamma[i];
+                                let g = sf2 * gamma[j];
                                 gy.extend(
                                     rows.clone()
                                         .map(|rr| g * k.axis_factor(grid.row_y(rr) - p[1])),
@@ -861,7 +880,9 @@ impl HostLayer {
 pub(crate) struct ExtensionPlan {
     pub(crate) actions: Vec<Action>,
     pub(crate) windows: Vec<[usize; 4]>,
-    /// γ over every answer, the new one last.
+    /// The answers whose term may reach a cell (b's support, then the new one), and γ
+    /// over them; an `Update`'s answers are places in these.
+    pub(crate) answers: Vec<usize>,
     pub(crate) gamma: Vec<f64>,
 }
 
@@ -894,9 +915,20 @@ pub(crate) fn plan_extension(
     let n = model.data().len();
     let w = model.time_weights();
     let pts = model.data().points();
-    let gamma: Vec<f64> = (0..n)
-        .map(|i| if i + 1 == n { w[i] } else { -ext.b[i] * w[i] })
-        .collect();
+    // The answers whose term may be non-zero: b's support (every answer before the new
+    // one for a dense model), then the new one; γ over them alone, so that an extension
+    // costs what its answers near do, not every answer held.
+    let (answers, gamma): (Vec<usize>, Vec<f64>) = match &ext.support {
+        Some(ids) => ids
+            .iter()
+            .zip(&ext.b)
+            .map(|(&i, &b)| (i, -b * w[i]))
+            .chain(std::iter::once((n - 1, w[n - 1])))
+            .unzip(),
+        None => (0..n)
+            .map(|i| (i, if i + 1 == n { w[i] } else { -ext.b[i] * w[i] }))
+            .unzip(),
+    };
     let budget = tolerance;
     // A local model's tile cannot be predicted again in place (its variance needs the
     // batch fit's selected inverse): half its budget is kept for the updates' charges.
@@ -910,35 +942,55 @@ pub(crate) fn plan_extension(
     } else {
         0.0
     };
-    // Each answer's radius: beyond it its term is below η.
-    let radius: Vec<f64> = gamma
-        .iter()
-        .map(|g| {
-            let a = sf2 * g.abs();
-            if eta == 0.0 {
-                if a > 0.0 { f64::INFINITY } else { -1.0 }
-            } else if a > eta {
-                k.radius_for(eta / a)
-            } else {
-                -1.0
-            }
-        })
-        .collect();
     let (gw, gh) = (grid.width(), grid.height());
     let (tw, th) = (gw.div_ceil(TILE), gh.div_ceil(TILE));
+    // Each answer's radius (beyond it its term is below η), and the tiles within it:
+    // (tile, place in `answers`), in tile order.
+    let mut reach: Vec<(u32, u32)> = Vec::new();
+    for (j, (&i, g)) in answers.iter().zip(&gamma).enumerate() {
+        let a = sf2 * g.abs();
+        let r = if eta == 0.0 {
+            if a > 0.0 { f64::INFINITY } else { -1.0 }
+        } else if a > eta {
+            k.radius_for(eta / a)
+        } else {
+            -1.0
+        };
+        let Some((tx0, tx1, ty0, ty1)) = super::answer_tiles(grid, pts[i], r) else {
+            continue;
+        };
+        for ty in ty0..=ty1 {
+            let rows = ty * TILE..((ty + 1) * TILE).min(gh);
+            for tx in tx0..=tx1 {
+                let tile = TileBox::new(grid, rows.clone(), tx * TILE..((tx + 1) * TILE).min(gw));
+                if tile.within(pts[i], r) {
+                    reach.push(((ty * tw + tx) as u32, j as u32));
+                }
+            }
+        }
+    }
+    reach.sort_unstable();
     let left_out = (n + 1) as f64 * eta;
     let mut actions: Vec<Action> = Vec::with_capacity(tw * th);
-    let lists = super::tile_lists(grid, pts, &radius, None);
+    let mut next = reach.iter().peekable();
     for ty in 0..th {
         let rows = ty * TILE..((ty + 1) * TILE).min(gh);
         for tx in 0..tw {
-            let cols = tx * TILE..((tx + 1) * TILE).min(gw);
-            let tile = TileBox::new(grid, rows.clone(), cols.clone());
             let t = ty * tw + tx;
-            let near: Vec<usize> = lists[t].iter().map(|&i| i as usize).collect();
+            let mut near: Vec<usize> = Vec::new();
+            while let Some(&&(rt, j)) = next.peek() {
+                if rt as usize != t {
+                    break;
+                }
+                near.push(j as usize);
+                next.next();
+            }
             let mut u = left_out;
-            for &i in &near {
-                u += sf2 * gamma[i].abs() * k.axis_factor(tile.distance(pts[i]));
+            if !near.is_empty() {
+                let tile = TileBox::new(grid, rows.clone(), tx * TILE..((tx + 1) * TILE).min(gw));
+                for &j in &near {
+                    u += sf2 * gamma[j].abs() * k.axis_factor(tile.distance(pts[answers[j]]));
+                }
             }
             let (du, dv) = (ext.c.abs() * u, u * u / ext.s);
             let [sm, sv] = spent[t];
@@ -974,6 +1026,7 @@ pub(crate) fn plan_extension(
     let mut plan = ExtensionPlan {
         actions,
         windows: Vec::new(),
+        answers,
         gamma,
     };
     // The tiles changed, not their bounding box: an answer's update reaches tiles far
@@ -1028,4 +1081,57 @@ fn scatter_drift(
         }
     }
     left_out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::local::tests::streets;
+    use super::super::{GpHyper, GpModel, TrainingSet};
+    use super::{HostLayer, account_of};
+    use crate::GridSpec;
+
+    /// An extension in place moves the mean's account by its answers alone: after answers
+    /// grown into a local model and into a dense one, the account is the model's, entry for
+    /// entry, as a walk of every answer makes it.
+    #[test]
+    fn an_extension_moves_the_account_by_its_answers_alone() {
+        let data = streets(300.0, 1, 200, 5);
+        let n = data.len();
+        let tol = 1e-6;
+        let grid = GridSpec::new(200, 180, 0.1, [272.0, 272.0]).unwrap();
+        let part = |r: std::ops::Range<usize>| {
+            TrainingSet::new(
+                data.points()[r.clone()].to_vec(),
+                data.targets()[r].to_vec(),
+            )
+            .unwrap()
+        };
+        let hyper = GpHyper::default();
+        for local in [true, false] {
+            let first = if local { n - 40 } else { 300 };
+            let mut model = if local {
+                GpModel::fit_local(&part(0..first), hyper, tol).unwrap()
+            } else {
+                GpModel::fit(&part(0..first), hyper).unwrap()
+            };
+            let mut layer = HostLayer::predict(&model, &grid, tol, None).unwrap();
+            for i in first..first + 30 {
+                let ext = model
+                    .extend(data.points()[i], f64::NAN, data.targets()[i], 1.0)
+                    .unwrap();
+                assert_eq!(ext.support.is_some(), local);
+                if let Some(s) = &ext.support {
+                    assert!(
+                        s.len() < model.data().len() - 1,
+                        "a local b over every answer"
+                    );
+                }
+                layer.try_extend(&model, &ext, &grid).unwrap().unwrap();
+                assert!(
+                    layer.mean_drift.account == account_of(&model),
+                    "local {local}: answer {i}"
+                );
+            }
+        }
+    }
 }

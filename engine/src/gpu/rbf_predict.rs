@@ -192,7 +192,7 @@ impl Gpu {
         }
         // The mean follows the extended model (within the budgets charged); the variance's
         // account is of a model before.
-        layer.mean_drift.follow(model);
+        layer.mean_drift.follow_extension(model, &plan.answers);
         layer.var_drift.forget();
         Ok(plan.windows)
     }
