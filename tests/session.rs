@@ -341,6 +341,46 @@ fn a_large_chunk_enters_a_local_layer_as_a_block_or_a_batch_fit_and_a_small_one_
     }
 }
 
+/// The same chunk on the GPU backend: its layer is the device's (or mirrored), so the chunk
+/// is a batch fit there; the layer and the cost map as the batch's within the GPU's
+/// tolerances, and twenty answers after it too.
+#[test]
+fn a_large_chunk_on_the_gpu_is_within_its_tolerance_of_the_batch() {
+    use amg_engine::gp::{CHUNK_REFIT_MIN, FitMethod};
+    let Some(_) = common::gpu() else { return };
+    let occ = yard(256, 0.4);
+    let obs = answers(1201 + CHUNK_REFIT_MIN + 20, 102.4, 11);
+    let hyper = GpHyper::default();
+    let spec = LayerSpec {
+        method: FitMethod::Local,
+        ..LayerSpec::new("crowd", hyper)
+    };
+    let mut s = Session::new(
+        &occ,
+        SessionParams::default(),
+        Box::new(common::own_gpu().unwrap()),
+    )
+    .unwrap();
+    let layer = s.add_gp_layer(spec);
+    let (big, all) = (1201 + CHUNK_REFIT_MIN, 1201 + CHUNK_REFIT_MIN + 20);
+    for (from, to) in [(0, 1200), (1200, 1201), (1201, big), (big, all)] {
+        s.observe(layer, obs[from..to].to_vec()).unwrap();
+        s.update(None).unwrap();
+        let (bm, bv, bc, _) = batch(&occ, hyper, PredictMode::default(), &obs[..to], s.at());
+        within_a_level(&s.cost_map().unwrap(), &bc, "gpu chunk");
+        let l = s.layer(layer).unwrap();
+        let (dm, dv) = (max_abs_diff(&l.mean, &bm), max_abs_diff(&l.variance, &bv));
+        println!(
+            "gpu, {to} answers (the last {}): |Δμ| {dm:.2e}, |Δσ²| {dv:.2e}",
+            to - from
+        );
+        assert!(
+            dm <= GPU_GP_TOL && dv <= GPU_GP_TOL,
+            "{to}: |Δμ| {dm:e} |Δσ²| {dv:e}"
+        );
+    }
+}
+
 /// The time kernels: Gaussian (re-predicted as the time moves), exponential (the Markov
 /// shortcut), each with answers retiring by age, and a time moved back that brings
 /// retired answers into the window again; equal to the batch at the same time.

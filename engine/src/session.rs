@@ -1556,11 +1556,11 @@ impl GpState<'_> {
             return Ok(None);
         }
         // A chunk as large as this enters as a block where the cost map reads the mean
-        // alone (one local solve, the mean brought up where it moved, the variance left
-        // stale), and is fitted with the rest otherwise: either costs less than answer by
-        // answer.
+        // alone and the layer is the host's (one local solve, the mean brought up where it
+        // moved, the variance left stale), and is fitted with the rest otherwise: either
+        // costs less than answer by answer.
         let block = model.is_local() && gp::chunk_is_batch(entering.len(), window_len);
-        if block && !matches!(reads, Reads::Mean(_)) {
+        if block && !(matches!(reads, Reads::Mean(_)) && data.extends_stale_mean()) {
             return Ok(None);
         }
         let time = |i: usize| if timed { answers[i].t } else { None };

@@ -552,7 +552,8 @@ pub const SESSION_LOCAL_ABOVE: usize = 1024;
 /// batch's 0.39 ms). Where the cost map reads the mean alone (risk 0) it is a block
 /// ([`GpModel::extend_block`]: one local solve over the answers near the chunk, the mean
 /// brought up in the tiles where it moved, the variance left stale until it is read);
-/// where it reads the variance too, the layer is fitted again with every answer. Either
+/// where it reads the variance too, or the layer is on a device, the layer is fitted again
+/// with every answer. Either
 /// way a survey handed to a live session in chunks costs about what fitting it does
 /// (the `scale` bench's feed rows); fewer answers stay answer by answer (a live answer, an
 /// `amg live` batch of held ones).
