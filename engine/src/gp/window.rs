@@ -937,8 +937,11 @@ pub(crate) fn plan_extension(
     } else {
         budget
     };
+    // Each term below η is left out and counted at every cell: over the terms there are
+    // (b's support and the new answer, not every answer held) at most τ/10⁶ in all.
+    let terms = answers.len();
     let eta = if tolerance > 0.0 {
-        tolerance / (1e6 * (n + 1) as f64)
+        tolerance / (1e6 * terms as f64)
     } else {
         0.0
     };
@@ -970,7 +973,7 @@ pub(crate) fn plan_extension(
         }
     }
     reach.sort_unstable();
-    let left_out = (n + 1) as f64 * eta;
+    let left_out = terms as f64 * eta;
     let mut actions: Vec<Action> = Vec::with_capacity(tw * th);
     let mut next = reach.iter().peekable();
     for ty in 0..th {
