@@ -569,7 +569,7 @@ impl Session {
         let mut newest = self.time_jump_limit.and_then(|_| self.newest());
         for (index, a) in answers.iter().enumerate() {
             let mut rejection = self.check_answer(layer, a)?;
-            if let (None, Some(_), Some(t)) = (rejection, self.time_jump_limit, a.t) {
+            if let (None, Some(t)) = (rejection, a.t) {
                 rejection = time_jump(t, newest, self.time_jump_limit);
                 if rejection.is_none() {
                     newest = Some(newest.map_or(t, |n| n.max(t)));
@@ -1610,7 +1610,7 @@ impl GpState<'_> {
             t_predict += t.elapsed().as_secs_f64() * 1e3;
         }
         if block {
-            let chunk: Vec<([f64; 2], f64, f64, f64)> = entering
+            let chunk: Vec<gp::BlockAnswer> = entering
                 .iter()
                 .map(|&i| {
                     let a = &answers[i];
@@ -1628,7 +1628,9 @@ impl GpState<'_> {
             }
             redo = redo.max(Redo::Mean);
         }
-        for &i in entering.iter().filter(|_| !block) {
+        // A block's answers are in already.
+        let one_by_one: &[usize] = if block { &[] } else { &entering };
+        for &i in one_by_one {
             let a = &answers[i];
             let target = a.label.value().unwrap_or(0.0);
             let ext = match model.extend([a.x, a.y], a.t.unwrap_or(f64::NAN), target, a.weight) {

@@ -155,16 +155,30 @@ impl Growing {
         // r = (y − m) − Ãα̃, row by row.
         let mut near = Vec::new();
         for i in 0..n {
-            g.neighbours(data, data.points()[i], i, &mut near);
-            let mut v = data.targets()[i]
-                - hyper.prior_mean
-                - (hyper.signal_var + noise_term(hyper, data.weights()[i])) * alpha[i];
-            for &j in &near {
-                v -= data.kernel_between(&k, hyper, i, j) * alpha[j];
-            }
+            let v = g.row_residual(data, hyper, alpha, i, &mut near);
             g.residual.push(v);
         }
         Ok(g)
+    }
+
+    /// Answer `i`'s row of `(y − m) − Ãα̃` (`near`: scratch for its neighbours).
+    fn row_residual(
+        &self,
+        data: &TrainingSet,
+        hyper: &GpHyper,
+        alpha: &[f64],
+        i: usize,
+        near: &mut Vec<usize>,
+    ) -> f64 {
+        let k = hyper.kernel();
+        self.neighbours(data, data.points()[i], i, near);
+        let mut v = data.targets()[i]
+            - hyper.prior_mean
+            - (hyper.signal_var + noise_term(hyper, data.weights()[i])) * alpha[i];
+        for &j in near.iter() {
+            v -= data.kernel_between(&k, hyper, i, j) * alpha[j];
+        }
+        v
     }
 
     fn insert(&mut self, p: [f64; 2], id: u64, ell: f64) {
@@ -473,10 +487,9 @@ impl Growing {
         data: &mut TrainingSet,
         alpha: &mut super::FrontVec<f64>,
         hyper: &GpHyper,
-        block: &[([f64; 2], f64, f64, f64)],
+        block: &[super::BlockAnswer],
     ) {
         let n0 = data.len();
-        let k = hyper.kernel();
         for (j, &(p, t, y, w)) in block.iter().enumerate() {
             data.push(p, y, w, t);
             alpha.push(0.0);
@@ -486,17 +499,10 @@ impl Growing {
         let mut rhs: Sparse = Vec::with_capacity(block.len());
         let mut cells: Vec<(i64, i64)> = Vec::with_capacity(block.len());
         for i in n0..data.len() {
-            let p = data.points()[i];
-            self.neighbours(data, p, i, &mut near);
-            let v = data.targets()[i]
-                - hyper.prior_mean
-                - near
-                    .iter()
-                    .map(|&j| data.kernel_between(&k, hyper, i, j) * alpha[j])
-                    .sum::<f64>();
+            // α̃ᵢ is 0: the row's residual is all the block's right-hand side.
+            rhs.push((i, self.row_residual(data, hyper, alpha, i, &mut near)));
             self.residual.push(0.0);
-            rhs.push((i, v));
-            cells.push(cell_of(p, self.radius));
+            cells.push(cell_of(data.points()[i], self.radius));
         }
         cells.sort_unstable();
         cells.dedup();
@@ -860,7 +866,7 @@ mod tests {
             .extend(data.points()[n0], f64::NAN, data.targets()[n0], 1.0)
             .unwrap();
         layer.try_extend(&model, &ext, &grid).unwrap().unwrap();
-        let block: Vec<([f64; 2], f64, f64, f64)> = (n0 + 1..n)
+        let block: Vec<super::super::BlockAnswer> = (n0 + 1..n)
             .map(|i| (data.points()[i], f64::NAN, data.targets()[i], 1.0))
             .collect();
         model.extend_block(&block).unwrap();

@@ -185,7 +185,7 @@ impl GpModel {
     /// variance is not followed: a layer updated from this model must leave its variance
     /// stale (`Backend::predict_mean`). Fails on a dense model (extend it answer by answer)
     /// and, under a time kernel, on an answer without a time.
-    pub fn extend_block(&mut self, block: &[([f64; 2], f64, f64, f64)]) -> Result<()> {
+    pub fn extend_block(&mut self, block: &[super::BlockAnswer]) -> Result<()> {
         let h = self.hyper;
         if self.local.is_none() {
             return Err(Error::InvalidArgument(

@@ -545,6 +545,10 @@ pub const LOCAL_ABOVE: usize = 4096;
 /// 78 ms against 4.5 ms).
 pub const SESSION_LOCAL_ABOVE: usize = 1024;
 
+/// An answer of a block ([`GpModel::extend_block`]): its point, time (NaN for none under
+/// the static kernel), target and weight.
+pub type BlockAnswer = ([f64; 2], f64, f64, f64);
+
 /// A chunk of at least this many answers, and at least [`CHUNK_REFIT_SHARE`]⁻¹ of the
 /// model's answers after it, enters a session's grown local model at once rather than
 /// answer by answer (a local solve and a layer update each, 25–100 times an answer's share
@@ -553,18 +557,17 @@ pub const SESSION_LOCAL_ABOVE: usize = 1024;
 /// ([`GpModel::extend_block`]: one local solve over the answers near the chunk, the mean
 /// brought up in the tiles where it moved, the variance left stale until it is read);
 /// where it reads the variance too, or the layer is on a device, the layer is fitted again
-/// with every answer. Either
-/// way a survey handed to a live session in chunks costs about what fitting it does
-/// (the `scale` bench's feed rows); fewer answers stay answer by answer (a live answer, an
-/// `amg live` batch of held ones).
+/// with every answer. Either way a survey handed to a live session in chunks costs about
+/// what fitting it does (the `scale` bench's feed rows); fewer answers stay answer by
+/// answer (a live answer, an `amg live` batch of held ones).
 pub const CHUNK_REFIT_MIN: usize = 512;
 
-/// See [`CHUNK_REFIT_MIN`]: a chunk of `m` answers into a model of `n` after it is fitted
-/// as a batch where `m · CHUNK_REFIT_SHARE ≥ n`.
+/// See [`CHUNK_REFIT_MIN`]: a chunk of `m` answers into a model of `n` after it enters at
+/// once where `m · CHUNK_REFIT_SHARE ≥ n`.
 pub const CHUNK_REFIT_SHARE: usize = 32;
 
-/// Whether a chunk of `m` answers, leaving a grown local model `n` answers, enters it as a
-/// batch fit (see [`CHUNK_REFIT_MIN`]).
+/// Whether a chunk of `m` answers, leaving a grown local model `n` answers, enters it at
+/// once, as a block or a batch fit (see [`CHUNK_REFIT_MIN`]).
 ///
 /// ```
 /// use amg_engine::gp::chunk_is_batch;
@@ -1475,24 +1478,37 @@ pub(crate) fn tile_lists(
     let (tw, th) = (w.div_ceil(TILE), h.div_ceil(TILE));
     let mut lists: Vec<Vec<u32>> = vec![Vec::new(); tw * th];
     for (i, p) in points.iter().enumerate() {
-        let r = radii[i];
-        let Some((tx0, tx1, ty0, ty1)) = answer_tiles(grid, *p, r) else {
-            continue;
-        };
-        for ty in ty0..=ty1 {
-            let rows = ty * TILE..((ty + 1) * TILE).min(h);
-            for tx in tx0..=tx1 {
-                if only.is_some_and(|o| !o[ty * tw + tx]) {
-                    continue;
-                }
-                let tile = TileBox::new(grid, rows.clone(), tx * TILE..((tx + 1) * TILE).min(w));
-                if tile.within(*p, r) {
-                    lists[ty * tw + tx].push(i as u32);
-                }
+        tiles_within(grid, *p, radii[i], only, |t| lists[t].push(i as u32));
+    }
+    lists
+}
+
+/// Calls `visit` with every tile (row-major index) within radius `r` of `p` (none for a
+/// negative radius), of those `only` marks where it is given.
+pub(crate) fn tiles_within(
+    grid: &GridSpec,
+    p: [f64; 2],
+    r: f64,
+    only: Option<&[bool]>,
+    mut visit: impl FnMut(usize),
+) {
+    let (w, h) = (grid.width(), grid.height());
+    let tw = w.div_ceil(TILE);
+    let Some((tx0, tx1, ty0, ty1)) = answer_tiles(grid, p, r) else {
+        return;
+    };
+    for ty in ty0..=ty1 {
+        let rows = ty * TILE..((ty + 1) * TILE).min(h);
+        for tx in tx0..=tx1 {
+            if only.is_some_and(|o| !o[ty * tw + tx]) {
+                continue;
+            }
+            let tile = TileBox::new(grid, rows.clone(), tx * TILE..((tx + 1) * TILE).min(w));
+            if tile.within(p, r) {
+                visit(ty * tw + tx);
             }
         }
     }
-    lists
 }
 
 /// The tiles an answer at `p` with radius `r` may reach, `(tx0, tx1, ty0, ty1)` inclusive

@@ -556,7 +556,8 @@ impl HostLayer {
 
     /// Applies the extension `ext` that `model` (already extended, at this layer's time)
     /// has just made; to the mean alone where the variance is stale (a block's update,
-    /// [`HostLayer::advance_mean`], left it behind: what a cost map of risk 0 reads). Returns the windows of cells changed, `[row0, row1, col0, col1]`
+    /// [`HostLayer::advance_mean`], left it behind: what a cost map of risk 0 reads).
+    /// Returns the windows of cells changed, `[row0, row1, col0, col1]`
     /// (end exclusive; one a run of 32×32 tiles), none when no cell changed; or `None`
     /// (the layer left to be made again) where a tile of a local model's layer would
     /// have to be predicted again: the selected inverse its
@@ -593,11 +594,7 @@ impl HostLayer {
         // variance too where it is not stale, but not the variance's account.
         self.mean_drift.follow_extension(model, &answers);
         self.var.forget();
-        if let Some(g) = model.grown_bounds() {
-            let t = self.tolerance;
-            let base = self.base_bounds.map_or(0.0, |b| b[1]);
-            self.layer.bounds = Some([1.5 * t + g[0], base + g[1] + t]);
-        }
+        self.take_grown_bounds(model);
         if windows.is_empty() {
             return Ok(Some(windows));
         }
@@ -673,6 +670,18 @@ impl HostLayer {
         Ok(Some(windows))
     }
 
+    /// A grown local model's bounds as the layer's (`gp::growing`): the mean's within the
+    /// carried residual's bound and the tiles' budget, the variance's within the updates'
+    /// sum (a stale variance is not read until it is predicted again). Nothing for a model
+    /// fitted as it is.
+    fn take_grown_bounds(&mut self, model: &GpModel) {
+        if let Some(g) = model.grown_bounds() {
+            let t = self.tolerance;
+            let base = self.base_bounds.map_or(0.0, |b| b[1]);
+            self.layer.bounds = Some([1.5 * t + g[0], base + g[1] + t]);
+        }
+    }
+
     /// Whether the variance is behind the mean (then the layer needs a prediction before
     /// its variance is read or updated).
     pub(crate) fn variance_stale(&self) -> bool {
@@ -743,13 +752,7 @@ impl HostLayer {
         self.at = model.at();
         self.variance_stale = true;
         self.var.forget();
-        if let Some(g) = model.grown_bounds() {
-            // A grown model's mean is within its carried residual's bound of the exact
-            // posterior (the variance, stale, is not bounded until it is predicted again).
-            let t = self.tolerance;
-            let base = self.base_bounds.map_or(0.0, |b| b[1]);
-            self.layer.bounds = Some([1.5 * t + g[0], base + g[1] + t]);
-        }
+        self.take_grown_bounds(model);
         Ok(tile_windows(&changed, grid))
     }
 
@@ -959,18 +962,7 @@ pub(crate) fn plan_extension(
         } else {
             -1.0
         };
-        let Some((tx0, tx1, ty0, ty1)) = super::answer_tiles(grid, pts[i], r) else {
-            continue;
-        };
-        for ty in ty0..=ty1 {
-            let rows = ty * TILE..((ty + 1) * TILE).min(gh);
-            for tx in tx0..=tx1 {
-                let tile = TileBox::new(grid, rows.clone(), tx * TILE..((tx + 1) * TILE).min(gw));
-                if tile.within(pts[i], r) {
-                    reach.push(((ty * tw + tx) as u32, j as u32));
-                }
-            }
-        }
+        super::tiles_within(grid, pts[i], r, None, |t| reach.push((t as u32, j as u32)));
     }
     reach.sort_unstable();
     let left_out = terms as f64 * eta;
